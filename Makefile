@@ -1,0 +1,32 @@
+# The two commands of the README: `make demo` (the main job) and `make test` (the tests).
+# Both create the virtual environment and install on first use; afterwards they only
+# reinstall when pyproject.toml changes (the stamp file is keyed by its hash).
+
+PYTHON ?= python3
+VENV   := .venv
+BIN    := $(VENV)/bin
+STAMP  := $(VENV)/.installed-$(shell sha1sum pyproject.toml | cut -c1-12)
+export MUJOCO_GL ?= egl
+
+.PHONY: install demo test bench clean
+
+$(STAMP): pyproject.toml
+	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install -q --upgrade pip
+	$(BIN)/python -m pip install -q -e '.[dev]'
+	@rm -f $(VENV)/.installed-*
+	@touch $@
+
+install: $(STAMP)
+
+demo: install
+	$(BIN)/legible demo
+
+test: install
+	$(BIN)/python -m pytest -q
+
+bench: install
+	$(BIN)/python benchmarks/env_step.py
+
+clean:
+	rm -rf $(VENV) benchmarks/.venv-fetch .pytest_cache

@@ -1,0 +1,1 @@
+"""The `legible` command-line tool (see `legible --help`)."""

@@ -1,0 +1,175 @@
+"""Every default of the simulation in one place.
+
+The paper fixes a few numbers (velocity and acceleration limits, rewards, reward weights);
+the rest are our choices, written down here so that a run directory can store them and a
+change never needs a code edit. `EnvConfig` is frozen and hashable so that it can key caches
+(the compiled model) and so that a clip manifest can carry a stable hash of it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+from dataclasses import dataclass, field
+
+ARM_JOINTS: tuple[str, ...] = (
+    "robot0:shoulder_pan_joint",
+    "robot0:shoulder_lift_joint",
+    "robot0:upperarm_roll_joint",
+    "robot0:elbow_flex_joint",
+    "robot0:forearm_roll_joint",
+    "robot0:wrist_flex_joint",
+    "robot0:wrist_roll_joint",
+)
+
+REWARDS: tuple[str, ...] = ("fastapp", "effdist", "trajdist")
+
+CATEGORIES: tuple[str, ...] = ("same_side", "different_side", "middle")
+
+
+@dataclass(frozen=True)
+class SceneConfig:
+    """Geometry of the tabletop scene (metres, world frame: x away from the robot, z up)."""
+
+    n_goals: int = 3
+    goal_radius: float = 0.03
+    #: Table centre (x, y) and half-extents (x, y, z); the top is at z = 2 * half_z.
+    table_center: tuple[float, float] = (1.30, 0.75)
+    table_half_size: tuple[float, float, float] = (0.30, 0.50, 0.20)
+    #: Fixed pose of the mobile base and of the torso lift joint (the paper's arm sits still).
+    base_pos: tuple[float, float, float] = (0.69, 0.75, 0.0)
+    torso_lift: float = 0.20
+    #: Red tool held in the closed gripper, along the gripper's x axis; its tip is ζᴱ.
+    tool_start: float = 0.0
+    tool_length: float = 0.14
+    tool_radius: float = 0.012
+    #: Where the goal balls may lie (x, y ranges on the table top) and how far apart.
+    goal_x: tuple[float, float] = (1.12, 1.42)
+    goal_y: tuple[float, float] = (0.42, 1.08)
+    min_goal_separation: float = 0.20
+    #: Where the tool tip may start (a box above the table) and how far from any goal.
+    start_x: tuple[float, float] = (1.02, 1.45)
+    start_y: tuple[float, float] = (0.35, 1.15)
+    start_height: tuple[float, float] = (0.12, 0.45)
+    min_start_goal_distance: float = 0.20
+    #: A start keeps every part of the arm this far from the table and the floor: random
+    #: configurations that graze the table are not fair starts.
+    start_clearance: float = 0.04
+    #: The participant's camera: a person seated across the table, looking at the robot.
+    camera_pos: tuple[float, float, float] = (2.45, 0.75, 1.25)
+    camera_lookat: tuple[float, float, float] = (1.10, 0.75, 0.50)
+    camera_fovy: float = 45.0
+
+    @property
+    def table_top(self) -> float:
+        return 2.0 * self.table_half_size[2]
+
+
+@dataclass(frozen=True)
+class PhysicsConfig:
+    """Integration and actuation.
+
+    The arm is driven by MuJoCo `intvelocity` actuators: the control is the commanded joint
+    velocity, integrated into a position set-point that a critically damped servo tracks.
+    The 10 ms timestep (10 substeps per 0.1 s control period) is what makes the env fast; the
+    tests show that contacts with the table and between links are still detected at it.
+    """
+
+    timestep: float = 0.01
+    control_period: float = 0.1
+    integrator: str = "implicitfast"
+    servo_kp: float = 5000.0
+    servo_dampratio: float = 2.0
+    joint_armature: float = 1.0
+    joint_damping: float = 0.0
+
+    @property
+    def substeps(self) -> int:
+        n = round(self.control_period / self.timestep)
+        if n < 1 or abs(n * self.timestep - self.control_period) > 1e-9:
+            raise ValueError(
+                f"control_period {self.control_period} must be a whole multiple of "
+                f"timestep {self.timestep}"
+            )
+        return n
+
+
+@dataclass(frozen=True)
+class LimitsConfig:
+    """Paper §III-C2: v ∈ (−0.5, 0.5) rad/s and acc ∈ (−0.1, 0.1) rad/s²."""
+
+    max_velocity: float = 0.5
+    max_acceleration: float = 0.1
+    #: The limiter commands at most this fraction of each limit. The servo tracks the
+    #: command with a small error (inertial coupling between the joints adds up to ~12 % to
+    #: a joint's velocity change); the margin keeps what the arm *does* within the limits.
+    command_fraction: float = 0.8
+
+
+@dataclass(frozen=True)
+class RewardConfig:
+    """Paper §III-C3 and §IV-B: r = r_task + ω·r_legible."""
+
+    arrival_reward: float = 300.0
+    collision_reward: float = -30.0
+    arrival_distance: float = 0.05
+    omega: dict[str, float] = field(
+        default_factory=lambda: {"fastapp": 20.0, "effdist": 30.0, "trajdist": 30.0}
+    )
+    #: EffDist / TrajDist time constant: exp(−t / time_constant).
+    time_constant: float = 30.0
+
+    def __hash__(self) -> int:  # dict field: hash its sorted items
+        return hash((self.arrival_reward, self.collision_reward, self.arrival_distance,
+                     tuple(sorted(self.omega.items())), self.time_constant))
+
+
+@dataclass(frozen=True)
+class EnvConfig:
+    """Everything that defines an episode; passed whole to the env's constructor."""
+
+    scene: SceneConfig = field(default_factory=SceneConfig)
+    physics: PhysicsConfig = field(default_factory=PhysicsConfig)
+    limits: LimitsConfig = field(default_factory=LimitsConfig)
+    rewards: RewardConfig = field(default_factory=RewardConfig)
+    reward: str = "fastapp"
+    #: None: use rewards.omega[reward]; a number overrides it.
+    omega: float | None = None
+    max_episode_steps: int = 250
+    #: Past end-effector positions in the observation and in the predictor's input.
+    history_len: int = 10
+    #: Predicted future positions (the predictor's output horizon, used by TrajDist).
+    prediction_len: int = 20
+    #: Size of the predictor's encoder state in the observation (2 layers × 8 units).
+    encoder_state_dim: int = 16
+
+    def __post_init__(self) -> None:
+        if self.reward not in REWARDS:
+            raise ValueError(f"reward must be one of {', '.join(REWARDS)}, not {self.reward!r}")
+        if self.scene.n_goals < 2:
+            raise ValueError("a legibility task needs at least 2 goals")
+
+    @property
+    def legibility_weight(self) -> float:
+        return self.rewards.omega[self.reward] if self.omega is None else float(self.omega)
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict) -> "EnvConfig":
+        """Inverse of `to_dict` (JSON turns tuples into lists; this turns them back)."""
+        parts = {"scene": SceneConfig, "physics": PhysicsConfig, "limits": LimitsConfig,
+                 "rewards": RewardConfig}
+        values = dict(data)
+        for name, kind in parts.items():
+            if name in values:
+                values[name] = kind(**{k: tuple(v) if isinstance(v, list) else v
+                                       for k, v in values[name].items()})
+        return cls(**values)
+
+    def config_hash(self) -> str:
+        """A short stable digest: two configs that simulate the same episodes hash equal."""
+        text = json.dumps(self.to_dict(), sort_keys=True)
+        return hashlib.sha256(text.encode()).hexdigest()[:16]

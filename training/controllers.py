@@ -1,0 +1,161 @@
+"""A scripted "functional" controller: a collision-checked joint-space reach.
+
+It proves that the scene is solvable under the paper's limits, gives clips before any policy
+is trained, and is a non-learned baseline (the classic "shortest in joint space" motion that
+legibility work compares against). At the first step of an episode it plans:
+
+1. inverse kinematics (damped least squares, from the start and from perturbed seeds) for a
+   configuration that puts the tool tip just above the true goal;
+2. of those, the one closest to the start whose straight joint-space path stays clear of
+   the table, the floor and the robot itself (checked at many points along the path, with
+   a clearance margin around the table and floor);
+3. a time-scaling of that path at the limiter's own velocity and acceleration, so every
+   joint moves in proportion and the command is always executable.
+
+Each step it then commands the velocity that follows the timed path, with a little feedback
+on the tracking error; the commands pass through the same limiter as a policy's. It reads
+the physics state it steers, so it takes the `ReachBatch` rather than an observation.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+from numpy.typing import NDArray
+
+from training.config import EnvConfig
+from training.env import ReachBatch
+from training.scene import SceneIndex, build_padded_model
+
+
+@dataclass(frozen=True)
+class ScriptedConfig:
+    #: The aim point sits this far above the goal's centre (arrival is within 5 cm).
+    aim_offset: float = 0.02
+    ik_iterations: int = 150
+    ik_tolerance: float = 0.005  # m
+    ik_damping: float = 0.05
+    ik_seeds: int = 16
+    seed_spread: float = 0.8  # rad, perturbation of the start used as further IK seeds
+    #: Table and floor clearance kept along the planned path (m).
+    clearance: float = 0.015
+    path_checks: int = 60
+    tracking_gain: float = 1.0  # 1/s, feedback on the joint tracking error
+
+
+class _Planner:
+    """IK and path checks on a private padded copy of the scene (never the live data)."""
+
+    def __init__(self, env_config: EnvConfig, config: ScriptedConfig):
+        self.config = config
+        m = build_padded_model(env_config, config.clearance)
+        self.model, self.data, self.index = m, mujoco.MjData(m), SceneIndex(m)
+        rng = self.index.joint_range
+        self.low = np.where(np.isfinite(rng[:, 0]), rng[:, 0] + 0.02, -np.inf)
+        self.high = np.where(np.isfinite(rng[:, 1]), rng[:, 1] - 0.02, np.inf)
+        self.jac = np.zeros((3, m.nv))
+
+    def _pose(self, q: NDArray[np.float64]) -> None:
+        self.data.qpos[self.index.qpos_adr] = q
+        mujoco.mj_kinematics(self.model, self.data)
+
+    def collides(self, q: NDArray[np.float64]) -> bool:
+        self._pose(q)
+        mujoco.mj_collision(self.model, self.data)
+        return self.data.ncon > 0
+
+    def ik(self, q: NDArray[np.float64], target: NDArray[np.float64]) -> NDArray | None:
+        c, m, d, idx = self.config, self.model, self.data, self.index
+        q = q.copy()
+        for _ in range(c.ik_iterations):
+            self._pose(q)
+            error = target - d.site_xpos[idx.tool_tip]
+            if np.linalg.norm(error) < c.ik_tolerance:
+                return q
+            mujoco.mj_comPos(m, d)
+            mujoco.mj_jacSite(m, d, self.jac, None, idx.tool_tip)
+            j = self.jac[:, idx.dof_adr]
+            step = j.T @ np.linalg.solve(j @ j.T + c.ik_damping**2 * np.eye(3), error)
+            q = np.clip(q + np.clip(step, -0.2, 0.2), self.low, self.high)
+        return None
+
+    def path_is_clear(self, start: NDArray[np.float64], end: NDArray[np.float64]) -> bool:
+        return not any(self.collides(start + s * (end - start))
+                       for s in np.linspace(0.0, 1.0, self.config.path_checks))
+
+    def plan(self, start: NDArray[np.float64], target: NDArray[np.float64],
+             rng: np.random.Generator) -> NDArray[np.float64] | None:
+        """The clear IK solution nearest to the start (joint-space ∞-norm), or None."""
+        seeds = [start] + [start + rng.uniform(-1, 1, len(start)) * self.config.seed_spread
+                           for _ in range(self.config.ik_seeds - 1)]
+        solutions = [q for q in (self.ik(np.clip(s, self.low, self.high), target) for s in seeds)
+                     if q is not None]
+        for q in sorted(solutions, key=lambda q: np.abs(q - start).max()):
+            if not self.collides(q) and self.path_is_clear(start, q):
+                return q
+        return None
+
+
+def _timed_path(start: NDArray, end: NDArray, speed: float, accel: float,
+                dt: float) -> NDArray[np.float64]:
+    """Positions at every control step of a rest-to-rest straight joint path.
+
+    The largest joint displacement follows a trapezoidal (or triangular) profile at the given
+    speed and acceleration; the other joints move in proportion, so none exceeds them.
+    """
+    span = np.abs(end - start).max()
+    if span < 1e-9:
+        return start[None].copy()
+    t_acc = speed / accel
+    if accel * t_acc**2 >= span:  # triangular: never reaches full speed
+        t_acc = np.sqrt(span / accel)
+        speed = accel * t_acc
+    total = 2 * t_acc + (span - accel * t_acc**2) / speed
+    t = np.arange(0.0, total + dt, dt)
+    s = np.where(t < t_acc, 0.5 * accel * t**2,
+                 np.where(t < total - t_acc, 0.5 * accel * t_acc**2 + speed * (t - t_acc),
+                          span - 0.5 * accel * np.clip(total - t, 0, None) ** 2))
+    return start + np.clip(s / span, 0, 1)[:, None] * (end - start)
+
+
+class ScriptedController:
+    """Call `act(batch)` each step: (B, 7) desired joint velocities."""
+
+    def __init__(self, config: ScriptedConfig | None = None, seed: int = 0):
+        self.config = config or ScriptedConfig()
+        self.seed = seed
+        self._planner: _Planner | None = None
+        self._paths: dict[int, tuple[object, NDArray[np.float64]]] = {}
+
+    def _path(self, batch: ReachBatch, i: int) -> NDArray[np.float64]:
+        sc = batch.scenarios[i]
+        cached = self._paths.get(i)
+        if cached is not None and cached[0] is sc:
+            return cached[1]
+        if self._planner is None:
+            self._planner = _Planner(batch.config, self.config)
+        goal = sc.goals[sc.true_goal] + [0.0, 0.0, self.config.aim_offset]
+        rng = np.random.default_rng([self.seed, sc.seed, sc.index])
+        end = self._planner.plan(sc.start_qpos, goal, rng)
+        limits = batch.config.limits
+        # Plan a little inside the limiter's envelope so feedback has room to act.
+        speed = 0.9 * limits.max_velocity * limits.command_fraction
+        accel = 0.9 * limits.max_acceleration * limits.command_fraction
+        dt = batch.config.physics.control_period
+        path = (_timed_path(sc.start_qpos, end, speed, accel, dt) if end is not None
+                else sc.start_qpos[None].copy())  # no clear plan: stay still (a timeout)
+        self._paths[i] = (sc, path)
+        return path
+
+    def act(self, batch: ReachBatch) -> NDArray[np.float64]:
+        dt = batch.config.physics.control_period
+        q = batch.sim.qpos()
+        out = np.zeros_like(q)
+        for i in range(batch.num):
+            path = self._path(batch, i)
+            k = min(int(batch.t[i]) + 1, len(path) - 1)
+            feedforward = (path[k] - path[k - 1]) / dt if k > 0 else 0.0
+            out[i] = feedforward + self.config.tracking_gain * (path[k - 1 if k else 0] - q[i])
+        return out

@@ -1,0 +1,256 @@
+"""The reaching task as a Gymnasium environment, single (`ReachEnv`) and batched
+(`ReachVectorEnv`).
+
+Both are thin shells over `ReachBatch`, which holds B episodes as arrays: the single env is
+a batch of one, so the two can never drift apart. Importing this module registers
+``legible/Reach-v0``: ``gymnasium.make("legible/Reach-v0", reward="effdist")`` and
+``gymnasium.make_vec("legible/Reach-v0", num_envs=8, vectorization_mode="vector_entry_point")``.
+
+Observation (float32), in this order (`observation_layout` gives the slices):
+    joint angles (7) · joint velocities (7) · last H tool-tip positions, oldest first (3H) ·
+    true goal position (3) · distances to all goals, true goal first, then the others in
+    left-to-right order (N) · predictor encoder state (E, zeros without a predictor).
+Action: desired joint velocities (rad/s), Box(−0.5, 0.5)⁷; `control.py` applies the limits.
+Reward: r_task + ω · r_legible with the configured legibility reward; every legibility term
+is also returned in `info` for logging. t in EffDist/TrajDist is the index of the state the
+step arrives at (1 for the first step of an episode).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+from numpy.typing import NDArray
+
+from training import rewards
+from training.config import ARM_JOINTS, CATEGORIES, EnvConfig
+from training.prediction import ConstantVelocityPredictor, Predictor
+from training.scenarios import Scenario, scenario
+from training.sim import ArmSim
+
+ENV_ID = "legible/Reach-v0"
+N_JOINTS = len(ARM_JOINTS)
+
+
+def observation_layout(config: EnvConfig) -> dict[str, slice]:
+    """Name → slice of each part of the observation vector."""
+    sizes = {"qpos": N_JOINTS, "qvel": N_JOINTS, "ee_history": 3 * config.history_len,
+             "goal": 3, "distances": config.scene.n_goals,
+             "encoder_state": config.encoder_state_dim}
+    layout, start = {}, 0
+    for name, size in sizes.items():
+        layout[name] = slice(start, start + size)
+        start += size
+    return layout
+
+
+def make_config(config: EnvConfig | None = None, **overrides: Any) -> EnvConfig:
+    """A config from an optional base and top-level field overrides (reward=..., omega=...)."""
+    base = config or EnvConfig()
+    return dataclasses.replace(base, **overrides) if overrides else base
+
+
+class ReachBatch:
+    """B reaching episodes advanced together; all state is arrays with a leading B axis."""
+
+    def __init__(self, config: EnvConfig, num: int, predictor: Predictor | None = None):
+        self.config = config
+        self.num = num
+        self.sim = ArmSim(config, num)
+        self.predictor = predictor or ConstantVelocityPredictor(config.prediction_len,
+                                                                config.encoder_state_dim)
+        n, h = config.scene.n_goals, config.history_len
+        self.goals = np.zeros((num, n, 3))
+        self.true_goal = np.zeros(num, dtype=int)
+        self.t = np.zeros(num, dtype=int)
+        self.history = np.zeros((num, h, 3))
+        self.distance = np.zeros(num)
+        self.encoder_state = np.zeros((num, config.encoder_state_dim))
+        self.predicted = np.zeros((num, config.prediction_len, 3))
+        self.scenarios: list[Scenario | None] = [None] * num
+        self.obs_dim = observation_layout(config)["encoder_state"].stop
+        # Distances are reported true goal first: a per-env permutation of goal indices.
+        self._order = np.zeros((num, n), dtype=int)
+
+    def reset_env(self, i: int, sc: Scenario) -> None:
+        self.sim.reset(i, sc.start_qpos, sc.goals)
+        self.scenarios[i] = sc
+        self.goals[i] = sc.goals
+        self.true_goal[i] = sc.true_goal
+        others = [g for g in range(len(sc.goals)) if g != sc.true_goal]
+        self._order[i] = [sc.true_goal, *others]
+        self.t[i] = 0
+        ee = self.sim.datas[i].site_xpos[self.sim.index.tool_tip]
+        self.history[i] = ee  # a short history is padded with the first position
+        self.distance[i] = np.linalg.norm(ee - sc.goals[sc.true_goal])
+        enc, pred = self.predictor.predict(self.history[i:i + 1])
+        self.encoder_state[i], self.predicted[i] = enc[0], pred[0]
+
+    def observe(self) -> NDArray[np.float32]:
+        b = np.arange(self.num)
+        ee = self.history[:, -1]
+        d_all = rewards.goal_distances(ee, self.goals)
+        parts = [self.sim.qpos(), self.sim.qvel(), self.history.reshape(self.num, -1),
+                 self.goals[b, self.true_goal], np.take_along_axis(d_all, self._order, 1),
+                 self.encoder_state]
+        return np.concatenate(parts, axis=1).astype(np.float32)
+
+    def step(self, actions: NDArray, active: NDArray[np.bool_] | None = None
+             ) -> tuple[NDArray, NDArray, NDArray, dict[str, NDArray]]:
+        """One control step; returns reward, terminated, truncated, info (arrays of B)."""
+        cfg = self.config
+        collided = self.sim.step(actions, active)
+        ee = self.sim.ee()
+        self.t += 1 if active is None else active.astype(int)
+        self.history = np.concatenate([self.history[:, 1:], ee[:, None]], axis=1)
+        self.encoder_state, self.predicted = self.predictor.predict(self.history)
+        d_prev, d_now = self.distance, np.linalg.norm(ee - self.goals[np.arange(self.num),
+                                                                      self.true_goal], axis=1)
+        self.distance = d_now
+        tc = cfg.rewards.time_constant
+        legible = {
+            "fastapp": d_prev - d_now,
+            "effdist": rewards.eff_dist_batch(ee, self.goals, self.true_goal, self.t, tc),
+            "trajdist": rewards.traj_dist_batch(self.predicted, self.goals, self.true_goal,
+                                                self.t, tc),
+        }
+        rc = cfg.rewards
+        r_task = rewards.task_reward(d_now, collided, rc.arrival_distance, rc.arrival_reward,
+                                     rc.collision_reward)
+        r_legible = legible[cfg.reward]
+        reward = rewards.total_reward(r_task, r_legible, cfg.legibility_weight)
+        arrived = d_now < rc.arrival_distance
+        terminated = arrived | collided
+        truncated = ~terminated & (self.t >= cfg.max_episode_steps)
+        info = {"success": arrived & ~collided, "collision": collided, "distance": d_now,
+                "t": self.t.copy(), "r_task": r_task, "r_legible": r_legible,
+                **{f"r_{k}": v for k, v in legible.items()}}
+        return reward, terminated, truncated, info
+
+
+def _spaces(config: EnvConfig, obs_dim: int) -> tuple[gym.spaces.Box, gym.spaces.Box]:
+    v = config.limits.max_velocity
+    action = gym.spaces.Box(-v, v, shape=(N_JOINTS,), dtype=np.float32)
+    obs = gym.spaces.Box(-np.inf, np.inf, shape=(obs_dim,), dtype=np.float32)
+    return obs, action
+
+
+def _random_scenario(rng: np.random.Generator, config: EnvConfig) -> Scenario:
+    """A training scenario: uniform category, fresh scenario seed from the env's generator."""
+    cats = [c for c in CATEGORIES if c != "middle" or config.scene.n_goals % 2]
+    return scenario(int(rng.integers(2**31)), str(rng.choice(cats)), 0, config)
+
+
+def _scenario_from_options(options: dict | None, rng: np.random.Generator,
+                           config: EnvConfig) -> Scenario:
+    """options: {"scenario": Scenario} or {"seed", "category", "index"}; else random."""
+    options = options or {}
+    if "scenario" in options:
+        return options["scenario"]
+    if "category" in options:
+        return scenario(int(options.get("seed", 0)), options["category"],
+                        int(options.get("index", 0)), config)
+    return _random_scenario(rng, config)
+
+
+class ReachEnv(gym.Env):
+    """One reaching episode at a time (a `ReachBatch` of one)."""
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
+
+    def __init__(self, config: EnvConfig | None = None, *, render_mode: str | None = None,
+                 predictor: Predictor | None = None, width: int = 640, height: int = 480,
+                 **overrides: Any):
+        self.config = make_config(config, **overrides)
+        self.batch = ReachBatch(self.config, 1, predictor)
+        self.observation_space, self.action_space = _spaces(self.config, self.batch.obs_dim)
+        self.render_mode = render_mode
+        self.metadata = {**self.metadata, "render_fps": round(1 / self.config.physics.control_period)}
+        self._render_size = (width, height)
+        self._renderer: mujoco.Renderer | None = None
+
+    @property
+    def scenario(self) -> Scenario | None:
+        return self.batch.scenarios[0]
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        self.batch.reset_env(0, _scenario_from_options(options, self.np_random, self.config))
+        return self.batch.observe()[0], {"scenario": self.scenario.key()}
+
+    def step(self, action):
+        if self.scenario is None:
+            raise RuntimeError("call reset() before step()")
+        reward, terminated, truncated, info = self.batch.step(np.asarray(action)[None])
+        obs = self.batch.observe()[0]
+        return (obs, float(reward[0]), bool(terminated[0]), bool(truncated[0]),
+                {k: v[0].item() for k, v in info.items()})
+
+    def render(self):
+        if self.render_mode != "rgb_array":
+            return None
+        if self._renderer is None:
+            w, h = self._render_size
+            self._renderer = mujoco.Renderer(self.batch.sim.model, height=h, width=w)
+        self._renderer.update_scene(self.batch.sim.datas[0], camera=self.batch.sim.index.camera)
+        return self._renderer.render()
+
+    def close(self):
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+
+class ReachVectorEnv(VectorEnv):
+    """num_envs episodes stepped in one call, arrays in and out; autoreset in the same step.
+
+    A finished episode is reset at once: the returned observation is the new episode's,
+    and ``info["final_obs"]`` / ``info["final_info"]`` (masked by ``info["_final_obs"]``)
+    hold the last observation and info of the one that ended, as SB3 and CleanRL expect.
+    """
+
+    metadata = {"autoreset_mode": AutoresetMode.SAME_STEP}
+
+    def __init__(self, num_envs: int = 8, config: EnvConfig | None = None, *,
+                 predictor: Predictor | None = None, **overrides: Any):
+        self.config = make_config(config, **overrides)
+        self.num_envs = num_envs
+        self.batch = ReachBatch(self.config, num_envs, predictor)
+        self.single_observation_space, self.single_action_space = _spaces(self.config,
+                                                                          self.batch.obs_dim)
+        self.observation_space = batch_space(self.single_observation_space, num_envs)
+        self.action_space = batch_space(self.single_action_space, num_envs)
+        self._rng = np.random.default_rng()
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        if seed is not None:
+            self._rng = np.random.default_rng(seed)
+            self.action_space.seed(seed)
+        scenarios = (options or {}).get("scenarios")
+        for i in range(self.num_envs):
+            sc = scenarios[i] if scenarios is not None else _random_scenario(self._rng, self.config)
+            self.batch.reset_env(i, sc)
+        return self.batch.observe(), {}
+
+    def step(self, actions):
+        reward, terminated, truncated, info = self.batch.step(np.asarray(actions))
+        obs = self.batch.observe()
+        done = terminated | truncated
+        if done.any():
+            info["final_obs"] = np.where(done[:, None], obs, 0.0)
+            info["_final_obs"] = done
+            info["final_info"] = {k: v.copy() for k, v in info.items() if not k.startswith(("final", "_"))}
+            for i in np.flatnonzero(done):
+                self.batch.reset_env(i, _random_scenario(self._rng, self.config))
+            obs = self.batch.observe()
+        return obs, reward.astype(np.float64), terminated, truncated, info
+
+
+gym.register(id=ENV_ID, entry_point="training.env:ReachEnv",
+             vector_entry_point="training.env:ReachVectorEnv")
