@@ -44,6 +44,73 @@ def demo(episodes: int, seed: int, as_json: bool) -> None:
     click.echo(f"success rate {results['success_rate']:.3f} over {len(results['episodes'])} episodes")
 
 
+@main.command()
+@click.option("--responses", type=click.Path(dir_okay=False), help="responses.csv (tidy export).")
+@click.option("--strokes", type=click.Path(dir_okay=False),
+              help="strokes.csv: measures are recomputed with the manifests of --clips.")
+@click.option("--views", type=click.Path(dir_okay=False),
+              help="Optional views table (participant, clip, view, block, view_status) for --strokes.")
+@click.option("--observer", type=click.Choice(["nearest", "bayes", "seq2seq"]),
+              help="Let a machine observer watch every clip of --clips instead of people.")
+@click.option("--clips", type=click.Path(file_okay=False), help="A clip set (or a folder of sets).")
+@click.option("--likert", type=click.Path(dir_okay=False), help="likert.csv (tidy export).")
+@click.option("--db", "db_url", help="Read from the study database (with --study).")
+@click.option("--study", "study_name", help="Study name in the database.")
+@click.option("--out", required=True, type=click.Path(file_okay=False), help="Output folder.")
+@click.option("--alpha", default=0.05, show_default=True, help="Significance level for H1/H2.")
+@click.option("--delay", default=0.3, show_default=True, help="Observer reaction delay (s).")
+@click.option("--beta", default=10.0, show_default=True, help="Bayes observer rationality (1/m).")
+@click.option("--threshold", default=0.6, show_default=True, help="Bayes observer confidence.")
+@click.option("--title", default="Legibility study", show_default=True)
+def analyze(responses, strokes, views, observer, clips, likert, db_url, study_name, out, alpha,
+            delay, beta, threshold, title) -> None:
+    """Tables II-III, normality, per-category tables, plots and report (md, html, tex).
+
+    Give exactly one source: --responses, --strokes with --clips, --observer with --clips,
+    or --db with --study.
+    """
+    from study import tidy
+    from study.manifest import ManifestError, load_clips
+    from study.observers import ObserverConfig, observe
+    from study.report import analyse, write_report
+
+    sources = [responses is not None, strokes is not None, observer is not None,
+               db_url is not None]
+    if sum(sources) != 1:
+        raise click.UsageError("give exactly one of --responses, --strokes, --observer, --db")
+    try:
+        if responses:
+            table = tidy.read_responses(responses)
+        elif db_url:
+            raise click.UsageError("reading the study database needs the study server "
+                                   "(not built yet); export CSV files and use --responses")
+        else:
+            if not clips:
+                raise click.UsageError("--strokes and --observer need --clips DIR")
+            tracks = load_clips(clips)
+            if observer == "seq2seq":
+                raise click.UsageError("the seq2seq observer needs a trained predictor "
+                                       "(not built yet); use nearest or bayes")
+            if observer:
+                cfg = ObserverConfig(reaction_delay_s=delay, beta=beta, threshold=threshold)
+                stroke_table, view_table = observe(tracks.values(), observer, cfg)
+            else:
+                stroke_table = tidy.read_strokes(strokes)
+                view_table = tidy.read_csv(views, ["participant", "clip", "view", "block",
+                                                   "view_status"]) if views else None
+            table = tidy.responses_from_strokes(stroke_table, tracks, view_table)
+        answers = tidy.read_likert(likert) if likert else None
+    except (tidy.TidyError, ManifestError) as exc:
+        raise click.ClickException(str(exc)) from exc
+    result = analyse(table, answers, alpha)
+    files = write_report(result, out, title)
+    click.echo(f"analysed {len(table)} responses of {', '.join(result.methods)}: "
+               f"{int(table['effective'].astype(bool).sum())} effective")
+    for h in result.hypotheses:
+        click.echo(f"{h.name}: {h.verdict}")
+    click.echo(f"wrote {len(files)} tables and reports to {out}")
+
+
 def _not_built(name: str, issue: str):
     @main.command(name=name, context_settings={"ignore_unknown_options": True},
                   help=f"{issue} (not built yet).")
@@ -62,7 +129,6 @@ for _name, _issue in [
     ("serve", "Serve the study"),
     ("admin", "Manage admin accounts"),
     ("export", "Export a study's tidy CSV files"),
-    ("analyze", "Analyse a study: Tables II-III, plots, report"),
 ]:
     _not_built(_name, _issue)
 

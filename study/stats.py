@@ -1,7 +1,9 @@
 """Statistics of Tables II–III (paper §V), as pure functions with their conventions stated.
 
 - `describe`: M (mean), SD with ddof = 1 (the sample SD), Mdn (median), n.
-- `normality`: Shapiro–Wilk W and p (`scipy.stats.shapiro`); undefined for n < 3.
+- `normality`: Shapiro–Wilk W and p (`scipy.stats.shapiro`); undefined for n < 3 or a
+  constant sample; for n > 5000 scipy's p is an approximation (its warning is silenced here
+  and the report says so).
 - `rank_sum`: the two-sided Wilcoxon rank-sum test (= Mann–Whitney U) by the normal
   approximation with tie correction and continuity correction, i.e. `scipy.stats.mannwhitneyu(
   a, b, alternative="two-sided", method="asymptotic", use_continuity=True)`, which equals R's
@@ -16,6 +18,7 @@
 from __future__ import annotations
 
 import math
+import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -57,7 +60,9 @@ def normality(values: ArrayLike) -> tuple[float, float]:
     x = x[~np.isnan(x)]
     if len(x) < 3 or np.ptp(x) == 0:
         return math.nan, math.nan
-    result = stats.shapiro(x)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)  # n > 5000: p is approximate
+        result = stats.shapiro(x)
     return float(result.statistic), float(result.pvalue)
 
 

@@ -1,0 +1,108 @@
+"""Machine observers: they watch a clip's end-effector track frame by frame (only the past)
+and guess the goal, in the same form as a participant's strokes, so a clip set's legibility
+can be measured with no human at all (the paper measures "the objective performance of both
+humans and Seq2seq models").
+
+- `nearest`: the goal closest to the current end-effector position (the EffDist view).
+- `bayes`: Dragan & Srinivasa's goal inference with path-length cost,
+  P(G | ξ_S→Q) ∝ exp(−β(C(ξ_S→Q) + C*(Q→G))) / exp(−β C*(S→G)), where C is the length of
+  the path so far and C* the straight-line distance (the optimal path length); with a
+  uniform prior. It guesses the most probable goal once its probability reaches
+  `threshold` and keeps that guess until another goal passes the threshold.
+
+The seq2seq observer (goal closest to a trained predictor's 20 predicted positions, the
+TrajDist view) needs the learning part's predictor checkpoint and is not built yet.
+
+Every observer reacts `reaction_delay_s` after the frame that made it change its mind; a
+change of guess is one stroke whose start and end are that moment.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+from numpy.typing import NDArray
+
+from study.manifest import ClipTrack
+from study.measures import COMPLETED
+
+OBSERVERS = ("nearest", "bayes")
+
+
+@dataclass(frozen=True)
+class ObserverConfig:
+    reaction_delay_s: float = 0.3
+    beta: float = 10.0  # rationality (1/m): how sharply path length tells goals apart
+    threshold: float = 0.6  # bayes: the probability at which it commits to a guess
+
+
+def _motion_frames(track: ClipTrack) -> NDArray[np.bool_]:
+    return (track.times >= 0) & (track.times <= track.duration_s)
+
+
+def nearest_guesses(track: ClipTrack) -> NDArray[np.int64]:
+    """Per motion frame, the goal nearest the end-effector (−1 never occurs)."""
+    ee = track.ee_world[_motion_frames(track)]
+    return np.linalg.norm(ee[:, None] - track.goals_world[None], axis=-1).argmin(axis=1)
+
+
+def goal_posterior(track: ClipTrack, beta: float) -> NDArray[np.float64]:
+    """Per motion frame, P(G | path so far) over the goals, (F, N)."""
+    motion = _motion_frames(track)
+    ee, path = track.ee_world[motion], track.path_length[motion]
+    start = ee[0]
+    to_goal = np.linalg.norm(ee[:, None] - track.goals_world[None], axis=-1)  # C*(Q→G)
+    from_start = np.linalg.norm(track.goals_world - start, axis=-1)  # C*(S→G)
+    logit = -beta * (path[:, None] - path[0] + to_goal) + beta * from_start[None]
+    logit -= logit.max(axis=1, keepdims=True)
+    p = np.exp(logit)
+    return p / p.sum(axis=1, keepdims=True)
+
+
+def bayes_guesses(track: ClipTrack, beta: float, threshold: float) -> NDArray[np.int64]:
+    """Per motion frame, the committed guess (−1 before the first commitment)."""
+    post = goal_posterior(track, beta)
+    guesses = np.full(len(post), -1)
+    current = -1
+    for k, p in enumerate(post):
+        best = int(p.argmax())
+        if p[best] >= threshold:
+            current = best
+        guesses[k] = current
+    return guesses
+
+
+def guess_strokes(track: ClipTrack, observer: str, config: ObserverConfig) -> list[dict]:
+    """The observer's strokes on one clip: one per change of guess, in motion time."""
+    if observer == "nearest":
+        guesses = nearest_guesses(track)
+    elif observer == "bayes":
+        guesses = bayes_guesses(track, config.beta, config.threshold)
+    else:
+        raise ValueError(f"unknown observer {observer!r}; choose from {', '.join(OBSERVERS)}")
+    times = track.times[_motion_frames(track)]
+    strokes, last = [], -1
+    for t, g in zip(times, guesses):
+        if g >= 0 and g != last:
+            at = float(t + config.reaction_delay_s)
+            strokes.append({"start_s": at, "end_s": at, "goal": int(g)})
+            last = g
+    return strokes
+
+
+def observe(clips: Iterable[ClipTrack], observer: str,
+            config: ObserverConfig | None = None) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """(strokes, views) in the tidy form, the observer playing one participant per clip set."""
+    config = config or ObserverConfig()
+    strokes, views = [], []
+    for track in clips:
+        views.append({"participant": observer, "clip": track.id, "view": 1, "block": np.nan,
+                      "view_status": COMPLETED})
+        for k, s in enumerate(guess_strokes(track, observer, config), start=1):
+            strokes.append({"participant": observer, "clip": track.id, "view": 1, "stroke": k,
+                            **s, "n_points": 1})
+    cols = ["participant", "clip", "view", "stroke", "start_s", "end_s", "goal", "n_points"]
+    return pd.DataFrame(strokes, columns=cols), pd.DataFrame(views)

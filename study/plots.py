@@ -1,0 +1,82 @@
+"""Figures of the analysis, each saved as PNG (for reading) and SVG (for papers).
+
+- `box_strip`: a box plot per method with every observation jittered over it, for one
+  measure, optionally one panel per scenario category;
+- `correct_over_time`: the share of views whose participant has settled on the right goal
+  by each point of normalised time (time ratio ≤ τ) and of normalised path travelled
+  (1 − trajectory ratio ≤ τ), per method: the paper's legibility seen as a curve.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import pandas as pd  # noqa: E402
+
+from study.tables import LABELS, display_name  # noqa: E402
+
+COLORS = ["#4C72B0", "#DD8452", "#55A868", "#C44E52", "#8172B3", "#937860"]
+
+
+def _save(fig, stem: Path) -> list[Path]:
+    paths = [stem.with_suffix(".png"), stem.with_suffix(".svg")]
+    fig.savefig(paths[0], dpi=150, bbox_inches="tight")
+    fig.savefig(paths[1], bbox_inches="tight")
+    plt.close(fig)
+    return paths
+
+
+def _panel(ax, obs: pd.DataFrame, methods: list[str], rng: np.random.Generator) -> None:
+    data = [obs.loc[obs.method == m, "value"].to_numpy() for m in methods]
+    ax.boxplot([d if len(d) else [np.nan] for d in data], widths=0.55, showfliers=False,
+               medianprops={"color": "black"})
+    for k, d in enumerate(data, start=1):
+        ax.scatter(k + rng.uniform(-0.18, 0.18, len(d)), d, s=8, alpha=0.45,
+                   color=COLORS[(k - 1) % len(COLORS)], linewidths=0)
+    ax.set_xticks(range(1, len(methods) + 1), [display_name(m) for m in methods])
+    ax.grid(axis="y", alpha=0.3)
+
+
+def box_strip(obs: pd.DataFrame, measure: str, methods: list[str], stem: Path,
+              by_category: bool = False) -> list[Path]:
+    sel = obs[obs.measure == measure]
+    rng = np.random.default_rng(0)  # fixed jitter: the same data draw the same figure
+    groups = sorted(c for c in sel.category.unique() if c) if by_category else [None]
+    fig, axes = plt.subplots(1, len(groups), figsize=(3.2 * len(groups) + 0.8, 3.6),
+                             sharey=True, squeeze=False)
+    for ax, group in zip(axes[0], groups):
+        _panel(ax, sel if group is None else sel[sel.category == group], methods, rng)
+        ax.set_title(group.replace("_", " ") if group else LABELS[measure])
+    axes[0][0].set_ylabel(LABELS[measure])
+    return _save(fig, stem)
+
+
+def correct_over_time(responses: pd.DataFrame, methods: list[str], stem: Path) -> list[Path]:
+    views = responses[responses["exclusion_reason"].fillna("") != "practice"]
+    views = views[views["view_status"] == "completed"]
+    tau = np.linspace(0, 1, 101)
+    fig, axes = plt.subplots(1, 2, figsize=(9, 3.6), sharey=True)
+    for k, method in enumerate(methods):
+        r = views[views["method"].astype(str) == method]
+        if not len(r):
+            continue
+        eff = r["effective"].astype(bool).to_numpy()
+        time_at = np.where(eff, pd.to_numeric(r["time_ratio"], errors="coerce"), np.inf)
+        path_at = np.where(eff, 1 - pd.to_numeric(r["trajectory_ratio"], errors="coerce"), np.inf)
+        for ax, at in zip(axes, (time_at, path_at)):
+            ax.plot(tau, (at[None, :] <= tau[:, None]).mean(axis=1), color=COLORS[k % len(COLORS)],
+                    label=f"{display_name(method)} (n = {len(r)})")
+    axes[0].set_xlabel("normalised time of the motion")
+    axes[1].set_xlabel("share of the path travelled")
+    axes[0].set_ylabel("views settled on the right goal")
+    for ax in axes:
+        ax.set_xlim(0, 1)
+        ax.set_ylim(0, 1)
+        ax.grid(alpha=0.3)
+    axes[1].legend(loc="lower right", fontsize=8)
+    return _save(fig, stem)

@@ -1,0 +1,165 @@
+"""`legible analyze`: every table, figure and the report, written to one folder.
+
+Outputs (DESIGN.md): table2.csv (measure, method, n, M, SD, Mdn), table3.csv (measure,
+method_a, method_b, U, z, p, p_holm, r), normality.csv (measure, method, W, p), report.md,
+report.html; also table2_by_category.csv, accuracy.csv, table2.tex, table3.tex and the
+figures (PNG + SVG).
+"""
+
+from __future__ import annotations
+
+import html
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import pandas as pd
+
+from study import plots
+from study.tables import (LABELS, OBJECTIVE, Hypothesis, accuracy, by_category, display_name,
+                          hypotheses, method_order, normality_table, observations, table2,
+                          table3)
+
+
+@dataclass
+class Analysis:
+    methods: list[str]
+    table2: pd.DataFrame
+    table3: pd.DataFrame
+    normality: pd.DataFrame
+    by_category: pd.DataFrame
+    accuracy: pd.DataFrame
+    hypotheses: list[Hypothesis]
+    observations: pd.DataFrame
+    responses: pd.DataFrame
+
+
+def analyse(responses: pd.DataFrame, likert: pd.DataFrame | None = None,
+            alpha: float = 0.05) -> Analysis:
+    methods = method_order(responses["method"].astype(str))
+    obs = observations(responses, likert)
+    t2, t3 = table2(obs, methods), table3(obs, methods)
+    return Analysis(methods, t2, t3, normality_table(obs, methods), by_category(obs, methods),
+                    accuracy(responses, methods), hypotheses(t2, t3, alpha), obs, responses)
+
+
+def _fmt(value, digits: int = 3) -> str:
+    if isinstance(value, str):
+        return value
+    if value is None or (isinstance(value, float) and math.isnan(value)):
+        return "–"
+    if isinstance(value, float):
+        return f"{value:.{digits}f}"
+    return str(value)
+
+
+def _fmt_p(p: float) -> str:
+    if p is None or math.isnan(p):
+        return "–"
+    return "< .001" if p < 0.001 else f"{p:.3f}".lstrip("0")
+
+
+def _markdown(frame: pd.DataFrame) -> str:
+    head = "| " + " | ".join(map(str, frame.columns)) + " |"
+    rule = "|" + "---|" * len(frame.columns)
+    body = ["| " + " | ".join(_fmt(v) for v in row) + " |" for row in frame.itertuples(index=False)]
+    return "\n".join([head, rule, *body])
+
+
+def _table2_wide(a: Analysis) -> pd.DataFrame:
+    """The paper's layout: one row per measure, M / SD / Mdn per method."""
+    rows = []
+    for measure in [m for m in LABELS if m in set(a.table2.measure)]:
+        row = {"Measure": LABELS[measure]}
+        for method in a.methods:
+            d = a.table2[(a.table2.measure == measure) & (a.table2.method == method)].iloc[0]
+            name = display_name(method)
+            row[f"{name} M"], row[f"{name} SD"], row[f"{name} Mdn"] = d.M, d.SD, d.Mdn
+            row[f"{name} n"] = int(d.n)
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def _table3_wide(a: Analysis) -> pd.DataFrame:
+    rows = []
+    for measure in [m for m in LABELS if m in set(a.table3.measure)]:
+        row = {"Measure": LABELS[measure]}
+        for t in a.table3[a.table3.measure == measure].itertuples():
+            row[f"{display_name(t.method_a)} vs. {display_name(t.method_b)}"] = _fmt_p(t.p_holm)
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def _latex(frame: pd.DataFrame, caption: str) -> str:
+    esc = lambda s: str(s).replace("&", r"\&").replace("%", r"\%").replace("_", r"\_").replace("<", "$<$")  # noqa: E731
+    cols = "l" + "r" * (len(frame.columns) - 1)
+    lines = [r"\begin{table}[t]", r"\centering", rf"\caption{{{caption}}}",
+             rf"\begin{{tabular}}{{{cols}}}", r"\hline",
+             " & ".join(esc(c) for c in frame.columns) + r" \\", r"\hline"]
+    lines += [" & ".join(esc(_fmt(v)) for v in row) + r" \\" for row in frame.itertuples(index=False)]
+    lines += [r"\hline", r"\end{tabular}", r"\end{table}", ""]
+    return "\n".join(lines)
+
+
+def write_report(a: Analysis, out: str | Path, title: str = "Legibility study") -> dict[str, Path]:
+    """Write every output; returns name → path."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    files: dict[str, Path] = {}
+    for name, frame in [("table2", a.table2), ("table3", a.table3), ("normality", a.normality),
+                        ("table2_by_category", a.by_category), ("accuracy", a.accuracy)]:
+        files[name] = out / f"{name}.csv"
+        frame.to_csv(files[name], index=False)
+    wide2, wide3 = _table2_wide(a), _table3_wide(a)
+    files["table2.tex"] = out / "table2.tex"
+    files["table2.tex"].write_text(_latex(wide2, "Descriptive statistics."))
+    files["table3.tex"] = out / "table3.tex"
+    files["table3.tex"].write_text(_latex(wide3, "Pairwise comparisons (Wilcoxon rank-sum, "
+                                                 "Holm-adjusted p)."))
+    figures: list[Path] = []
+    for measure in [m for m in LABELS if m in set(a.observations.measure)]:
+        figures += plots.box_strip(a.observations, measure, a.methods, out / f"box_{measure}")
+        if measure in OBJECTIVE:
+            figures += plots.box_strip(a.observations, measure, a.methods,
+                                       out / f"box_{measure}_by_category", by_category=True)
+    figures += plots.correct_over_time(a.responses, a.methods, out / "correct_over_time")
+    pngs = [f for f in figures if f.suffix == ".png"]
+
+    sections = [
+        ("Table II: descriptive statistics", wide2),
+        ("Table III: pairwise comparisons (Holm-adjusted p)", wide3),
+        ("Normality (Shapiro–Wilk)", a.normality),
+        ("Responses, accuracy and exclusions", a.accuracy),
+        ("Objective measures by category", a.by_category),
+    ]
+    hyp_md = [f"- **{h.name}** ({h.verdict}): {h.claim} {h.reason}." for h in a.hypotheses]
+    md = [f"# {title}", "",
+          "Objective measures over effective responses (completed views with a correct final "
+          "guess); each Likert answer is one observation of its scale. Tests: two-sided "
+          "Wilcoxon rank-sum (normal approximation, tie and continuity corrections), "
+          "effect size r = z/√N, Holm adjustment within each measure. Shapiro–Wilk p is "
+          "approximate for n > 5000.", "",
+          "## Hypotheses", "", *hyp_md, ""]
+    for heading, frame in sections:
+        md += [f"## {heading}", "", _markdown(frame), ""]
+    md += ["## Figures", ""] + [f"![{p.stem}]({p.name})" for p in pngs] + [""]
+    files["report.md"] = out / "report.md"
+    files["report.md"].write_text("\n".join(md), encoding="utf-8")
+
+    body = [f"<h1>{html.escape(title)}</h1>", "<h2>Hypotheses</h2><ul>"]
+    body += [f"<li><b>{h.name}</b> ({html.escape(h.verdict)}): {html.escape(h.claim)} "
+             f"{html.escape(h.reason)}.</li>" for h in a.hypotheses]
+    body.append("</ul>")
+    for heading, frame in sections:
+        body += [f"<h2>{html.escape(heading)}</h2>",
+                 frame.to_html(index=False, na_rep="–", float_format=lambda v: f"{v:.3f}")]
+    body += ["<h2>Figures</h2>"] + [f'<p><img src="{p.with_suffix(".svg").name}" alt="{p.stem}"'
+                                    ' style="max-width:100%"></p>' for p in pngs]
+    page = ("<!doctype html><html lang='en'><head><meta charset='utf-8'>"
+            f"<title>{html.escape(title)}</title><style>body{{font-family:sans-serif;"
+            "max-width:70em;margin:auto;padding:1em}table{border-collapse:collapse}"
+            "td,th{border:1px solid #ccc;padding:.2em .5em}</style></head><body>"
+            + "\n".join(body) + "</body></html>")
+    files["report.html"] = out / "report.html"
+    files["report.html"].write_text(page, encoding="utf-8")
+    return files

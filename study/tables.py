@@ -1,0 +1,174 @@
+"""Tables II–III of the paper from tidy responses and Likert answers.
+
+Objective measures use the effective responses only (paper §V: "we collected 197, 168 and
+208 effective responses"); each Likert answer is one observation of its scale. Pairwise
+tests run over every pair of methods in `method_order`, Holm-adjusted within each measure.
+"""
+
+from __future__ import annotations
+
+import itertools
+from dataclasses import asdict, dataclass
+
+import numpy as np
+import pandas as pd
+
+from study.stats import describe, holm, normality, rank_sum
+
+OBJECTIVE = {"trajectory_ratio": "Trajectory ratio", "time_ratio": "Time ratio",
+             "idle_time_s": "User idle time"}
+SUBJECTIVE = {"legibility": "Legibility", "learnability": "Learnability",
+              "naturalness": "Naturalness"}
+LABELS = {**OBJECTIVE, **SUBJECTIVE}
+#: The paper's methods in its order; other names follow alphabetically.
+PAPER_METHODS = ("fastapp", "effdist", "trajdist")
+PAPER_NAMES = {"fastapp": "FastApp", "effdist": "EffDist", "trajdist": "TrajDist"}
+
+
+def method_order(names) -> list[str]:
+    names = sorted(set(map(str, names)))
+    return [m for m in PAPER_METHODS if m in names] + [m for m in names if m not in PAPER_METHODS]
+
+
+def display_name(method: str) -> str:
+    return PAPER_NAMES.get(method, method)
+
+
+def observations(responses: pd.DataFrame, likert: pd.DataFrame | None) -> pd.DataFrame:
+    """Long form: (measure, method, category, value) for every observation that counts."""
+    eff = responses[responses["effective"].astype(bool)]
+    parts = [pd.DataFrame({"measure": m, "method": eff["method"].astype(str),
+                           "category": eff["category"].astype(str),
+                           "value": pd.to_numeric(eff[m], errors="coerce")})
+             for m in OBJECTIVE]
+    if likert is not None and len(likert):
+        parts.append(pd.DataFrame({"measure": likert["scale"].astype(str),
+                                   "method": likert["method"].astype(str),
+                                   "category": "",
+                                   "value": pd.to_numeric(likert["value"], errors="coerce")}))
+    out = pd.concat(parts, ignore_index=True)
+    return out.dropna(subset=["value"])
+
+
+def _measures_present(obs: pd.DataFrame) -> list[str]:
+    present = set(obs["measure"])
+    return [m for m in LABELS if m in present]
+
+
+def table2(obs: pd.DataFrame, methods: list[str]) -> pd.DataFrame:
+    rows = []
+    for measure in _measures_present(obs):
+        for method in methods:
+            d = describe(obs.loc[(obs.measure == measure) & (obs.method == method), "value"])
+            rows.append({"measure": measure, "method": method, **asdict(d)})
+    return pd.DataFrame(rows, columns=["measure", "method", "n", "M", "SD", "Mdn"])
+
+
+def normality_table(obs: pd.DataFrame, methods: list[str]) -> pd.DataFrame:
+    rows = []
+    for measure in _measures_present(obs):
+        for method in methods:
+            w, p = normality(obs.loc[(obs.measure == measure) & (obs.method == method), "value"])
+            rows.append({"measure": measure, "method": method, "W": w, "p": p})
+    return pd.DataFrame(rows, columns=["measure", "method", "W", "p"])
+
+
+def table3(obs: pd.DataFrame, methods: list[str]) -> pd.DataFrame:
+    rows = []
+    for measure in _measures_present(obs):
+        sel = obs[obs.measure == measure]
+        tests = []
+        for a, b in itertools.combinations(methods, 2):
+            res = rank_sum(sel.loc[sel.method == a, "value"], sel.loc[sel.method == b, "value"])
+            tests.append({"measure": measure, "method_a": a, "method_b": b, "U": res.U,
+                          "z": res.z, "p": res.p, "r": res.r})
+        for row, p_adj in zip(tests, holm([t["p"] for t in tests])):
+            row["p_holm"] = p_adj
+        rows.extend(tests)
+    return pd.DataFrame(rows, columns=["measure", "method_a", "method_b", "U", "z", "p",
+                                       "p_holm", "r"])
+
+
+def by_category(obs: pd.DataFrame, methods: list[str]) -> pd.DataFrame:
+    """Table II of the objective measures within each scenario category."""
+    frames = []
+    for category in sorted(c for c in obs["category"].unique() if c):
+        t = table2(obs[obs.category == category], methods)
+        frames.append(t.assign(category=category))
+    cols = ["category", "measure", "method", "n", "M", "SD", "Mdn"]
+    return pd.concat(frames, ignore_index=True)[cols] if frames else pd.DataFrame(columns=cols)
+
+
+def accuracy(responses: pd.DataFrame, methods: list[str]) -> pd.DataFrame:
+    """Per method: views, effective responses, accuracy among completed guessed views, and
+    the count of each exclusion reason (reported beside the tables)."""
+    rows = []
+    for method in methods:
+        r = responses[responses["method"].astype(str) == method]
+        answered = r[r["exclusion_reason"].isin(["incorrect"]) | r["effective"].astype(bool)]
+        reasons = r["exclusion_reason"].dropna().value_counts()
+        rows.append({"method": method, "views": len(r),
+                     "effective": int(r["effective"].astype(bool).sum()),
+                     "accuracy": float(r["effective"].astype(bool).sum() / len(answered))
+                     if len(answered) else np.nan,
+                     **{f"excluded_{k}": int(reasons.get(k, 0))
+                        for k in ("practice", "interrupted", "no_guess", "incorrect")}})
+    return pd.DataFrame(rows)
+
+
+@dataclass(frozen=True)
+class Hypothesis:
+    name: str
+    claim: str
+    verdict: str  # "supported", "partially supported", "not supported", "not evaluated"
+    reason: str
+
+
+def _mean(t2: pd.DataFrame, measure: str, method: str) -> float:
+    row = t2[(t2.measure == measure) & (t2.method == method)]
+    return float(row["M"].iloc[0]) if len(row) else np.nan
+
+
+def _p(t3: pd.DataFrame, measure: str, a: str, b: str) -> float:
+    row = t3[(t3.measure == measure) & (((t3.method_a == a) & (t3.method_b == b))
+                                       | ((t3.method_a == b) & (t3.method_b == a)))]
+    return float(row["p_holm"].iloc[0]) if len(row) else np.nan
+
+
+def hypotheses(t2: pd.DataFrame, t3: pd.DataFrame, alpha: float = 0.05) -> list[Hypothesis]:
+    """The paper's H1 and H2, judged on means (direction) and Holm-adjusted p (significance)."""
+    have = set(t2["method"])
+    out = []
+    h1 = ("H1", "Legibility is rated higher for both EffDist and TrajDist than for FastApp.")
+    h2 = ("H2", "Learnability ranks TrajDist highest, then EffDist, then FastApp.")
+    if not set(PAPER_METHODS) <= have or "legibility" not in set(t2.measure):
+        reason = "needs the methods fastapp, effdist and trajdist and the Likert answers"
+        return [Hypothesis(*h1, "not evaluated", reason), Hypothesis(*h2, "not evaluated", reason)]
+
+    wins = []
+    for m in ("effdist", "trajdist"):
+        higher = _mean(t2, "legibility", m) > _mean(t2, "legibility", "fastapp")
+        p = _p(t3, "legibility", m, "fastapp")
+        wins.append(higher and p < alpha)
+    detail = "; ".join(f"{display_name(m)} M = {_mean(t2, 'legibility', m):.2f} vs FastApp "
+                       f"{_mean(t2, 'legibility', 'fastapp'):.2f}, p_holm = "
+                       f"{_p(t3, 'legibility', m, 'fastapp'):.3g}" for m in ("effdist", "trajdist"))
+    verdict = "supported" if all(wins) else "partially supported" if any(wins) else "not supported"
+    out.append(Hypothesis(*h1, verdict, detail))
+
+    means = [_mean(t2, "learnability", m) for m in ("trajdist", "effdist", "fastapp")]
+    ordered = means[0] > means[1] > means[2]
+    pairs = [("trajdist", "effdist"), ("effdist", "fastapp"), ("trajdist", "fastapp")]
+    significant = [_p(t3, "learnability", a, b) < alpha for a, b in pairs]
+    if ordered and all(significant):
+        verdict = "supported"
+    elif ordered or (means[0] > means[2] and significant[2]):
+        verdict = "partially supported"
+    else:
+        verdict = "not supported"
+    detail = (f"M = {means[0]:.2f} (TrajDist), {means[1]:.2f} (EffDist), {means[2]:.2f} "
+              f"(FastApp); p_holm = " + ", ".join(
+                  f"{display_name(a)}–{display_name(b)} {_p(t3, 'learnability', a, b):.3g}"
+                  for a, b in pairs))
+    out.append(Hypothesis(*h2, verdict, detail))
+    return out

@@ -1,0 +1,107 @@
+"""The tidy exports (DESIGN.md, "Tidy exports"): column sets, reading with clear errors, and
+recomputing `responses` from `strokes` and the clips' manifests.
+
+Reading from CSV files or from the study database must end in the same DataFrames, so
+everything downstream (tables, plots, report) takes only these.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from study.manifest import ClipTrack
+from study.measures import COMPLETED, Stroke, response_measures
+
+RESPONSE_COLUMNS = [
+    "participant", "block", "method", "category", "clip", "view_status", "duration_s",
+    "first_stroke_s", "correct_s", "final_goal", "true_goal", "idle_time_s", "time_ratio",
+    "trajectory_ratio", "effective", "exclusion_reason",
+]
+STROKE_COLUMNS = ["participant", "clip", "view", "stroke", "start_s", "end_s", "goal", "n_points"]
+LIKERT_COLUMNS = ["participant", "method", "item", "scale", "value"]
+
+#: Table I: item number → scale.
+LIKERT_SCALES = {1: "legibility", 2: "legibility", 3: "learnability", 4: "learnability",
+                 5: "naturalness", 6: "naturalness"}
+
+
+class TidyError(ValueError):
+    """An export file is missing columns or holds values that cannot be read."""
+
+
+def read_csv(path: str | Path, columns: list[str]) -> pd.DataFrame:
+    path = Path(path)
+    if not path.is_file():
+        raise TidyError(f"{path}: no such file")
+    frame = pd.read_csv(path, encoding="utf-8")
+    missing = [c for c in columns if c not in frame.columns]
+    if missing:
+        raise TidyError(f"{path}: missing column(s) {', '.join(missing)}")
+    return frame[columns]
+
+
+def read_responses(path: str | Path) -> pd.DataFrame:
+    frame = read_csv(path, RESPONSE_COLUMNS)
+    frame["effective"] = frame["effective"].map(_as_bool)
+    return frame
+
+
+def read_strokes(path: str | Path) -> pd.DataFrame:
+    return read_csv(path, STROKE_COLUMNS)
+
+
+def read_likert(path: str | Path) -> pd.DataFrame:
+    frame = read_csv(path, LIKERT_COLUMNS)
+    bad = ~frame["value"].between(1, 5)
+    if bad.any():
+        raise TidyError(f"{path}: Likert values must be 1-5 (row {int(bad.idxmax()) + 2})")
+    return frame
+
+
+def _as_bool(value) -> bool:
+    if isinstance(value, str):
+        return value.strip().lower() in {"true", "1", "yes"}
+    return bool(value)
+
+
+def responses_from_strokes(strokes: pd.DataFrame, clips: Mapping[str, ClipTrack],
+                           views: pd.DataFrame | None = None) -> pd.DataFrame:
+    """One row per view (participant × clip × view) with every measure recomputed.
+
+    `views` (columns participant, clip, view, block, view_status, and optionally practice)
+    adds what strokes alone cannot say: views without any stroke, interrupted views and
+    blocks. Without it every view that has strokes counts as completed.
+    """
+    unknown = sorted(set(strokes["clip"].astype(str)) - set(clips))
+    if unknown:
+        raise TidyError(f"strokes name clips that no manifest lists: {', '.join(unknown[:5])}")
+    key = ["participant", "clip", "view"]
+    if views is None:
+        views = strokes[key].drop_duplicates().assign(block=np.nan, view_status=COMPLETED)
+    rows_of = strokes.groupby(key, sort=False).indices  # view → row positions, no copies
+    start = strokes["start_s"].to_numpy(float)
+    end = strokes["end_s"].to_numpy(float)
+    goal = strokes["goal"].to_numpy(float)  # NaN: the stroke resolved to no goal
+    rows = []
+    for v in views.itertuples(index=False):
+        clip = clips[str(v.clip)]
+        at = rows_of.get((v.participant, v.clip, v.view), ())
+        stroke_list = [Stroke(start[i], end[i], None if np.isnan(goal[i]) else int(goal[i]))
+                       for i in at]
+        m = response_measures(stroke_list, clip.true_goal, clip.duration_s, clip.times,
+                              clip.path_length, view_status=v.view_status,
+                              practice=bool(getattr(v, "practice", False)))
+        rows.append({
+            "participant": v.participant, "block": v.block, "method": clip.method,
+            "category": clip.category, "clip": clip.id, "view_status": v.view_status,
+            "duration_s": clip.duration_s, "first_stroke_s": m.first_stroke_s,
+            "correct_s": m.correct_s, "final_goal": m.final_goal, "true_goal": clip.true_goal,
+            "idle_time_s": m.idle_time_s, "time_ratio": m.time_ratio,
+            "trajectory_ratio": m.trajectory_ratio, "effective": m.effective,
+            "exclusion_reason": m.exclusion_reason,
+        })
+    return pd.DataFrame(rows, columns=RESPONSE_COLUMNS)
