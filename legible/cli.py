@@ -111,6 +111,69 @@ def analyze(responses, strokes, views, observer, clips, likert, db_url, study_na
     click.echo(f"wrote {len(files)} tables and reports to {out}")
 
 
+def _sources(controllers: tuple[str, ...], runs: tuple[str, ...]):
+    from training.clips import Source
+    from training.controllers import ScriptedController
+
+    sources = []
+    for spec in controllers:
+        name, _, kind = spec.rpartition("=")
+        if kind != "scripted":
+            raise click.BadParameter(f"unknown controller {kind!r} (known: scripted)",
+                                     param_hint="--controller")
+        sources.append(Source(name or kind, f"controller:{kind}", ScriptedController))
+    if runs:
+        raise click.UsageError("rendering trained runs needs the learning part (not built "
+                               "yet); use --controller scripted")
+    if not sources:
+        raise click.UsageError("give --controller scripted or --run NAME=RUN")
+    if len({s.method for s in sources}) != len(sources):
+        raise click.UsageError("each method needs its own name: --controller NAME=scripted")
+    return sources
+
+
+@main.command()
+@click.option("--run", "runs", multiple=True, metavar="[NAME=]RUN",
+              help="A trained run directory (repeat for several methods in one set).")
+@click.option("--controller", "controllers", multiple=True, metavar="[NAME=]scripted",
+              help="A scripted controller as a method (repeatable; NAME labels it).")
+@click.option("--set", "set_name", required=True, help="Clip-set name (a folder under --out).")
+@click.option("--per-category", default=30, show_default=True,
+              help="Successful scenarios per category and method.")
+@click.option("--seed", default=0, show_default=True, help="Scenario seed.")
+@click.option("--width", default=640, show_default=True)
+@click.option("--height", default=480, show_default=True)
+@click.option("--fps", default=30, show_default=True)
+@click.option("--workers", default=max(1, (os.cpu_count() or 1)), show_default=True,
+              help="Rendering processes.")
+@click.option("--out", default="clips", show_default=True, type=click.Path(file_okay=False))
+def render(runs, controllers, set_name, per_category, seed, width, height, fps, workers,
+           out) -> None:
+    """Render a clip set: H.264 clips of the seeded test set and their manifest.
+
+    Takes the first --per-category scenarios of each category on which each method
+    succeeds (skipped ones are listed in the manifest) and skips clips whose inputs are
+    unchanged since the last run. A practice set is a set of its own (another --set and
+    --seed).
+    """
+    from tqdm import tqdm
+
+    from training.clips import build_clip_set
+    from training.config import RenderConfig
+    from training.video import RenderError, select_gl_backend
+
+    sources = _sources(controllers, runs)
+    try:
+        select_gl_backend()
+    except RenderError as exc:
+        raise click.ClickException(str(exc)) from exc
+    manifest = build_clip_set(sources, set_name, out, per_category, seed,
+                              render=RenderConfig(width=width, height=height, fps=fps),
+                              workers=workers, progress=tqdm)
+    click.echo(f"{len(manifest['clips'])} clips, {len(manifest['skipped'])} skipped scenarios "
+               f"-> {os.path.join(out, set_name, 'manifest.json')}")
+
+
 def _not_built(name: str, issue: str):
     @main.command(name=name, context_settings={"ignore_unknown_options": True},
                   help=f"{issue} (not built yet).")
@@ -125,7 +188,6 @@ def _not_built(name: str, issue: str):
 for _name, _issue in [
     ("train", "Train a planner with Algorithm 1"),
     ("evaluate", "Evaluate a trained run"),
-    ("render", "Render a clip set for the study"),
     ("serve", "Serve the study"),
     ("admin", "Manage admin accounts"),
     ("export", "Export a study's tidy CSV files"),

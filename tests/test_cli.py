@@ -28,7 +28,7 @@ def test_demo_runs_scripted_episodes():
 
 
 def test_unbuilt_commands_say_so_and_fail():
-    result = CliRunner().invoke(main, ["render", "--set", "x"])  # until the clips issue lands
+    result = CliRunner().invoke(main, ["train", "--reward", "x"])  # until the learning issue lands
     assert result.exit_code == 2 and "not built yet" in result.output
 
 

@@ -43,7 +43,8 @@ class SceneConfig:
     #: Red tool held in the closed gripper, along the gripper's x axis; its tip is ζᴱ.
     tool_start: float = 0.0
     tool_length: float = 0.14
-    tool_radius: float = 0.012
+    tool_radius: float = 0.015
+    tool_tip_length: float = 0.035  # the pointed end of the tool
     #: Where the goal balls may lie (x, y ranges on the table top) and how far apart.
     goal_x: tuple[float, float] = (1.12, 1.42)
     goal_y: tuple[float, float] = (0.42, 1.08)
@@ -173,3 +174,19 @@ class EnvConfig:
         """A short stable digest: two configs that simulate the same episodes hash equal."""
         text = json.dumps(self.to_dict(), sort_keys=True)
         return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+@dataclass(frozen=True)
+class RenderConfig:
+    """How a clip is rendered and encoded (see training/clips.py)."""
+
+    width: int = 640
+    height: int = 480
+    fps: int = 30
+    #: Still frames before the motion starts and after it arrives (seconds).
+    hold_start_s: float = 0.5
+    hold_end_s: float = 0.5
+    #: Shadows cost ~6x the frame time on the CPU (Mesa llvmpipe) for little legibility.
+    shadows: bool = False
+    #: x264 constant rate factor (lower is better quality, larger files).
+    crf: int = 20

@@ -133,14 +133,31 @@ def _add_tool(spec: mujoco.MjSpec, scene: SceneConfig) -> None:
     tool.name = "tool_mat"
     tool.rgba = [0.85, 0.08, 0.06, 1.0]
     tool.specular = 0.3
+    # A cylindrical shaft ending in a cone: the tip is a point, so its image is exactly the
+    # projection of the end-effector (a rounded end would blur it by the tool's radius).
     start, end = scene.tool_start, scene.tool_start + scene.tool_length
-    geom = gripper.add_geom()
-    geom.name = "tool"
-    geom.type = mujoco.mjtGeom.mjGEOM_CAPSULE
-    geom.fromto = [start, 0, 0, end - scene.tool_radius, 0, 0]
-    geom.size = [scene.tool_radius, 0, 0]
-    geom.material = "tool_mat"
-    geom.mass = 0.05
+    neck = end - scene.tool_tip_length
+    shaft = gripper.add_geom()
+    shaft.name = "tool"
+    shaft.type = mujoco.mjtGeom.mjGEOM_CYLINDER
+    shaft.fromto = [start, 0, 0, neck, 0, 0]
+    shaft.size = [scene.tool_radius, 0, 0]
+    angles = np.linspace(0, 2 * np.pi, 24, endpoint=False)
+    ring = np.column_stack([np.zeros_like(angles), scene.tool_radius * np.cos(angles),
+                            scene.tool_radius * np.sin(angles)])
+    cone = spec.add_mesh()
+    cone.name = "tool_cone"
+    cone.uservert = np.vstack([ring, [[scene.tool_tip_length, 0, 0]]]).ravel().tolist()
+    tip = gripper.add_geom()
+    tip.name = "tool_tip"
+    tip.type = mujoco.mjtGeom.mjGEOM_MESH
+    tip.meshname = "tool_cone"
+    tip.pos = [neck, 0, 0]
+    for geom in (shaft, tip):
+        geom.material = "tool_mat"
+        # The gripper's default class sets a white rgba, which would override the material.
+        geom.rgba = list(tool.rgba)
+        geom.mass = 0.025
     site = gripper.add_site()
     site.name = TOOL_TIP_SITE
     site.pos = [end, 0, 0]
@@ -150,6 +167,13 @@ def _add_tool(spec: mujoco.MjSpec, scene: SceneConfig) -> None:
 
 def _add_world(spec: mujoco.MjSpec, scene: SceneConfig) -> None:
     world = spec.worldbody
+    # The asset's sky is green and its e-stop button red: in the participant's view only the
+    # goal balls may be green and only the tool red.
+    for texture in spec.textures:
+        if texture.type == mujoco.mjtTexture.mjTEXTURE_SKYBOX:
+            texture.rgb1 = [0.78, 0.82, 0.88]
+            texture.rgb2 = [0.55, 0.60, 0.68]
+    spec.geom("robot0:estop_link").rgba = [0.25, 0.25, 0.25, 1.0]
 
     floor = world.add_geom()
     floor.name = "floor"

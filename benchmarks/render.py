@@ -1,0 +1,99 @@
+"""Clip rendering speed: the whole pipeline (replay + render + H.264 encode) against a bare
+`mujoco.Renderer` loop at the same resolution, in the same run; and a clip set end to end.
+
+Target (issue): the pipeline at >= 0.8x the bare renderer per worker. With `--full` it also
+renders a full-size set (3 method labels x 3 categories x 30 scripted clips = 270 clips at
+640x480) with the given workers and reports the wall time (target <= 15 min on 2 cores).
+
+    python benchmarks/render.py [--clips 3] [--workers 2] [--full]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import tempfile
+import time
+from pathlib import Path
+
+from training.video import select_gl_backend
+
+select_gl_backend()
+
+import mujoco  # noqa: E402
+import numpy as np  # noqa: E402
+
+from training.clips import (Source, _frame_qpos, build_clip_set, clip_frames,  # noqa: E402
+                            make_job, render_clip, select)
+from training.config import EnvConfig, RenderConfig  # noqa: E402
+from training.controllers import ScriptedController  # noqa: E402
+from training.scene import SceneIndex, build_model  # noqa: E402
+
+
+class BareLoop:
+    """A bare Renderer loop over a clip's frames (same poses, goals and resolution)."""
+
+    def __init__(self, env: EnvConfig, render: RenderConfig):
+        self.env, self.render = env, render
+        self.model = build_model(env)
+        self.data = mujoco.MjData(self.model)
+        self.idx = SceneIndex(self.model)
+        self.renderer = mujoco.Renderer(self.model, height=render.height, width=render.width)
+        self.renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = render.shadows
+
+    def seconds(self, episode) -> tuple[float, int]:
+        m, d, idx = self.model, self.data, self.idx
+        qs = _frame_qpos(episode.qpos, self.env.physics.control_period, self.render)[1]
+        d.mocap_pos[idx.goal_mocap] = episode.scenario.goals
+        d.qpos[idx.qpos_adr] = qs[0]
+        mujoco.mj_forward(m, d)  # places the camera (mj_kinematics alone does not)
+        start = time.perf_counter()
+        for q in qs:
+            d.qpos[idx.qpos_adr] = q
+            mujoco.mj_kinematics(m, d)
+            self.renderer.update_scene(d, camera=idx.camera)
+            self.renderer.render()
+        return time.perf_counter() - start, len(qs)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--clips", type=int, default=3)
+    parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--full", action="store_true")
+    args = parser.parse_args()
+    env, render = EnvConfig(), RenderConfig()
+    source = Source("scripted", "controller:scripted", ScriptedController)
+    episodes, _ = select(source, env, seed=0, per_category=max(1, args.clips // 3 + 1))
+    episodes = episodes[:args.clips]
+    result = {"benchmark": "render", "width": render.width, "height": render.height,
+              "shadows": render.shadows}
+    with tempfile.TemporaryDirectory() as tmp:
+        next(clip_frames(make_job(source, episodes[0], env, render, Path(tmp)))[-1])  # warm up
+        bare = BareLoop(env, render)
+        bare.seconds(episodes[0])
+        # Interleaved, clip by clip, so that both see the same machine load.
+        t_bare = t_pipe = 0.0
+        frames = 0
+        for ep in episodes:
+            seconds, n = bare.seconds(ep)
+            t_bare += seconds
+            start = time.perf_counter()
+            frames += render_clip(make_job(source, ep, env, render, Path(tmp)))["n_frames"]
+            t_pipe += time.perf_counter() - start
+        pipeline, bare_rate = frames / t_pipe, frames / t_bare
+        result.update(pipeline_fps=round(pipeline, 1), bare_renderer_fps=round(bare_rate, 1),
+                      ratio=round(pipeline / bare_rate, 3), target_ratio=0.8, frames=frames)
+        if args.full:
+            sources = [Source(m, f"controller:scripted:{m}", ScriptedController)
+                       for m in ("a", "b", "c")]
+            start = time.perf_counter()
+            manifest = build_clip_set(sources, "full", tmp, per_category=30, workers=args.workers)
+            result.update(full_set_clips=len(manifest["clips"]), full_set_workers=args.workers,
+                          full_set_minutes=round((time.perf_counter() - start) / 60, 2),
+                          target_minutes=15)
+    print(json.dumps(result))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,191 @@
+"""Clip sets: selection, browser-ready video, manifest contract, pixel-true projection, resume."""
+
+import json
+import re
+
+import imageio_ffmpeg
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from legible.cli import main
+from training import video
+from training.clips import Source, build_clip_set, clip_frames, make_job, select
+from training.config import EnvConfig, RenderConfig
+from training.controllers import ScriptedController
+from training.video import RenderError, probe
+
+CLIP_FIELDS = {"id", "file", "method", "category", "scenario_seed", "scenario_index",
+               "true_goal", "goals_world", "goals_px", "motion_start_s", "duration_s",
+               "n_frames", "path_length_total", "frames"}
+
+
+@pytest.fixture(scope="module")
+def clip_set(tmp_path_factory):
+    """A scripted-controller set of 3 categories x 3 clips at 640x480, two workers."""
+    out = tmp_path_factory.mktemp("clips")
+    source = Source("scripted", "controller:scripted", ScriptedController)
+    manifest = build_clip_set([source], "ci", out, per_category=3, seed=0, workers=2)
+    return out / "ci", manifest
+
+
+def decode(path, width, height):
+    gen = imageio_ffmpeg.read_frames(str(path))
+    next(gen)
+    return [np.frombuffer(f, np.uint8).reshape(height, width, 3).astype(int) for f in gen]
+
+
+def test_manifest_follows_the_contract(clip_set):
+    folder, manifest = clip_set
+    on_disk = json.loads((folder / "manifest.json").read_text())
+    assert on_disk["clips"] == manifest["clips"]
+    s = manifest["set"]
+    assert {"name", "created", "fps", "width", "height", "camera", "env_config_hash"} <= set(s)
+    assert {"position", "look_at", "intrinsics"} <= set(s["camera"])
+    assert s["env_config_hash"] == EnvConfig().config_hash()
+    assert len(manifest["clips"]) == 9
+    assert sorted(c["category"] for c in manifest["clips"]) == sorted(
+        ["same_side", "different_side", "middle"] * 3)
+    for clip in manifest["clips"]:
+        assert CLIP_FIELDS <= set(clip)
+        frames = clip["frames"]
+        assert len(frames) == clip["n_frames"]
+        t = np.array([f["t"] for f in frames])
+        np.testing.assert_allclose(np.diff(t), 1 / s["fps"], atol=1e-6)  # constant rate
+        path = np.array([f["path_length"] for f in frames])
+        assert (np.diff(path) >= 0).all() and path[-1] == pytest.approx(clip["path_length_total"])
+        # still at the start: nothing moves before motion_start_s
+        still = t < clip["motion_start_s"] - 1e-9
+        assert still.any() and np.ptp(path[still]) == 0
+        # arrival: the tip ends within 5 cm of the true goal
+        tip = np.array(frames[-1]["ee_world"])
+        assert np.linalg.norm(tip - np.array(clip["goals_world"][clip["true_goal"]])) < 0.05
+
+
+def test_videos_are_browser_ready(clip_set):
+    folder, manifest = clip_set
+    for clip in manifest["clips"]:
+        info = probe(folder / clip["file"])
+        assert (info.codec, info.pix_fmt) == ("h264", "yuv420p")
+        assert info.profile.startswith("High")
+        assert info.fps == manifest["set"]["fps"]
+        assert (info.width, info.height) == (640, 480)
+        assert info.frames == clip["n_frames"]
+        assert info.moov_before_mdat  # +faststart
+
+
+def test_file_names_are_opaque(clip_set):
+    folder, manifest = clip_set
+    for clip in manifest["clips"]:
+        assert re.fullmatch(r"[0-9a-f]{20}\.mp4", clip["file"])
+        for word in ("scripted", "side", "middle", str(clip["true_goal"]) + ".mp4"):
+            assert word not in clip["file"]
+
+
+def test_projection_matches_the_rendered_pixels():
+    """In rendered frames (before encoding: chroma subsampling blurs colour edges by a
+    pixel or two), green ball centroids lie within 3 px of goals_px and the red tool's tip
+    within 3 px of ee_px. Pixel (i, j) covers [i, i+1) x [j, j+1), so its centre is +0.5."""
+    env, render = EnvConfig(), RenderConfig()
+    source = Source("scripted", "controller:scripted", ScriptedController)
+    episodes, _ = select(source, env, seed=0, per_category=3)
+    checked_goals = checked_tips = 0
+    for ep in episodes:
+        t, _, camera, ee, frames = clip_frames(make_job(source, ep, env, render, "."), every=15)
+        goals_px = camera.project(ep.scenario.goals)
+        for k, f in zip(range(0, len(t), 15), frames):
+            f = f.astype(int)
+            if k == 0:
+                green = (f[..., 1] > f[..., 0] + 40) & (f[..., 1] > f[..., 2] + 40)
+                pts = np.argwhere(green)[:, ::-1] + 0.5
+                for g in goals_px:
+                    near = pts[np.linalg.norm(pts - g, axis=1) < 20]
+                    if len(near) < 250:  # partly hidden behind the arm
+                        continue
+                    assert np.linalg.norm(near.mean(axis=0) - g) <= 3.0
+                    checked_goals += 1
+            red = (f[..., 0] > f[..., 1] + 60) & (f[..., 0] > f[..., 2] + 60)
+            pts = np.argwhere(red)[:, ::-1] + 0.5
+            if len(pts) < 40:
+                continue  # the tool is hidden behind the gripper from this side
+            tip = camera.project(ee[k])
+            assert np.linalg.norm(pts - tip, axis=1).min() <= 3.0  # the tip is on the tool ...
+            far = pts[np.argmax(np.linalg.norm(pts - tip, axis=1))]
+            axis = (tip - far) / np.linalg.norm(tip - far)
+            assert ((pts - far) @ axis - np.linalg.norm(tip - far)).max() <= 3.0  # ... at its end
+            checked_tips += 1
+    assert checked_goals >= 15 and checked_tips >= 20
+
+
+def test_manifest_pixels_are_the_camera_projection(clip_set):
+    """ee_px and goals_px follow from ee_world / goals_world and the set's camera alone."""
+    _, manifest = clip_set
+    cam = manifest["set"]["camera"]
+    pos, target = np.array(cam["position"]), np.array(cam["look_at"])
+    forward = (target - pos) / np.linalg.norm(target - pos)
+    right = np.cross(forward, [0, 0, 1.0])
+    right /= np.linalg.norm(right)
+    f, cx, cy = cam["intrinsics"]["fx"], cam["intrinsics"]["cx"], cam["intrinsics"]["cy"]
+
+    def project(p):
+        rel = np.asarray(p) - pos
+        depth = rel @ forward
+        return np.stack([cx + f * (rel @ right) / depth,
+                         cy - f * (rel @ np.cross(right, forward)) / depth], axis=-1)
+
+    for clip in manifest["clips"]:
+        np.testing.assert_allclose(project(clip["goals_world"]), clip["goals_px"], atol=0.01)
+        ee = np.array([fr["ee_world"] for fr in clip["frames"]])
+        px = np.array([fr["ee_px"] for fr in clip["frames"]])
+        np.testing.assert_allclose(project(ee), px, atol=0.01)
+
+
+def test_resume_renders_nothing_when_inputs_are_unchanged(clip_set, tmp_path):
+    folder, manifest = clip_set
+    mtimes = {c["file"]: (folder / c["file"]).stat().st_mtime_ns for c in manifest["clips"]}
+    source = Source("scripted", "controller:scripted", ScriptedController)
+    again = build_clip_set([source], "ci", folder.parent, per_category=3, seed=0, workers=1)
+    assert [c["id"] for c in again["clips"]] == [c["id"] for c in manifest["clips"]]
+    assert {c["file"]: (folder / c["file"]).stat().st_mtime_ns for c in again["clips"]} == mtimes
+
+
+class _FailsOnOddScenarios(ScriptedController):
+    """Stands still on odd-numbered scenarios, so they time out and must be skipped."""
+
+    def act(self, batch):
+        out = super().act(batch)
+        odd = np.array([sc.index % 2 == 1 for sc in batch.scenarios])
+        out[odd] = 0.0
+        return out
+
+
+def test_failures_are_skipped_and_listed(tmp_path):
+    source = Source("flaky", "controller:flaky", _FailsOnOddScenarios)
+    manifest = build_clip_set([source], "s", tmp_path, per_category=2, seed=0,
+                              render=RenderConfig(width=160, height=120), workers=1)
+    for category in ("same_side", "different_side", "middle"):
+        chosen = [c["scenario_index"] for c in manifest["clips"] if c["category"] == category]
+        skipped = {s["scenario_index"] for s in manifest["skipped"] if s["category"] == category}
+        assert len(chosen) == 2 and not any(i % 2 for i in chosen)
+        # every scenario before the last chosen one is either chosen or listed as skipped
+        assert skipped == set(range(max(chosen) + 1)) - set(chosen)
+        assert 1 in skipped
+    assert {s["reason"] for s in manifest["skipped"]} <= {"timeout", "collision"}
+
+
+def test_render_command(tmp_path):
+    result = CliRunner().invoke(main, ["render", "--controller", "scripted", "--set", "p",
+                                       "--per-category", "1", "--seed", "5", "--width", "160",
+                                       "--height", "120", "--workers", "1", "--out", str(tmp_path)])
+    assert result.exit_code == 0, result.output
+    manifest = json.loads((tmp_path / "p" / "manifest.json").read_text())
+    assert len(manifest["clips"]) == 3 and manifest["set"]["width"] == 160
+    result = CliRunner().invoke(main, ["render", "--run", "a=runs/a", "--set", "p", "--out", str(tmp_path)])
+    assert result.exit_code == 2 and "learning part" in result.output
+
+
+def test_missing_opengl_is_a_clear_error(monkeypatch):
+    monkeypatch.delenv("MUJOCO_GL", raising=False)
+    monkeypatch.setattr(video.ctypes.util, "find_library", lambda name: None)
+    with pytest.raises(RenderError, match="apt-get install"):
+        video.select_gl_backend()

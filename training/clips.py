@@ -1,0 +1,268 @@
+"""Building a clip set: `clips/<set>/manifest.json` plus one opaque `<id>.mp4` per clip.
+
+1. Selection (paper §IV-A): per method and category, the first `per_category` scenarios of
+   the deterministic sequence on which the method succeeds; failures before the last chosen
+   one are listed under `skipped` with their reason. Every method walks the same sequence,
+   so methods are compared on the same scenarios wherever all of them succeed.
+2. Rendering, in worker processes: each clip replays its recorded joint trajectory at a
+   constant frame rate (linear interpolation between control steps), holding still for
+   `hold_start_s` before the motion and `hold_end_s` after arrival; per frame the manifest
+   gets `t` (video seconds), `ee_world`, `ee_px` and the cumulative `path_length`.
+3. Resume: a clip's id hashes all of its inputs (method source, scenario, env config,
+   render settings). A clip already in the manifest with its file present is kept, not
+   rendered again. The manifest is written atomically (temporary file, then rename).
+
+Clip ids (and so file names) reveal neither the method, the category nor the goal.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as futures
+import dataclasses
+import datetime as dt
+import hashlib
+import json
+import multiprocessing
+import os
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from training.config import CATEGORIES, EnvConfig, RenderConfig
+from training.recording import Controller, Episode, record
+from training.scenarios import scenario
+
+MANIFEST = "manifest.json"
+
+
+@dataclass(frozen=True)
+class Source:
+    """A method to render: its name in the manifest, an identity for the clip hash, and a
+    factory for its controller (called once per selection batch)."""
+
+    method: str
+    identity: str
+    make_controller: Callable[[], Controller]
+
+
+def clip_id(source: Source, sc_key: str, env: EnvConfig, render: RenderConfig) -> str:
+    text = json.dumps([source.identity, sc_key, env.config_hash(), dataclasses.asdict(render)])
+    return hashlib.sha256(text.encode()).hexdigest()[:20]
+
+
+def select(source: Source, env: EnvConfig, seed: int, per_category: int,
+           categories: Iterable[str] = CATEGORIES, chunk: int | None = None,
+           max_tries: int = 20) -> tuple[list[Episode], list[dict]]:
+    """The first `per_category` successful episodes per category, and the skipped ones."""
+    chosen, skipped = [], []
+    for category in categories:
+        found, start = [], 0
+        size = chunk or max(4, int(per_category * 1.3))
+        for _ in range(max_tries):
+            scs = [scenario(seed, category, i, env) for i in range(start, start + size)]
+            for ep in record(scs, source.make_controller(), env):
+                if len(found) == per_category:
+                    break
+                if ep.outcome == "success":
+                    found.append(ep)
+                else:
+                    skipped.append({"method": source.method, "category": category,
+                                    "scenario_seed": seed, "scenario_index": ep.scenario.index,
+                                    "reason": ep.outcome})
+            start += size
+            if len(found) == per_category:
+                break
+        else:
+            raise RuntimeError(f"{source.method} succeeded on only {len(found)} of "
+                               f"{start} {category} scenarios; wanted {per_category}")
+        chosen.extend(found)
+    return chosen, skipped
+
+
+# -- worker side ----------------------------------------------------------------------------
+_worker: dict = {}
+
+
+def _init_worker() -> None:
+    from training.video import select_gl_backend
+
+    select_gl_backend()
+
+
+def _frame_qpos(episode_qpos: np.ndarray, control_period: float, render: RenderConfig):
+    """Joint configurations at every video frame, and the frame times (video seconds)."""
+    steps = len(episode_qpos) - 1
+    duration = steps * control_period
+    total = render.hold_start_s + duration + render.hold_end_s
+    t = np.arange(int(np.floor(total * render.fps + 1e-9)) + 1) / render.fps
+    s = np.clip((t - render.hold_start_s) / control_period, 0, steps)
+    k = np.minimum(np.floor(s).astype(int), max(steps - 1, 0))
+    w = (s - k)[:, None]
+    q = episode_qpos[k] * (1 - w) + episode_qpos[np.minimum(k + 1, steps)] * w
+    return t, q, duration
+
+
+def clip_frames(job: dict, every: int = 1):
+    """Render a clip's frames (RGB arrays), lazily, in order; every `every`-th frame only
+    when asked (previews, checks).
+
+    Returns (frame times in video seconds, motion duration, camera, ee, frame iterator);
+    `ee` (F, 3) receives each frame's tool-tip position as the iterator renders it.
+    """
+    import mujoco
+
+    from training.scene import SceneIndex, build_model
+    from training.video import camera_from
+
+    env = EnvConfig.from_dict(job["env"])
+    render = RenderConfig(**job["render"])
+    key = (env.config_hash(), render.width, render.height, render.shadows)
+    if _worker.get("key") != key:
+        model = build_model(env)
+        renderer = mujoco.Renderer(model, height=render.height, width=render.width)
+        renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = render.shadows
+        _worker.update(key=key, model=model, data=mujoco.MjData(model), index=SceneIndex(model),
+                       renderer=renderer)
+    model, data, idx, renderer = (_worker[k] for k in ("model", "data", "index", "renderer"))
+    data.mocap_pos[idx.goal_mocap] = np.asarray(job["goals"], float)
+    t, q, duration = _frame_qpos(np.asarray(job["qpos"], float), env.physics.control_period, render)
+    data.qpos[idx.qpos_adr] = q[0]
+    mujoco.mj_forward(model, data)
+    camera = camera_from(model, data, idx.camera, render.width, render.height)
+    ee = np.zeros((len(t), 3))
+
+    def frames():
+        for i in range(0, len(q), every):
+            data.qpos[idx.qpos_adr] = q[i]
+            mujoco.mj_kinematics(model, data)
+            ee[i] = data.site_xpos[idx.tool_tip]
+            renderer.update_scene(data, camera=idx.camera)
+            yield renderer.render()
+
+    return t, duration, camera, ee, frames()
+
+
+def render_clip(job: dict) -> dict:
+    """Render and encode one clip; returns its manifest record (runs in a worker)."""
+    from training.video import encode
+
+    render = RenderConfig(**job["render"])
+    goals = np.asarray(job["goals"], float)
+    t, duration, camera, ee, frames = clip_frames(job)
+    path = Path(job["path"])
+    tmp = path.with_name(path.stem + ".partial.mp4")
+    count = encode(frames, tmp, render.width, render.height, render.fps, render.crf)
+    os.replace(tmp, path)
+    step = np.r_[0.0, np.linalg.norm(np.diff(ee, axis=0), axis=1)]
+    path_length = np.cumsum(step)
+    ee_px = camera.project(ee)
+    return {
+        "id": job["id"], "file": path.name, "method": job["method"],
+        "category": job["category"], "scenario_seed": job["scenario_seed"],
+        "scenario_index": job["scenario_index"], "true_goal": job["true_goal"],
+        "goals_world": goals.tolist(), "goals_px": camera.project(goals).round(2).tolist(),
+        "motion_start_s": render.hold_start_s, "duration_s": round(duration, 6),
+        "n_frames": count, "path_length_total": round(float(path_length[-1]), 6),
+        "frames": [{"t": round(float(ti), 6), "ee_world": e.round(6).tolist(),
+                    "ee_px": p.round(2).tolist(), "path_length": round(float(L), 6)}
+                   for ti, e, p, L in zip(t, ee, ee_px, path_length)],
+    }
+
+
+def scene_camera(env: EnvConfig, render: RenderConfig) -> dict:
+    """The participant camera's pose and intrinsics (it is fixed in the world)."""
+    import mujoco
+
+    from training.scene import SceneIndex, build_model
+    from training.video import camera_from
+
+    model = build_model(env)
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    return camera_from(model, data, SceneIndex(model).camera, render.width,
+                       render.height).to_json()
+
+
+# -- driver -----------------------------------------------------------------------------------
+def make_job(source: Source, episode: Episode, env: EnvConfig, render: RenderConfig,
+             folder: Path) -> dict:
+    """Everything a worker needs to render one clip (plain data: it crosses processes)."""
+    sc = episode.scenario
+    cid = clip_id(source, sc.key(), env, render)
+    return {"id": cid, "path": str(Path(folder) / f"{cid}.mp4"), "method": source.method,
+            "category": sc.category, "scenario_seed": sc.seed, "scenario_index": sc.index,
+            "true_goal": sc.true_goal, "goals": sc.goals.tolist(), "qpos": episode.qpos.tolist(),
+            "env": env.to_dict(), "render": dataclasses.asdict(render)}
+
+
+def _write_atomic(path: Path, data: dict) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(data))
+    os.replace(tmp, path)
+
+
+def build_clip_set(sources: list[Source], name: str, out: str | Path, per_category: int,
+                   seed: int = 0, env: EnvConfig | None = None,
+                   render: RenderConfig | None = None, workers: int = 1,
+                   progress: Callable | None = None) -> dict:
+    """Select, render (resuming) and write the manifest of one clip set; returns it."""
+    env = env or EnvConfig()
+    render = render or RenderConfig()
+    folder = Path(out) / name
+    folder.mkdir(parents=True, exist_ok=True)
+    manifest_path = folder / MANIFEST
+    old = {}
+    if manifest_path.exists():
+        old = {c["id"]: c for c in json.loads(manifest_path.read_text()).get("clips", [])}
+
+    jobs, kept, skipped = [], [], []
+    for source in sources:
+        episodes, skips = select(source, env, seed, per_category)
+        skipped += skips
+        for ep in episodes:
+            sc = ep.scenario
+            cid = clip_id(source, sc.key(), env, render)
+            if cid in old and (folder / old[cid]["file"]).exists():
+                kept.append(old[cid])
+                continue
+            jobs.append(make_job(source, ep, env, render, folder))
+    records = list(kept)
+    bar = progress(total=len(jobs), desc=f"rendering {name}", unit="clip") if progress else None
+    if workers <= 1:
+        _init_worker()
+        for job in jobs:
+            records.append(render_clip(job))
+            if bar is not None:
+                bar.update(1)
+    elif jobs:
+        ctx = multiprocessing.get_context("spawn")
+        with futures.ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init_worker) as pool:
+            for rec in map(lambda f: f.result(),
+                           futures.as_completed([pool.submit(render_clip, j) for j in jobs])):
+                records.append(rec)
+                if bar is not None:
+                    bar.update(1)
+    if bar is not None:
+        bar.close()
+
+    order = {(s.method): k for k, s in enumerate(sources)}
+    records.sort(key=lambda c: (order.get(c["method"], 99), CATEGORIES.index(c["category"]),
+                                c["scenario_index"]))
+    manifest = {
+        "set": {"name": name, "created": dt.datetime.now(dt.timezone.utc).isoformat(),
+                "fps": render.fps, "width": render.width, "height": render.height,
+                "camera": scene_camera(env, render), "env_config_hash": env.config_hash(),
+                "hold_start_s": render.hold_start_s, "hold_end_s": render.hold_end_s,
+                "seed": seed, "per_category": per_category,
+                "methods": [s.method for s in sources]},
+        "clips": records,
+        "skipped": skipped,
+    }
+    _write_atomic(manifest_path, manifest)
+    live = {c["file"] for c in records}
+    for stale in folder.glob("*.mp4"):  # clips of an earlier selection that no longer belong
+        if stale.name not in live:
+            stale.unlink()
+    return manifest

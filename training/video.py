@@ -1,0 +1,149 @@
+"""Off-screen rendering of the participant's view, pixel projection, and H.264 encoding.
+
+- `select_gl_backend` picks MuJoCo's off-screen backend before mujoco is imported: EGL
+  (works on the CPU through Mesa's llvmpipe), else OSMesa, else a clear error that says
+  what to install. A `MUJOCO_GL` already set is respected.
+- `Camera` projects world points to pixels with the same pinhole model MuJoCo renders with
+  (tested against the rendered pixels).
+- `encode` writes browser-ready video: H.264 (libx264), yuv420p, constant frame rate,
+  `+faststart` (the index before the data, so browsers start playing at once), through
+  imageio-ffmpeg, which brings its own ffmpeg.
+"""
+
+from __future__ import annotations
+
+import ctypes.util
+import os
+import re
+import subprocess
+from collections.abc import Iterable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+
+class RenderError(RuntimeError):
+    """Off-screen rendering is not available on this machine."""
+
+
+def select_gl_backend() -> str:
+    """Set MUJOCO_GL to a working off-screen backend (call before importing mujoco)."""
+    chosen = os.environ.get("MUJOCO_GL")
+    if chosen:
+        return chosen
+    for backend, library in (("egl", "EGL"), ("osmesa", "OSMesa")):
+        if ctypes.util.find_library(library):
+            os.environ["MUJOCO_GL"] = backend
+            if backend == "osmesa":
+                os.environ.setdefault("PYOPENGL_PLATFORM", "osmesa")
+            return backend
+    raise RenderError("no off-screen OpenGL found: install EGL (Debian: apt-get install "
+                      "libegl1 libgl1-mesa-dri) or OSMesa (apt-get install libosmesa6)")
+
+
+@dataclass(frozen=True)
+class Camera:
+    """A MuJoCo camera's pose and intrinsics at one image size."""
+
+    position: NDArray[np.float64]  # (3,)
+    rotation: NDArray[np.float64]  # (3, 3): columns are the camera's x (right), y (up), z (back)
+    fovy_deg: float
+    width: int
+    height: int
+
+    @property
+    def focal_px(self) -> float:
+        return 0.5 * self.height / np.tan(np.deg2rad(self.fovy_deg) / 2)
+
+    def project(self, points: NDArray[np.float64]) -> NDArray[np.float64]:
+        """World points (..., 3) → pixel coordinates (..., 2), origin top-left, x right."""
+        local = (np.asarray(points, float) - self.position) @ self.rotation
+        depth = -local[..., 2]
+        f = self.focal_px
+        u = 0.5 * self.width + f * local[..., 0] / depth
+        v = 0.5 * self.height - f * local[..., 1] / depth
+        return np.stack([u, v], axis=-1)
+
+    def look_at(self, distance: float = 1.0) -> NDArray[np.float64]:
+        return self.position - distance * self.rotation[:, 2]
+
+    def to_json(self) -> dict:
+        return {"position": self.position.tolist(), "look_at": self.look_at().tolist(),
+                "fovy_deg": self.fovy_deg,
+                "intrinsics": {"fx": self.focal_px, "fy": self.focal_px,
+                               "cx": 0.5 * self.width, "cy": 0.5 * self.height}}
+
+
+def camera_from(model, data, camera_id: int, width: int, height: int) -> Camera:
+    return Camera(data.cam_xpos[camera_id].copy(), data.cam_xmat[camera_id].reshape(3, 3).copy(),
+                  float(model.cam_fovy[camera_id]), width, height)
+
+
+def encode(frames: Iterable[NDArray[np.uint8]], path: str | Path, width: int, height: int,
+           fps: int, crf: int = 20) -> int:
+    """Write RGB frames as H.264/yuv420p/+faststart at a constant rate; returns the count."""
+    import imageio_ffmpeg
+
+    path = Path(path)
+    writer = imageio_ffmpeg.write_frames(
+        str(path), (width, height), fps=fps, codec="libx264", pix_fmt_out="yuv420p",
+        macro_block_size=2, quality=None, ffmpeg_log_level="error",
+        output_params=["-crf", str(crf), "-preset", "veryfast", "-movflags", "+faststart",
+                       "-fps_mode", "cfr", "-profile:v", "high"])
+    writer.send(None)
+    count = 0
+    for frame in frames:
+        writer.send(np.ascontiguousarray(frame))
+        count += 1
+    writer.close()
+    return count
+
+
+@dataclass(frozen=True)
+class VideoInfo:
+    codec: str
+    profile: str
+    pix_fmt: str
+    width: int
+    height: int
+    fps: float
+    frames: int
+    moov_before_mdat: bool
+
+
+def _top_level_atoms(path: Path) -> list[str]:
+    atoms, data = [], path.read_bytes()
+    pos = 0
+    while pos + 8 <= len(data):
+        size = int.from_bytes(data[pos:pos + 4], "big")
+        atoms.append(data[pos + 4:pos + 8].decode("latin-1"))
+        if size == 1:
+            size = int.from_bytes(data[pos + 8:pos + 16], "big")
+        if size < 8:
+            break
+        pos += size
+    return atoms
+
+
+def probe(path: str | Path) -> VideoInfo:
+    """What a browser will see: codec, profile, pixel format, size, rate, frame count."""
+    import imageio_ffmpeg
+
+    path = Path(path)
+    out = subprocess.run([imageio_ffmpeg.get_ffmpeg_exe(), "-hide_banner", "-i", str(path),
+                          "-map", "0:v:0", "-c", "copy", "-f", "null", "-"],
+                         capture_output=True, text=True).stderr
+    stream = re.search(r"Stream #0:0.*?: Video: (\w+)(?: \((\w[^)]*)\))?.*?, (\w+)\(?.*?, "
+                       r"(\d+)x(\d+).*?, ([\d.]+) fps", out)
+    frames = re.findall(r"frame=\s*(\d+)", out)
+    if not stream or not frames:
+        raise ValueError(f"{path}: not a readable video\n{out[-500:]}")
+    atoms = _top_level_atoms(path)
+    return VideoInfo(codec=stream.group(1), profile=stream.group(2) or "",
+                     pix_fmt=stream.group(3), width=int(stream.group(4)),
+                     height=int(stream.group(5)), fps=float(stream.group(6)),
+                     frames=int(frames[-1]),
+                     moov_before_mdat="moov" in atoms and "mdat" in atoms
+                     and atoms.index("moov") < atoms.index("mdat"))
