@@ -21,19 +21,26 @@ def main() -> None:
 
 
 @main.command()
+@click.argument("run", required=False)
+@click.option("--controller", type=click.Choice(["scripted"]),
+              help="Evaluate the scripted controller instead of a trained run.")
 @click.option("--episodes", default=3, show_default=True, help="Episodes per category.")
 @click.option("--seed", default=0, show_default=True, help="Scenario seed.")
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON line instead of a table.")
-def demo(episodes: int, seed: int, as_json: bool) -> None:
-    """Run the demo: scripted reaches on seeded scenarios of every category.
+def evaluate(run: str | None, controller: str | None, episodes: int, seed: int,
+             as_json: bool) -> None:
+    """Evaluate a controller on seeded scenarios of every category.
 
-    (Until the study server exists, the demo runs the scripted controller in the simulated
-    scene and prints what happened in each episode.)
+    Trained runs (RUN) arrive with the learning part; `--controller scripted` evaluates the
+    scripted baseline now.
     """
     from tqdm import tqdm
 
     from training.evaluate import run_scripted
 
+    if run or controller != "scripted":
+        raise click.UsageError("evaluating trained runs needs the learning part (not built "
+                               "yet); use --controller scripted")
     results = run_scripted(seed=seed, per_category=episodes, progress=tqdm)
     if as_json:
         click.echo(json.dumps(results))
@@ -42,6 +49,94 @@ def demo(episodes: int, seed: int, as_json: bool) -> None:
     for r in results["episodes"]:
         click.echo(f"{r['scenario']:<24} {r['outcome']:<9} {r['steps']:>5} {r['path_length']:>7.3f}")
     click.echo(f"success rate {results['success_rate']:.3f} over {len(results['episodes'])} episodes")
+
+
+@main.group()
+def db() -> None:
+    """Database schema (Alembic migrations)."""
+
+
+@db.command("upgrade")
+@click.option("--url", envvar="LEGIBLE_DATABASE_URL", default="sqlite:///./legible.db",
+              show_default=True, help="Database URL (or LEGIBLE_DATABASE_URL).")
+def db_upgrade(url: str) -> None:
+    """Apply all migrations to the database."""
+    from app.db import upgrade
+
+    upgrade(url)
+    click.echo(f"database at the latest schema: {url}")
+
+
+@main.group(name="study")
+def study_group() -> None:
+    """Create and list studies."""
+
+
+@study_group.command("create")
+@click.argument("toml_file", type=click.Path(exists=True, dir_okay=False))
+def study_create(toml_file: str) -> None:
+    """Create a study from its TOML definition (see README, "Running a study")."""
+    from pydantic import ValidationError
+
+    from app.config import get_settings
+    from app.db import NotMigrated, check_migrated, session_factory
+    from app.services.studies import StudyError, create_study
+    from study.protocol import StudyConfig
+
+    settings = get_settings()
+    try:
+        config = StudyConfig.from_toml(toml_file)
+        check_migrated(settings.database_url)
+        with session_factory(settings.database_url)() as session:
+            study = create_study(session, config, settings.clips_dir)
+            session.commit()
+            n = len(study.clips)
+    except ValidationError as exc:
+        raise click.ClickException(f"{toml_file}: {exc}") from exc
+    except (StudyError, NotMigrated) as exc:
+        raise click.ClickException(str(exc)) from exc
+    click.echo(f"study {config.name!r} created with {n} clips: /s/{config.name}")
+
+
+@main.command()
+@click.option("--host", default="127.0.0.1", show_default=True)
+@click.option("--port", default=8000, show_default=True)
+@click.option("--workers", default=1, show_default=True, help="uvicorn worker processes.")
+def serve(host: str, port: int, workers: int) -> None:
+    """Serve the study (settings from LEGIBLE_* environment variables)."""
+    import uvicorn
+
+    from app.config import get_settings
+    from app.db import NotMigrated, check_migrated
+
+    try:
+        check_migrated(get_settings().database_url)
+    except NotMigrated as exc:
+        raise click.ClickException(str(exc)) from exc
+    uvicorn.run("app.asgi:app", host=host, port=port, workers=workers, log_level="info")
+
+
+@main.command()
+@click.option("--host", default="127.0.0.1", show_default=True)
+@click.option("--port", default=8000, show_default=True)
+@click.option("--data", "data_dir", default="demo-data", show_default=True,
+              type=click.Path(file_okay=False), help="Where the demo keeps clips and its database.")
+@click.option("--no-serve", is_flag=True, help="Set everything up, print the addresses, exit.")
+def demo(host: str, port: int, data_dir: str, no_serve: bool) -> None:
+    """The demo study on SQLite: renders a small clip set with the scripted controller,
+    creates the study and serves it."""
+    from app.demo import prepare_demo
+
+    url = prepare_demo(data_dir, progress=True)
+    click.echo(f"participant: http://{host}:{port}/s/demo")
+    click.echo("admin: not built yet (admin dashboard issue)")
+    if no_serve:
+        return
+    import uvicorn
+
+    os.environ.update(LEGIBLE_DATABASE_URL=url, LEGIBLE_CLIPS_DIR=os.path.join(data_dir, "clips"),
+                      LEGIBLE_DATA_DIR=data_dir)
+    uvicorn.run("app.asgi:app", host=host, port=port, log_level="info")
 
 
 @main.command()
@@ -187,8 +282,6 @@ def _not_built(name: str, issue: str):
 
 for _name, _issue in [
     ("train", "Train a planner with Algorithm 1"),
-    ("evaluate", "Evaluate a trained run"),
-    ("serve", "Serve the study"),
     ("admin", "Manage admin accounts"),
     ("export", "Export a study's tidy CSV files"),
 ]:

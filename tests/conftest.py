@@ -3,3 +3,5 @@
 import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")
+
+from server_fixtures import clips_root, database_url, settings, study_id  # noqa: E402,F401

@@ -9,7 +9,8 @@ from click.testing import CliRunner
 
 from legible.cli import main
 
-COMMANDS = ["demo", "train", "evaluate", "render", "serve", "admin", "export", "analyze"]
+COMMANDS = ["demo", "train", "evaluate", "render", "serve", "admin", "export", "analyze",
+            "db", "study"]
 
 
 @pytest.mark.parametrize("command", COMMANDS)
@@ -18,8 +19,9 @@ def test_every_subcommand_has_help(command):
     assert result.exit_code == 0 and "Usage: main " + command in result.output.replace("legible", "main")
 
 
-def test_demo_runs_scripted_episodes():
-    result = CliRunner().invoke(main, ["demo", "--episodes", "1", "--json"])
+def test_evaluate_runs_scripted_episodes():
+    result = CliRunner().invoke(main, ["evaluate", "--controller", "scripted", "--episodes", "1",
+                                       "--json"])
     assert result.exit_code == 0, result.output
     summary = json.loads(result.stdout.strip().splitlines()[-1])
     assert len(summary["episodes"]) == 3

@@ -1,0 +1,72 @@
+"""The FastAPI application factory.
+
+The app keeps no state in its process beyond configuration: everything a participant does
+is in the database, so several workers (or machines behind a proxy) can share one
+PostgreSQL. It refuses to start on a database that is not migrated to the latest schema.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from fastapi import FastAPI, Request
+from fastapi.exceptions import HTTPException, RequestValidationError
+from fastapi.responses import HTMLResponse, JSONResponse
+from fastapi.staticfiles import StaticFiles
+from fastapi.templating import Jinja2Templates
+
+from app.config import Settings, get_settings
+from app.db import check_migrated, session_factory
+from app.routes import api, media, participant
+
+ROOT = Path(__file__).resolve().parent.parent
+SECURITY_HEADERS = {
+    "Content-Security-Policy": "default-src 'self'; script-src 'self'; style-src 'self'; "
+                               "img-src 'self' data:; media-src 'self'; frame-ancestors 'none'; "
+                               "base-uri 'none'; form-action 'self'",
+    "X-Content-Type-Options": "nosniff",
+    "Referrer-Policy": "no-referrer",
+    "X-Frame-Options": "DENY",
+}
+
+
+def create_app(settings: Settings | None = None, check_schema: bool = True) -> FastAPI:
+    settings = settings or get_settings()
+    if check_schema:
+        check_migrated(settings.database_url)
+    app = FastAPI(title="Legible study server", version="0.1.0")
+    app.state.settings = settings
+    app.state.sessions = session_factory(settings.database_url)
+    app.state.templates = Jinja2Templates(directory=str(ROOT / "templates"))
+    app.mount("/static", StaticFiles(directory=str(ROOT / "static")), name="static")
+    for router in (participant.router, api.router, media.router):
+        app.include_router(router)
+
+    @app.middleware("http")
+    async def security_headers(request: Request, call_next):
+        response = await call_next(request)
+        for name, value in SECURITY_HEADERS.items():
+            response.headers.setdefault(name, value)
+        return response
+
+    def wants_html(request: Request) -> bool:
+        return request.url.path.startswith("/s/")
+
+    @app.exception_handler(HTTPException)
+    async def http_error(request: Request, exc: HTTPException):
+        if exc.status_code in (301, 302, 303, 307) or not wants_html(request):
+            return JSONResponse({"detail": exc.detail}, exc.status_code, headers=exc.headers)
+        return app.state.templates.TemplateResponse(
+            request, "error.html", {"message": exc.detail}, status_code=exc.status_code)
+
+    @app.exception_handler(RequestValidationError)
+    async def invalid(request: Request, exc: RequestValidationError):
+        problems = "; ".join(f"{'.'.join(str(p) for p in e['loc'][1:]) or 'request'}: {e['msg']}"
+                             for e in exc.errors())
+        if wants_html(request):
+            return app.state.templates.TemplateResponse(
+                request, "error.html", {"message": f"Please check your answer ({problems})."},
+                status_code=422)
+        return JSONResponse({"detail": problems}, 422)
+
+    return app

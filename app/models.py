@@ -1,0 +1,134 @@
+"""Database models (SQLAlchemy 2). Every participant-facing identifier is a random token,
+never a database id, a clip id or a file name."""
+
+from __future__ import annotations
+
+import datetime as dt
+import secrets
+
+from sqlalchemy import JSON, Boolean, DateTime, Float, ForeignKey, Integer, String, UniqueConstraint
+from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column, relationship
+
+
+def now() -> dt.datetime:
+    return dt.datetime.now(dt.timezone.utc)
+
+
+def token() -> str:
+    return secrets.token_urlsafe(24)
+
+
+class Base(DeclarativeBase):
+    pass
+
+
+class Study(Base):
+    __tablename__ = "studies"
+    id: Mapped[int] = mapped_column(primary_key=True)
+    name: Mapped[str] = mapped_column(String(64), unique=True)
+    title: Mapped[str] = mapped_column(String(200))
+    status: Mapped[str] = mapped_column(String(16), default="open")  # draft/open/paused/closed
+    config: Mapped[dict] = mapped_column(JSON)
+    created_at: Mapped[dt.datetime] = mapped_column(DateTime(timezone=True), default=now)
+    clips: Mapped[list[StudyClip]] = relationship(back_populates="study")
+
+
+class StudyClip(Base):
+    __tablename__ = "study_clips"
+    __table_args__ = (UniqueConstraint("study_id", "clip_id"),)
+    id: Mapped[int] = mapped_column(primary_key=True)
+    study_id: Mapped[int] = mapped_column(ForeignKey("studies.id", ondelete="CASCADE"), index=True)
+    clip_id: Mapped[str] = mapped_column(String(64))
+    clip_set: Mapped[str] = mapped_column(String(200))
+    file: Mapped[str] = mapped_column(String(200))
+    method: Mapped[str] = mapped_column(String(64))
+    category: Mapped[str] = mapped_column(String(32))
+    true_goal: Mapped[int] = mapped_column(Integer)
+    goals_px: Mapped[list] = mapped_column(JSON)
+    width: Mapped[int] = mapped_column(Integer)
+    height: Mapped[int] = mapped_column(Integer)
+    motion_start_s: Mapped[float] = mapped_column(Float)
+    duration_s: Mapped[float] = mapped_column(Float)
+    practice: Mapped[bool] = mapped_column(Boolean, default=False)
+    study: Mapped[Study] = relationship(back_populates="clips")
+
+
+class Participant(Base):
+    __tablename__ = "participants"
+    __table_args__ = (UniqueConstraint("study_id", "external_id"),)
+    id: Mapped[int] = mapped_column(primary_key=True)
+    study_id: Mapped[int] = mapped_column(ForeignKey("studies.id", ondelete="CASCADE"), index=True)
+    token: Mapped[str] = mapped_column(String(64), unique=True, default=token)
+    external_id: Mapped[str | None] = mapped_column(String(128), nullable=True)
+    recruitment: Mapped[dict] = mapped_column(JSON, default=dict)
+    #: declined / consented / in_progress / completed / withdrawn
+    status: Mapped[str] = mapped_column(String(16), index=True)
+    slot: Mapped[int | None] = mapped_column(Integer, nullable=True)
+    demographics: Mapped[dict | None] = mapped_column(JSON, nullable=True)
+    position: Mapped[int] = mapped_column(Integer, default=0)
+    pilot: Mapped[bool] = mapped_column(Boolean, default=False)
+    created_at: Mapped[dt.datetime] = mapped_column(DateTime(timezone=True), default=now)
+    last_seen_at: Mapped[dt.datetime] = mapped_column(DateTime(timezone=True), default=now)
+    completed_at: Mapped[dt.datetime | None] = mapped_column(DateTime(timezone=True), nullable=True)
+    items: Mapped[list[SessionItem]] = relationship(back_populates="participant",
+                                                    order_by="SessionItem.position")
+
+
+class SessionItem(Base):
+    """One step of a participant's fixed sequence: a clip view or a Likert block."""
+
+    __tablename__ = "session_items"
+    __table_args__ = (UniqueConstraint("participant_id", "position"),)
+    id: Mapped[int] = mapped_column(primary_key=True)
+    participant_id: Mapped[int] = mapped_column(ForeignKey("participants.id", ondelete="CASCADE"),
+                                                index=True)
+    position: Mapped[int] = mapped_column(Integer)
+    kind: Mapped[str] = mapped_column(String(16))  # practice / clip / likert
+    block: Mapped[int] = mapped_column(Integer)  # 0 for practice
+    method: Mapped[str | None] = mapped_column(String(64), nullable=True)
+    study_clip_id: Mapped[int | None] = mapped_column(ForeignKey("study_clips.id"), nullable=True)
+    key: Mapped[str] = mapped_column(String(64), unique=True, default=token)
+    #: views: pending / started / completed / interrupted; likert: pending / completed
+    status: Mapped[str] = mapped_column(String(16), default="pending")
+    started_at: Mapped[dt.datetime | None] = mapped_column(DateTime(timezone=True), nullable=True)
+    completed_at: Mapped[dt.datetime | None] = mapped_column(DateTime(timezone=True), nullable=True)
+    participant: Mapped[Participant] = relationship(back_populates="items")
+    clip: Mapped[StudyClip | None] = relationship()
+
+
+class Stroke(Base):
+    __tablename__ = "strokes"
+    id: Mapped[int] = mapped_column(primary_key=True)
+    uuid: Mapped[str] = mapped_column(String(64), unique=True)
+    item_id: Mapped[int] = mapped_column(ForeignKey("session_items.id", ondelete="CASCADE"), index=True)
+    #: [[x, y, video_t, wall_ms], ...] in video pixels
+    points: Mapped[list] = mapped_column(JSON)
+    start_s: Mapped[float] = mapped_column(Float)  # video time of the first point
+    end_s: Mapped[float] = mapped_column(Float)  # video time of the last point
+    goal: Mapped[int | None] = mapped_column(Integer, nullable=True)  # resolved by the server
+    client_goal: Mapped[int | None] = mapped_column(Integer, nullable=True)
+    client_time: Mapped[str | None] = mapped_column(String(40), nullable=True)
+    server_time: Mapped[dt.datetime] = mapped_column(DateTime(timezone=True), default=now)
+
+
+class LikertAnswer(Base):
+    __tablename__ = "likert_answers"
+    __table_args__ = (UniqueConstraint("item_id", "question"),)
+    id: Mapped[int] = mapped_column(primary_key=True)
+    item_id: Mapped[int] = mapped_column(ForeignKey("session_items.id", ondelete="CASCADE"), index=True)
+    question: Mapped[int] = mapped_column(Integer)  # 1-6, Table I
+    value: Mapped[int] = mapped_column(Integer)  # 1-5
+    answered_at: Mapped[dt.datetime] = mapped_column(DateTime(timezone=True), default=now)
+
+
+class Decline(Base):
+    """A declined consent: nothing but the fact and the time."""
+
+    __tablename__ = "declines"
+    id: Mapped[int] = mapped_column(primary_key=True)
+    study_id: Mapped[int] = mapped_column(ForeignKey("studies.id", ondelete="CASCADE"), index=True)
+    at: Mapped[dt.datetime] = mapped_column(DateTime(timezone=True), default=now)
+
+
+__all__ = ["Base", "Study", "StudyClip", "Participant", "SessionItem", "Stroke", "LikertAnswer",
+           "Decline"]

@@ -1,0 +1,23 @@
+"""Clip videos under opaque per-view URLs, with HTTP Range support (206) for streaming."""
+
+from __future__ import annotations
+
+from fastapi import APIRouter, HTTPException, Request
+from fastapi.responses import FileResponse
+
+from app.deps import SessionDep, participant_of_item
+
+router = APIRouter(tags=["media"])
+
+
+@router.get("/v/{key}", response_class=FileResponse)
+def video(key: str, request: Request, session: SessionDep) -> FileResponse:
+    _, item = participant_of_item(request, session, key)
+    if item.clip is None:
+        raise HTTPException(404, "no video for this step")
+    path = request.app.state.settings.clips_dir / item.clip.clip_set / item.clip.file
+    if not path.is_file():
+        raise HTTPException(404, "the video file is missing on the server")
+    # No filename in the headers: the URL and the response reveal nothing about the clip.
+    return FileResponse(path, media_type="video/mp4",
+                        headers={"Cache-Control": "private, max-age=3600"})

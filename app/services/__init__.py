@@ -1,0 +1,1 @@
+"""Business logic of the study server; routes stay thin and call these."""

@@ -1,0 +1,85 @@
+"""Enrolment: a participant's slot in the balanced Latin square and their whole sequence,
+decided and stored at once, under a lock on the study row (PostgreSQL: SELECT ... FOR
+UPDATE; SQLite: the write lock taken at BEGIN), so concurrent arrivals cannot share a slot.
+
+Only active participants count: consented or in progress and seen within the dropout
+window, or completed. A dropout's slot goes to the next arrival, as in psiTurk and Gorilla.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import secrets
+from collections import Counter
+
+import numpy as np
+from sqlalchemy import func, or_, select
+from sqlalchemy.orm import Session
+
+from app.models import Participant, SessionItem, Study, StudyClip, now
+from study.protocol import StudyConfig, balanced_latin_square, plan_blocks
+
+ACTIVE = ("consented", "in_progress")
+
+
+def active_filter(study: Study, config: StudyConfig):
+    cutoff = now() - dt.timedelta(minutes=config.dropout_minutes)
+    return (Participant.study_id == study.id) & (Participant.pilot.is_(False)) & or_(
+        Participant.status == "completed",
+        (Participant.status.in_(ACTIVE)) & (Participant.last_seen_at >= cutoff))
+
+
+def next_slot(session: Session, study: Study, config: StudyConfig) -> int:
+    rows = len(balanced_latin_square(len(config.methods)))
+    taken = Counter(dict(session.execute(
+        select(Participant.slot, func.count()).where(active_filter(study, config))
+        .group_by(Participant.slot)).all()))
+    return min(range(rows), key=lambda r: (taken.get(r, 0), r))
+
+
+def shown_counts(session: Session, study: Study, config: StudyConfig) -> dict[str, int]:
+    rows = session.execute(
+        select(StudyClip.clip_id, func.count(SessionItem.id))
+        .join(SessionItem, SessionItem.study_clip_id == StudyClip.id)
+        .join(Participant, Participant.id == SessionItem.participant_id)
+        .where(StudyClip.study_id == study.id, active_filter(study, config))
+        .group_by(StudyClip.clip_id)).all()
+    return dict(rows)
+
+
+def enrol(session: Session, study_id: int, recruitment: dict, external_id: str | None,
+          pilot: bool = False) -> Participant:
+    """Create a consented participant with slot and sequence (commits)."""
+    study = session.scalar(select(Study).where(Study.id == study_id).with_for_update())
+    config = StudyConfig.model_validate(study.config)
+    slot = None if pilot else next_slot(session, study, config)
+    square = balanced_latin_square(len(config.methods))
+    order = [config.methods[i] for i in square[slot if slot is not None else 0]]
+    clips = session.scalars(select(StudyClip).where(StudyClip.study_id == study.id)).all()
+    by_method: dict[str, list[dict]] = {}
+    for c in clips:
+        if not c.practice:
+            by_method.setdefault(c.method, []).append({"id": c.clip_id, "category": c.category})
+    by_id = {c.clip_id: c for c in clips}
+    rng = np.random.default_rng(secrets.randbits(64))
+    blocks = plan_blocks(by_method, order, config.clips_per_category, config.categories,
+                         shown_counts(session, study, config), rng)
+    participant = Participant(study_id=study.id, external_id=external_id, recruitment=recruitment,
+                              status="consented", slot=slot, pilot=pilot)
+    position = 0
+    practice = [c for c in clips if c.practice]
+    for k in rng.permutation(len(practice))[:config.practice_clips]:
+        participant.items.append(SessionItem(position=position, kind="practice", block=0,
+                                             study_clip_id=practice[k].id))
+        position += 1
+    for b, (method, ids) in enumerate(zip(order, blocks), start=1):
+        for cid in ids:
+            participant.items.append(SessionItem(position=position, kind="clip", block=b,
+                                                 method=method, study_clip_id=by_id[cid].id))
+            position += 1
+        participant.items.append(SessionItem(position=position, kind="likert", block=b,
+                                             method=method))
+        position += 1
+    session.add(participant)
+    session.commit()
+    return participant

@@ -1,0 +1,153 @@
+"""A participant's way through their stored sequence, and storing what they do.
+
+The position in the sequence lives in the database, so a reload, a second tab or a server
+restart resumes at the same place. A clip item becomes `started` when its page is served;
+serving it again finds it started, so the view was interrupted (reload, crash, back button):
+it is kept, flagged `interrupted`, and the participant goes on with the next item.
+
+Strokes are stored idempotently by their client UUID and re-resolved here (the browser's
+goal is only kept for comparison). Strokes are accepted for any of the participant's views,
+also late (an interrupted view's queued strokes still arrive and are kept).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from sqlalchemy import func, select
+from sqlalchemy.exc import IntegrityError
+from sqlalchemy.orm import Session
+
+from app.models import LikertAnswer, Participant, SessionItem, Stroke, now
+from study.protocol import resolve_guess
+
+VIEW_KINDS = ("practice", "clip")
+
+
+class FlowError(ValueError):
+    """A request that does not fit the participant's place in the study (a 409)."""
+
+
+@dataclass(frozen=True)
+class Step:
+    item: SessionItem | None  # None: the study is finished
+    clip_number: int  # 1-based among non-practice clips (0 for practice / likert)
+    clip_total: int
+
+
+def touch(participant: Participant) -> None:
+    participant.last_seen_at = now()
+
+
+def current_step(session: Session, participant: Participant) -> Step:
+    """The item to show now; flags an interrupted view and moves past it (commits)."""
+    items = participant.items
+    touch(participant)
+    while participant.position < len(items):
+        item = items[participant.position]
+        if item.kind in VIEW_KINDS and item.status == "started":
+            item.status = "interrupted"
+            item.completed_at = now()
+            participant.position += 1
+            continue
+        if item.kind in VIEW_KINDS and item.status == "pending":
+            item.status = "started"
+            item.started_at = now()
+        if participant.status == "consented":
+            participant.status = "in_progress"
+        break
+    else:
+        if participant.status != "completed":
+            participant.status = "completed"
+            participant.completed_at = now()
+    session.commit()
+    if participant.position >= len(items):
+        return Step(None, 0, 0)
+    clips = [i for i in items if i.kind == "clip"]
+    item = items[participant.position]
+    number = clips.index(item) + 1 if item.kind == "clip" else 0
+    return Step(item, number, len(clips))
+
+
+def item_of(participant: Participant, key: str) -> SessionItem:
+    for item in participant.items:
+        if item.key == key:
+            return item
+    raise LookupError("no such view in this session")
+
+
+def add_stroke(session: Session, participant: Participant, key: str, uuid: str,
+               points: list[list[float]], display: tuple[float, float],
+               client_goal: int | None, client_time: str | None) -> tuple[Stroke, bool]:
+    """Store a stroke once; returns (stroke, created). Points arrive in displayed pixels."""
+    existing = session.scalar(select(Stroke).where(Stroke.uuid == uuid))
+    item = item_of(participant, key)
+    if existing is not None:
+        if existing.item_id != item.id:
+            raise FlowError("this stroke id belongs to another view")
+        return existing, False
+    if item.kind not in VIEW_KINDS:
+        raise FlowError("strokes belong to clip views")
+    clip = item.clip
+    sx, sy = clip.width / display[0], clip.height / display[1]
+    video_points = [[p[0] * sx, p[1] * sy, p[2], p[3]] for p in points]
+    stroke = Stroke(uuid=uuid, item_id=item.id, points=video_points,
+                    start_s=float(points[0][2]), end_s=float(points[-1][2]),
+                    goal=resolve_guess([p[:2] for p in video_points], clip.goals_px),
+                    client_goal=client_goal, client_time=client_time)
+    session.add(stroke)
+    touch(participant)
+    try:
+        session.commit()
+    except IntegrityError:  # the same UUID raced in through another request or worker
+        session.rollback()
+        return session.scalar(select(Stroke).where(Stroke.uuid == uuid)), False
+    return stroke, True
+
+
+def has_guess(session: Session, item: SessionItem) -> bool:
+    return bool(session.scalar(select(func.count(Stroke.id))
+                               .where(Stroke.item_id == item.id, Stroke.goal.is_not(None))))
+
+
+def complete_view(session: Session, participant: Participant, key: str) -> None:
+    """Finish the current view (idempotent) and move on."""
+    item = item_of(participant, key)
+    if item.status in ("completed", "interrupted"):
+        return
+    if item.kind not in VIEW_KINDS:
+        raise FlowError("only clip views are completed this way")
+    current = participant.items[participant.position] if participant.position < len(participant.items) else None
+    if current is not item:
+        raise FlowError("this is not the current view")
+    if not has_guess(session, item):
+        raise FlowError("draw your guess on the video first")
+    item.status = "completed"
+    item.completed_at = now()
+    participant.position += 1
+    touch(participant)
+    session.commit()
+
+
+def answer_likert(session: Session, participant: Participant, key: str,
+                  answers: dict[int, int]) -> None:
+    """Store a block's six answers (re-sending replaces them) and move on."""
+    item = item_of(participant, key)
+    if item.kind != "likert":
+        raise FlowError("these answers belong to a questionnaire")
+    if sorted(answers) != list(range(1, 7)) or not all(1 <= v <= 5 for v in answers.values()):
+        raise FlowError("answer all six questions on the 1-5 scale")
+    stored = {a.question: a for a in session.scalars(select(LikertAnswer)
+                                                     .where(LikertAnswer.item_id == item.id))}
+    for question, value in answers.items():
+        if question in stored:
+            stored[question].value = value
+        else:
+            session.add(LikertAnswer(item_id=item.id, question=question, value=value))
+    if item.status != "completed":
+        item.status = "completed"
+        item.completed_at = now()
+        if participant.items[participant.position] is item:
+            participant.position += 1
+    touch(participant)
+    session.commit()

@@ -1,0 +1,150 @@
+// The clip page: play once (no controls, no pausing or seeking), draw guesses on the video.
+"use strict";
+(() => {
+  const data = JSON.parse(document.getElementById("view-data").textContent);
+  const video = document.getElementById("clip");
+  const canvas = document.getElementById("overlay");
+  const stage = document.getElementById("stage");
+  const next = document.getElementById("next");
+  const hint = document.getElementById("hint");
+  const status = document.getElementById("status");
+  const tap = document.getElementById("tap");
+  const ctx = canvas.getContext("2d");
+  stage.style.aspectRatio = data.width + " / " + data.height;
+
+  let started = false, ended = false, lastTime = 0, frameTime = null;
+  let stroke = null, lastStroke = null, guess = null;
+
+  // Video time of the frame on screen (requestVideoFrameCallback), else currentTime.
+  if ("requestVideoFrameCallback" in HTMLVideoElement.prototype) {
+    const onFrame = (now, meta) => { frameTime = meta.mediaTime; video.requestVideoFrameCallback(onFrame); };
+    video.requestVideoFrameCallback(onFrame);
+  }
+  const videoTime = () => (ended || frameTime === null ? video.currentTime : frameTime);
+
+  function start() {
+    tap.hidden = true;
+    video.play().then(() => { started = true; }).catch(() => { tap.hidden = false; });
+  }
+  tap.addEventListener("click", start);
+  video.addEventListener("playing", () => { started = true; tap.hidden = true; });
+  video.addEventListener("timeupdate", () => { if (!video.seeking) lastTime = video.currentTime; });
+  video.addEventListener("pause", () => { if (!video.ended) video.play().catch(() => { tap.hidden = false; }); });
+  video.addEventListener("seeking", () => { if (Math.abs(video.currentTime - lastTime) > 0.3) video.currentTime = lastTime; });
+  video.addEventListener("ended", () => { ended = true; update(); });
+  video.addEventListener("contextmenu", (e) => e.preventDefault());
+  video.addEventListener("error", () => { status.textContent = "The video could not be loaded; please reload the page."; });
+
+  function resize() {
+    const r = window.devicePixelRatio || 1;
+    canvas.width = Math.round(canvas.clientWidth * r);
+    canvas.height = Math.round(canvas.clientHeight * r);
+    ctx.setTransform(r, 0, 0, r, 0, 0);
+    draw();
+  }
+  window.addEventListener("resize", resize);
+
+  const scale = () => [canvas.clientWidth / data.width, canvas.clientHeight / data.height];
+
+  // Same rule as study.protocol.resolve_guess: the enclosed goal nearest the centroid, else the nearest.
+  function inside(pt, poly) {
+    let c = false;
+    for (let i = 0, j = poly.length - 1; i < poly.length; j = i++) {
+      const [xi, yi] = poly[i], [xj, yj] = poly[j];
+      if ((yi > pt[1]) !== (yj > pt[1]) && pt[0] < xi + ((pt[1] - yi) * (xj - xi)) / (yj - yi)) c = !c;
+    }
+    return c;
+  }
+  function resolve(points) {
+    const [sx, sy] = scale();
+    const pts = points.map((p) => [p[0] / sx, p[1] / sy]);
+    const cx = pts.reduce((a, p) => a + p[0], 0) / pts.length, cy = pts.reduce((a, p) => a + p[1], 0) / pts.length;
+    const dist = data.goals.map((g) => Math.hypot(g[0] - cx, g[1] - cy));
+    let best = null;
+    data.goals.forEach((g, i) => { if (pts.length >= 3 && inside(g, pts) && (best === null || dist[i] < dist[best])) best = i; });
+    if (best !== null) return best;
+    return dist.indexOf(Math.min(...dist));
+  }
+
+  function draw() {
+    ctx.clearRect(0, 0, canvas.clientWidth, canvas.clientHeight);
+    const [sx, sy] = scale();
+    if (guess !== null) {
+      const g = data.goals[guess];
+      ctx.lineWidth = 4; ctx.strokeStyle = "#ffd400";
+      ctx.beginPath(); ctx.arc(g[0] * sx, g[1] * sy, Math.max(14, 22 * sx), 0, 2 * Math.PI); ctx.stroke();
+    }
+    const s = stroke || lastStroke;
+    if (s && s.length) {
+      ctx.lineWidth = 3; ctx.strokeStyle = "rgba(255, 212, 0, 0.8)"; ctx.lineJoin = "round";
+      ctx.beginPath(); ctx.moveTo(s[0][0], s[0][1]);
+      s.forEach((p) => ctx.lineTo(p[0], p[1])); ctx.stroke();
+    }
+  }
+
+  function update() {
+    next.disabled = !(guess !== null && ended);
+    if (guess === null) hint.textContent = "Draw a circle around the ball you think the robot is reaching for.";
+    else if (!ended) hint.textContent = "You can change your guess by drawing again. Next unlocks when the video ends.";
+    else hint.textContent = "Happy with your guess? Press Next (or draw again to change it).";
+  }
+
+  const point = (e) => {
+    const r = canvas.getBoundingClientRect();
+    return [e.clientX - r.left, e.clientY - r.top, videoTime(), Date.now()];
+  };
+  canvas.addEventListener("pointerdown", (e) => {
+    if (!started) { start(); return; }
+    e.preventDefault();
+    canvas.setPointerCapture(e.pointerId);
+    stroke = [point(e)];
+    draw();
+  });
+  canvas.addEventListener("pointermove", (e) => {
+    if (!stroke) return;
+    const events = e.getCoalescedEvents ? e.getCoalescedEvents() : [e];
+    events.forEach((ev) => stroke.push(point(ev)));
+    draw();
+  });
+  function finish(e) {
+    if (!stroke) return;
+    if (e && e.type === "pointerup") stroke.push(point(e));
+    const points = stroke;
+    stroke = null; lastStroke = points;
+    guess = resolve(points);
+    draw(); update();
+    const uuid = (crypto.randomUUID ? crypto.randomUUID() : String(Date.now()) + "-" + Math.random().toString(16).slice(2)).replace(/[^0-9a-fA-F-]/g, "0");
+    Outbox.push("/api/views/" + data.key + "/strokes", {
+      uuid, points, display: [canvas.clientWidth, canvas.clientHeight],
+      client_goal: guess, client_time: new Date().toISOString(),
+    });
+  }
+  canvas.addEventListener("pointerup", finish);
+  canvas.addEventListener("pointercancel", finish);
+
+  Outbox.onChange((state, left) => {
+    status.textContent = state === "retrying" ? "Connection problem: your drawing is kept and will be sent (" + left + " waiting)…" : "";
+  });
+
+  next.addEventListener("click", async () => {
+    next.disabled = true;
+    status.textContent = "Saving…";
+    await Outbox.drained();
+    for (let wait = 1000; ; wait = Math.min(wait * 2, 30000)) {
+      try {
+        const r = await fetch("/api/views/" + data.key + "/complete", { method: "POST", credentials: "same-origin" });
+        if (r.ok) { window.location.assign(data.next); return; }
+        if (r.status >= 400 && r.status < 500) {
+          const body = await r.json().catch(() => ({}));
+          status.textContent = body.detail || "Please draw your guess again.";
+          next.disabled = false;
+          return;
+        }
+      } catch (e) { /* offline: retry */ }
+      status.textContent = "Connection problem: retrying…";
+      await new Promise((res) => setTimeout(res, wait));
+    }
+  });
+
+  resize(); update(); start();
+})();

@@ -1,0 +1,152 @@
+"""The study protocol (paper §IV-A, IV-C; DESIGN.md "Study protocol defaults"), without web code.
+
+- `StudyConfig`: a study as its TOML file defines it (clip sets, blinded labels, clips per
+  category per block, practice, consent text, Likert items, completion, target size).
+- `balanced_latin_square`: method orders that counterbalance position and carry-over.
+- `resolve_guess`: which goal a drawn stroke names (the one it encloses, else the one
+  nearest its centroid); the browser highlights with the same rule, the server decides.
+- `plan_blocks`: a participant's clips per block, least-shown first, shuffled.
+"""
+
+from __future__ import annotations
+
+import tomllib
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+import numpy as np
+from pydantic import BaseModel, Field, field_validator, model_validator
+
+TABLE_I = (
+    "The robot motion clearly conveys its target to me.",
+    "It was easy to predict which goal the robot wants to reach.",
+    "I can learn to well predict the robot's motion after several trials.",
+    "It was easier to guess the target of robot after several tests.",
+    "The robot's motion looked natural to me.",
+    "The robot moved in a human-like way.",
+)
+
+DEFAULT_CONSENT = (
+    "You will watch short videos of a robot arm reaching for one of several green balls and "
+    "draw, as early as you can, a circle around the ball you think it is reaching for. After "
+    "each group of videos you answer six short questions. Taking part is voluntary; you may "
+    "stop at any time. We store your answers and drawings without your name."
+)
+
+
+class StudyConfig(BaseModel):
+    """A study definition (`legible study create study.toml`)."""
+
+    name: str = Field(pattern=r"^[A-Za-z0-9_-]{1,64}$")
+    title: str = "Robot motion study"
+    clip_sets: list[str]  # clip-set folders (relative to the clips directory)
+    practice_set: str | None = None
+    practice_clips: int = Field(1, ge=0, le=5)
+    #: method name in the manifests → the label participants see ("Robot A").
+    labels: dict[str, str]
+    clips_per_category: int = Field(5, ge=1, le=30)
+    categories: list[str] = ["same_side", "different_side", "middle"]
+    consent_text: str = DEFAULT_CONSENT
+    likert_items: list[str] = list(TABLE_I)
+    completion_code: str | None = None
+    redirect_url: str | None = None
+    target_participants: int = Field(15, ge=1)
+    recruitment_params: list[str] = ["PROLIFIC_PID", "STUDY_ID", "SESSION_ID"]
+    #: The recruitment parameter that identifies a returning participant.
+    identity_param: str = "PROLIFIC_PID"
+    #: A participant idle this long without finishing counts as dropped (slot reassigned).
+    dropout_minutes: float = Field(60.0, gt=0)
+
+    @field_validator("likert_items")
+    @classmethod
+    def _six_items(cls, items: list[str]) -> list[str]:
+        if len(items) != 6:
+            raise ValueError("likert_items needs exactly the six items of Table I "
+                             "(legibility 1-2, learnability 3-4, naturalness 5-6)")
+        return items
+
+    @model_validator(mode="after")
+    def _labels_are_distinct(self) -> "StudyConfig":
+        if len(set(self.labels.values())) != len(self.labels):
+            raise ValueError("each method needs its own label")
+        if len(self.labels) < 1:
+            raise ValueError("labels: name at least one method")
+        return self
+
+    @property
+    def methods(self) -> list[str]:
+        return list(self.labels)
+
+    @classmethod
+    def from_toml(cls, path: str | Path) -> "StudyConfig":
+        with open(path, "rb") as f:
+            return cls.model_validate(tomllib.load(f))
+
+
+def balanced_latin_square(n: int) -> list[list[int]]:
+    """Rows of method indices; each method appears once per position and (for even n)
+    follows every other method once. For odd n the mirrored rows are added (2n rows)."""
+    if n < 1:
+        raise ValueError("need at least one method")
+    first, lo, hi = [0], 1, n - 1
+    while len(first) < n:
+        first.append(lo)
+        lo += 1
+        if len(first) < n:
+            first.append(hi)
+            hi -= 1
+    rows = [[(v + r) % n for v in first] for r in range(n)]
+    if n % 2:
+        rows += [row[::-1] for row in rows]
+    return rows
+
+
+def _inside(point: Sequence[float], polygon: np.ndarray) -> bool:
+    """Even-odd rule point-in-polygon (the stroke is closed back to its first point)."""
+    x, y = point
+    xs, ys = polygon[:, 0], polygon[:, 1]
+    x2, y2 = np.roll(xs, -1), np.roll(ys, -1)
+    crossing = (ys > y) != (y2 > y)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        at = xs + (y - ys) * (x2 - xs) / (y2 - ys)
+    return bool(np.count_nonzero(crossing & (x < at)) % 2 == 1)
+
+
+def resolve_guess(points: Sequence[Sequence[float]], goals_px: Sequence[Sequence[float]]) -> int | None:
+    """The goal a stroke names: the one it encloses (nearest the centroid if several), else
+    the goal nearest its centroid. Points and goals in the same (video pixel) coordinates."""
+    if len(points) == 0 or len(goals_px) == 0:
+        return None
+    pts = np.asarray(points, float)[:, :2]
+    goals = np.asarray(goals_px, float)
+    centroid = pts.mean(axis=0)
+    dist = np.linalg.norm(goals - centroid, axis=1)
+    if len(pts) >= 3:
+        enclosed = [i for i, g in enumerate(goals) if _inside(g, pts)]
+        if enclosed:
+            return min(enclosed, key=lambda i: dist[i])
+    return int(dist.argmin())
+
+
+def plan_blocks(clips_by_method: Mapping[str, Sequence[Mapping]], order: Sequence[str],
+                per_category: int, categories: Sequence[str], shown: Mapping[str, int],
+                rng: np.random.Generator) -> list[list[str]]:
+    """Clip ids per block (one block per method, in `order`).
+
+    Per block: `per_category` clips of each category, the least-shown first (`shown` counts
+    earlier assignments), ties broken at random; the block's clips are then shuffled.
+    """
+    blocks = []
+    for method in order:
+        chosen = []
+        for category in categories:
+            pool = [c for c in clips_by_method[method] if c["category"] == category]
+            if len(pool) < per_category:
+                raise ValueError(f"{method}: only {len(pool)} {category} clips, "
+                                 f"{per_category} per block needed")
+            keys = rng.random(len(pool))
+            ranked = sorted(range(len(pool)), key=lambda i: (shown.get(pool[i]["id"], 0), keys[i]))
+            chosen += [pool[i]["id"] for i in ranked[:per_category]]
+        rng.shuffle(chosen)
+        blocks.append(chosen)
+    return blocks

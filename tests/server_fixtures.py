@@ -1,0 +1,94 @@
+"""Shared set-up for the server tests: real clips, real databases (SQLite; PostgreSQL where
+one is reachable — required when CI is set), a migrated schema and a study."""
+
+from __future__ import annotations
+
+import os
+import uuid
+from pathlib import Path
+
+import psycopg
+import pytest
+
+from app.config import Settings
+from app.db import get_engine, session_factory, upgrade
+from app.services.studies import create_study
+from study.protocol import StudyConfig
+from training.clips import Source, build_clip_set
+from training.config import RenderConfig
+from training.controllers import ScriptedController
+
+PG_ADMIN = os.environ.get("LEGIBLE_TEST_POSTGRES", "postgresql://postgres@127.0.0.1:5432/test")
+#: Method names that must never reach a participant (the leak test looks for them).
+METHODS = ("fastapp", "effdist")
+
+
+def render_test_clips(root: Path) -> Path:
+    """Two methods x 3 categories x 1 clip, plus 2 practice clips, at 160x120."""
+    small = RenderConfig(width=160, height=120, fps=15)
+    sources = [Source(m, f"controller:scripted:{m}", ScriptedController) for m in METHODS]
+    build_clip_set(sources, "main", root, per_category=1, seed=0, render=small, workers=2)
+    build_clip_set([Source("practice", "controller:scripted:practice", ScriptedController)],
+                   "practice", root, per_category=1, seed=1000, render=small, workers=1)
+    return root
+
+
+def study_config(**overrides) -> StudyConfig:
+    values = {"name": "t1", "title": "Test study", "clip_sets": ["main"],
+              "practice_set": "practice", "practice_clips": 1,
+              "labels": {"fastapp": "Robot A", "effdist": "Robot B"}, "clips_per_category": 1,
+              "completion_code": "DONE-42", "redirect_url": None}
+    values.update(overrides)
+    return StudyConfig.model_validate(values)
+
+
+def postgres_url() -> str | None:
+    """A fresh PostgreSQL database for one test, or None (skip) where none is reachable."""
+    try:
+        with psycopg.connect(PG_ADMIN, autocommit=True, connect_timeout=3) as conn:
+            name = f"legible_{uuid.uuid4().hex[:12]}"
+            conn.execute(f'CREATE DATABASE "{name}"')
+    except psycopg.OperationalError as exc:
+        if os.environ.get("CI"):
+            raise RuntimeError(f"CI needs PostgreSQL at {PG_ADMIN}: {exc}") from exc
+        return None
+    return PG_ADMIN.rsplit("/", 1)[0].replace("postgresql://", "postgresql+psycopg://") + "/" + name
+
+
+def drop_postgres(url: str) -> None:
+    name = url.rsplit("/", 1)[1]
+    get_engine(url).dispose()
+    with psycopg.connect(PG_ADMIN, autocommit=True) as conn:
+        conn.execute(f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)')
+
+
+@pytest.fixture(scope="session")
+def clips_root(tmp_path_factory) -> Path:
+    return render_test_clips(tmp_path_factory.mktemp("server-clips"))
+
+
+@pytest.fixture(params=["sqlite", "postgresql"])
+def database_url(request, tmp_path):
+    if request.param == "sqlite":
+        yield f"sqlite:///{tmp_path / 'study.db'}"
+        return
+    url = postgres_url()
+    if url is None:
+        pytest.skip(f"no PostgreSQL reachable at {PG_ADMIN}")
+    yield url
+    drop_postgres(url)
+
+
+@pytest.fixture
+def settings(database_url, clips_root, tmp_path) -> Settings:
+    upgrade(database_url)
+    return Settings(database_url=database_url, clips_dir=clips_root, data_dir=tmp_path,
+                    secret_key="test-secret")
+
+
+@pytest.fixture
+def study_id(settings) -> int:
+    with session_factory(settings.database_url)() as session:
+        study = create_study(session, study_config(), settings.clips_dir)
+        session.commit()
+        return study.id

@@ -1,0 +1,248 @@
+"""The study server through HTTP (FastAPI TestClient) on real SQLite and PostgreSQL."""
+
+from __future__ import annotations
+
+import json
+import re
+import uuid
+from concurrent.futures import ThreadPoolExecutor
+
+import pytest
+from fastapi.testclient import TestClient
+from sqlalchemy import func, select
+
+from app.db import NotMigrated, session_factory
+from app.main import create_app
+from app.models import Decline, LikertAnswer, Participant, SessionItem, Stroke, Study, StudyClip
+from app.services.assignment import enrol
+from server_fixtures import METHODS
+
+VIEW_DATA = re.compile(r'<script type="application/json" id="view-data">(.*?)</script>', re.S)
+
+
+def client(settings) -> TestClient:
+    return TestClient(create_app(settings), follow_redirects=True)
+
+
+def view_of(html: str) -> dict:
+    return json.loads(VIEW_DATA.search(html).group(1))
+
+
+def circle(cx, cy, r=12, n=16, t0=0.5, t1=1.0):
+    import math
+    return [[cx + r * math.cos(2 * math.pi * k / n), cy + r * math.sin(2 * math.pi * k / n),
+             t0 + (t1 - t0) * k / n, 1_700_000_000_000 + k] for k in range(n + 1)]
+
+
+def draw(c: TestClient, view: dict, goal: int, t0=0.5, t1=1.0, uid=None, display=None):
+    """Draw a circle around a goal (in displayed pixels of a display twice the video size)."""
+    display = display or (2 * view["width"], 2 * view["height"])
+    sx, sy = display[0] / view["width"], display[1] / view["height"]
+    gx, gy = view["goals"][goal]
+    body = {"uuid": uid or str(uuid.uuid4()), "points": circle(gx * sx, gy * sy, t0=t0, t1=t1),
+            "display": list(display), "client_goal": goal, "client_time": "2026-12-13T12:00:00Z"}
+    return c.post(f"/api/views/{view['key']}/strokes", json=body)
+
+
+def start(c: TestClient, pid: str | None = "PID1"):
+    query = f"?PROLIFIC_PID={pid}&STUDY_ID=S1" if pid else ""
+    r = c.get(f"/s/t1{query}")
+    assert r.status_code == 200 and "I agree" in r.text
+    form = {"decision": "agree"}
+    if pid:
+        form.update(PROLIFIC_PID=pid, STUDY_ID="S1")
+    r = c.post("/s/t1/consent", data=form)
+    assert r.status_code == 200 and "About you" in r.text
+    r = c.post("/s/t1/demographics", data={"age_band": "25-34", "gender": "female",
+                                          "familiarity": "3", "prior_studies": "no"})
+    assert r.status_code == 200 and "How it works" in r.text
+    return c.get("/s/t1/step")
+
+
+def test_refuses_an_unmigrated_database(tmp_path, clips_root):
+    from app.config import Settings
+
+    s = Settings(database_url=f"sqlite:///{tmp_path / 'empty.db'}", clips_dir=clips_root,
+                 data_dir=tmp_path, secret_key="x")
+    with pytest.raises(NotMigrated, match="legible db upgrade"):
+        create_app(s)
+
+
+def test_a_whole_session(settings, study_id):
+    c = client(settings)
+    r = start(c)
+    assert "Practice video" in r.text
+    seen_pages = [r.text]
+    views = 0
+    while "Thank you!" not in r.text:
+        if 'id="view-data"' in r.text:
+            view = view_of(r.text)
+            video = c.get(view["video"], headers={"Range": "bytes=0-99"})
+            assert video.status_code == 206 and len(video.content) == 100
+            assert video.headers["content-type"] == "video/mp4"
+            # Next refuses without a guess; a wrong guess, then the right one replaces it
+            assert c.post(f"/api/views/{view['key']}/complete").status_code == 409
+            assert draw(c, view, 0, 0.4, 0.8).json()["goal"] == 0
+            assert draw(c, view, 2, 1.2, 1.6).json()["goal"] == 2
+            assert c.post(f"/api/views/{view['key']}/complete").status_code == 200
+            r = c.get(view["next"])
+            views += 1
+        else:
+            assert "How did Robot" in r.text
+            key = re.search(r'name="key" value="([^"]+)"', r.text).group(1)
+            bad = c.post("/s/t1/likert", data={"key": key, "q1": "9"})
+            assert bad.status_code == 422 and "all six" in bad.text
+            r = c.post("/s/t1/likert", data={"key": key, **{f"q{i}": str(i % 5 + 1) for i in range(1, 7)}})
+        seen_pages.append(r.text)
+    assert "DONE-42" in r.text
+    assert views == 1 + 2 * 3  # practice + 2 blocks x 3 clips
+    with session_factory(settings.database_url)() as s:
+        p = s.scalar(select(Participant))
+        assert p.status == "completed" and p.external_id == "PID1"
+        assert p.recruitment == {"PROLIFIC_PID": "PID1", "STUDY_ID": "S1"}
+        assert p.demographics == {"age_band": "25-34", "gender": "female", "familiarity": 3,
+                                  "prior_studies": False}
+        strokes = s.scalars(select(Stroke).order_by(Stroke.id)).all()
+        assert len(strokes) == 2 * views
+        assert [st.goal for st in strokes] == [0, 2] * views  # re-resolved by the server
+        assert strokes[0].start_s == pytest.approx(0.4) and strokes[0].end_s == pytest.approx(0.8)
+        clip = s.get(StudyClip, s.get(SessionItem, strokes[0].item_id).study_clip_id)
+        gx, gy = clip.goals_px[0]  # stored in video pixels (the display was twice as large)
+        assert abs(sum(pt[0] for pt in strokes[0].points[:-1]) / 16 - gx) < 0.5
+        answers = s.scalars(select(LikertAnswer)).all()
+        assert len(answers) == 12 and {a.value for a in answers} <= {1, 2, 3, 4, 5}
+        assert all(i.status == "completed" for i in p.items)
+        # Leak rule: nothing a participant received names a method, category, clip or file
+        secrets_ = {*METHODS, "same_side", "different_side", "middle", "true_goal"}
+        for sc in s.scalars(select(StudyClip)):
+            secrets_ |= {sc.clip_id, sc.file}
+    for page in seen_pages:
+        for secret in secrets_:
+            assert secret not in page, secret
+
+
+def test_strokes_are_idempotent(settings, study_id):
+    c = client(settings)
+    view = view_of(start(c).text)
+    uid = str(uuid.uuid4())
+    first = draw(c, view, 1, uid=uid)
+    again = draw(c, view, 1, uid=uid)
+    assert first.json()["created"] is True and again.json()["created"] is False
+    with session_factory(settings.database_url)() as s:
+        assert s.scalar(select(func.count(Stroke.id))) == 1
+
+
+def test_declining_stores_only_the_decline(settings, study_id):
+    c = client(settings)
+    r = c.post("/s/t1/consent", data={"decision": "decline"})
+    assert r.status_code == 200 and "Nothing about you has been stored" in r.text
+    with session_factory(settings.database_url)() as s:
+        assert s.scalar(select(func.count(Participant.id))) == 0
+        assert s.scalar(select(func.count(Decline.id))) == 1
+
+
+def test_the_same_prolific_id_returns_to_the_same_session(settings, study_id):
+    start(client(settings), pid="RETURNING")
+    other_browser = client(settings)
+    r = other_browser.get("/s/t1?PROLIFIC_PID=RETURNING")
+    assert "Practice video" in r.text or 'id="view-data"' in r.text
+    with session_factory(settings.database_url)() as s:
+        assert s.scalar(select(func.count(Participant.id))) == 1
+
+
+def test_reload_flags_the_view_interrupted_and_moves_on(settings, study_id):
+    c = client(settings)
+    first = view_of(start(c).text)
+    draw(c, first, 0)
+    second = view_of(c.get("/s/t1/step").text)  # a reload of the practice page
+    assert second["key"] != first["key"]
+    late = draw(c, first, 1)  # a queued stroke of the interrupted view still arrives
+    assert late.status_code == 200
+    with session_factory(settings.database_url)() as s:
+        item = s.scalar(select(SessionItem).where(SessionItem.key == first["key"]))
+        assert item.status == "interrupted"
+        assert s.scalar(select(func.count(Stroke.id)).where(Stroke.item_id == item.id)) == 2
+    assert c.post(f"/api/views/{first['key']}/complete").status_code == 200  # idempotent no-op
+
+
+def test_one_participant_cannot_touch_anothers_data(settings, study_id):
+    a, b = client(settings), client(settings)
+    view = view_of(start(a, pid="A").text)
+    start(b, pid="B")
+    assert b.get(view["video"]).status_code == 403
+    assert draw(b, view, 0).status_code == 403
+    assert b.post(f"/api/views/{view['key']}/complete").status_code == 403
+    assert client(settings).get(view["video"]).status_code == 403  # no cookie at all
+
+
+@pytest.mark.parametrize("body, expect", [
+    ({"uuid": "x", "points": [[1, 2, 0.1, 5]], "display": [100, 100]}, "uuid"),
+    ({"uuid": "0" * 32, "points": [], "display": [100, 100]}, "points"),
+    ({"uuid": "0" * 32, "points": [[1, 2, 3]], "display": [100, 100]}, "points"),
+    ({"uuid": "0" * 32, "points": [[1, 2, 0.1, 5]], "display": [0, 100]}, "display"),
+    ({"uuid": "0" * 32, "points": [[1e9, 2, 0.1, 5]], "display": [100, 100]}, "points"),
+])
+def test_bad_strokes_get_a_clear_4xx(settings, study_id, body, expect):
+    c = client(settings)
+    view = view_of(start(c).text)
+    r = c.post(f"/api/views/{view['key']}/strokes", json=body)
+    assert r.status_code == 422 and expect in r.json()["detail"]
+    r = c.post(f"/api/views/{view['key']}/strokes", content=b"{not json",
+               headers={"Content-Type": "application/json"})
+    assert r.status_code == 422
+    assert c.get("/api/health").json() == {"ok": True}
+
+
+def test_bad_forms_keep_the_participant_in_place(settings, study_id):
+    c = client(settings)
+    c.post("/s/t1/consent", data={"decision": "agree"})
+    r = c.post("/s/t1/demographics", data={"age_band": "25-34", "familiarity": "7"})
+    assert r.status_code == 422 and "Please answer every question" in r.text
+    assert c.post("/s/t1/consent", data={"decision": "maybe"}).status_code == 400
+    assert c.get("/s/nope").status_code == 404
+
+
+def _stale(settings, pids):
+    import datetime as dt
+    with session_factory(settings.database_url)() as s:
+        for p in s.scalars(select(Participant).where(Participant.id.in_(pids))):
+            p.last_seen_at = p.last_seen_at - dt.timedelta(hours=3)
+        s.commit()
+
+
+def test_latin_square_over_60_arrivals_with_dropouts(settings, study_id):
+    """Every 4th arrival drops out (stale) before the next one comes: their slots are given
+    again, so the active participants stay balanced across the square's rows."""
+    factory = session_factory(settings.database_url)
+    for k in range(60):
+        with factory() as s:
+            p = enrol(s, study_id, {}, f"P{k}")
+        if k % 4 == 3:
+            _stale(settings, [p.id])
+    with factory() as s:
+        study = s.get(Study, study_id)
+        from app.services.assignment import active_filter
+        from study.protocol import StudyConfig
+        cfg = StudyConfig.model_validate(study.config)
+        rows = dict(s.execute(select(Participant.slot, func.count()).where(active_filter(study, cfg))
+                              .group_by(Participant.slot)).all())
+        assert sum(rows.values()) == 45 and set(rows) == {0, 1}
+        assert max(rows.values()) - min(rows.values()) <= 1
+        # clip exposure among active participants: each clip shown equally (1 per category)
+        shown = dict(s.execute(select(SessionItem.study_clip_id, func.count())
+                               .join(Participant).where(active_filter(study, cfg),
+                                                        SessionItem.kind == "clip")
+                               .group_by(SessionItem.study_clip_id)).all())
+        assert len(set(shown.values())) == 1
+
+
+def test_concurrent_arrivals_get_distinct_balanced_slots(settings, study_id):
+    factory = session_factory(settings.database_url)
+
+    def arrive(k):
+        with factory() as s:
+            return enrol(s, study_id, {}, f"C{k}").slot
+
+    with ThreadPoolExecutor(8) as pool:
+        slots = list(pool.map(arrive, range(24)))
+    assert sorted(slots).count(0) == 12 and sorted(slots).count(1) == 12
