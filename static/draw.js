@@ -72,7 +72,7 @@
     if (guess !== null) {
       const g = data.goals[guess];
       ctx.lineWidth = 4; ctx.strokeStyle = "#ffd400";
-      ctx.beginPath(); ctx.arc(g[0] * sx, g[1] * sy, Math.max(14, 22 * sx), 0, 2 * Math.PI); ctx.stroke();
+      ctx.beginPath(); ctx.arc(g[0] * sx, g[1] * sy, Math.max(12, 0.035 * canvas.clientHeight), 0, 2 * Math.PI); ctx.stroke();
     }
     const s = stroke || lastStroke;
     if (s && s.length) {

@@ -154,9 +154,7 @@ def step(study_name: str, request: Request, session: SessionDep) -> Response:
         return render(request, "end.html", study=study, code=config.completion_code,
                       redirect=config.redirect_url)
     if item.kind == "likert":
-        return render(request, "likert.html", study=study, item=item, label=labels[item.method],
-                      questions=list(enumerate(config.likert_items, start=1)), error=None,
-                      block=item.block, blocks=len(config.methods))
+        return _likert_page(request, study, config, item)
     clip = item.clip
     return render(request, "clip.html", study=study, item=item, practice=item.kind == "practice",
                   number=current.clip_number, total=current.clip_total,
@@ -164,6 +162,14 @@ def step(study_name: str, request: Request, session: SessionDep) -> Response:
                   view={"key": item.key, "video": f"/v/{item.key}", "width": clip.width,
                         "height": clip.height, "goals": clip.goals_px,
                         "next": f"/s/{study.name}/step"})
+
+
+def _likert_page(request: Request, study, config: StudyConfig, item, error: str | None = None,
+                 status_code: int = 200) -> HTMLResponse:
+    return render(request, "likert.html", status_code, study=study, item=item,
+                  label=config.labels[item.method], error=error, block=item.block,
+                  questions=list(enumerate(config.likert_items, start=1)),
+                  blocks=len(config.methods))
 
 
 @router.post("/likert", response_class=HTMLResponse)
@@ -180,9 +186,6 @@ async def likert(study_name: str, request: Request, session: SessionDep) -> Resp
         current = flow.current_step(session, participant)
         if current.item is None or current.item.kind != "likert":
             return _redirect(f"/s/{study.name}/step")
-        return render(request, "likert.html", 422, study=study, item=current.item,
-                      label=config.labels[current.item.method],
-                      questions=list(enumerate(config.likert_items, start=1)),
-                      error="Please answer all six questions.", block=current.item.block,
-                      blocks=len(config.methods))
+        return _likert_page(request, study, config, current.item,
+                            "Please answer all six questions.", 422)
     return _redirect(f"/s/{study.name}/step")

@@ -1,0 +1,198 @@
+"""End to end in a real browser: Debian's Chromium driven by Playwright against a live
+uvicorn server. A participant completes 1 practice + 2 blocks x 3 clips by drawing on the
+playing videos (changing one guess), answers the Likert items, and the database then holds
+exactly the expected strokes and answers. Run on a laptop viewport with a mouse and on a
+phone viewport with touch (where autoplay is refused and "tap to start" is used)."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import httpx
+import pytest
+from sqlalchemy import select
+
+from app.db import session_factory
+from app.models import LikertAnswer, Participant, SessionItem, Stroke
+
+CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
+ARTIFACTS = Path(__file__).resolve().parent.parent / "test-artifacts"
+pytestmark = pytest.mark.skipif(not Path(CHROMIUM).exists(),
+                                reason="Debian's chromium is not installed (apt-get install chromium)")
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def start_server(settings, port: int, workers: int = 1) -> subprocess.Popen:
+    env = {**os.environ, "LEGIBLE_DATABASE_URL": settings.database_url,
+           "LEGIBLE_CLIPS_DIR": str(settings.clips_dir), "LEGIBLE_DATA_DIR": str(settings.data_dir),
+           "LEGIBLE_SECRET_KEY": "test"}
+    proc = subprocess.Popen([sys.executable, "-m", "uvicorn", "app.asgi:app", "--host", "127.0.0.1",
+                             "--port", str(port), "--workers", str(workers), "--log-level", "warning"],
+                            env=env)
+    for _ in range(100):
+        try:
+            if httpx.get(f"http://127.0.0.1:{port}/api/health", timeout=0.5).status_code == 200:
+                return proc
+        except httpx.HTTPError:
+            time.sleep(0.1)
+    proc.kill()
+    raise RuntimeError("the server did not start")
+
+
+@pytest.fixture
+def live(settings, study_id):
+    port = free_port()
+    proc = start_server(settings, port)
+    yield f"http://127.0.0.1:{port}", settings
+    proc.terminate()
+    proc.wait(10)
+
+
+def launch(playwright):
+    args = ["--no-sandbox", "--disable-gpu", "--disable-background-networking",
+            "--disable-component-update", "--no-first-run",
+            "--autoplay-policy=no-user-gesture-required"]
+    return playwright.chromium.launch(executable_path=CHROMIUM, headless=True, args=args)
+
+
+def goal_on_screen(page, goal: int) -> tuple[float, float]:
+    box = page.locator("#overlay").bounding_box()
+    view = page.evaluate("JSON.parse(document.getElementById('view-data').textContent)")
+    gx, gy = view["goals"][goal]
+    return box["x"] + gx * box["width"] / view["width"], box["y"] + gy * box["height"] / view["height"]
+
+
+def circle_points(cx, cy, r=14, n=14):
+    import math
+    return [(cx + r * math.cos(2 * math.pi * k / n), cy + r * math.sin(2 * math.pi * k / n))
+            for k in range(n + 1)]
+
+
+def draw_mouse(page, goal):
+    pts = circle_points(*goal_on_screen(page, goal))
+    page.mouse.move(*pts[0])
+    page.mouse.down()
+    for p in pts[1:]:
+        page.mouse.move(*p, steps=2)
+    page.mouse.up()
+
+
+def draw_touch(page, cdp, goal):
+    pts = circle_points(*goal_on_screen(page, goal))
+    cdp.send("Input.dispatchTouchEvent", {"type": "touchStart", "touchPoints": [{"x": pts[0][0], "y": pts[0][1]}]})
+    for x, y in pts[1:]:
+        cdp.send("Input.dispatchTouchEvent", {"type": "touchMove", "touchPoints": [{"x": x, "y": y}]})
+    cdp.send("Input.dispatchTouchEvent", {"type": "touchEnd", "touchPoints": []})
+
+
+def run_participant(page, base: str, pid: str, draw, tap_to_start: bool, shot: Path) -> list[tuple[str, int]]:
+    """Walk the whole study; returns the (view key, goal) of every stroke drawn."""
+    page.goto(f"{base}/s/t1?PROLIFIC_PID={pid}")
+    page.click("text=I agree, start")
+    page.select_option("select[name=age_band]", "25-34")
+    page.select_option("select[name=gender]", "prefer not to say")
+    page.check("input[name=familiarity][value='4']")
+    page.check("input[name=prior_studies][value='no']")
+    page.click("text=Continue")
+    with page.expect_navigation():
+        page.click("text=Start the practice")
+    drawn, clips = [], 0
+    while True:
+        if page.locator("#view-data").count():
+            key = page.evaluate("JSON.parse(document.getElementById('view-data').textContent).key")
+            if tap_to_start:
+                page.locator("#tap").wait_for(state="visible")
+                page.locator("#tap").tap()
+            page.wait_for_function("document.getElementById('clip').currentTime > 0.4")
+            assert page.locator("#next").is_disabled()
+            if clips == 1:  # change one guess: first goal 0, then goal 1
+                draw(page, 0)
+                drawn.append((key, 0))
+                page.wait_for_timeout(200)
+            draw(page, 1)
+            drawn.append((key, 1))
+            if clips == 1 and not shot.exists():
+                page.screenshot(path=str(shot))
+            page.wait_for_function("!document.getElementById('next').disabled", timeout=30000)
+            with page.expect_navigation():
+                page.click("#next")
+            clips += 1
+        elif page.locator("text=How did Robot").count():
+            for q in range(1, 7):
+                page.check(f"input[name=q{q}][value='{(q % 5) + 1}']")
+            with page.expect_navigation():
+                page.click("text=Continue")
+        else:
+            page.locator("#code").wait_for(state="visible")
+            assert page.locator("#code").inner_text() == "DONE-42"
+            return drawn
+
+
+def check_database(settings, pid: str, drawn: list[tuple[str, int]]) -> None:
+    with session_factory(settings.database_url)() as s:
+        p = s.scalar(select(Participant).where(Participant.external_id == pid))
+        assert p.status == "completed"
+        rows = s.execute(select(SessionItem.key, Stroke.goal).join(Stroke, Stroke.item_id == SessionItem.id)
+                         .where(SessionItem.participant_id == p.id).order_by(Stroke.id)).all()
+        assert [tuple(r) for r in rows] == drawn  # exactly the strokes drawn, resolved alike
+        strokes = s.scalars(select(Stroke).join(SessionItem).where(SessionItem.participant_id == p.id)).all()
+        assert all(st.client_goal == st.goal and st.end_s >= st.start_s > 0 for st in strokes)
+        answers = s.scalars(select(LikertAnswer).join(SessionItem)
+                            .where(SessionItem.participant_id == p.id)).all()
+        assert sorted((a.question, a.value) for a in answers) == sorted(
+            [(q, q % 5 + 1) for q in range(1, 7)] * 2)
+
+
+def test_participant_on_a_laptop(live):
+    from playwright.sync_api import sync_playwright
+
+    base, settings = live
+    ARTIFACTS.mkdir(exist_ok=True)
+    shot = ARTIFACTS / "drawing-laptop.png"
+    shot.unlink(missing_ok=True)
+    with sync_playwright() as pw:
+        browser = launch(pw)
+        # bypass_csp: Playwright evaluates its waits as strings, which our CSP (rightly) forbids
+        page = browser.new_page(viewport={"width": 1280, "height": 900}, bypass_csp=True)
+        drawn = run_participant(page, base, "LAPTOP", draw_mouse, False, shot)
+        browser.close()
+    assert len(drawn) == 8 and shot.stat().st_size > 0
+    check_database(settings, "LAPTOP", drawn)
+
+
+def test_participant_on_a_phone_with_touch(live):
+    from playwright.sync_api import sync_playwright
+
+    base, settings = live
+    ARTIFACTS.mkdir(exist_ok=True)
+    shot = ARTIFACTS / "drawing-phone.png"
+    shot.unlink(missing_ok=True)
+    with sync_playwright() as pw:
+        browser = launch(pw)
+        context = browser.new_context(viewport={"width": 390, "height": 844}, has_touch=True,
+                                      is_mobile=True, device_scale_factor=2, bypass_csp=True)
+        # iOS refuses play() without a user gesture; headless Chromium plays muted video
+        # anyway, so the refusal is emulated: play() rejects unless a gesture is active.
+        context.add_init_script("""
+            const realPlay = HTMLMediaElement.prototype.play;
+            HTMLMediaElement.prototype.play = function () {
+              if (!(navigator.userActivation && navigator.userActivation.isActive))
+                return Promise.reject(new DOMException("play() needs a user gesture", "NotAllowedError"));
+              return realPlay.call(this);
+            };""")
+        page = context.new_page()
+        cdp = context.new_cdp_session(page)
+        drawn = run_participant(page, base, "PHONE", lambda p, g: draw_touch(p, cdp, g), True, shot)
+        browser.close()
+    check_database(settings, "PHONE", drawn)
