@@ -69,4 +69,17 @@ def create_app(settings: Settings | None = None, check_schema: bool = True) -> F
                 status_code=422)
         return JSONResponse({"detail": problems}, 422)
 
+    @app.exception_handler(Exception)
+    async def unexpected(request: Request, exc: Exception):
+        """Never a traceback to a participant: a page that says their answers are safe."""
+        import logging
+
+        logging.getLogger("legible").exception("unhandled error on %s", request.url.path)
+        if wants_html(request):
+            return app.state.templates.TemplateResponse(
+                request, "error.html", {"message": "Something went wrong on our side. Your "
+                                        "answers so far are saved; please reload the page."},
+                status_code=500)
+        return JSONResponse({"detail": "internal error; please retry"}, 500)
+
     return app

@@ -196,3 +196,95 @@ def test_participant_on_a_phone_with_touch(live):
         drawn = run_participant(page, base, "PHONE", lambda p, g: draw_touch(p, cdp, g), True, shot)
         browser.close()
     check_database(settings, "PHONE", drawn)
+
+
+def test_server_killed_mid_session_loses_nothing(settings, study_id):
+    """SIGKILL the server while the participant keeps drawing: after a restart the session
+    resumes, no acknowledged stroke is missing and the queued one arrives."""
+    from playwright.sync_api import sync_playwright
+
+    port = free_port()
+    base = f"http://127.0.0.1:{port}"
+    proc = start_server(settings, port)
+    try:
+        with sync_playwright() as pw:
+            browser = launch(pw)
+            page = browser.new_page(viewport={"width": 1000, "height": 800}, bypass_csp=True)
+            page.goto(f"{base}/s/t1?PROLIFIC_PID=CRASH")
+            page.click("text=I agree, start")
+            page.select_option("select[name=age_band]", "35-44")
+            page.select_option("select[name=gender]", "male")
+            page.check("input[name=familiarity][value='2']")
+            page.check("input[name=prior_studies][value='yes']")
+            page.click("text=Continue")
+            with page.expect_navigation():
+                page.click("text=Start the practice")
+            key = page.evaluate("JSON.parse(document.getElementById('view-data').textContent).key")
+            page.wait_for_function("document.getElementById('clip').currentTime > 0.3")
+            draw_mouse(page, 0)
+            page.wait_for_function("Outbox.size() === 0")  # acknowledged
+            proc.kill()  # SIGKILL: no shutdown, no flush
+            proc.wait(10)
+            draw_mouse(page, 2)  # drawn while the server is down
+            page.wait_for_timeout(1500)
+            assert page.evaluate("Outbox.size()") == 1  # kept in localStorage, retrying
+            proc = start_server(settings, port)
+            page.wait_for_function("Outbox.size() === 0", timeout=40000)  # delivered after restart
+            with page.expect_navigation():
+                page.reload()  # the participant resumes at their place
+            assert page.locator("#view-data").count() == 1
+            resumed = page.evaluate("JSON.parse(document.getElementById('view-data').textContent).key")
+            browser.close()
+    finally:
+        proc.kill()
+        proc.wait(10)
+    assert resumed != key  # the interrupted practice view is not shown again
+    with session_factory(settings.database_url)() as s:
+        item = s.scalar(select(SessionItem).where(SessionItem.key == key))
+        goals = s.scalars(select(Stroke.goal).where(Stroke.item_id == item.id).order_by(Stroke.id)).all()
+        assert goals == [0, 2] and item.status == "interrupted"
+
+
+def test_two_workers_share_assignment_and_idempotency(settings, study_id):
+    """Two uvicorn worker processes on one database: concurrent arrivals get balanced,
+    distinct enrolments, and one stroke sent many times is stored once."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    import re
+    import uuid
+
+    port = free_port()
+    base = f"http://127.0.0.1:{port}"
+    proc = start_server(settings, port, workers=2)
+    try:
+        def arrive(k):
+            with httpx.Client(base_url=base, follow_redirects=True, timeout=30) as c:
+                r = c.post("/s/t1/consent", data={"decision": "agree", "PROLIFIC_PID": f"W{k}"})
+                assert r.status_code == 200, r.text
+                c.post("/s/t1/demographics", data={"age_band": "18-24", "gender": "female",
+                                                  "familiarity": "1", "prior_studies": "no"})
+                page = c.get("/s/t1/step").text
+                key = re.search(r'"key": "([^"]+)"', page).group(1)
+                return dict(c.cookies), key
+
+        with ThreadPoolExecutor(10) as pool:
+            sessions = list(pool.map(arrive, range(20)))
+        cookies, key = sessions[0]
+        uid = str(uuid.uuid4())
+        body = {"uuid": uid, "points": [[10, 10, 0.5, 1], [20, 20, 0.6, 2], [10, 30, 0.7, 3]],
+                "display": [160, 120], "client_goal": 0}
+
+        def send(_):
+            with httpx.Client(base_url=base, cookies=cookies, timeout=30) as c:
+                return c.post(f"/api/views/{key}/strokes", json=body).status_code
+
+        with ThreadPoolExecutor(10) as pool:
+            codes = list(pool.map(send, range(30)))
+    finally:
+        proc.terminate()
+        proc.wait(10)
+    assert codes == [200] * 30
+    with session_factory(settings.database_url)() as s:
+        slots = [p.slot for p in s.scalars(select(Participant))]
+        assert len(slots) == 20 and slots.count(0) == 10 and slots.count(1) == 10
+        assert len(s.scalars(select(Stroke).where(Stroke.uuid == uid)).all()) == 1

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from typing import Annotated
 
-from fastapi import APIRouter, Form, HTTPException, Request
+from fastapi import APIRouter, Depends, Form, HTTPException, Request
 from fastapi.responses import HTMLResponse, RedirectResponse, Response
 from pydantic import BaseModel, Field, ValidationError
 
@@ -63,9 +63,21 @@ def _set_cookie(request: Request, response: Response, study_name: str, token: st
                         max_age=14 * 24 * 3600, path="/")
 
 
+async def form_fields(request: Request) -> dict[str, str]:
+    """The posted form, parsed on the event loop so that the (blocking, database-using)
+    handlers below can run as plain functions in the thread pool. An async handler that
+    waited on the database would block the event loop, and with it the request holding
+    SQLite's write lock."""
+    form = await request.form()
+    return {k: str(v)[:500] for k, v in form.items()}
+
+
+FormDep = Annotated[dict[str, str], Depends(form_fields)]
+
+
 @router.post("/consent")
-async def consent(study_name: str, request: Request, session: SessionDep,
-                  decision: Annotated[str, Form()]) -> Response:
+def consent(study_name: str, request: Request, session: SessionDep,
+            decision: Annotated[str, Form()], form: FormDep) -> Response:
     study = get_study(session, study_name)
     config = StudyConfig.model_validate(study.config)
     if decision == "decline":
@@ -79,8 +91,7 @@ async def consent(study_name: str, request: Request, session: SessionDep,
     existing = participant_from_cookie(request, session, study)
     if existing is not None:
         return _redirect(f"/s/{study.name}/step")
-    form = await request.form()
-    params = {k: str(form[k])[:200] for k in config.recruitment_params if form.get(k)}
+    params = {k: form[k][:200] for k in config.recruitment_params if form.get(k)}
     external = params.get(config.identity_param)
     if external:
         again = session.query(Participant).filter_by(study_id=study.id, external_id=external).first()
@@ -110,10 +121,9 @@ def demographics_form(study_name: str, request: Request, session: SessionDep) ->
 
 
 @router.post("/demographics", response_class=HTMLResponse)
-async def demographics(study_name: str, request: Request, session: SessionDep) -> Response:
+def demographics(study_name: str, request: Request, session: SessionDep, form: FormDep) -> Response:
     study = get_study(session, study_name)
     participant = _participant_or_welcome(request, session, study)
-    form = await request.form()
     try:
         data = Demographics(age_band=form.get("age_band", ""), gender=form.get("gender", ""),
                             familiarity=form.get("familiarity") or 0,
@@ -173,10 +183,9 @@ def _likert_page(request: Request, study, config: StudyConfig, item, error: str 
 
 
 @router.post("/likert", response_class=HTMLResponse)
-async def likert(study_name: str, request: Request, session: SessionDep) -> Response:
+def likert(study_name: str, request: Request, session: SessionDep, form: FormDep) -> Response:
     study = get_study(session, study_name)
     participant = _participant_or_welcome(request, session, study)
-    form = await request.form()
     key = str(form.get("key", ""))
     try:
         answers = {q: int(form.get(f"q{q}", "")) for q in range(1, 7)}
