@@ -1,6 +1,6 @@
-"""Engine and sessions. SQLite runs in WAL mode with foreign keys on and takes its write lock
-at BEGIN (so concurrent assignments serialise instead of failing half-way); PostgreSQL is
-used through psycopg 3 (`postgresql+psycopg://...`, a plain `postgresql://` URL is mapped)."""
+"""Engine and sessions. SQLite runs in WAL mode with foreign keys on, takes its write lock at
+BEGIN (so concurrent assignments serialise instead of failing half-way); PostgreSQL is used through psycopg 3 (`postgresql+psycopg://...`, a
+plain `postgresql://` URL is mapped)."""
 
 from __future__ import annotations
 

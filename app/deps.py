@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import AsyncIterator
 from typing import Annotated
 
 from fastapi import Depends, HTTPException, Request
@@ -12,9 +12,16 @@ from sqlalchemy.orm import Session, selectinload
 from app.models import Participant, SessionItem, Study
 
 
-def get_session(request: Request) -> Iterator[Session]:
-    with request.app.state.sessions() as session:
+async def get_session(request: Request) -> AsyncIterator[Session]:
+    """The request's session. An async generator on purpose: its clean-up (closing the
+    session, returning its connection) then runs on the event loop. A sync generator's
+    clean-up needs a thread-pool thread, and with every thread busy waiting for a database
+    connection that only this clean-up would free, the server deadlocked under load."""
+    session = request.app.state.sessions()
+    try:
         yield session
+    finally:
+        session.close()
 
 
 SessionDep = Annotated[Session, Depends(get_session)]
@@ -38,6 +45,22 @@ def participant_from_cookie(request: Request, session: Session, study: Study) ->
     return session.scalar(select(Participant).options(selectinload(Participant.items))
                           .where(Participant.token == token, Participant.study_id == study.id,
                                  Participant.status != "withdrawn"))
+
+
+def item_of_cookie(request: Request, session: Session, key: str) -> SessionItem:
+    """A view key's item, checked against the cookie in one query (the stroke hot path)."""
+    row = session.execute(
+        select(SessionItem, Participant.token, Study.name)
+        .join(Participant, Participant.id == SessionItem.participant_id)
+        .join(Study, Study.id == Participant.study_id)
+        .options(selectinload(SessionItem.clip))
+        .where(SessionItem.key == key, Participant.status != "withdrawn")).first()
+    if row is None:
+        raise HTTPException(404, "unknown view")
+    item, token, study_name = row
+    if request.cookies.get(cookie_name(study_name)) != token:
+        raise HTTPException(403, "this view belongs to another session")
+    return item
 
 
 def participant_of_item(request: Request, session: Session, key: str) -> tuple[Participant, SessionItem]:

@@ -96,8 +96,8 @@ def draw_touch(page, cdp, goal):
     cdp.send("Input.dispatchTouchEvent", {"type": "touchEnd", "touchPoints": []})
 
 
-def run_participant(page, base: str, pid: str, draw, tap_to_start: bool, shot: Path) -> list[tuple[str, int]]:
-    """Walk the whole study; returns the (view key, goal) of every stroke drawn."""
+def begin(page, base: str, pid: str) -> None:
+    """Consent, demographics and instructions, up to the practice clip."""
     page.goto(f"{base}/s/t1?PROLIFIC_PID={pid}")
     page.click("text=I agree, start")
     page.select_option("select[name=age_band]", "25-34")
@@ -107,6 +107,11 @@ def run_participant(page, base: str, pid: str, draw, tap_to_start: bool, shot: P
     page.click("text=Continue")
     with page.expect_navigation():
         page.click("text=Start the practice")
+
+
+def run_participant(page, base: str, pid: str, draw, tap_to_start: bool, shot: Path) -> list[tuple[str, int]]:
+    """Walk the whole study; returns the (view key, goal) of every stroke drawn."""
+    begin(page, base, pid)
     drawn, clips = [], 0
     while True:
         if page.locator("#view-data").count():
@@ -210,15 +215,7 @@ def test_server_killed_mid_session_loses_nothing(settings, study_id):
         with sync_playwright() as pw:
             browser = launch(pw)
             page = browser.new_page(viewport={"width": 1000, "height": 800}, bypass_csp=True)
-            page.goto(f"{base}/s/t1?PROLIFIC_PID=CRASH")
-            page.click("text=I agree, start")
-            page.select_option("select[name=age_band]", "35-44")
-            page.select_option("select[name=gender]", "male")
-            page.check("input[name=familiarity][value='2']")
-            page.check("input[name=prior_studies][value='yes']")
-            page.click("text=Continue")
-            with page.expect_navigation():
-                page.click("text=Start the practice")
+            begin(page, base, "CRASH")
             key = page.evaluate("JSON.parse(document.getElementById('view-data').textContent).key")
             page.wait_for_function("document.getElementById('clip').currentTime > 0.3")
             draw_mouse(page, 0)

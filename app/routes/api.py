@@ -7,7 +7,7 @@ import math
 from fastapi import APIRouter, HTTPException, Request
 from pydantic import BaseModel, Field, field_validator
 
-from app.deps import SessionDep, participant_of_item
+from app.deps import SessionDep, item_of_cookie, participant_of_item
 from app.services import flow
 
 router = APIRouter(prefix="/api", tags=["api"])
@@ -47,13 +47,13 @@ class StrokeOut(BaseModel):
 
 @router.post("/views/{key}/strokes", response_model=StrokeOut)
 def post_stroke(key: str, stroke: StrokeIn, request: Request, session: SessionDep) -> StrokeOut:
-    participant, _ = participant_of_item(request, session, key)
+    item = item_of_cookie(request, session, key)
     try:
-        stored, created = flow.add_stroke(session, participant, key, stroke.uuid, stroke.points,
-                                          stroke.display, stroke.client_goal, stroke.client_time)
+        goal, created = flow.add_stroke(session, item, stroke.uuid, stroke.points, stroke.display,
+                                        stroke.client_goal, stroke.client_time)
     except flow.FlowError as exc:
         raise HTTPException(409, str(exc)) from exc
-    return StrokeOut(uuid=stored.uuid, goal=stored.goal, created=created)
+    return StrokeOut(uuid=stroke.uuid, goal=goal, created=created)
 
 
 class Done(BaseModel):
@@ -71,6 +71,6 @@ def complete(key: str, request: Request, session: SessionDep) -> Done:
 
 
 @router.get("/health", response_model=Done)
-def health() -> Done:
+async def health() -> Done:
     """Trivial endpoint (load balancers; the server benchmark's baseline)."""
     return Done()

@@ -14,8 +14,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from sqlalchemy import func, select
-from sqlalchemy.exc import IntegrityError
+from sqlalchemy import func, select, update
+from sqlalchemy.dialects.postgresql import insert as pg_insert
+from sqlalchemy.dialects.sqlite import insert as sqlite_insert
 from sqlalchemy.orm import Session
 
 from app.models import LikertAnswer, Participant, SessionItem, Stroke, now
@@ -76,33 +77,35 @@ def item_of(participant: Participant, key: str) -> SessionItem:
     raise LookupError("no such view in this session")
 
 
-def add_stroke(session: Session, participant: Participant, key: str, uuid: str,
-               points: list[list[float]], display: tuple[float, float],
-               client_goal: int | None, client_time: str | None) -> tuple[Stroke, bool]:
-    """Store a stroke once; returns (stroke, created). Points arrive in displayed pixels."""
-    existing = session.scalar(select(Stroke).where(Stroke.uuid == uuid))
-    item = item_of(participant, key)
-    if existing is not None:
-        if existing.item_id != item.id:
-            raise FlowError("this stroke id belongs to another view")
-        return existing, False
+def add_stroke(session: Session, item: SessionItem, uuid: str, points: list[list[float]],
+               display: tuple[float, float], client_goal: int | None,
+               client_time: str | None) -> tuple[int | None, bool]:
+    """Store a stroke once; returns (resolved goal, created). Points arrive in displayed
+    pixels. The hot path of the server: one INSERT ... ON CONFLICT DO NOTHING, so a retry or
+    a double send (also through another worker) never makes a second row."""
     if item.kind not in VIEW_KINDS:
         raise FlowError("strokes belong to clip views")
     clip = item.clip
     sx, sy = clip.width / display[0], clip.height / display[1]
     video_points = [[p[0] * sx, p[1] * sy, p[2], p[3]] for p in points]
-    stroke = Stroke(uuid=uuid, item_id=item.id, points=video_points,
-                    start_s=float(points[0][2]), end_s=float(points[-1][2]),
-                    goal=resolve_guess([p[:2] for p in video_points], clip.goals_px),
-                    client_goal=client_goal, client_time=client_time)
-    session.add(stroke)
-    touch(participant)
-    try:
-        session.commit()
-    except IntegrityError:  # the same UUID raced in through another request or worker
-        session.rollback()
-        return session.scalar(select(Stroke).where(Stroke.uuid == uuid)), False
-    return stroke, True
+    goal = resolve_guess([p[:2] for p in video_points], clip.goals_px)
+    insert = (sqlite_insert if session.bind.dialect.name == "sqlite" else pg_insert)(Stroke)
+    result = session.connection().execute(insert.values(
+        uuid=uuid, item_id=item.id, points=video_points, start_s=float(points[0][2]),
+        end_s=float(points[-1][2]), goal=goal, client_goal=client_goal, client_time=client_time,
+        server_time=now()).on_conflict_do_nothing(index_elements=["uuid"]).returning(Stroke.id))
+    created = result.first() is not None  # no row back: the UUID was stored already
+    if not created:
+        existing = session.execute(select(Stroke.item_id, Stroke.goal)
+                                   .where(Stroke.uuid == uuid)).one()
+        if existing.item_id != item.id:
+            session.rollback()
+            raise FlowError("this stroke id belongs to another view")
+        goal = existing.goal
+    session.execute(update(Participant).where(Participant.id == item.participant_id)
+                    .values(last_seen_at=now()))
+    session.commit()
+    return goal, created
 
 
 def has_guess(session: Session, item: SessionItem) -> bool:
