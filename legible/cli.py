@@ -34,14 +34,12 @@ def evaluate(run: str | None, controller: str | None, episodes: int, seed: int,
     Trained runs (RUN) arrive with the learning part; `--controller scripted` evaluates the
     scripted baseline now.
     """
-    from tqdm import tqdm
-
     from training.evaluate import run_scripted
 
     if run or controller != "scripted":
         raise click.UsageError("evaluating trained runs needs the learning part (not built "
                                "yet); use --controller scripted")
-    results = run_scripted(seed=seed, per_category=episodes, progress=tqdm)
+    results = run_scripted(seed=seed, per_category=episodes)
     if as_json:
         click.echo(json.dumps(results))
         return
