@@ -159,13 +159,19 @@ def check_database(settings, pid: str, drawn: list[tuple[str, int]]) -> None:
             [(q, q % 5 + 1) for q in range(1, 7)] * 2)
 
 
+def artifact(name: str) -> Path:
+    """A fresh path for a screenshot kept after the run (test-artifacts/)."""
+    ARTIFACTS.mkdir(exist_ok=True)
+    path = ARTIFACTS / name
+    path.unlink(missing_ok=True)
+    return path
+
+
 def test_participant_on_a_laptop(live):
     from playwright.sync_api import sync_playwright
 
     base, settings = live
-    ARTIFACTS.mkdir(exist_ok=True)
-    shot = ARTIFACTS / "drawing-laptop.png"
-    shot.unlink(missing_ok=True)
+    shot = artifact("drawing-laptop.png")
     with sync_playwright() as pw:
         browser = launch(pw)
         # bypass_csp: Playwright evaluates its waits as strings, which our CSP (rightly) forbids
@@ -180,9 +186,7 @@ def test_participant_on_a_phone_with_touch(live):
     from playwright.sync_api import sync_playwright
 
     base, settings = live
-    ARTIFACTS.mkdir(exist_ok=True)
-    shot = ARTIFACTS / "drawing-phone.png"
-    shot.unlink(missing_ok=True)
+    shot = artifact("drawing-phone.png")
     with sync_playwright() as pw:
         browser = launch(pw)
         context = browser.new_context(viewport={"width": 390, "height": 844}, has_touch=True,

@@ -37,6 +37,14 @@ def _participant_or_welcome(request: Request, session, study) -> Participant:
     return participant
 
 
+def _participant_with_demographics(request: Request, session, study) -> Participant:
+    """The current participant, sent back to the demographics form until it is answered."""
+    participant = _participant_or_welcome(request, session, study)
+    if participant.demographics is None:
+        raise HTTPException(303, headers={"Location": f"/s/{study.name}/demographics"})
+    return participant
+
+
 @router.get("", response_class=HTMLResponse)
 def welcome(study_name: str, request: Request, session: SessionDep) -> Response:
     study = get_study(session, study_name)
@@ -144,18 +152,14 @@ def demographics(study_name: str, request: Request, session: SessionDep, form: F
 @router.get("/instructions", response_class=HTMLResponse)
 def instructions(study_name: str, request: Request, session: SessionDep) -> Response:
     study = get_study(session, study_name)
-    participant = _participant_or_welcome(request, session, study)
-    if participant.demographics is None:
-        return _redirect(f"/s/{study.name}/demographics")
+    _participant_with_demographics(request, session, study)
     return render(request, "instructions.html", study=study)
 
 
 @router.get("/step", response_class=HTMLResponse)
 def step(study_name: str, request: Request, session: SessionDep) -> Response:
     study = get_study(session, study_name)
-    participant = _participant_or_welcome(request, session, study)
-    if participant.demographics is None:
-        return _redirect(f"/s/{study.name}/demographics")
+    participant = _participant_with_demographics(request, session, study)
     config = StudyConfig.model_validate(study.config)
     current = flow.current_step(session, participant)
     item = current.item
