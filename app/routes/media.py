@@ -5,14 +5,14 @@ from __future__ import annotations
 from fastapi import APIRouter, HTTPException, Request
 from fastapi.responses import FileResponse
 
-from app.deps import SessionDep, participant_of_item
+from app.deps import SessionDep, item_of_cookie
 
 router = APIRouter(tags=["media"])
 
 
 @router.get("/v/{key}", response_class=FileResponse)
 def video(key: str, request: Request, session: SessionDep) -> FileResponse:
-    _, item = participant_of_item(request, session, key)
+    item = item_of_cookie(request, session, key)
     if item.clip is None:
         raise HTTPException(404, "no video for this step")
     path = request.app.state.settings.clips_dir / item.clip.clip_set / item.clip.file

@@ -49,17 +49,12 @@ def _participant_with_demographics(request: Request, session, study) -> Particip
 def welcome(study_name: str, request: Request, session: SessionDep) -> Response:
     study = get_study(session, study_name)
     config = StudyConfig.model_validate(study.config)
-    participant = participant_from_cookie(request, session, study)
     params = {k: v[:200] for k, v in request.query_params.items() if k in config.recruitment_params}
-    external = params.get(config.identity_param)
-    if participant is None and external:
-        participant = session.query(Participant).filter_by(study_id=study.id, external_id=external).first()
-        if participant is not None and participant.status != "withdrawn":
-            response = _redirect(f"/s/{study.name}/step")
-            _set_cookie(request, response, study.name, participant.token)
-            return response
-    if participant is not None:
+    if participant_from_cookie(request, session, study) is not None:
         return _redirect(f"/s/{study.name}/step")
+    resumed = _resume_by_recruitment_id(request, session, study, params.get(config.identity_param))
+    if resumed is not None:
+        return resumed
     if study.status != "open":
         return render(request, "closed.html", 503, study=study)
     return render(request, "welcome.html", study=study, config=config, params=params)
@@ -69,6 +64,19 @@ def _set_cookie(request: Request, response: Response, study_name: str, token: st
     response.set_cookie(cookie_name(study_name), token, httponly=True, samesite="lax",
                         secure=request.app.state.settings.cookies_secure,
                         max_age=14 * 24 * 3600, path="/")
+
+
+def _resume_by_recruitment_id(request: Request, session, study, external: str | None) -> Response | None:
+    """A returning recruitment ID (e.g. PROLIFIC_PID) goes back to its own session, in a new
+    browser too: the redirect carries that participant's cookie. None: no such participant."""
+    if not external:
+        return None
+    participant = session.query(Participant).filter_by(study_id=study.id, external_id=external).first()
+    if participant is None or participant.status == "withdrawn":
+        return None
+    response = _redirect(f"/s/{study.name}/step")
+    _set_cookie(request, response, study.name, participant.token)
+    return response
 
 
 async def form_fields(request: Request) -> dict[str, str]:
@@ -101,12 +109,9 @@ def consent(study_name: str, request: Request, session: SessionDep,
         return _redirect(f"/s/{study.name}/step")
     params = {k: form[k][:200] for k in config.recruitment_params if form.get(k)}
     external = params.get(config.identity_param)
-    if external:
-        again = session.query(Participant).filter_by(study_id=study.id, external_id=external).first()
-        if again is not None:
-            response = _redirect(f"/s/{study.name}/step")
-            _set_cookie(request, response, study.name, again.token)
-            return response
+    resumed = _resume_by_recruitment_id(request, session, study, external)
+    if resumed is not None:
+        return resumed
     participant = enrol(session, study.id, params, external)
     response = _redirect(f"/s/{study.name}/demographics")
     _set_cookie(request, response, study.name, participant.token)
