@@ -6,6 +6,7 @@ optional part only affects its own command.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import sys
@@ -21,32 +22,131 @@ def main() -> None:
 
 
 @main.command()
+@click.option("--reward", type=click.Choice(["fastapp", "effdist", "trajdist"]),
+              help="Legibility reward of iterations 2+ (iteration 1 is always FastApp).  "
+                   "[default: fastapp]")
+@click.option("--omega", type=float, help="Legibility weight ω (default: the paper's for the reward).")
+@click.option("--iterations", type=int, help="Iterations of Algorithm 1.  [default: 3]")
+@click.option("--updates-per-iteration", type=int, help="PPO updates per iteration.  [default: 300]")
+@click.option("--envs", type=int, help="Parallel environments.  [default: 32]")
+@click.option("--seed", type=int, help="Seed of everything random in the run.  [default: 0]")
+@click.option("--out", required=True, type=click.Path(file_okay=False),
+              help="Run directory (runs/NAME).")
+@click.option("--resume", is_flag=True, help="Continue the run in --out from its last checkpoint "
+                                             "(--iterations may extend it).")
+@click.option("--quiet", is_flag=True, help="No progress bar.")
+def train(reward, omega, iterations, updates_per_iteration, envs, seed, out, resume,
+          quiet) -> None:
+    """Train a planner with the joint actor-critic loop (Algorithm 1).
+
+    Ctrl-C stops at once and keeps the last finished iteration's checkpoint; `--resume`
+    continues exactly as if the run had not stopped.
+    """
+    from pathlib import Path
+
+    from training.config import TrainConfig
+    from training.joint import RunError, read_config, start_run
+    from training.joint import train as run_training
+
+    out_dir = Path(out)
+    given = {"reward": reward, "omega": omega, "updates_per_iteration": updates_per_iteration,
+             "envs": envs, "seed": seed}
+    try:
+        if resume:
+            stored = read_config(out_dir)
+            clash = {k: v for k, v in given.items() if v is not None and getattr(stored, k) != v}
+            if clash:
+                raise RunError(f"{out} was made with " + ", ".join(
+                    f"{k}={getattr(stored, k)!r}" for k in clash) + "; drop those options to "
+                    "resume it, or train a new run into another --out")
+        else:
+            options = {k: v for k, v in given.items() if v is not None}
+            if iterations is not None:
+                options["iterations"] = iterations
+            start_run(TrainConfig(**options), out_dir)
+        last = run_training(out_dir, iterations=iterations, progress=not quiet)
+    except RunError as exc:
+        raise click.ClickException(str(exc)) from exc
+    except KeyboardInterrupt:
+        click.echo(f"\nstopped; the last finished iteration is saved. Continue with: "
+                   f"legible train --resume --out {out}", err=True)
+        sys.exit(130)
+    click.echo(f"done: {last} (metrics: {out_dir / 'metrics.csv'}, plots: "
+               f"{out_dir / 'training.png'})")
+
+
+@main.command()
 @click.argument("run", required=False)
 @click.option("--controller", type=click.Choice(["scripted"]),
               help="Evaluate the scripted controller instead of a trained run.")
-@click.option("--episodes", default=3, show_default=True, help="Episodes per category.")
+@click.option("--episodes", default=8000, show_default=True, help="Random scenarios to run.")
 @click.option("--seed", default=0, show_default=True, help="Scenario seed.")
-@click.option("--json", "as_json", is_flag=True, help="Print one JSON line instead of a table.")
-def evaluate(run: str | None, controller: str | None, episodes: int, seed: int,
-             as_json: bool) -> None:
-    """Evaluate a controller on seeded scenarios of every category.
+@click.option("--json", "as_json", is_flag=True, help="Print only the JSON line.")
+@click.option("--compare", nargs=3, type=click.Path(exists=True, file_okay=False),
+              help="Three runs (FastApp, EffDist, TrajDist) to draw on one scenario (Fig. 6).")
+@click.option("--figure", type=click.Path(dir_okay=False), help="Where --compare draws.")
+@click.option("--scenario", "scenario_key", default="0/different_side/0", show_default=True,
+              help="SEED/CATEGORY/INDEX of the scenario that --compare draws.")
+def evaluate(run, controller, episodes, seed, as_json, compare, figure, scenario_key) -> None:
+    """Success, collision rate, duration and path length / start–goal distance of a run.
 
-    Trained runs (RUN) arrive with the learning part; `--controller scripted` evaluates the
-    scripted baseline now.
+    The summary is printed as a table and as one JSON line, and saved as
+    RUN/evaluation.json. With --compare, draws three runs' paths instead (the paper's Fig. 6).
     """
-    from training.evaluate import run_scripted
+    from pathlib import Path
 
-    if run or controller != "scripted":
-        raise click.UsageError("evaluating trained runs needs the learning part (not built "
-                               "yet); use --controller scripted")
-    results = run_scripted(seed=seed, per_category=episodes)
-    if as_json:
-        click.echo(json.dumps(results))
-        return
-    click.echo(f"{'scenario':<24} {'outcome':<9} {'steps':>5} {'path m':>7}")
-    for r in results["episodes"]:
-        click.echo(f"{r['scenario']:<24} {r['outcome']:<9} {r['steps']:>5} {r['path_length']:>7.3f}")
-    click.echo(f"success rate {results['success_rate']:.3f} over {len(results['episodes'])} episodes")
+    from training.joint import RunError
+
+    try:
+        if compare:
+            _compare(compare, figure, scenario_key)
+            return
+        if bool(run) == bool(controller):
+            raise click.UsageError("give a RUN directory or --controller scripted")
+        from training.evaluate import evaluate as run_eval
+
+        if controller:
+            from training.config import EnvConfig
+            from training.controllers import ScriptedController
+
+            agent, config = ScriptedController(), EnvConfig()
+        else:
+            from training.policy import TrainedPolicy
+
+            agent = TrainedPolicy(Path(run))
+            config = agent.config
+        summary, _ = run_eval(agent, config, episodes, seed, progress=not as_json)
+    except RunError as exc:
+        raise click.ClickException(str(exc)) from exc
+    summary = {"run": run or f"controller:{controller}", "seed": seed, **summary}
+    if run:
+        (Path(run) / "evaluation.json").write_text(json.dumps(summary, indent=1))
+    if not as_json:
+        for key, value in summary.items():
+            shown = f"{value:.4g}" if isinstance(value, float) else value
+            click.echo(f"{key:<18} {shown}")
+    click.echo(json.dumps(summary))
+
+
+def _compare(runs: tuple[str, str, str], figure: str | None, scenario_key: str) -> None:
+    from pathlib import Path
+
+    from training.plots import plot_paths
+    from training.policy import TrainedPolicy
+    from training.recording import record
+    from training.scenarios import scenario
+
+    if not figure:
+        raise click.UsageError("--compare needs --figure out.png")
+    try:
+        seed, category, index = scenario_key.split("/")
+        agents = [TrainedPolicy(Path(r)) for r in runs]
+        sc = scenario(int(seed), category, int(index), agents[0].config)
+    except ValueError as exc:
+        raise click.UsageError(f"--scenario: {exc}") from exc
+    episodes = {a.method: record([sc], a, a.config)[0] for a in agents}
+    plot_paths(episodes, Path(figure))
+    click.echo(f"{figure}: " + ", ".join(f"{m} {e.outcome}" for m, e in episodes.items()))
 
 
 @main.group()
@@ -204,6 +304,32 @@ def analyze(responses, strokes, views, observer, clips, likert, db_url, study_na
     click.echo(f"wrote {len(files)} tables and reports to {out}")
 
 
+def _run_source(spec: str):
+    """--run [NAME=]RUN: the method is NAME, else the run's reward; the clip identity names
+    the checkpoint, so a retrained run is rendered again."""
+    from functools import partial
+    from pathlib import Path
+
+    from training.clips import Source
+    from training.config import EnvConfig
+    from training.joint import RunError, config_digest, latest_checkpoint, read_config
+    from training.policy import TrainedPolicy
+
+    name, _, path = spec.rpartition("=")
+    run = Path(path)
+    try:
+        config = read_config(run)
+        ckpt = latest_checkpoint(run)
+    except RunError as exc:
+        raise click.BadParameter(str(exc), param_hint="--run") from exc
+    physics = dataclasses.replace(config.env, reward="fastapp", omega=None)
+    if physics != EnvConfig():
+        raise click.BadParameter(f"{run} was trained in another scene/physics config than the "
+                                 "clip sets are rendered in", param_hint="--run")
+    identity = f"run:{run.resolve()}:{ckpt.iteration}:{config_digest(config)}"
+    return Source(name or config.reward, identity, partial(TrainedPolicy, run))
+
+
 def _sources(controllers: tuple[str, ...], runs: tuple[str, ...]):
     from training.clips import Source
     from training.controllers import ScriptedController
@@ -215,9 +341,8 @@ def _sources(controllers: tuple[str, ...], runs: tuple[str, ...]):
             raise click.BadParameter(f"unknown controller {kind!r} (known: scripted)",
                                      param_hint="--controller")
         sources.append(Source(name or kind, f"controller:{kind}", ScriptedController))
-    if runs:
-        raise click.UsageError("rendering trained runs needs the learning part (not built "
-                               "yet); use --controller scripted")
+    for spec in runs:
+        sources.append(_run_source(spec))
     if not sources:
         raise click.UsageError("give --controller scripted or --run NAME=RUN")
     if len({s.method for s in sources}) != len(sources):
@@ -260,9 +385,12 @@ def render(runs, controllers, set_name, per_category, seed, width, height, fps, 
         select_gl_backend()
     except RenderError as exc:
         raise click.ClickException(str(exc)) from exc
-    manifest = build_clip_set(sources, set_name, out, per_category, seed,
-                              render=RenderConfig(width=width, height=height, fps=fps),
-                              workers=workers, progress=tqdm)
+    try:
+        manifest = build_clip_set(sources, set_name, out, per_category, seed,
+                                  render=RenderConfig(width=width, height=height, fps=fps),
+                                  workers=workers, progress=tqdm)
+    except RuntimeError as exc:  # a method that cannot fill its categories
+        raise click.ClickException(str(exc)) from exc
     click.echo(f"{len(manifest['clips'])} clips, {len(manifest['skipped'])} skipped scenarios "
                f"-> {os.path.join(out, set_name, 'manifest.json')}")
 
@@ -279,7 +407,6 @@ def _not_built(name: str, issue: str):
 
 
 for _name, _issue in [
-    ("train", "Train a planner with Algorithm 1"),
     ("admin", "Manage admin accounts"),
     ("export", "Export a study's tidy CSV files"),
 ]:

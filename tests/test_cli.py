@@ -20,17 +20,22 @@ def test_every_subcommand_has_help(command):
 
 
 def test_evaluate_runs_scripted_episodes():
-    result = CliRunner().invoke(main, ["evaluate", "--controller", "scripted", "--episodes", "1",
+    result = CliRunner().invoke(main, ["evaluate", "--controller", "scripted", "--episodes", "12",
                                        "--json"])
     assert result.exit_code == 0, result.output
     summary = json.loads(result.stdout.strip().splitlines()[-1])
-    assert len(summary["episodes"]) == 3
-    assert {e["category"] for e in summary["episodes"]} == {"same_side", "different_side", "middle"}
-    assert summary["success_rate"] == 1.0
+    assert summary["episodes"] == 12 and summary["run"] == "controller:scripted"
+    assert summary["success_rate"] >= 0.9 and summary["collision_rate"] == 0.0
+    assert 0.5 < summary["length_ratio_mean"] < 1.5  # the scripted path is nearly straight
+
+
+def test_evaluate_needs_a_run_or_a_controller():
+    result = CliRunner().invoke(main, ["evaluate", "--episodes", "1"])
+    assert result.exit_code == 2 and "RUN directory or --controller" in result.output
 
 
 def test_unbuilt_commands_say_so_and_fail():
-    result = CliRunner().invoke(main, ["train", "--reward", "x"])  # until the learning issue lands
+    result = CliRunner().invoke(main, ["export", "--study", "x"])  # until the admin issue lands
     assert result.exit_code == 2 and "not built yet" in result.output
 
 

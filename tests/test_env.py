@@ -68,9 +68,14 @@ def test_rewards_in_info_follow_the_formulas():
     assert info["t"] == 1
     assert info["r_fastapp"] == pytest.approx(rewards.fast_app(d_prev, d_now))
     assert info["r_effdist"] == pytest.approx(rewards.eff_dist(ee, sc.goals, sc.true_goal, 1))
+    assert "r_trajdist" not in info  # the decoder only runs for TrajDist
+    assert reward == pytest.approx(info["r_task"] + 30.0 * info["r_effdist"])
+
+    env = ReachEnv(reward="trajdist")
+    env.reset(options={"scenario": sc})
+    *_, info = env.step(np.full(7, 0.2, np.float32))
     assert info["r_trajdist"] == pytest.approx(
         rewards.traj_dist(env.batch.predicted[0], sc.goals, sc.true_goal, 1))
-    assert reward == pytest.approx(info["r_task"] + 30.0 * info["r_effdist"])
 
 
 def test_time_limit_truncates():

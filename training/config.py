@@ -190,3 +190,102 @@ class RenderConfig:
     shadows: bool = False
     #: x264 constant rate factor (lower is better quality, larger files).
     crf: int = 20
+
+
+@dataclass(frozen=True)
+class PredictorConfig:
+    """Network size and training schedule; the defaults are the paper's (2 × 8 GRU, 10 → 20)."""
+
+    history_len: int = 10
+    horizon: int = 20
+    layers: int = 2
+    units: int = 8
+    lr: float = 3e-3
+    batch_size: int = 256
+    #: Optimiser steps per predictor-training phase (Algorithm 1, lines 13–16).
+    steps: int = 600
+    #: Fraction of the buffer's trajectories held out for validation (whole trajectories, so
+    #: overlapping windows of one trajectory never sit on both sides).
+    val_fraction: float = 0.2
+    #: At most this many windows are cut from the buffer (a random subset beyond it).
+    max_windows: int = 200_000
+
+    @property
+    def state_dim(self) -> int:
+        return self.layers * self.units
+
+
+@dataclass(frozen=True)
+class PPOConfig:
+    """PPO (Algorithm 2) through Stable-Baselines3: lr and γ from the paper, the rest from the
+    usual MuJoCo settings (SB3 zoo / CleanRL), chosen by the learning curves in the README."""
+
+    learning_rate: float = 1e-3
+    gamma: float = 0.99
+    #: Decisions per environment per update (× envs × action_repeat control steps).
+    n_steps: int = 64
+    batch_size: int = 512
+    n_epochs: int = 10
+    gae_lambda: float = 0.95
+    clip_range: float = 0.2
+    ent_coef: float = 0.0
+    vf_coef: float = 0.5
+    max_grad_norm: float = 0.5
+    #: Hidden layers of the policy (and, separately, of the value network).
+    hidden: tuple[int, ...] = (64, 64)
+    #: Initial log standard deviation of the (state-independent) Gaussian policy.
+    log_std_init: float = -1.0
+    #: Running normalisation of the rewards (the observations are always normalised).
+    norm_reward: bool = True
+    #: Generalised state-dependent exploration (SB3 `use_sde`): noise that stays coherent
+    #: over a rollout instead of flipping every step, which the slow arm needs.
+    use_sde: bool = True
+    #: Control steps each policy decision is held for (see training/sb3_env.py).
+    action_repeat: int = 5
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """One `legible train` run (Algorithm 1): what `config.json` of a run directory holds."""
+
+    reward: str = "fastapp"
+    #: None: the paper's ω for the reward (RewardConfig.omega).
+    omega: float | None = None
+    iterations: int = 3
+    #: PPO updates per iteration; one update = n_steps × envs environment steps.
+    updates_per_iteration: int = 300
+    envs: int = 32
+    seed: int = 0
+    env: EnvConfig = field(default_factory=EnvConfig)
+    ppo: PPOConfig = field(default_factory=PPOConfig)
+    predictor: PredictorConfig = field(default_factory=PredictorConfig)
+
+    def __post_init__(self) -> None:
+        if self.reward not in REWARDS:
+            raise ValueError(f"reward must be one of {', '.join(REWARDS)}, not {self.reward!r}")
+        if self.iterations < 1 or self.updates_per_iteration < 1 or self.envs < 1:
+            raise ValueError("iterations, updates per iteration and envs must be at least 1")
+        if (self.env.history_len, self.env.prediction_len, self.env.encoder_state_dim) != (
+                self.predictor.history_len, self.predictor.horizon, self.predictor.state_dim):
+            raise ValueError("the predictor's history, horizon and state size must match the "
+                             "environment's history_len, prediction_len and encoder_state_dim")
+
+    def env_config(self, iteration: int) -> EnvConfig:
+        """Iteration 1 trains with FastApp only (Algorithm 1); later ones with the chosen reward."""
+        reward = "fastapp" if iteration == 1 else self.reward
+        omega = self.omega if reward == self.reward else None
+        return dataclasses.replace(self.env, reward=reward, omega=omega)
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict) -> "TrainConfig":
+        values = dict(data)
+        values["env"] = EnvConfig.from_dict(values.get("env", {}))
+        ppo = dict(values.get("ppo", {}))
+        if "hidden" in ppo:
+            ppo["hidden"] = tuple(ppo["hidden"])
+        values["ppo"] = PPOConfig(**ppo)
+        values["predictor"] = PredictorConfig(**values.get("predictor", {}))
+        return cls(**values)

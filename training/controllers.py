@@ -128,6 +128,7 @@ class ScriptedController:
         self.seed = seed
         self._planner: _Planner | None = None
         self._paths: dict[int, tuple[object, NDArray[np.float64]]] = {}
+        self.predictor = None  # it plans in joint space and needs no motion predictor
 
     def _path(self, batch: ReachBatch, i: int) -> NDArray[np.float64]:
         sc = batch.scenarios[i]

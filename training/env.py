@@ -12,7 +12,8 @@ Observation (float32), in this order (`observation_layout` gives the slices):
     left-to-right order (N) · predictor encoder state (E, zeros without a predictor).
 Action: desired joint velocities (rad/s), Box(−0.5, 0.5)⁷; `control.py` applies the limits.
 Reward: r_task + ω · r_legible with the configured legibility reward; every legibility term
-is also returned in `info` for logging. t in EffDist/TrajDist is the index of the state the
+is also returned in `info` for logging (TrajDist only when it is the reward: it needs the
+predictor's decoder, which the other rewards skip). t in EffDist/TrajDist is the index of the state the
 step arrives at (1 for the first step of an episode).
 """
 
@@ -89,8 +90,15 @@ class ReachBatch:
         ee = self.sim.datas[i].site_xpos[self.sim.index.tool_tip]
         self.history[i] = ee  # a short history is padded with the first position
         self.distance[i] = np.linalg.norm(ee - sc.goals[sc.true_goal])
-        enc, pred = self.predictor.predict(self.history[i:i + 1])
-        self.encoder_state[i], self.predicted[i] = enc[0], pred[0]
+        enc, pred = self.predictor.predict(self.history[i:i + 1], self._wants_predictions)
+        self.encoder_state[i] = enc[0]
+        if pred is not None:
+            self.predicted[i] = pred[0]
+
+    @property
+    def _wants_predictions(self) -> bool:
+        """Only TrajDist reads the predicted positions (and only it pays for them)."""
+        return self.config.reward == "trajdist"
 
     def observe(self) -> NDArray[np.float32]:
         b = np.arange(self.num)
@@ -109,7 +117,10 @@ class ReachBatch:
         ee = self.sim.ee()
         self.t += 1 if active is None else active.astype(int)
         self.history = np.concatenate([self.history[:, 1:], ee[:, None]], axis=1)
-        self.encoder_state, self.predicted = self.predictor.predict(self.history)
+        self.encoder_state, predicted = self.predictor.predict(self.history,
+                                                                self._wants_predictions)
+        if predicted is not None:
+            self.predicted = predicted
         d_prev, d_now = self.distance, np.linalg.norm(ee - self.goals[np.arange(self.num),
                                                                       self.true_goal], axis=1)
         self.distance = d_now
@@ -117,9 +128,10 @@ class ReachBatch:
         legible = {
             "fastapp": d_prev - d_now,
             "effdist": rewards.eff_dist_batch(ee, self.goals, self.true_goal, self.t, tc),
-            "trajdist": rewards.traj_dist_batch(self.predicted, self.goals, self.true_goal,
-                                                self.t, tc),
         }
+        if self._wants_predictions:  # the other rewards do not run the predictor's decoder
+            legible["trajdist"] = rewards.traj_dist_batch(self.predicted, self.goals,
+                                                          self.true_goal, self.t, tc)
         rc = cfg.rewards
         r_task = rewards.task_reward(d_now, collided, rc.arrival_distance, rc.arrival_reward,
                                      rc.collision_reward)
@@ -134,14 +146,14 @@ class ReachBatch:
         return reward, terminated, truncated, info
 
 
-def _spaces(config: EnvConfig, obs_dim: int) -> tuple[gym.spaces.Box, gym.spaces.Box]:
+def spaces(config: EnvConfig, obs_dim: int) -> tuple[gym.spaces.Box, gym.spaces.Box]:
     v = config.limits.max_velocity
     action = gym.spaces.Box(-v, v, shape=(N_JOINTS,), dtype=np.float32)
     obs = gym.spaces.Box(-np.inf, np.inf, shape=(obs_dim,), dtype=np.float32)
     return obs, action
 
 
-def _random_scenario(rng: np.random.Generator, config: EnvConfig) -> Scenario:
+def random_scenario(rng: np.random.Generator, config: EnvConfig) -> Scenario:
     """A training scenario: uniform category, fresh scenario seed from the env's generator."""
     cats = [c for c in CATEGORIES if c != "middle" or config.scene.n_goals % 2]
     return scenario(int(rng.integers(2**31)), str(rng.choice(cats)), 0, config)
@@ -156,7 +168,7 @@ def _scenario_from_options(options: dict | None, rng: np.random.Generator,
     if "category" in options:
         return scenario(int(options.get("seed", 0)), options["category"],
                         int(options.get("index", 0)), config)
-    return _random_scenario(rng, config)
+    return random_scenario(rng, config)
 
 
 class ReachEnv(gym.Env):
@@ -169,7 +181,7 @@ class ReachEnv(gym.Env):
                  **overrides: Any):
         self.config = make_config(config, **overrides)
         self.batch = ReachBatch(self.config, 1, predictor)
-        self.observation_space, self.action_space = _spaces(self.config, self.batch.obs_dim)
+        self.observation_space, self.action_space = spaces(self.config, self.batch.obs_dim)
         self.render_mode = render_mode
         self.metadata = {**self.metadata, "render_fps": round(1 / self.config.physics.control_period)}
         self._render_size = (width, height)
@@ -222,7 +234,7 @@ class ReachVectorEnv(VectorEnv):
         self.config = make_config(config, **overrides)
         self.num_envs = num_envs
         self.batch = ReachBatch(self.config, num_envs, predictor)
-        self.single_observation_space, self.single_action_space = _spaces(self.config,
+        self.single_observation_space, self.single_action_space = spaces(self.config,
                                                                           self.batch.obs_dim)
         self.observation_space = batch_space(self.single_observation_space, num_envs)
         self.action_space = batch_space(self.single_action_space, num_envs)
@@ -234,7 +246,7 @@ class ReachVectorEnv(VectorEnv):
             self.action_space.seed(seed)
         scenarios = (options or {}).get("scenarios")
         for i in range(self.num_envs):
-            sc = scenarios[i] if scenarios is not None else _random_scenario(self._rng, self.config)
+            sc = scenarios[i] if scenarios is not None else random_scenario(self._rng, self.config)
             self.batch.reset_env(i, sc)
         return self.batch.observe(), {}
 
@@ -247,7 +259,7 @@ class ReachVectorEnv(VectorEnv):
             info["_final_obs"] = done
             info["final_info"] = {k: v.copy() for k, v in info.items() if not k.startswith(("final", "_"))}
             for i in np.flatnonzero(done):
-                self.batch.reset_env(i, _random_scenario(self._rng, self.config))
+                self.batch.reset_env(i, random_scenario(self._rng, self.config))
             obs = self.batch.observe()
         return obs, reward.astype(np.float64), terminated, truncated, info
 

@@ -22,9 +22,10 @@ from numpy.typing import NDArray
 class Predictor(Protocol):
     """What the environment needs of a motion predictor."""
 
-    def predict(self, history: NDArray[np.float64]
-                ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """history (B, H, 3) → (encoder state (B, E), predicted positions (B, K, 3))."""
+    def predict(self, history: NDArray[np.float64], positions: bool = True
+                ) -> tuple[NDArray[np.float64], NDArray[np.float64] | None]:
+        """history (B, H, 3) → (encoder state (B, E), predicted positions (B, K, 3)); the
+        positions (the decoder's work, most of the cost) only when asked for, else None."""
         ...
 
 
@@ -35,8 +36,10 @@ class ConstantVelocityPredictor:
         self.horizon = horizon
         self.state_dim = state_dim
 
-    def predict(self, history: NDArray[np.float64]
-                ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    def predict(self, history: NDArray[np.float64], positions: bool = True
+                ) -> tuple[NDArray[np.float64], NDArray[np.float64] | None]:
+        if not positions:
+            return np.zeros((len(history), self.state_dim)), None
         last = history[:, -1]
         step = history[:, -1] - history[:, -2]
         k = np.arange(1, self.horizon + 1)[None, :, None]

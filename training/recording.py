@@ -16,10 +16,14 @@ from numpy.typing import NDArray
 
 from training.config import EnvConfig
 from training.env import ReachBatch
+from training.prediction import Predictor
 from training.scenarios import Scenario
 
 
 class Controller(Protocol):
+    #: The motion predictor the controller observes through (None: the env's placeholder).
+    predictor: Predictor | None
+
     def act(self, batch: ReachBatch) -> NDArray[np.float64]: ...
 
 
@@ -41,7 +45,7 @@ def record(scenarios: Sequence[Scenario], controller: Controller,
     n = len(scenarios)
     if n == 0:
         return []
-    batch = ReachBatch(config, n)
+    batch = ReachBatch(config, n, controller.predictor)
     for i, sc in enumerate(scenarios):
         batch.reset_env(i, sc)
     qpos, ee = [batch.sim.qpos()], [batch.sim.ee()]

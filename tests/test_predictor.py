@@ -1,0 +1,96 @@
+"""The GRU seq2seq motion predictor."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from training.config import PredictorConfig
+from training.predictor import MotionPredictor, cut_windows, pad_history
+
+
+def lines_and_arcs(n: int, length: int = 60, seed: int = 0) -> list[np.ndarray]:
+    """Tool-tip-like paths: straight lines and circular arcs at 1–3 cm per step."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for k in range(n):
+        start = rng.uniform([1.0, 0.4, 0.4], [1.5, 1.1, 0.9])
+        speed = rng.uniform(0.01, 0.03)
+        t = np.arange(length)[:, None]
+        if k % 2 == 0:
+            d = rng.normal(size=3)
+            out.append(start + speed * t * d / np.linalg.norm(d))
+        else:
+            r = rng.uniform(0.2, 0.4)
+            phi = speed / r * t[:, 0]
+            out.append(start + r * np.column_stack([np.cos(phi) - 1, np.sin(phi), 0 * phi]))
+    return out
+
+
+def test_history_is_padded_with_the_first_position():
+    path = np.arange(12, dtype=float).reshape(4, 3)
+    np.testing.assert_array_equal(pad_history(path, 1, 3), path[[0, 0, 1]])
+    np.testing.assert_array_equal(pad_history(path, 3, 3), path[1:4])
+
+
+def test_windows_take_only_complete_futures():
+    path = np.arange(30, dtype=float).reshape(10, 3)
+    hist, fut = cut_windows([path], history_len=3, horizon=4)
+    assert hist.shape == (6, 3, 3) and fut.shape == (6, 4, 3)  # t = 0 .. 5
+    np.testing.assert_array_equal(hist[0], path[[0, 0, 0]])
+    np.testing.assert_array_equal(hist[5], path[3:6])
+    np.testing.assert_array_equal(fut[5], path[6:10])
+    np.testing.assert_array_equal(hist[2], pad_history(path, 2, 3))
+
+
+def test_overfits_lines_and_arcs_and_extrapolates_a_line():
+    paths = lines_and_arcs(8, length=50)
+    predictor = MotionPredictor(PredictorConfig(val_fraction=0.0, batch_size=128), seed=0)
+    hist, fut = cut_windows(paths, 10, 20)
+    predictor.normalizer = predictor.normalizer.fit(np.concatenate(paths))
+    initial = predictor.loss(hist, fut)["mse"]
+    result = predictor.train(paths, np.random.default_rng(0), steps=300)
+    assert result["train_loss"] < initial / 10, (initial, result)
+
+    # One of the training set's lines, continued past what it saw: the predictor continues it.
+    line = paths[0]
+    history, truth = line[20:30], line[30:50]
+    _, pred = predictor.predict(history[None])
+    err = np.linalg.norm(pred[0] - truth, axis=1)
+    travelled = np.linalg.norm(truth - history[-1], axis=1)
+    assert err.mean() < 0.15 * travelled.mean(), err
+    heading = pred[0, -1] - history[-1]
+    assert heading @ (truth[-1] - history[-1]) / np.linalg.norm(heading) / travelled[-1] > 0.99
+
+
+def test_batched_call_equals_one_call_per_history():
+    predictor = MotionPredictor(seed=3)
+    histories = np.stack([p[:10] for p in lines_and_arcs(5)])
+    state, pred = predictor.predict(histories)
+    assert state.shape == (5, 16) and pred.shape == (5, 20, 3)
+    for i in range(5):
+        s_i, p_i = predictor.predict(histories[i:i + 1])
+        np.testing.assert_allclose(s_i[0], state[i], atol=1e-6)
+        np.testing.assert_allclose(p_i[0], pred[i], atol=1e-6)
+    state_only, none = predictor.predict(histories, positions=False)
+    assert none is None
+    np.testing.assert_array_equal(state_only, state)
+
+
+def test_save_load_round_trip_and_mismatch(tmp_path):
+    predictor = MotionPredictor(seed=1)
+    predictor.train(lines_and_arcs(10), np.random.default_rng(0), steps=20)
+    predictor.save(tmp_path / "p.pt")
+    again = MotionPredictor.load(tmp_path / "p.pt")
+    h = np.stack([p[:10] for p in lines_and_arcs(3, seed=9)])
+    for a, b in zip(predictor.predict(h), again.predict(h)):
+        np.testing.assert_array_equal(a, b)
+    other = MotionPredictor(dataclasses.replace(PredictorConfig(), units=4))
+    with pytest.raises(ValueError, match="checkpoint was made with"):
+        other.load_state_dict(predictor.state_dict())
+
+
+def test_reports_validation_loss_and_the_papers_l2():
+    result = MotionPredictor(seed=0).train(lines_and_arcs(20), np.random.default_rng(1), steps=50)
+    assert set(result) == {"train_loss", "val_loss", "val_l2"}
+    assert all(np.isfinite(v) and v > 0 for v in result.values())

@@ -1,0 +1,158 @@
+"""The joint actor-critic loop (Algorithm 1): short runs, checkpoints, resume, learning."""
+
+import json
+import shutil
+
+import numpy as np
+import pandas as pd
+import pytest
+import torch
+from click.testing import CliRunner
+
+from legible.cli import main
+from training.config import EnvConfig, PPOConfig, PredictorConfig, RewardConfig, TrainConfig
+from training.env import ReachBatch
+from training.joint import RunError, checkpoints, start_run, train
+from training.policy import TrainedPolicy
+from training.recording import record
+from training.scenarios import scenario
+
+TINY = dict(iterations=2, updates_per_iteration=2, envs=4,
+            ppo=PPOConfig(n_steps=16, batch_size=32, n_epochs=2),
+            predictor=PredictorConfig(steps=10))
+
+
+def tiny_run(path, **overrides):
+    start_run(TrainConfig(**{**TINY, **overrides}), path)
+    train(path, progress=False)
+    return path
+
+
+def policy_params(run):
+    return TrainedPolicy(run).model.policy.state_dict()
+
+
+def same_params(a, b):
+    return all(torch.equal(a[k], b[k]) for k in a) and a.keys() == b.keys()
+
+
+@pytest.fixture(scope="module")
+def trajdist_run(tmp_path_factory):
+    return tiny_run(tmp_path_factory.mktemp("runs") / "trajdist", reward="trajdist")
+
+
+def test_a_short_run_goes_through_every_part_of_the_loop(trajdist_run):
+    run = trajdist_run
+    config = json.loads((run / "config.json").read_text())
+    assert config["reward"] == "trajdist"
+    assert [c.iteration for c in checkpoints(run)] == [0, 1, 2]
+    for name in ("policy.zip", "normalizer.pkl", "predictor.pt", "state.json"):
+        assert (run / "checkpoints" / "iter-0002" / name).exists()
+    df = pd.read_csv(run / "metrics.csv")
+    ppo, pred = df[df.kind == "ppo"], df[df.kind == "predictor"]
+    assert list(ppo["update"]) == [1, 2, 3, 4]
+    assert list(ppo["reward"]) == ["fastapp", "fastapp", "trajdist", "trajdist"]  # iteration 1: FastApp
+    assert list(pred["iteration"]) == [1, 2] and (pred.episodes > 0).all()
+    assert pred.predictor_val_loss.notna().all() and (pred.predictor_train_loss > 0).all()
+    assert ppo.env_steps.is_monotonic_increasing
+    assert ((ppo.success_rate >= 0) & (ppo.success_rate <= 1)).all()
+    assert (run / "training.png").stat().st_size > 10_000
+
+
+def test_checkpoint_round_trip_gives_the_same_actions(trajdist_run):
+    a, b = TrainedPolicy(trajdist_run), TrainedPolicy(trajdist_run)
+    config = a.config
+    sc = [scenario(0, "same_side", i, config) for i in range(3)]
+    ep_a, ep_b = record(sc, a, config), record(sc, b, config)
+    for x, y in zip(ep_a, ep_b):
+        np.testing.assert_array_equal(x.qpos, y.qpos)
+    batch = ReachBatch(config, 3, a.predictor)
+    for i, s in enumerate(sc):
+        batch.reset_env(i, s)
+    obs = a.normalizer.normalize_obs(batch.observe())
+    expected, _ = a.model.predict(obs, deterministic=True)
+    np.testing.assert_array_equal(a.act(batch), expected)
+    # The encoder state in the observation is the trained predictor's, not zeros.
+    assert np.abs(batch.encoder_state).sum() > 0
+
+
+def test_same_seed_same_result_and_resume_is_exact(tmp_path, trajdist_run):
+    again = tiny_run(tmp_path / "again", reward="trajdist")
+    assert same_params(policy_params(again), policy_params(trajdist_run))
+    pd.testing.assert_frame_equal(pd.read_csv(again / "metrics.csv"),
+                                  pd.read_csv(trajdist_run / "metrics.csv"))
+
+    stopped = tmp_path / "stopped"
+    start_run(TrainConfig(**{**TINY, "reward": "trajdist"}), stopped)
+    train(stopped, iterations=1, progress=False)  # as if stopped after iteration 1
+    train(stopped, progress=False)                # --resume
+    assert same_params(policy_params(stopped), policy_params(trajdist_run))
+    pd.testing.assert_frame_equal(pd.read_csv(stopped / "metrics.csv"),
+                                  pd.read_csv(trajdist_run / "metrics.csv"))
+
+
+def test_a_different_seed_gives_a_different_policy(tmp_path, trajdist_run):
+    other = tiny_run(tmp_path / "other", reward="trajdist", seed=1)
+    assert not same_params(policy_params(other), policy_params(trajdist_run))
+
+
+def test_loading_refuses_a_mismatched_config(tmp_path, trajdist_run):
+    run = tmp_path / "edited"
+    shutil.copytree(trajdist_run, run)
+    config = json.loads((run / "config.json").read_text())
+    config["envs"] = 8
+    (run / "config.json").write_text(json.dumps(config))
+    with pytest.raises(RunError, match="different config"):
+        TrainedPolicy(run)
+    with pytest.raises(RunError, match="already holds a run"):
+        start_run(TrainConfig(), run)
+
+
+def test_cli_train_resume_and_evaluate(tmp_path, trajdist_run):
+    out = tmp_path / "cli"
+    shutil.copytree(trajdist_run, out)
+    runner = CliRunner()
+    clash = runner.invoke(main, ["train", "--resume", "--out", str(out), "--reward", "effdist"])
+    assert clash.exit_code == 1 and "was made with reward='trajdist'" in clash.output
+    fresh = runner.invoke(main, ["train", "--out", str(out)])
+    assert fresh.exit_code == 1 and "already holds a run" in fresh.output
+    result = runner.invoke(main, ["evaluate", str(out), "--episodes", "6", "--json"])
+    assert result.exit_code == 0, result.output
+    summary = json.loads(result.stdout.strip().splitlines()[-1])
+    assert summary["episodes"] == 6
+    for key in ("success_rate", "collision_rate", "length_ratio_mean", "length_ratio_sd"):
+        assert key in summary
+    assert json.loads((out / "evaluation.json").read_text()) == summary
+    missing = runner.invoke(main, ["evaluate", str(tmp_path / "nope"), "--episodes", "1"])
+    assert missing.exit_code == 1 and "not a training run" in missing.output
+
+
+def test_compare_draws_the_three_methods(tmp_path, trajdist_run):
+    figure = tmp_path / "fig6.png"
+    result = CliRunner().invoke(main, ["evaluate", "--compare", str(trajdist_run),
+                                       str(trajdist_run), str(trajdist_run),
+                                       "--figure", str(figure)])
+    assert result.exit_code == 0, result.output
+    assert figure.stat().st_size > 20_000
+
+
+@pytest.mark.slow
+def test_ppo_learns_an_easy_reach(tmp_path):
+    """Goals count as reached at 15 cm: success climbs clearly within ~75k env steps."""
+    easy = EnvConfig(rewards=RewardConfig(arrival_distance=0.15), max_episode_steps=100)
+    config = TrainConfig(iterations=1, updates_per_iteration=30, envs=16, env=easy,
+                         ppo=PPOConfig(n_steps=32, batch_size=256))
+    start_run(config, tmp_path / "easy")
+    train(tmp_path / "easy", progress=False)
+    df = pd.read_csv(tmp_path / "easy" / "metrics.csv")
+    success = df[df.kind == "ppo"].success_rate.to_numpy()
+    assert success[-10:].mean() > success[:10].mean() + 0.05, success
+
+
+def test_render_takes_runs_and_says_when_a_policy_cannot_fill_a_set(tmp_path, trajdist_run):
+    result = CliRunner().invoke(main, ["render", "--run", f"td={trajdist_run}", "--set", "t",
+                                       "--per-category", "1", "--out", str(tmp_path)])
+    assert result.exit_code == 1 and "td succeeded on only 0 of" in result.output
+    bad = CliRunner().invoke(main, ["render", "--run", str(tmp_path / "none"), "--set", "t",
+                                    "--out", str(tmp_path)])
+    assert bad.exit_code == 2 and "not a training run" in bad.output

@@ -1,0 +1,287 @@
+"""The joint actor-critic loop (paper Algorithm 1) and its run directory.
+
+Each iteration runs `updates_per_iteration` PPO updates (Algorithm 2, Stable-Baselines3) with
+the current predictor's encoder states in the observation and, for TrajDist, its predictions
+in the reward; the finished episodes' tool-tip paths fill the buffer; then the predictor is
+trained on the buffer and the buffer is cleared. Iteration 1 uses FastApp only.
+
+Every iteration starts from a state that its checkpoint holds completely (the env is reset
+and every random generator reseeded from (seed, iteration)), so `--resume` after a stop
+gives the same run as never stopping, and Ctrl-C loses at most the iteration in progress.
+
+A run directory::
+
+    config.json                 the resolved TrainConfig (names the reward)
+    checkpoints/iter-NNNN/      policy.zip (SB3), normalizer.pkl (VecNormalize running
+                                statistics), predictor.pt, state.json
+    metrics.csv                 one row per PPO update and one per predictor training
+    training.png                the paper's Fig. 7 (predictor loss, task and legible reward)
+"""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import json
+import os
+import pickle
+import shutil
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from stable_baselines3 import PPO
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.utils import set_random_seed
+from stable_baselines3.common.vec_env import VecNormalize
+from tqdm import tqdm
+
+from training.config import TrainConfig
+from training.env import ReachBatch
+from training.predictor import MotionPredictor
+from training.plots import plot_training
+from training.sb3_env import EpisodeStats, SB3ReachEnv
+
+METRIC_COLUMNS = (
+    "kind", "iteration", "update", "env_steps", "reward", "episodes", "success_rate",
+    "collision_rate", "episode_length", "task_reward", "legible_reward",
+    "predictor_train_loss", "predictor_val_loss", "predictor_val_l2",
+)
+
+
+class RunError(Exception):
+    """A run directory that cannot be used as asked (the message says why and what to do)."""
+
+
+def config_digest(config: TrainConfig) -> str:
+    return hashlib.sha256(json.dumps(config.to_dict(), sort_keys=True).encode()).hexdigest()[:16]
+
+
+def iteration_seed(seed: int, iteration: int) -> int:
+    return int(np.random.SeedSequence([seed, iteration]).generate_state(1)[0])
+
+
+# -- the run directory ---------------------------------------------------------------------
+@dataclass(frozen=True)
+class Checkpoint:
+    path: Path
+    iteration: int
+
+
+def read_config(run: Path) -> TrainConfig:
+    path = run / "config.json"
+    if not path.exists():
+        raise RunError(f"{run} is not a training run (no config.json); "
+                       f"make one with `legible train --out {run}`")
+    return TrainConfig.from_dict(json.loads(path.read_text()))
+
+
+def checkpoints(run: Path) -> list[Checkpoint]:
+    root = run / "checkpoints"
+    found = [Checkpoint(p, int(p.name.split("-")[1])) for p in root.glob("iter-*")
+             if (p / "state.json").exists()] if root.exists() else []
+    return sorted(found, key=lambda c: c.iteration)
+
+
+def latest_checkpoint(run: Path) -> Checkpoint:
+    found = checkpoints(run)
+    if not found:
+        raise RunError(f"{run} has no checkpoint yet")
+    return found[-1]
+
+
+def check_checkpoint(ckpt: Checkpoint, config: TrainConfig) -> None:
+    """Refuse a checkpoint written under another config than the run's config.json."""
+    state = json.loads((ckpt.path / "state.json").read_text())
+    if state["config_digest"] != config_digest(config):
+        raise RunError(f"checkpoint {ckpt.path} was written with a different config "
+                       f"({state['config_digest']}) than {ckpt.path.parents[1]}/config.json "
+                       f"({config_digest(config)}); restore the config.json that made it")
+
+
+def load_predictor(ckpt: Checkpoint, config: TrainConfig) -> MotionPredictor:
+    predictor = MotionPredictor(config.predictor, seed=config.seed)
+    try:
+        predictor.load_state_dict(torch.load(ckpt.path / "predictor.pt", weights_only=False))
+    except ValueError as exc:
+        raise RunError(f"{ckpt.path}: {exc}") from exc
+    return predictor
+
+
+def load_normalizer(ckpt: Checkpoint) -> VecNormalize:
+    with open(ckpt.path / "normalizer.pkl", "rb") as f:
+        return pickle.load(f)
+
+
+def _save_checkpoint(run: Path, iteration: int, model: PPO, venv: VecNormalize,
+                     predictor: MotionPredictor, config: TrainConfig) -> None:
+    """Write the iteration's checkpoint into a temporary folder and rename it into place."""
+    final = run / "checkpoints" / f"iter-{iteration:04d}"
+    tmp = final.with_name(final.name + ".tmp")
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir(parents=True)
+    model.save(tmp / "policy.zip")
+    venv.save(str(tmp / "normalizer.pkl"))
+    torch.save(predictor.state_dict(), tmp / "predictor.pt")
+    (tmp / "state.json").write_text(json.dumps(
+        {"iteration": iteration, "num_timesteps": model.num_timesteps,
+         "env_steps": venv.venv.env_steps,
+         "config_digest": config_digest(config)}, indent=1))
+    shutil.rmtree(final, ignore_errors=True)
+    os.replace(tmp, final)
+
+
+# -- metrics --------------------------------------------------------------------------------
+class _MetricsLog:
+    """Appends rows to metrics.csv (flushed at once: a stopped run keeps its curve)."""
+
+    def __init__(self, path: Path, keep_through_iteration: int | None):
+        rows = []
+        if keep_through_iteration is not None and path.exists():
+            with open(path, newline="") as f:
+                rows = [r for r in csv.DictReader(f) if int(r["iteration"]) <= keep_through_iteration]
+        self.file = open(path, "w", newline="")
+        self.writer = csv.DictWriter(self.file, METRIC_COLUMNS)
+        self.writer.writeheader()
+        self.writer.writerows(rows)
+        self.file.flush()
+
+    def write(self, row: dict) -> None:
+        self.writer.writerow({k: _fmt(row.get(k, "")) for k in METRIC_COLUMNS})
+        self.file.flush()
+
+    def close(self) -> None:
+        self.file.close()
+
+
+def _fmt(value) -> str:
+    return f"{value:.6g}" if isinstance(value, float) else str(value)
+
+
+def summarize(episodes: list[EpisodeStats]) -> dict[str, float]:
+    if not episodes:
+        return {"episodes": 0}
+    return {"episodes": len(episodes),
+            "success_rate": float(np.mean([e.success for e in episodes])),
+            "collision_rate": float(np.mean([e.collision for e in episodes])),
+            "episode_length": float(np.mean([e.length for e in episodes])),
+            "task_reward": float(np.mean([e.task_return for e in episodes])),
+            "legible_reward": float(np.mean([e.legible_return for e in episodes]))}
+
+
+class _UpdateLogger(BaseCallback):
+    """After each rollout: one metrics row, one tick of the progress bar."""
+
+    def __init__(self, env: SB3ReachEnv, log: _MetricsLog, bar: tqdm, iteration: int,
+                 reward: str, first_update: int):
+        super().__init__()
+        self.env, self.log, self.bar = env, log, bar
+        self.iteration, self.reward = iteration, reward
+        self.update = first_update
+
+    def _on_step(self) -> bool:
+        return True
+
+    def _on_rollout_end(self) -> None:
+        self.update += 1
+        stats = summarize(self.env.drain())
+        self.log.write({"kind": "ppo", "iteration": self.iteration, "update": self.update,
+                        "env_steps": self.env.env_steps,
+                        "reward": self.reward, **stats})
+        if stats["episodes"]:
+            self.bar.set_postfix(it=self.iteration, success=f"{stats['success_rate']:.2f}",
+                                 task=f"{stats['task_reward']:.0f}",
+                                 legible=f"{stats['legible_reward']:.3f}")
+        self.bar.update(1)
+
+
+# -- training -------------------------------------------------------------------------------
+def _make_env(config: TrainConfig, predictor: MotionPredictor) -> SB3ReachEnv:
+    batch = ReachBatch(config.env_config(1), config.envs, predictor)
+    return SB3ReachEnv(batch, config.ppo.action_repeat)
+
+
+def _new_model(config: TrainConfig, venv: VecNormalize) -> PPO:
+    p = config.ppo
+    return PPO("MlpPolicy", venv, learning_rate=p.learning_rate, n_steps=p.n_steps,
+               batch_size=p.batch_size, n_epochs=p.n_epochs, gamma=p.gamma,
+               gae_lambda=p.gae_lambda, clip_range=p.clip_range, ent_coef=p.ent_coef,
+               vf_coef=p.vf_coef, max_grad_norm=p.max_grad_norm,
+               policy_kwargs={"net_arch": {"pi": list(p.hidden), "vf": list(p.hidden)},
+                              "log_std_init": p.log_std_init},
+               use_sde=p.use_sde, seed=config.seed, device="cpu", verbose=0)
+
+
+def start_run(config: TrainConfig, out: Path) -> None:
+    """Create the run directory with its config.json; refuses to overwrite another run."""
+    if (out / "config.json").exists():
+        raise RunError(f"{out} already holds a run; continue it with `legible train --resume "
+                       f"--out {out}` or choose another --out")
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "config.json").write_text(json.dumps(config.to_dict(), indent=1))
+
+
+def train(out: Path, iterations: int | None = None, progress: bool = True) -> Path:
+    """Run (or continue) the loop of the run in `out` until `iterations` (default: the
+    config's) are done; returns the last checkpoint's folder."""
+    config = read_config(out)
+    iterations = iterations or config.iterations
+    torch.set_num_threads(1)  # small networks: one thread is fastest and deterministic
+    found = checkpoints(out)
+    predictor = MotionPredictor(config.predictor, seed=config.seed)
+    raw = _make_env(config, predictor)
+    if found:
+        ckpt = found[-1]
+        check_checkpoint(ckpt, config)
+        predictor.load_state_dict(torch.load(ckpt.path / "predictor.pt", weights_only=False))
+        venv = load_normalizer(ckpt)
+        venv.set_venv(raw)
+        model = PPO.load(ckpt.path / "policy.zip", env=venv, device="cpu")
+        raw.env_steps = json.loads((ckpt.path / "state.json").read_text())["env_steps"]
+        done = ckpt.iteration
+    else:
+        venv = VecNormalize(raw, norm_obs=True, norm_reward=config.ppo.norm_reward,
+                            gamma=config.ppo.gamma)
+        model = _new_model(config, venv)
+        _save_checkpoint(out, 0, model, venv, predictor, config)
+        done = 0
+    log = _MetricsLog(out / "metrics.csv", keep_through_iteration=done)
+    per_iter = config.updates_per_iteration
+    bar = tqdm(total=iterations * per_iter, initial=done * per_iter, unit="update",
+               desc=f"train {config.reward}", disable=not progress, dynamic_ncols=True)
+    try:
+        for iteration in range(done + 1, iterations + 1):
+            _run_iteration(config, iteration, model, venv, raw, predictor, log, bar)
+            _save_checkpoint(out, iteration, model, venv, predictor, config)
+    finally:
+        bar.close()
+        log.close()
+        plot_training(out / "metrics.csv", out / "training.png")
+    return latest_checkpoint(out).path
+
+
+def _run_iteration(config: TrainConfig, iteration: int, model: PPO, venv: VecNormalize,
+                   raw: SB3ReachEnv, predictor: MotionPredictor, log: _MetricsLog,
+                   bar: tqdm) -> None:
+    seed = iteration_seed(config.seed, iteration)
+    set_random_seed(seed)
+    venv.seed(seed)
+    env_config = config.env_config(iteration)
+    raw.batch.config = env_config
+    model._last_obs = None  # start the iteration from a fresh reset of every episode
+    raw.record_paths = True
+    first = (iteration - 1) * config.updates_per_iteration
+    callback = _UpdateLogger(raw, log, bar, iteration, env_config.reward, first)
+    model.learn(config.updates_per_iteration * config.ppo.n_steps * config.envs,
+                callback=callback, reset_num_timesteps=False, progress_bar=False)
+    paths = raw.take_paths()
+    raw.record_paths = False
+    # A buffer without one episode longer than the horizon (only in tiny runs) leaves the
+    # predictor as it was; the metrics row then has no losses.
+    usable = any(len(p) > config.predictor.horizon for p in paths)
+    losses = predictor.train(paths, np.random.default_rng(seed)) if usable else {}
+    log.write({"kind": "predictor", "iteration": iteration, "episodes": len(paths),
+               **{f"predictor_{k}": v for k, v in losses.items()}})
+

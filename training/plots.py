@@ -1,0 +1,67 @@
+"""Training figures: the paper's Fig. 7 (learning curves) and Fig. 6 (paths of the methods)."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import pandas as pd  # noqa: E402
+
+from training.recording import Episode  # noqa: E402
+
+
+def plot_training(metrics_csv: Path, out: Path) -> None:
+    """Predictor validation loss per iteration; task and legibility reward per update."""
+    if not metrics_csv.exists():
+        return
+    df = pd.read_csv(metrics_csv)
+    ppo = df[(df["kind"] == "ppo") & df["task_reward"].notna()]
+    pred = df[df["kind"] == "predictor"]
+    fig, axes = plt.subplots(1, 3, figsize=(13, 3.6))
+    ax = axes[0]
+    if len(pred):
+        ax.plot(pred["iteration"], pred["predictor_val_loss"], "o-", label="validation")
+        ax.plot(pred["iteration"], pred["predictor_train_loss"], "s--", alpha=0.6, label="train")
+        ax.legend()
+    ax.set(title="Predictor loss (MSE, z-scored)", xlabel="iteration", ylabel="loss")
+    for ax, column, title in ((axes[1], "task_reward", "Task reward per episode"),
+                              (axes[2], "legible_reward", "Legibility reward per episode")):
+        for (it, reward), part in ppo.groupby(["iteration", "reward"]):
+            ax.plot(part["env_steps"], part[column], lw=1, label=f"it {it} ({reward})")
+        ax.set(title=title, xlabel="environment steps")
+    axes[1].legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(out, dpi=120)
+    plt.close(fig)
+
+
+def plot_paths(episodes: Mapping[str, Episode], out: Path) -> None:
+    """The methods' tool-tip paths on one scenario, with goals and start, from two viewpoints
+    (the paper's Fig. 6)."""
+    first = next(iter(episodes.values())).scenario
+    goals = first.goals
+    fig = plt.figure(figsize=(11, 5))
+    for k, (elev, azim, title) in enumerate(((25, -150, "participant's side"),
+                                             (80, -90, "from above"))):
+        ax = fig.add_subplot(1, 2, k + 1, projection="3d")
+        for method, ep in episodes.items():
+            ax.plot(*ep.ee.T, lw=2, label=f"{method} ({ep.outcome})")
+        for g, pos in enumerate(goals):
+            true = g == first.true_goal
+            ax.scatter(*pos, s=160 if true else 80, c="green", marker="*" if true else "o",
+                       edgecolors="k")
+        ax.scatter(*first.start_ee, s=60, c="red", marker="^", label="start")
+        ax.view_init(elev=elev, azim=azim)
+        ax.set(title=title, xlabel="x (m)", ylabel="y (m)", zlabel="z (m)")
+        ax.set_box_aspect(np.ptp(np.vstack([goals, *[e.ee for e in episodes.values()]]),
+                                 axis=0) + 1e-3)
+    fig.axes[0].legend(loc="upper left", fontsize=8)
+    fig.suptitle(f"scenario {first.key()} (true goal: star)")
+    fig.tight_layout()
+    fig.savefig(out, dpi=120)
+    plt.close(fig)

@@ -1,0 +1,58 @@
+"""A trained run as a controller: its policy, observation normaliser and predictor together.
+
+The recording loop (and so evaluation and the clip renderer) drives it like the scripted
+controller. It acts deterministically (the Gaussian's mean) and, like in training, holds each
+decision for `action_repeat` control steps.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+from stable_baselines3 import PPO
+
+from training.config import EnvConfig, TrainConfig
+from training.env import N_JOINTS, ReachBatch
+from training.joint import (Checkpoint, RunError, check_checkpoint, checkpoints, load_normalizer,
+                            load_predictor, read_config)
+from training.predictor import MotionPredictor
+
+
+class TrainedPolicy:
+    def __init__(self, run: Path, iteration: int | None = None):
+        self.run = Path(run)
+        self.train_config: TrainConfig = read_config(self.run)
+        found = checkpoints(self.run)
+        if iteration is not None:
+            found = [c for c in found if c.iteration == iteration]
+        if not found:
+            raise RunError(f"{self.run} has no checkpoint" +
+                           (f" for iteration {iteration}" if iteration is not None else ""))
+        self.checkpoint: Checkpoint = found[-1]
+        check_checkpoint(self.checkpoint, self.train_config)
+        self.predictor: MotionPredictor = load_predictor(self.checkpoint, self.train_config)
+        self.normalizer = load_normalizer(self.checkpoint)
+        self.model = PPO.load(self.checkpoint.path / "policy.zip", device="cpu")
+        self.action_repeat = self.train_config.ppo.action_repeat
+        self._held: NDArray[np.float64] | None = None
+
+    @property
+    def config(self) -> EnvConfig:
+        """The env the policy was trained for (with its own legibility reward)."""
+        return self.train_config.env_config(self.train_config.iterations)
+
+    @property
+    def method(self) -> str:
+        return self.train_config.reward
+
+    def act(self, batch: ReachBatch) -> NDArray[np.float64]:
+        obs = self.normalizer.normalize_obs(batch.observe())
+        if self._held is None or len(self._held) != batch.num:
+            self._held = np.zeros((batch.num, N_JOINTS))
+        decide = batch.t % self.action_repeat == 0
+        if decide.any():
+            action, _ = self.model.predict(obs[decide], deterministic=True)
+            self._held[decide] = action
+        return self._held.copy()

@@ -1,0 +1,205 @@
+"""The GRU seq2seq motion predictor (paper §III-D): the last H tool-tip positions in, the next K out.
+
+The encoder's final hidden state (layers × units = 16 values) is the "intent" that the policy
+observes (o^senc); the decoder's K positions are what TrajDist scores. Positions are z-scored
+with a mean and standard deviation fitted on the training buffer and saved with the weights,
+so a loaded predictor sees the same numbers it was trained on.
+
+The decoder predicts how each next displacement differs from the previous one (a change of
+velocity): a decoder that outputs zero continues the last step in a straight line, so the
+8-unit network spends its capacity on the curvature and the braking, not on re-learning
+motion at constant velocity.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from numpy.typing import NDArray
+from torch import nn
+
+from training.config import PredictorConfig
+
+
+class Seq2Seq(nn.Module):
+    """Encoder GRU over the history; decoder GRU rolled out for `horizon` steps from its state."""
+
+    def __init__(self, config: PredictorConfig):
+        super().__init__()
+        self.config = config
+        self.encoder = nn.GRU(3, config.units, config.layers, batch_first=True)
+        self.decoder = nn.GRU(3, config.units, config.layers, batch_first=True)
+        self.head = nn.Linear(config.units, 3)
+        # Start as a constant-velocity extrapolator (see decode) and learn the corrections.
+        nn.init.zeros_(self.head.weight)
+        nn.init.zeros_(self.head.bias)
+
+    def encode(self, history: torch.Tensor) -> torch.Tensor:
+        """history (B, H, 3), normalised → hidden state (layers, B, units)."""
+        _, hidden = self.encoder(history)
+        return hidden
+
+    def decode(self, history: torch.Tensor, hidden: torch.Tensor) -> torch.Tensor:
+        """Roll the decoder out from the last position; returns (B, K, 3), normalised."""
+        position = history[:, -1:]
+        step = history[:, -1:] - history[:, -2:-1]
+        out = []
+        for _ in range(self.config.horizon):
+            y, hidden = self.decoder(step, hidden)
+            step = step + self.head(y)
+            position = position + step
+            out.append(position)
+        return torch.cat(out, dim=1)
+
+    def forward(self, history: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        hidden = self.encode(history)
+        return hidden, self.decode(history, hidden)
+
+
+@dataclass
+class Normalizer:
+    """Z-score of positions, one mean and SD per axis, fitted on the training buffer."""
+
+    mean: NDArray[np.float64]
+    std: NDArray[np.float64]
+
+    @classmethod
+    def fit(cls, positions: NDArray[np.float64]) -> "Normalizer":
+        flat = positions.reshape(-1, 3)
+        return cls(flat.mean(0), np.maximum(flat.std(0), 1e-6))
+
+    @classmethod
+    def identity(cls) -> "Normalizer":
+        return cls(np.zeros(3), np.ones(3))
+
+    def apply(self, x: NDArray) -> NDArray:
+        return (x - self.mean) / self.std
+
+    def invert(self, z: NDArray) -> NDArray:
+        return z * self.std + self.mean
+
+
+def pad_history(positions: NDArray[np.float64], t: int, length: int) -> NDArray[np.float64]:
+    """The `length` positions ending at index t, padded at the front with positions[0]."""
+    start = t - length + 1
+    if start >= 0:
+        return positions[start:t + 1]
+    return np.concatenate([np.repeat(positions[:1], -start, axis=0), positions[:t + 1]])
+
+
+def cut_windows(trajectories: Sequence[NDArray[np.float64]], history_len: int, horizon: int
+                ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """All (history, future) pairs of the trajectories whose future is complete.
+
+    A window at index t takes positions up to t (padded with the first) and the `horizon`
+    positions after it; the last `horizon` indices of an episode have no full future and are
+    not used (padding the future would teach the predictor that arms stop dead at the end).
+    """
+    hist, fut = [], []
+    for traj in trajectories:
+        n = len(traj) - horizon
+        if n <= 0:
+            continue
+        padded = np.concatenate([np.repeat(traj[:1], history_len - 1, axis=0), traj])
+        idx = np.arange(n)[:, None]
+        hist.append(padded[idx + np.arange(history_len)])
+        fut.append(traj[idx + 1 + np.arange(horizon)])
+    if not hist:
+        return np.zeros((0, history_len, 3)), np.zeros((0, horizon, 3))
+    return np.concatenate(hist), np.concatenate(fut)
+
+
+class MotionPredictor:
+    """A trained (or training) seq2seq with its normaliser; the env's `Predictor`."""
+
+    def __init__(self, config: PredictorConfig | None = None, seed: int = 0):
+        self.config = config or PredictorConfig()
+        torch.manual_seed(seed)
+        self.net = Seq2Seq(self.config)
+        self.normalizer = Normalizer.identity()
+        self.optimizer = torch.optim.Adam(self.net.parameters(), lr=self.config.lr)
+
+    @torch.no_grad()
+    def predict(self, history: NDArray[np.float64], positions: bool = True
+                ) -> tuple[NDArray[np.float64], NDArray[np.float64] | None]:
+        """history (B, H, 3) → encoder state (B, layers·units) and, when asked, positions
+        (B, K, 3): one call for every environment of a batch. The decoder is 6x the
+        encoder's cost, so rewards that do not look at predictions skip it."""
+        x = torch.as_tensor(self.normalizer.apply(history), dtype=torch.float32)
+        hidden = self.net.encode(x)
+        state = hidden.permute(1, 0, 2).reshape(len(history), -1).numpy().astype(np.float64)
+        if not positions:
+            return state, None
+        pred = self.net.decode(x, hidden).numpy().astype(np.float64)
+        return state, self.normalizer.invert(pred)
+
+    def train(self, trajectories: Sequence[NDArray[np.float64]], rng: np.random.Generator,
+              steps: int | None = None) -> dict[str, float]:
+        """Fit on the buffer (a list of (T, 3) tool-tip paths); returns train and validation
+        loss (MSE on normalised positions) and the paper's variant (mean L2 norm, metres)."""
+        cfg = self.config
+        order = rng.permutation(len(trajectories))
+        n_val = min(round(cfg.val_fraction * len(trajectories)), len(trajectories) - 1)
+        val = [trajectories[i] for i in order[:n_val]]
+        train = [trajectories[i] for i in order[n_val:]]
+        xt, yt = cut_windows(train, cfg.history_len, cfg.horizon)
+        if len(xt) == 0:
+            raise ValueError(f"the buffer holds no trajectory longer than {cfg.horizon} steps")
+        if len(xt) > cfg.max_windows:
+            keep = rng.choice(len(xt), cfg.max_windows, replace=False)
+            xt, yt = xt[keep], yt[keep]
+        self.normalizer = Normalizer.fit(np.concatenate([t for t in train]))
+        xt_n = torch.as_tensor(self.normalizer.apply(xt), dtype=torch.float32)
+        yt_n = torch.as_tensor(self.normalizer.apply(yt), dtype=torch.float32)
+        loss_fn = nn.MSELoss()
+        self.net.train()
+        for _ in range(steps if steps is not None else cfg.steps):
+            batch = torch.as_tensor(rng.integers(0, len(xt_n), cfg.batch_size))
+            _, pred = self.net(xt_n[batch])
+            loss = loss_fn(pred, yt_n[batch])
+            self.optimizer.zero_grad()
+            loss.backward()
+            self.optimizer.step()
+        self.net.eval()
+        result = {"train_loss": self.loss(xt, yt)["mse"]}
+        xv, yv = cut_windows(val, cfg.history_len, cfg.horizon)
+        scores = self.loss(xv, yv) if len(xv) else {"mse": float("nan"), "l2": float("nan")}
+        result.update(val_loss=scores["mse"], val_l2=scores["l2"])
+        return result
+
+    @torch.no_grad()
+    def loss(self, history: NDArray, future: NDArray) -> dict[str, float]:
+        """MSE on normalised positions and the paper's mean L2 error in metres."""
+        _, pred = self.predict(history)
+        z = self.normalizer.apply(pred) - self.normalizer.apply(future)
+        return {"mse": float(np.mean(z ** 2)),
+                "l2": float(np.linalg.norm(pred - future, axis=-1).mean())}
+
+    def state_dict(self) -> dict:
+        return {"config": dataclasses.asdict(self.config), "net": self.net.state_dict(),
+                "optimizer": self.optimizer.state_dict(),
+                "mean": self.normalizer.mean.tolist(), "std": self.normalizer.std.tolist()}
+
+    def load_state_dict(self, state: dict) -> None:
+        if state["config"] != dataclasses.asdict(self.config):
+            raise ValueError(f"predictor checkpoint was made with {state['config']}, "
+                             f"not {dataclasses.asdict(self.config)}")
+        self.net.load_state_dict(state["net"])
+        self.optimizer.load_state_dict(state["optimizer"])
+        self.normalizer = Normalizer(np.array(state["mean"]), np.array(state["std"]))
+        self.net.eval()
+
+    def save(self, path: Path) -> None:
+        torch.save(self.state_dict(), path)
+
+    @classmethod
+    def load(cls, path: Path) -> "MotionPredictor":
+        state = torch.load(path, weights_only=False)
+        predictor = cls(PredictorConfig(**state["config"]))
+        predictor.load_state_dict(state)
+        return predictor
