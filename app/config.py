@@ -26,6 +26,11 @@ class Settings(BaseSettings):
     production: bool = False
     #: Cookies only over HTTPS (on by default in production).
     secure_cookies: bool | None = None
+    #: An admin session ends this long after login.
+    admin_session_hours: float = 8.0
+    #: Failed logins (per user name, and per client address) allowed within the window.
+    login_max_failures: int = 5
+    login_window_minutes: float = 15.0
 
     @model_validator(mode="after")
     def _secret(self) -> "Settings":

@@ -11,13 +11,13 @@ from pathlib import Path
 
 from fastapi import FastAPI, Request
 from fastapi.exceptions import HTTPException, RequestValidationError
-from fastapi.responses import HTMLResponse, JSONResponse
+from fastapi.responses import HTMLResponse, JSONResponse, RedirectResponse
 from fastapi.staticfiles import StaticFiles
 from fastapi.templating import Jinja2Templates
 
 from app.config import Settings, get_settings
 from app.db import check_migrated, session_factory
-from app.routes import api, media, participant
+from app.routes import admin, api, media, participant
 
 ROOT = Path(__file__).resolve().parent.parent
 SECURITY_HEADERS = {
@@ -39,7 +39,7 @@ def create_app(settings: Settings | None = None, check_schema: bool = True) -> F
     app.state.sessions = session_factory(settings.database_url)
     app.state.templates = Jinja2Templates(directory=str(ROOT / "templates"))
     app.mount("/static", StaticFiles(directory=str(ROOT / "static")), name="static")
-    for router in (participant.router, api.router, media.router):
+    for router in (participant.router, api.router, media.router, admin.router):
         app.include_router(router)
 
     @app.middleware("http")
@@ -50,7 +50,14 @@ def create_app(settings: Settings | None = None, check_schema: bool = True) -> F
         return response
 
     def wants_html(request: Request) -> bool:
-        return request.url.path.startswith("/s/")
+        return request.url.path.startswith(("/s/", "/admin"))
+
+    @app.exception_handler(admin.LoginRequired)
+    async def login_required(request: Request, exc: admin.LoginRequired):
+        """Browsers asking for a page go to the login form; anything else gets 401."""
+        if request.method == "GET" and "text/html" in request.headers.get("accept", ""):
+            return RedirectResponse("/admin/login", status_code=303)
+        return JSONResponse({"detail": "log in as an admin first"}, 401)
 
     @app.exception_handler(HTTPException)
     async def http_error(request: Request, exc: HTTPException):

@@ -130,5 +130,56 @@ class Decline(Base):
     at: Mapped[dt.datetime] = mapped_column(DateTime(timezone=True), default=now)
 
 
+class AdminUser(Base):
+    """A researcher who may use the dashboard; the password is stored as an argon2id hash."""
+
+    __tablename__ = "admin_users"
+    id: Mapped[int] = mapped_column(primary_key=True)
+    username: Mapped[str] = mapped_column(String(64), unique=True)
+    password_hash: Mapped[str] = mapped_column(String(200))
+    created_at: Mapped[dt.datetime] = mapped_column(DateTime(timezone=True), default=now)
+
+
+class AdminSession(Base):
+    """A signed-in browser. Only the SHA-256 of the cookie's token is stored, so a leaked
+    database cannot be replayed as a login; the CSRF token belongs to the session."""
+
+    __tablename__ = "admin_sessions"
+    id: Mapped[int] = mapped_column(primary_key=True)
+    token_hash: Mapped[str] = mapped_column(String(64), unique=True)
+    user_id: Mapped[int] = mapped_column(ForeignKey("admin_users.id", ondelete="CASCADE"), index=True)
+    csrf_token: Mapped[str] = mapped_column(String(64), default=token)
+    created_at: Mapped[dt.datetime] = mapped_column(DateTime(timezone=True), default=now)
+    expires_at: Mapped[dt.datetime] = mapped_column(DateTime(timezone=True))
+    user: Mapped[AdminUser] = relationship()
+
+
+class LoginAttempt(Base):
+    """Failed logins, counted per user name and per client address for rate limiting (in the
+    database, so every worker sees the same count)."""
+
+    __tablename__ = "login_attempts"
+    id: Mapped[int] = mapped_column(primary_key=True)
+    username: Mapped[str] = mapped_column(String(64), index=True)
+    client: Mapped[str] = mapped_column(String(64), index=True)
+    at: Mapped[dt.datetime] = mapped_column(DateTime(timezone=True), default=now, index=True)
+
+
+class AuditEntry(Base):
+    """Who did what to which participant, and when. No personal data: the participant is
+    named by their pseudonymous export code only."""
+
+    __tablename__ = "audit_log"
+    id: Mapped[int] = mapped_column(primary_key=True)
+    at: Mapped[dt.datetime] = mapped_column(DateTime(timezone=True), default=now)
+    actor: Mapped[str] = mapped_column(String(64))
+    action: Mapped[str] = mapped_column(String(32))
+    study_id: Mapped[int | None] = mapped_column(ForeignKey("studies.id", ondelete="SET NULL"),
+                                                 nullable=True)
+    participant_code: Mapped[str | None] = mapped_column(String(32), nullable=True)
+    detail: Mapped[str | None] = mapped_column(String(200), nullable=True)
+
+
 __all__ = ["Base", "Study", "StudyClip", "Participant", "SessionItem", "Stroke", "LikertAnswer",
-           "Decline"]
+           "Decline",
+           "AdminUser", "AdminSession", "LoginAttempt", "AuditEntry"]

@@ -237,6 +237,105 @@ def demo(host: str, port: int, data_dir: str, no_serve: bool) -> None:
     uvicorn.run("app.asgi:app", host=host, port=port, log_level="info")
 
 
+def _database_session(url: str | None):
+    """A session on the configured (or given) database, refusing an un-migrated one."""
+    from app.config import get_settings
+    from app.db import NotMigrated, check_migrated, session_factory
+
+    url = url or get_settings().database_url
+    try:
+        check_migrated(url)
+    except NotMigrated as exc:
+        raise click.ClickException(str(exc)) from exc
+    return session_factory(url)()
+
+
+DB_OPTION = click.option("--db", "db_url", envvar="LEGIBLE_DATABASE_URL",
+                         help="Database URL (default: LEGIBLE_DATABASE_URL or sqlite:///./legible.db).")
+
+
+@main.group()
+def admin() -> None:
+    """Admin accounts of the dashboard (/admin)."""
+
+
+def _password(stdin: bool) -> str:
+    if stdin:
+        return sys.stdin.readline().rstrip("\n")
+    return click.prompt("Password", hide_input=True, confirmation_prompt=True)
+
+
+def _with_password(action: str, name: str, password_stdin: bool, db_url: str | None) -> None:
+    from app.services import accounts
+
+    with _database_session(db_url) as session:
+        try:
+            getattr(accounts, action)(session, name, _password(password_stdin))
+        except accounts.AccountError as exc:
+            raise click.ClickException(str(exc)) from exc
+
+
+@admin.command("create-user")
+@click.argument("name")
+@click.option("--password-stdin", is_flag=True, help="Read the password from standard input.")
+@DB_OPTION
+def admin_create_user(name: str, password_stdin: bool, db_url: str | None) -> None:
+    """Create an admin account (the password is prompted twice, or read from stdin)."""
+    _with_password("create_user", name, password_stdin, db_url)
+    click.echo(f"admin {name!r} created; log in at /admin")
+
+
+@admin.command("reset-password")
+@click.argument("name")
+@click.option("--password-stdin", is_flag=True, help="Read the password from standard input.")
+@DB_OPTION
+def admin_reset_password(name: str, password_stdin: bool, db_url: str | None) -> None:
+    """Set a new password (the user's open sessions end)."""
+    _with_password("reset_password", name, password_stdin, db_url)
+    click.echo(f"password of {name!r} changed")
+
+
+@admin.command("list")
+@DB_OPTION
+def admin_list(db_url: str | None) -> None:
+    """List the admin accounts."""
+    from app.services.accounts import list_users
+
+    with _database_session(db_url) as session:
+        users = list_users(session)
+    for user in users:
+        click.echo(f"{user.username}\tcreated {user.created_at:%Y-%m-%d %H:%M}")
+    if not users:
+        click.echo("no admin accounts yet: legible admin create-user NAME")
+
+
+@main.command()
+@click.option("--study", "study_name", required=True, help="Study name.")
+@click.option("--out", required=True, type=click.Path(file_okay=False), help="Output folder.")
+@click.option("--include-pilot", is_flag=True, help="Also export pilot (preview) sessions.")
+@click.option("--clips", "clips_dir", type=click.Path(file_okay=False),
+              help="Clips folder (default: LEGIBLE_CLIPS_DIR): the manifests give the measures.")
+@DB_OPTION
+def export(study_name: str, out: str, include_pilot: bool, clips_dir: str | None,
+           db_url: str | None) -> None:
+    """Write responses.csv, strokes.csv, likert.csv and codebook.json of a study."""
+    from pathlib import Path
+
+    from app.config import get_settings
+    from app.services.exports import Exporter, find_study
+    from study.manifest import ManifestError
+
+    with _database_session(db_url) as session:
+        try:
+            study = find_study(session, study_name)
+            exporter = Exporter(session, study, Path(clips_dir or get_settings().clips_dir),
+                                include_pilot)
+            paths = exporter.write(Path(out))
+        except (LookupError, ManifestError) as exc:
+            raise click.ClickException(str(exc)) from exc
+    click.echo("wrote " + ", ".join(str(p) for p in paths.values()))
+
+
 @main.command()
 @click.option("--responses", type=click.Path(dir_okay=False), help="responses.csv (tidy export).")
 @click.option("--strokes", type=click.Path(dir_okay=False),
@@ -275,8 +374,9 @@ def analyze(responses, strokes, views, observer, clips, likert, db_url, study_na
         if responses:
             table = tidy.read_responses(responses)
         elif db_url:
-            raise click.UsageError("reading the study database needs the study server "
-                                   "(not built yet); export CSV files and use --responses")
+            if not study_name:
+                raise click.UsageError("--db needs --study NAME")
+            table, answers = _from_database(db_url, study_name, clips)
         else:
             if not clips:
                 raise click.UsageError("--strokes and --observer need --clips DIR")
@@ -292,8 +392,9 @@ def analyze(responses, strokes, views, observer, clips, likert, db_url, study_na
                 view_table = tidy.read_csv(views, ["participant", "clip", "view", "block",
                                                    "view_status"]) if views else None
             table = tidy.responses_from_strokes(stroke_table, tracks, view_table)
-        answers = tidy.read_likert(likert) if likert else None
-    except (tidy.TidyError, ManifestError) as exc:
+        if not db_url:
+            answers = tidy.read_likert(likert) if likert else None
+    except (tidy.TidyError, ManifestError, LookupError) as exc:
         raise click.ClickException(str(exc)) from exc
     result = analyse(table, answers, alpha)
     files = write_report(result, out, title)
@@ -302,6 +403,20 @@ def analyze(responses, strokes, views, observer, clips, likert, db_url, study_na
     for h in result.hypotheses:
         click.echo(f"{h.name}: {h.verdict}")
     click.echo(f"wrote {len(files)} tables and reports to {out}")
+
+
+def _from_database(db_url: str, study_name: str, clips: str | None):
+    """(responses, likert) of a study, through the same mapping as `legible export`."""
+    from pathlib import Path
+
+    from app.config import get_settings
+    from app.services.exports import Exporter, find_study
+
+    with _database_session(db_url) as session:
+        exporter = Exporter(session, find_study(session, study_name),
+                            Path(clips or get_settings().clips_dir))
+        responses, likert = exporter.frame("responses"), exporter.frame("likert")
+    return responses, (likert if len(likert) else None)
 
 
 def _run_source(spec: str):
@@ -393,24 +508,6 @@ def render(runs, controllers, set_name, per_category, seed, width, height, fps, 
         raise click.ClickException(str(exc)) from exc
     click.echo(f"{len(manifest['clips'])} clips, {len(manifest['skipped'])} skipped scenarios "
                f"-> {os.path.join(out, set_name, 'manifest.json')}")
-
-
-def _not_built(name: str, issue: str):
-    @main.command(name=name, context_settings={"ignore_unknown_options": True},
-                  help=f"{issue} (not built yet).")
-    @click.argument("args", nargs=-1, type=click.UNPROCESSED)
-    def command(args: tuple[str, ...]) -> None:
-        click.echo(f"legible {name}: not built yet ({issue}).", err=True)
-        sys.exit(2)
-
-    return command
-
-
-for _name, _issue in [
-    ("admin", "Manage admin accounts"),
-    ("export", "Export a study's tidy CSV files"),
-]:
-    _not_built(_name, _issue)
 
 
 if __name__ == "__main__":

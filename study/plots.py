@@ -42,8 +42,9 @@ def _panel(ax, obs: pd.DataFrame, methods: list[str], rng: np.random.Generator) 
     ax.grid(axis="y", alpha=0.3)
 
 
-def box_strip(obs: pd.DataFrame, measure: str, methods: list[str], stem: Path,
-              by_category: bool = False) -> list[Path]:
+def box_strip_figure(obs: pd.DataFrame, measure: str, methods: list[str],
+                     by_category: bool = False):
+    """Box plot with the points over it, per method (and per category when asked)."""
     sel = obs[obs.measure == measure]
     rng = np.random.default_rng(0)  # fixed jitter: the same data draw the same figure
     groups = sorted(c for c in sel.category.unique() if c) if by_category else [None]
@@ -53,7 +54,12 @@ def box_strip(obs: pd.DataFrame, measure: str, methods: list[str], stem: Path,
         _panel(ax, sel if group is None else sel[sel.category == group], methods, rng)
         ax.set_title(group.replace("_", " ") if group else LABELS[measure])
     axes[0][0].set_ylabel(LABELS[measure])
-    return _save(fig, stem)
+    return fig
+
+
+def box_strip(obs: pd.DataFrame, measure: str, methods: list[str], stem: Path,
+              by_category: bool = False) -> list[Path]:
+    return _save(box_strip_figure(obs, measure, methods, by_category), stem)
 
 
 def correct_over_time(responses: pd.DataFrame, methods: list[str], stem: Path) -> list[Path]:

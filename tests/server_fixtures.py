@@ -3,15 +3,21 @@ one is reachable — required when CI is set), a migrated schema and a study."""
 
 from __future__ import annotations
 
+import json
+import math
 import os
+import re
 import uuid
 from pathlib import Path
 
 import psycopg
 import pytest
 
+from fastapi.testclient import TestClient
+
 from app.config import Settings
 from app.db import get_engine, session_factory, upgrade
+from app.main import create_app
 from app.services.studies import create_study
 from study.protocol import StudyConfig
 from training.clips import Source, build_clip_set
@@ -92,3 +98,66 @@ def study_id(settings) -> int:
         study = create_study(session, study_config(), settings.clips_dir)
         session.commit()
         return study.id
+
+
+# -- driving a participant through HTTP ---------------------------------------------------------
+VIEW_DATA = re.compile(r'<script type="application/json" id="view-data">(.*?)</script>', re.S)
+
+
+def client(settings) -> TestClient:
+    return TestClient(create_app(settings), follow_redirects=True)
+
+
+def view_of(html: str) -> dict:
+    return json.loads(VIEW_DATA.search(html).group(1))
+
+
+def circle(cx, cy, r=12, n=16, t0=0.5, t1=1.0):
+    return [[cx + r * math.cos(2 * math.pi * k / n), cy + r * math.sin(2 * math.pi * k / n),
+             t0 + (t1 - t0) * k / n, 1_700_000_000_000 + k] for k in range(n + 1)]
+
+
+def draw(c: TestClient, view: dict, goal: int, t0=0.5, t1=1.0, uid=None, display=None):
+    """Draw a circle around a goal (in displayed pixels of a display twice the video size)."""
+    display = display or (2 * view["width"], 2 * view["height"])
+    sx, sy = display[0] / view["width"], display[1] / view["height"]
+    gx, gy = view["goals"][goal]
+    body = {"uuid": uid or str(uuid.uuid4()), "points": circle(gx * sx, gy * sy, t0=t0, t1=t1),
+            "display": list(display), "client_goal": goal, "client_time": "2026-12-13T12:00:00Z"}
+    return c.post(f"/api/views/{view['key']}/strokes", json=body)
+
+
+def start(c: TestClient, pid: str | None = "PID1"):
+    query = f"?PROLIFIC_PID={pid}&STUDY_ID=S1" if pid else ""
+    r = c.get(f"/s/t1{query}")
+    assert r.status_code == 200 and "I agree" in r.text
+    form = {"decision": "agree"}
+    if pid:
+        form.update(PROLIFIC_PID=pid, STUDY_ID="S1")
+    r = c.post("/s/t1/consent", data=form)
+    assert r.status_code == 200 and "About you" in r.text
+    r = c.post("/s/t1/demographics", data={"age_band": "25-34", "gender": "female",
+                                          "familiarity": "3", "prior_studies": "no"})
+    assert r.status_code == 200 and "How it works" in r.text
+    return c.get("/s/t1/step")
+
+
+def finish_session(c: TestClient, r, guesses=(0, 2)) -> str:
+    """From a step page to the end: `guesses` drawn on every view, Likert answered."""
+    while "Thank you!" not in r.text:
+        if 'id="view-data"' in r.text:
+            view = view_of(r.text)
+            for k, goal in enumerate(guesses):
+                draw(c, view, goal, 0.4 + k, 0.8 + k)
+            assert c.post(f"/api/views/{view['key']}/complete").status_code == 200
+            r = c.get(view["next"])
+        else:
+            key = re.search(r'name="key" value="([^"]+)"', r.text).group(1)
+            r = c.post("/s/t1/likert", data={"key": key, **{f"q{i}": str(i % 5 + 1)
+                                                             for i in range(1, 7)}})
+    return r.text
+
+
+def complete_session(c: TestClient, pid: str | None, guesses=(0, 2)) -> str:
+    """A whole session from the welcome page; returns the end page."""
+    return finish_session(c, start(c, pid), guesses)

@@ -15,49 +15,7 @@ from app.db import NotMigrated, session_factory
 from app.main import create_app
 from app.models import Decline, LikertAnswer, Participant, SessionItem, Stroke, Study, StudyClip
 from app.services.assignment import enrol
-from server_fixtures import METHODS
-
-VIEW_DATA = re.compile(r'<script type="application/json" id="view-data">(.*?)</script>', re.S)
-
-
-def client(settings) -> TestClient:
-    return TestClient(create_app(settings), follow_redirects=True)
-
-
-def view_of(html: str) -> dict:
-    return json.loads(VIEW_DATA.search(html).group(1))
-
-
-def circle(cx, cy, r=12, n=16, t0=0.5, t1=1.0):
-    import math
-    return [[cx + r * math.cos(2 * math.pi * k / n), cy + r * math.sin(2 * math.pi * k / n),
-             t0 + (t1 - t0) * k / n, 1_700_000_000_000 + k] for k in range(n + 1)]
-
-
-def draw(c: TestClient, view: dict, goal: int, t0=0.5, t1=1.0, uid=None, display=None):
-    """Draw a circle around a goal (in displayed pixels of a display twice the video size)."""
-    display = display or (2 * view["width"], 2 * view["height"])
-    sx, sy = display[0] / view["width"], display[1] / view["height"]
-    gx, gy = view["goals"][goal]
-    body = {"uuid": uid or str(uuid.uuid4()), "points": circle(gx * sx, gy * sy, t0=t0, t1=t1),
-            "display": list(display), "client_goal": goal, "client_time": "2026-12-13T12:00:00Z"}
-    return c.post(f"/api/views/{view['key']}/strokes", json=body)
-
-
-def start(c: TestClient, pid: str | None = "PID1"):
-    query = f"?PROLIFIC_PID={pid}&STUDY_ID=S1" if pid else ""
-    r = c.get(f"/s/t1{query}")
-    assert r.status_code == 200 and "I agree" in r.text
-    form = {"decision": "agree"}
-    if pid:
-        form.update(PROLIFIC_PID=pid, STUDY_ID="S1")
-    r = c.post("/s/t1/consent", data=form)
-    assert r.status_code == 200 and "About you" in r.text
-    r = c.post("/s/t1/demographics", data={"age_band": "25-34", "gender": "female",
-                                          "familiarity": "3", "prior_studies": "no"})
-    assert r.status_code == 200 and "How it works" in r.text
-    return c.get("/s/t1/step")
-
+from server_fixtures import METHODS, client, draw, start, view_of
 
 def test_refuses_an_unmigrated_database(tmp_path, clips_root):
     from app.config import Settings

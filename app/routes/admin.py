@@ -1,0 +1,287 @@
+"""The researcher's dashboard under /admin: login, studies, progress, live results,
+participants, exports, withdrawal, pilot sessions and the audit log.
+
+Every route except the login page depends on `require_admin`; every state-changing route
+(all POSTs) also on `require_csrf`. Anonymous browsers are sent to the login page, other
+clients get 401; a POST without the session's CSRF token gets 403. The login form itself is
+protected by a double-submit token (a cookie and a form field that must match).
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import secrets
+from typing import Annotated
+
+from fastapi import APIRouter, Depends, HTTPException, Request
+from fastapi.responses import HTMLResponse, RedirectResponse, Response, StreamingResponse
+from sqlalchemy import delete, select
+
+from app.deps import SessionDep, cookie_name, get_study
+from app.models import AdminSession, AuditEntry, LikertAnswer, Participant, SessionItem, Stroke, Study
+from app.routes.participant import FormDep
+from app.services import accounts, dashboard
+from app.services.assignment import enrol
+from app.services.exports import KINDS, Exporter, participant_code
+from study.protocol import StudyConfig
+from study.tables import LABELS
+
+router = APIRouter(prefix="/admin", tags=["admin"], include_in_schema=False)
+
+SESSION_COOKIE = "legible_admin"
+LOGIN_COOKIE = "legible_login_csrf"
+
+
+class LoginRequired(Exception):
+    """Raised by `require_admin`; the app turns it into a redirect or a 401."""
+
+
+def _render(request: Request, template: str, status_code: int = 200, **context) -> HTMLResponse:
+    return request.app.state.templates.TemplateResponse(request, f"admin/{template}", context,
+                                                        status_code=status_code)
+
+
+def _secure(request: Request) -> bool:
+    return request.app.state.settings.cookies_secure or request.url.scheme == "https"
+
+
+def require_admin(request: Request, session: SessionDep) -> AdminSession:
+    row = accounts.session_of(session, request.cookies.get(SESSION_COOKIE))
+    if row is None:
+        raise LoginRequired()
+    request.state.admin = row
+    return row
+
+
+AdminDep = Annotated[AdminSession, Depends(require_admin)]
+
+
+def require_csrf(admin: AdminDep, form: FormDep) -> AdminSession:
+    if not secrets.compare_digest(form.get("csrf", ""), admin.csrf_token):
+        raise HTTPException(403, "the form is missing its security token; reload the page "
+                                 "and try again")
+    return admin
+
+
+CsrfDep = Annotated[AdminSession, Depends(require_csrf)]
+
+
+def _study(session, name: str) -> tuple[Study, StudyConfig]:
+    study = get_study(session, name)
+    return study, StudyConfig.model_validate(study.config)
+
+
+def _audit(session, admin: AdminSession, action: str, study: Study | None = None,
+           code: str | None = None, detail: str | None = None) -> None:
+    session.add(AuditEntry(actor=admin.user.username, action=action,
+                           study_id=study.id if study else None, participant_code=code,
+                           detail=detail))
+
+
+# -- login ------------------------------------------------------------------------------------
+@router.get("/login", response_class=HTMLResponse)
+def login_form(request: Request) -> Response:
+    return _login_page(request)
+
+
+def _login_page(request: Request, error: str | None = None, status_code: int = 200) -> Response:
+    token = request.cookies.get(LOGIN_COOKIE) or secrets.token_urlsafe(24)
+    response = _render(request, "login.html", status_code, login_csrf=token, error=error)
+    response.set_cookie(LOGIN_COOKIE, token, httponly=True, samesite="strict",
+                        secure=_secure(request), path="/admin", max_age=3600)
+    return response
+
+
+@router.post("/login", response_class=HTMLResponse)
+def login(request: Request, session: SessionDep, form: FormDep) -> Response:
+    cookie = request.cookies.get(LOGIN_COOKIE, "")
+    if not cookie or not secrets.compare_digest(form.get("csrf", ""), cookie):
+        return _login_page(request, "Your login form expired; please try again.", 403)
+    settings = request.app.state.settings
+    username, password = form.get("username", "").strip(), form.get("password", "")
+    client = request.client.host if request.client else "unknown"
+    window = dt.timedelta(minutes=settings.login_window_minutes)
+    if accounts.too_many_failures(session, username, client, settings.login_max_failures, window):
+        return _login_page(request, f"Too many failed logins; wait "
+                                   f"{settings.login_window_minutes:g} minutes and try again.", 429)
+    user = accounts.authenticate(session, username, password, client)
+    if user is None:
+        return _login_page(request, "Wrong user name or password.", 401)
+    raw, _ = accounts.open_session(session, user, settings.admin_session_hours)
+    response = RedirectResponse("/admin", status_code=303)
+    response.set_cookie(SESSION_COOKIE, raw, httponly=True, samesite="strict",
+                        secure=_secure(request), path="/",
+                        max_age=int(settings.admin_session_hours * 3600))
+    response.delete_cookie(LOGIN_COOKIE, path="/admin")
+    return response
+
+
+@router.post("/logout")
+def logout(request: Request, session: SessionDep, admin: CsrfDep) -> Response:
+    accounts.close_session(session, request.cookies.get(SESSION_COOKIE))
+    response = RedirectResponse("/admin/login", status_code=303)
+    response.delete_cookie(SESSION_COOKIE, path="/")
+    return response
+
+
+# -- studies ----------------------------------------------------------------------------------
+@router.get("", response_class=HTMLResponse)
+def studies(request: Request, session: SessionDep, admin: AdminDep) -> Response:
+    rows = []
+    for study in session.scalars(select(Study).order_by(Study.created_at)):
+        rows.append((study, dashboard.progress(session, study)))
+    base = str(request.base_url).rstrip("/")
+    return _render(request, "studies.html", admin=admin, rows=rows, base=base,
+                   statuses=dashboard.STATUSES)
+
+
+@router.post("/studies/{name}/status")
+def set_status(name: str, session: SessionDep, admin: CsrfDep, form: FormDep) -> Response:
+    study, _ = _study(session, name)
+    status = form.get("status", "")
+    if status not in dashboard.STATUSES:
+        raise HTTPException(400, f"status must be one of {', '.join(dashboard.STATUSES)}")
+    _audit(session, admin, "status", study, detail=f"{study.status} -> {status}")
+    study.status = status
+    session.commit()
+    return RedirectResponse("/admin", status_code=303)
+
+
+@router.get("/studies/{name}", response_class=HTMLResponse)
+def study_progress(name: str, request: Request, session: SessionDep, admin: AdminDep) -> Response:
+    study, config = _study(session, name)
+    prog = dashboard.progress(session, study)
+    methods = sorted({m for m, _ in prog.responses} | set(config.labels))
+    counts = [e[3] for e in prog.exposure]
+    return _render(request, "study.html", admin=admin, study=study, config=config, p=prog,
+                   methods=methods, exposure_range=(min(counts), max(counts)) if counts else None)
+
+
+@router.get("/studies/{name}/timeline.png")
+def timeline(name: str, session: SessionDep, admin: AdminDep) -> Response:
+    study, _ = _study(session, name)
+    return Response(dashboard.timeline_png(session, study), media_type="image/png")
+
+
+@router.get("/studies/{name}/results", response_class=HTMLResponse)
+def results(name: str, request: Request, session: SessionDep, admin: AdminDep) -> Response:
+    study, config = _study(session, name)
+    analysis = dashboard.live_results(session, study, request.app.state.settings.clips_dir)
+    return _render(request, "results.html", admin=admin, study=study, config=config,
+                   a=analysis, labels=LABELS)
+
+
+@router.get("/studies/{name}/results/{measure}.png")
+def result_plot(name: str, measure: str, request: Request, session: SessionDep,
+                admin: AdminDep) -> Response:
+    study, _ = _study(session, name)
+    if measure not in LABELS:
+        raise HTTPException(404, "no such measure")
+    analysis = dashboard.live_results(session, study, request.app.state.settings.clips_dir)
+    if analysis is None or measure not in set(analysis.observations.measure):
+        raise HTTPException(404, "no data for this measure yet")
+    return Response(dashboard.box_png(analysis, measure), media_type="image/png")
+
+
+# -- participants -----------------------------------------------------------------------------
+@router.get("/studies/{name}/participants", response_class=HTMLResponse)
+def participants(name: str, request: Request, session: SessionDep, admin: AdminDep) -> Response:
+    study, config = _study(session, name)
+    people = session.scalars(select(Participant).where(Participant.study_id == study.id)
+                             .order_by(Participant.id)).all()
+    rows = [(participant_code(p), p, dashboard.participant_state(p, config)) for p in people]
+    return _render(request, "participants.html", admin=admin, study=study, rows=rows)
+
+
+def _find_participant(session, study: Study, who: str) -> Participant | None:
+    """By pseudonymous code (P00042), session token or recruitment ID."""
+    who = who.strip()
+    if who.upper().startswith("P") and who[1:].isdigit():
+        p = session.get(Participant, int(who[1:]))
+        if p is not None and p.study_id == study.id:
+            return p
+    return session.scalar(select(Participant).where(
+        Participant.study_id == study.id,
+        (Participant.token == who) | (Participant.external_id == who)))
+
+
+@router.get("/studies/{name}/participants/{code}", response_class=HTMLResponse)
+def participant_page(name: str, code: str, request: Request, session: SessionDep,
+                     admin: AdminDep) -> Response:
+    study, config = _study(session, name)
+    p = _find_participant(session, study, code) if code.upper().startswith("P") else None
+    if p is None:
+        raise HTTPException(404, "no such participant in this study")
+    views = []
+    for item in p.items:
+        strokes = session.scalars(select(Stroke).where(Stroke.item_id == item.id)
+                                  .order_by(Stroke.end_s, Stroke.id)).all()
+        answers = session.scalars(select(LikertAnswer).where(LikertAnswer.item_id == item.id)
+                                  .order_by(LikertAnswer.question)).all()
+        views.append((item, strokes, answers))
+    return _render(request, "participant.html", admin=admin, study=study, config=config,
+                   p=p, code=participant_code(p), views=views,
+                   state=dashboard.participant_state(p, config))
+
+
+@router.post("/studies/{name}/withdraw")
+def withdraw(name: str, session: SessionDep, admin: CsrfDep, form: FormDep) -> Response:
+    """Delete every row of one participant; the audit log keeps who did it and when."""
+    study, _ = _study(session, name)
+    p = _find_participant(session, study, form.get("who", ""))
+    if p is None:
+        raise HTTPException(404, "no participant with that code, token or recruitment ID")
+    code = participant_code(p)
+    items = select(SessionItem.id).where(SessionItem.participant_id == p.id)
+    session.execute(delete(Stroke).where(Stroke.item_id.in_(items)))
+    session.execute(delete(LikertAnswer).where(LikertAnswer.item_id.in_(items)))
+    session.execute(delete(SessionItem).where(SessionItem.participant_id == p.id))
+    session.execute(delete(Participant).where(Participant.id == p.id))
+    _audit(session, admin, "withdraw", study, code)
+    session.commit()
+    return RedirectResponse(f"/admin/studies/{study.name}/participants?withdrawn={code}",
+                            status_code=303)
+
+
+@router.post("/studies/{name}/preview")
+def preview(name: str, request: Request, session: SessionDep, admin: CsrfDep) -> Response:
+    """A pilot session for the researcher: flagged, outside the Latin square and the exports."""
+    study, _ = _study(session, name)
+    p = enrol(session, study.id, {}, None, pilot=True)
+    _audit(session, admin, "pilot", study, participant_code(p))
+    session.commit()
+    response = RedirectResponse(f"/s/{study.name}/demographics", status_code=303)
+    response.set_cookie(cookie_name(study.name), p.token, httponly=True, samesite="lax",
+                        secure=_secure(request), path="/")
+    return response
+
+
+# -- exports ----------------------------------------------------------------------------------
+def _exporter(request: Request, session, name: str, include_pilot: bool) -> Exporter:
+    study, _ = _study(session, name)
+    return Exporter(session, study, request.app.state.settings.clips_dir, include_pilot)
+
+
+@router.get("/studies/{name}/export/{kind}.csv")
+def export_csv(name: str, kind: str, request: Request, session: SessionDep, admin: AdminDep,
+               include_pilot: bool = False) -> Response:
+    if kind not in KINDS:
+        raise HTTPException(404, f"exports are {', '.join(KINDS)}")
+    exporter = _exporter(request, session, name, include_pilot)
+    return StreamingResponse(exporter.csv_chunks(kind), media_type="text/csv; charset=utf-8",
+                             headers={"Content-Disposition": f'attachment; filename="{kind}.csv"'})
+
+
+@router.get("/studies/{name}/export.zip")
+def export_zip(name: str, request: Request, session: SessionDep, admin: AdminDep,
+               include_pilot: bool = False) -> Response:
+    exporter = _exporter(request, session, name, include_pilot)
+    return Response(exporter.zip_bytes(), media_type="application/zip",
+                    headers={"Content-Disposition": f'attachment; filename="{name}.zip"'})
+
+
+@router.get("/audit", response_class=HTMLResponse)
+def audit(request: Request, session: SessionDep, admin: AdminDep) -> Response:
+    entries = session.scalars(select(AuditEntry).order_by(AuditEntry.at.desc()).limit(500)).all()
+    names = dict(session.execute(select(Study.id, Study.name)).all())
+    return _render(request, "audit.html", admin=admin, entries=entries, names=names)

@@ -1,0 +1,114 @@
+"""Admin accounts, sessions and the login rate limit.
+
+Passwords are hashed with argon2id (argon2-cffi's defaults, which follow RFC 9106's
+recommendation) and never logged. A session cookie holds a random token; the database keeps
+only its SHA-256, with the session's CSRF token and expiry. Failed logins are rows in the
+database, so the limit holds across workers.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import hashlib
+import re
+import secrets
+
+from argon2 import PasswordHasher
+from argon2.exceptions import InvalidHashError, VerificationError
+from sqlalchemy import delete, func, or_, select
+from sqlalchemy.orm import Session
+
+from app.models import AdminSession, AdminUser, LoginAttempt, now
+
+_hasher = PasswordHasher()
+USERNAME = re.compile(r"^[A-Za-z0-9_.@-]{1,64}$")
+MIN_PASSWORD = 10
+
+
+class AccountError(ValueError):
+    """A request about accounts that cannot be done (the message says why)."""
+
+
+def _check_password(password: str) -> None:
+    if len(password) < MIN_PASSWORD:
+        raise AccountError(f"a password needs at least {MIN_PASSWORD} characters")
+
+
+def create_user(session: Session, username: str, password: str) -> AdminUser:
+    if not USERNAME.match(username):
+        raise AccountError("a user name is 1-64 letters, digits or _ . @ -")
+    if session.scalar(select(AdminUser).where(AdminUser.username == username)):
+        raise AccountError(f"user {username!r} exists; use `legible admin reset-password`")
+    _check_password(password)
+    user = AdminUser(username=username, password_hash=_hasher.hash(password))
+    session.add(user)
+    session.commit()
+    return user
+
+
+def reset_password(session: Session, username: str, password: str) -> None:
+    """New password; every session of the user ends."""
+    user = session.scalar(select(AdminUser).where(AdminUser.username == username))
+    if user is None:
+        raise AccountError(f"no user {username!r}")
+    _check_password(password)
+    user.password_hash = _hasher.hash(password)
+    session.execute(delete(AdminSession).where(AdminSession.user_id == user.id))
+    session.commit()
+
+
+def list_users(session: Session) -> list[AdminUser]:
+    return list(session.scalars(select(AdminUser).order_by(AdminUser.username)))
+
+
+def hash_token(token: str) -> str:
+    return hashlib.sha256(token.encode()).hexdigest()
+
+
+def too_many_failures(session: Session, username: str, client: str, max_failures: int,
+                      window: dt.timedelta) -> bool:
+    since = now() - window
+    count = session.scalar(select(func.count()).select_from(LoginAttempt).where(
+        LoginAttempt.at >= since,
+        or_(LoginAttempt.username == username, LoginAttempt.client == client)))
+    return count >= max_failures
+
+
+def authenticate(session: Session, username: str, password: str, client: str) -> AdminUser | None:
+    """The user if the password is right; a wrong one is recorded as a failure."""
+    user = session.scalar(select(AdminUser).where(AdminUser.username == username[:64]))
+    try:
+        if user is not None and _hasher.verify(user.password_hash, password):
+            return user
+    except (VerificationError, InvalidHashError):
+        pass
+    session.add(LoginAttempt(username=username[:64], client=client[:64]))
+    session.commit()
+    return None
+
+
+def open_session(session: Session, user: AdminUser, hours: float) -> tuple[str, AdminSession]:
+    """A new session: returns the cookie token (stored only as its hash) and the row."""
+    raw = secrets.token_urlsafe(32)
+    row = AdminSession(token_hash=hash_token(raw), user_id=user.id,
+                       expires_at=now() + dt.timedelta(hours=hours))
+    session.add(row)
+    session.execute(delete(AdminSession).where(AdminSession.expires_at < now()))
+    session.commit()
+    return raw, row
+
+
+def session_of(session: Session, raw: str | None) -> AdminSession | None:
+    if not raw:
+        return None
+    row = session.scalar(select(AdminSession).where(AdminSession.token_hash == hash_token(raw)))
+    if row is None:
+        return None
+    expires = row.expires_at if row.expires_at.tzinfo else row.expires_at.replace(tzinfo=dt.timezone.utc)
+    return row if expires > now() else None
+
+
+def close_session(session: Session, raw: str | None) -> None:
+    if raw:
+        session.execute(delete(AdminSession).where(AdminSession.token_hash == hash_token(raw)))
+        session.commit()

@@ -1,0 +1,158 @@
+"""What the dashboard shows about a study: progress, balance, data quality, live results.
+
+Counting is done here with SQL; every statistic of the results page comes from the analysis
+module (study.report.analyse) on the same tidy tables as the exports, never from arithmetic
+of its own.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import io
+from collections import Counter
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from sqlalchemy import func, select
+from sqlalchemy.orm import Session
+
+from app.models import Decline, Participant, SessionItem, Stroke, Study, StudyClip, now
+from app.services.exports import Exporter, participant_code
+from study.protocol import StudyConfig
+
+STATUSES = ("draft", "open", "paused", "closed")
+
+
+def _aware(t: dt.datetime | None) -> dt.datetime | None:
+    return t.replace(tzinfo=dt.timezone.utc) if t is not None and t.tzinfo is None else t
+
+
+@dataclass
+class Progress:
+    counts: dict[str, int]
+    pilots: int
+    target: int
+    #: (method, category) → completed views
+    responses: dict[tuple[str, str], int]
+    #: clip id → (method, category, times assigned)
+    exposure: list[tuple[str, str, str, int]]
+    slots: dict[int, int]
+    flags: dict[str, int]
+    fast_sessions: list[str] = field(default_factory=list)
+
+
+def participant_state(p: Participant, config: StudyConfig) -> str:
+    """completed / in_progress / dropped / withdrawn (dropped: idle past the dropout window)."""
+    if p.status in ("completed", "withdrawn"):
+        return p.status
+    idle = now() - _aware(p.last_seen_at)
+    return "dropped" if idle > dt.timedelta(minutes=config.dropout_minutes) else "in_progress"
+
+
+def progress(session: Session, study: Study) -> Progress:
+    config = StudyConfig.model_validate(study.config)
+    people = session.scalars(select(Participant).where(Participant.study_id == study.id)).all()
+    real = [p for p in people if not p.pilot]
+    states = Counter(participant_state(p, config) for p in real)
+    counts = {"consented": len(real), "in_progress": states["in_progress"],
+              "completed": states["completed"], "dropped": states["dropped"],
+              "withdrawn": states["withdrawn"],
+              "declined": session.scalar(select(func.count()).select_from(Decline)
+                                         .where(Decline.study_id == study.id))}
+    views = (select(StudyClip.method, StudyClip.category, func.count(SessionItem.id))
+             .join(SessionItem, SessionItem.study_clip_id == StudyClip.id)
+             .join(Participant, Participant.id == SessionItem.participant_id)
+             .where(StudyClip.study_id == study.id, Participant.pilot.is_(False),
+                    SessionItem.kind == "clip", SessionItem.status == "completed")
+             .group_by(StudyClip.method, StudyClip.category))
+    responses = {(m, c): n for m, c, n in session.execute(views)}
+    exposure_q = (select(StudyClip.clip_id, StudyClip.method, StudyClip.category,
+                         func.count(SessionItem.id))
+                  .outerjoin(SessionItem, SessionItem.study_clip_id == StudyClip.id)
+                  .where(StudyClip.study_id == study.id, StudyClip.practice.is_(False))
+                  .group_by(StudyClip.clip_id, StudyClip.method, StudyClip.category)
+                  .order_by(StudyClip.method, StudyClip.category, StudyClip.clip_id))
+    exposure = [tuple(r) for r in session.execute(exposure_q)]
+    slots = Counter(p.slot for p in real if p.slot is not None and p.status != "withdrawn")
+    interrupted = session.scalar(
+        select(func.count()).select_from(SessionItem).join(Participant)
+        .where(Participant.study_id == study.id, Participant.pilot.is_(False),
+               SessionItem.status == "interrupted"))
+    no_guess = session.scalar(
+        select(func.count()).select_from(SessionItem).join(Participant)
+        .where(Participant.study_id == study.id, Participant.pilot.is_(False),
+               SessionItem.kind == "clip", SessionItem.status == "completed",
+               ~select(Stroke.id).where(Stroke.item_id == SessionItem.id).exists()))
+    fast = _fast_sessions(session, study, real)
+    return Progress(counts, len(people) - len(real), config.target_participants, responses,
+                    exposure, dict(sorted(slots.items())),
+                    {"interrupted views": interrupted, "views without a guess": no_guess,
+                     "very fast sessions": len(fast)}, fast)
+
+
+def _fast_sessions(session: Session, study: Study, people: list[Participant]) -> list[str]:
+    """Completed sessions shorter than the running time of their own clips: nobody can
+    watch every clip that fast, so some views were skipped through."""
+    out = []
+    for p in people:
+        if p.status != "completed" or p.completed_at is None:
+            continue
+        watched = session.scalar(
+            select(func.coalesce(func.sum(StudyClip.duration_s + StudyClip.motion_start_s), 0.0))
+            .join(SessionItem, SessionItem.study_clip_id == StudyClip.id)
+            .where(SessionItem.participant_id == p.id))
+        took = (_aware(p.completed_at) - _aware(p.created_at)).total_seconds()
+        if took < watched:
+            out.append(participant_code(p))
+    return out
+
+
+def timeline_png(session: Session, study: Study) -> bytes:
+    """Consented and completed participants over time (cumulative)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    people = session.scalars(select(Participant).where(Participant.study_id == study.id,
+                                                       Participant.pilot.is_(False))).all()
+    fig, ax = plt.subplots(figsize=(6, 2.6))
+    for label, times in (("consented", [_aware(p.created_at) for p in people]),
+                         ("completed", [_aware(p.completed_at) for p in people
+                                        if p.completed_at is not None])):
+        times = sorted(times)
+        if times:
+            ax.step(times, range(1, len(times) + 1), where="post", label=label)
+    ax.set(ylabel="participants")
+    ax.grid(alpha=0.3)
+    if people:
+        ax.legend(loc="upper left")
+    fig.autofmt_xdate()
+    return _png(fig)
+
+
+def _png(fig) -> bytes:
+    import matplotlib.pyplot as plt
+
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png", dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    return buffer.getvalue()
+
+
+def live_results(session: Session, study: Study, clips_dir: Path):
+    """The analysis of everything stored so far (None while there is nothing to analyse)."""
+    from study.report import analyse
+
+    exporter = Exporter(session, study, clips_dir)
+    responses = exporter.frame("responses")
+    if responses.empty or not responses["effective"].astype(bool).any():
+        return None
+    likert = exporter.frame("likert")
+    return analyse(responses, likert if len(likert) else None)
+
+
+def box_png(analysis, measure: str) -> bytes:
+    from study.plots import box_strip_figure
+
+    return _png(box_strip_figure(analysis.observations, measure, analysis.methods))

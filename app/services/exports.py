@@ -1,0 +1,212 @@
+"""The study database as the tidy exports of DESIGN.md (`responses`, `strokes`, `likert`).
+
+One mapping serves the dashboard's downloads, `legible export` and `legible analyze --db`,
+so the CSV files and the database can never disagree. `responses` is not stored: it is
+recomputed per participant from the strokes and the clips' manifests by the analysis
+module's own function (`study.tidy.responses_from_strokes`), exactly as `legible analyze
+--strokes` would. Rows are produced one participant at a time, so a download streams.
+
+Participants appear under a pseudonymous code (P00042), never their cookie token or
+recruitment ID. Practice views and pilot sessions are left out (pilots on request).
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import zipfile
+from collections.abc import Iterable, Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import pandas as pd
+from sqlalchemy import select
+from sqlalchemy.orm import Session, selectinload
+
+from app.models import LikertAnswer, Participant, SessionItem, Stroke, Study, StudyClip
+from study.manifest import ClipTrack, load_clips
+from study.tidy import (LIKERT_COLUMNS, LIKERT_SCALES, RESPONSE_COLUMNS, STROKE_COLUMNS,
+                        responses_from_strokes)
+
+KINDS = {"responses": RESPONSE_COLUMNS, "strokes": STROKE_COLUMNS, "likert": LIKERT_COLUMNS}
+
+CODEBOOK = {
+    "responses": {
+        "participant": "pseudonymous participant code (P + database number)",
+        "block": "block number in the participant's order (1 = first method shown)",
+        "method": "planner that produced the clip (fastapp, effdist, trajdist, ...)",
+        "category": "same_side, different_side or middle (scenario category)",
+        "clip": "clip id in the clip set's manifest",
+        "view_status": "completed or interrupted (a reload cut the view off)",
+        "duration_s": "D: motion start to arrival, seconds",
+        "first_stroke_s": "start of the first stroke, seconds of motion time",
+        "correct_s": "t_c: end of the stroke after which every guess names the true goal "
+                     "(blank when the final guess is wrong or missing)",
+        "final_goal": "goal index of the last stroke (blank: no guess)",
+        "true_goal": "goal index the robot reached (goals are numbered left to right)",
+        "idle_time_s": "idle time = first_stroke_s",
+        "time_ratio": "min(t_c, D) / D",
+        "trajectory_ratio": "1 - L(min(t_c, D)) / L(D), L the cumulative path length",
+        "effective": "true for a completed view with a correct final guess",
+        "exclusion_reason": "why a response is not effective: interrupted, no_guess, incorrect",
+    },
+    "strokes": {
+        "participant": "pseudonymous participant code",
+        "clip": "clip id",
+        "view": "position of the view in the participant's session",
+        "stroke": "stroke number within the view (1 = first, in order of its end time)",
+        "start_s": "video time of the stroke's first point minus motion_start_s",
+        "end_s": "video time of the stroke's last point minus motion_start_s (its guess time)",
+        "goal": "goal the server resolved the stroke to (enclosed, else nearest centroid)",
+        "n_points": "number of recorded points",
+    },
+    "likert": {
+        "participant": "pseudonymous participant code",
+        "method": "method of the block the answers follow",
+        "item": "Table I item number (1-6)",
+        "scale": "legibility (1-2), learnability (3-4) or naturalness (5-6)",
+        "value": "answer on the 1-5 scale",
+    },
+    "notes": "UTF-8, header row; times in seconds of motion time (video time minus the "
+             "clip's motion_start_s). Practice views and pilot sessions are not included.",
+}
+
+
+def participant_code(participant: Participant) -> str:
+    return f"P{participant.id:05d}"
+
+
+@dataclass
+class _Participant:
+    code: str
+    views: list[dict]
+    strokes: list[dict]
+    likert: list[dict]
+
+
+class Exporter:
+    """The tidy rows of one study, participant by participant."""
+
+    def __init__(self, session: Session, study: Study, clips_dir: Path,
+                 include_pilot: bool = False):
+        self.session, self.study, self.include_pilot = session, study, include_pilot
+        sets = session.scalars(select(StudyClip.clip_set).where(
+            StudyClip.study_id == study.id, StudyClip.practice.is_(False)).distinct()).all()
+        self.tracks: dict[str, ClipTrack] = {}
+        for clip_set in sets:
+            self.tracks.update(load_clips(Path(clips_dir) / clip_set))
+
+    def _participants(self) -> Iterator[_Participant]:
+        query = (select(Participant).where(Participant.study_id == self.study.id,
+                                           Participant.status != "withdrawn")
+                 .options(selectinload(Participant.items).selectinload(SessionItem.clip))
+                 .order_by(Participant.id))
+        if not self.include_pilot:
+            query = query.where(Participant.pilot.is_(False))
+        for participant in self.session.scalars(query):
+            yield self._rows(participant)
+
+    def _rows(self, participant: Participant) -> _Participant:
+        code = participant_code(participant)
+        views, strokes, likert = [], [], []
+        item_ids = [i.id for i in participant.items]
+        stroke_rows = self.session.scalars(select(Stroke).where(Stroke.item_id.in_(item_ids))
+                                           .order_by(Stroke.end_s, Stroke.id)).all() if item_ids else []
+        by_item: dict[int, list[Stroke]] = {}
+        for s in stroke_rows:
+            by_item.setdefault(s.item_id, []).append(s)
+        answers = self.session.scalars(select(LikertAnswer).where(
+            LikertAnswer.item_id.in_(item_ids)).order_by(LikertAnswer.item_id,
+                                                         LikertAnswer.question)).all() if item_ids else []
+        answers_of: dict[int, list[LikertAnswer]] = {}
+        for a in answers:
+            answers_of.setdefault(a.item_id, []).append(a)
+        for item in participant.items:
+            if item.kind == "likert":
+                likert.extend({"participant": code, "method": item.method, "item": a.question,
+                               "scale": LIKERT_SCALES[a.question], "value": a.value}
+                              for a in answers_of.get(item.id, []))
+                continue
+            if item.kind != "clip" or item.status not in ("completed", "interrupted"):
+                continue  # practice, and views not yet reached or still playing
+            clip, offset = item.clip, item.clip.motion_start_s
+            views.append({"participant": code, "clip": clip.clip_id, "view": item.position,
+                          "block": item.block, "view_status": item.status})
+            for k, s in enumerate(by_item.get(item.id, []), start=1):
+                strokes.append({"participant": code, "clip": clip.clip_id, "view": item.position,
+                                "stroke": k, "start_s": s.start_s - offset,
+                                "end_s": s.end_s - offset, "goal": s.goal,
+                                "n_points": len(s.points)})
+        return _Participant(code, views, strokes, likert)
+
+    def rows(self, kind: str) -> Iterator[dict]:
+        if kind not in KINDS:
+            raise ValueError(f"unknown export {kind!r} (known: {', '.join(KINDS)})")
+        for p in self._participants():
+            if kind == "strokes":
+                yield from p.strokes
+            elif kind == "likert":
+                yield from p.likert
+            elif p.views:
+                strokes = pd.DataFrame(p.strokes, columns=STROKE_COLUMNS)
+                table = responses_from_strokes(strokes, self.tracks, pd.DataFrame(p.views))
+                yield from table.to_dict("records")
+
+    def frame(self, kind: str) -> pd.DataFrame:
+        return pd.DataFrame(list(self.rows(kind)), columns=KINDS[kind])
+
+    def csv_chunks(self, kind: str) -> Iterator[str]:
+        """The CSV text, a participant's worth of rows at a time."""
+        yield from _csv_chunks(self.rows(kind), KINDS[kind])
+
+    def write(self, out: Path) -> dict[str, Path]:
+        """The three CSV files and the codebook into a folder."""
+        out.mkdir(parents=True, exist_ok=True)
+        paths = {}
+        for kind in KINDS:
+            paths[kind] = out / f"{kind}.csv"
+            with open(paths[kind], "w", encoding="utf-8", newline="") as f:
+                for chunk in self.csv_chunks(kind):
+                    f.write(chunk)
+        paths["codebook"] = out / "codebook.json"
+        paths["codebook"].write_text(json.dumps(CODEBOOK, indent=1))
+        return paths
+
+    def zip_bytes(self) -> bytes:
+        buffer = io.BytesIO()
+        with zipfile.ZipFile(buffer, "w", zipfile.ZIP_DEFLATED) as z:
+            for kind in KINDS:
+                with z.open(f"{kind}.csv", "w") as f:
+                    for chunk in self.csv_chunks(kind):
+                        f.write(chunk.encode("utf-8"))
+            z.writestr("codebook.json", json.dumps(CODEBOOK, indent=1))
+        return buffer.getvalue()
+
+
+def _csv_chunks(rows: Iterable[dict], columns: list[str], every: int = 500) -> Iterator[str]:
+    buffer = io.StringIO()
+    writer = csv.DictWriter(buffer, columns, lineterminator="\n", extrasaction="ignore")
+    writer.writeheader()
+    for n, row in enumerate(rows, start=1):
+        writer.writerow({k: _cell(row.get(k)) for k in columns})
+        if n % every == 0:
+            yield buffer.getvalue()
+            buffer.seek(0)
+            buffer.truncate()
+    yield buffer.getvalue()
+
+
+def _cell(value):
+    """Blank for undefined measures (None / NaN), as DESIGN.md asks; repr-exact floats."""
+    if value is None or (isinstance(value, float) and value != value):
+        return ""
+    return value
+
+
+def find_study(session: Session, name: str) -> Study:
+    study = session.scalar(select(Study).where(Study.name == name))
+    if study is None:
+        names = ", ".join(session.scalars(select(Study.name))) or "none"
+        raise LookupError(f"no study named {name!r} (studies: {names})")
+    return study

@@ -1,0 +1,296 @@
+"""The admin dashboard: accounts, auth and CSRF on every route, exports, withdrawal, pilots."""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import re
+import zipfile
+
+import pandas as pd
+import pytest
+from click.testing import CliRunner
+from fastapi.routing import APIRoute
+from sqlalchemy import func, select
+
+from app.db import session_factory
+from app.main import create_app
+from app.models import (AdminSession, AuditEntry, LikertAnswer, Participant, SessionItem, Stroke,
+                        StudyClip)
+from app.services.accounts import create_user
+from app.services.exports import CODEBOOK, KINDS
+from legible.cli import main
+from server_fixtures import client, complete_session, finish_session, start
+
+PASSWORD = "correct horse battery"
+PATH_VALUES = {"name": "t1", "kind": "responses", "code": "P00001", "measure": "idle_time_s"}
+
+
+def make_admin(settings, name="alice"):
+    with session_factory(settings.database_url)() as s:
+        create_user(s, name, PASSWORD)
+
+
+def login(c, name="alice", password=PASSWORD):
+    page = c.get("/admin/login")
+    token = re.search(r'name="csrf" value="([^"]+)"', page.text).group(1)
+    return c.post("/admin/login", data={"csrf": token, "username": name, "password": password})
+
+
+def csrf_of(html: str) -> str:
+    return re.search(r'name="csrf" value="([^"]+)"', html).group(1)
+
+
+def every_route(routes):
+    """All routes of the app, through included routers (FastAPI >= 0.16x wraps them)."""
+    for route in routes:
+        inner = getattr(route, "original_router", None)
+        yield from every_route(inner.routes) if inner is not None else [route]
+
+
+def admin_routes(app):
+    for route in every_route(app.routes):
+        if isinstance(route, APIRoute) and route.path.startswith("/admin"):
+            for method in route.methods:
+                if route.path != "/admin/login":
+                    yield method, route.path.format(**PATH_VALUES)
+
+
+def count(s, model):
+    return s.scalar(select(func.count()).select_from(model))
+
+
+def test_every_admin_route_refuses_anonymous_participants_and_missing_csrf(settings, study_id):
+    make_admin(settings)
+    app = create_app(settings)
+    routes = sorted(set(admin_routes(app)))
+    assert len(routes) >= 14 and {m for m, _ in routes} == {"GET", "POST"}
+    anonymous = client(settings)
+    participant = client(settings)
+    start(participant, "PX")  # holds a real participant cookie
+    assert any(k.startswith("legible_t1") for k in participant.cookies)
+    for c in (anonymous, participant):
+        for method, path in routes:
+            r = c.request(method, path, follow_redirects=False, headers={"Accept": "text/html"})
+            if method == "GET":
+                assert r.status_code == 303 and r.headers["location"] == "/admin/login", path
+            else:
+                assert r.status_code == 401, path
+            r = c.request(method, path, follow_redirects=False)  # not a browser: 401
+            assert r.status_code == 401, (method, path)
+    admin = client(settings)
+    assert login(admin).status_code == 200
+    for method, path in routes:
+        if method == "POST":
+            r = admin.post(path, data={"csrf": "forged", "status": "paused", "who": "P00001"},
+                           follow_redirects=False)
+            assert r.status_code == 403 and "security token" in r.text, path
+    with session_factory(settings.database_url)() as s:  # nothing changed
+        assert count(s, AuditEntry) == 0 and count(s, AdminSession) == 1
+
+
+def test_login_cookie_rate_limit_and_logout(settings, study_id):
+    make_admin(settings)
+    c = client(settings)
+    r = login(c)
+    assert r.status_code == 200 and "Studies" in r.text and "Test study" in r.text
+    cookie = next(h for h in r.history[0].headers.get_list("set-cookie") if "legible_admin=" in h)
+    assert "HttpOnly" in cookie and "SameSite=strict" in cookie and "Max-Age=28800" in cookie
+    assert "Secure" not in cookie  # plain HTTP in the test; Secure under HTTPS / production
+    with session_factory(settings.database_url)() as s:
+        stored = s.scalar(select(AdminSession))
+        assert stored.token_hash not in cookie  # only the hash is stored
+    # Logout ends the session on the server too
+    r = c.post("/admin/logout", data={"csrf": csrf_of(c.get("/admin").text)})
+    assert "Researcher login" in r.text
+    assert c.get("/admin", follow_redirects=False).status_code == 401
+    # A login form without its token is refused
+    other = client(settings)
+    assert other.post("/admin/login", data={"username": "alice", "password": PASSWORD}
+                      ).status_code == 403
+    # Five failures, then even the right password waits
+    for _ in range(5):
+        assert login(other, password="wrong password!").status_code == 401
+    r = login(other)
+    assert r.status_code == 429 and "Too many failed logins" in r.text
+
+
+def test_dashboard_pages_show_the_study(settings, study_id):
+    make_admin(settings)
+    complete_session(client(settings), "PID1")
+    complete_session(client(settings), "PID2", guesses=(1,))
+    c = client(settings)
+    login(c)
+    page = c.get("/admin").text
+    assert "2 of 15 completed" in page and "PROLIFIC_PID={{%PROLIFIC_PID%}}" in page
+    progress = c.get("/admin/studies/t1").text
+    assert "Completed views per method and category" in progress and "row 1: 1" in progress
+    assert c.get("/admin/studies/t1/timeline.png").content[:4] == b"\x89PNG"
+    results = c.get("/admin/studies/t1/results").text
+    assert "Table II so far" in results and "User idle time" in results
+    assert c.get("/admin/studies/t1/results/idle_time_s.png").content[:4] == b"\x89PNG"
+    people = c.get("/admin/studies/t1/participants").text
+    assert "P00001" in people and "PID1" in people
+    one = c.get("/admin/studies/t1/participants/P00001").text
+    assert one.count("<polyline") == 2 * 7 and "Block 2 questions" in one
+    assert c.get("/admin/studies/t1/participants/P99999").status_code == 404
+    r = c.post("/admin/studies/t1/status", data={"csrf": csrf_of(page), "status": "paused"})
+    assert 'badge paused' in r.text
+    assert client(settings).get("/s/t1").status_code == 503  # recruitment paused
+
+
+def exported(c, kind: str) -> pd.DataFrame:
+    r = c.get(f"/admin/studies/t1/export/{kind}.csv")
+    assert r.status_code == 200 and r.headers["content-type"].startswith("text/csv")
+    return pd.read_csv(io.StringIO(r.text))
+
+
+def test_exports_equal_the_database_row_by_row(settings, study_id, tmp_path):
+    make_admin(settings)
+    complete_session(client(settings), "PID1", guesses=(0, 2))
+    complete_session(client(settings), "PID2", guesses=(1,))
+    c = client(settings)
+    login(c)
+    strokes, likert, responses = (exported(c, k) for k in ("strokes", "likert", "responses"))
+    assert list(strokes.columns) == KINDS["strokes"] and list(likert.columns) == KINDS["likert"]
+    with session_factory(settings.database_url)() as s:
+        rows = s.execute(
+            select(Participant.id, StudyClip.clip_id, SessionItem.position, Stroke.start_s,
+                   Stroke.end_s, Stroke.goal, Stroke.points, StudyClip.motion_start_s)
+            .join(SessionItem, SessionItem.id == Stroke.item_id)
+            .join(Participant, Participant.id == SessionItem.participant_id)
+            .join(StudyClip, StudyClip.id == SessionItem.study_clip_id)
+            .where(SessionItem.kind == "clip")
+            .order_by(Participant.id, SessionItem.position, Stroke.end_s)).all()
+        answers = s.execute(select(Participant.id, SessionItem.method, LikertAnswer.question,
+                                   LikertAnswer.value)
+                            .join(SessionItem, SessionItem.id == LikertAnswer.item_id)
+                            .join(Participant, Participant.id == SessionItem.participant_id)
+                            .order_by(Participant.id, SessionItem.position,
+                                      LikertAnswer.question)).all()
+        views = s.scalar(select(func.count()).select_from(SessionItem)
+                         .where(SessionItem.kind == "clip", SessionItem.status == "completed"))
+    assert len(strokes) == len(rows) == 2 * 6 + 1 * 6
+    for (_, row), db in zip(strokes.iterrows(), rows):
+        pid, clip, position, s0, s1, goal, points, offset = db
+        assert (row["participant"], row["clip"], row["view"]) == (f"P{pid:05d}", clip, position)
+        assert row.start_s == pytest.approx(s0 - offset, abs=1e-12)
+        assert row.end_s == pytest.approx(s1 - offset, abs=1e-12)
+        assert (row.goal, row.n_points) == (goal, len(points))
+    assert [tuple(r) for r in likert[["participant", "method", "item", "value"]].itertuples(
+        index=False)] == [(f"P{p:05d}", m, q, v) for p, m, q, v in answers]
+    assert len(responses) == views == 12  # practice views are not exported
+    assert set(responses.exclusion_reason.dropna()) <= {"incorrect"}
+    # The ZIP holds the same files and a codebook of every column
+    z = zipfile.ZipFile(io.BytesIO(c.get("/admin/studies/t1/export.zip").content))
+    assert sorted(z.namelist()) == ["codebook.json", "likert.csv", "responses.csv", "strokes.csv"]
+    assert z.read("strokes.csv").decode() == c.get("/admin/studies/t1/export/strokes.csv").text
+    book = json.loads(z.read("codebook.json"))
+    for kind, columns in KINDS.items():
+        assert set(book[kind]) == set(columns) == set(CODEBOOK[kind])
+    # `legible export` writes the same; `legible analyze --db` equals analysing the CSVs
+    runner = CliRunner()
+    out = tmp_path / "export"
+    r = runner.invoke(main, ["export", "--study", "t1", "--out", str(out), "--db",
+                             settings.database_url, "--clips", str(settings.clips_dir)])
+    assert r.exit_code == 0, r.output
+    assert (out / "responses.csv").read_text() == c.get("/admin/studies/t1/export/responses.csv").text
+    a, b = tmp_path / "from-db", tmp_path / "from-csv"
+    r1 = runner.invoke(main, ["analyze", "--db", settings.database_url, "--study", "t1",
+                              "--clips", str(settings.clips_dir), "--out", str(a)])
+    r2 = runner.invoke(main, ["analyze", "--responses", str(out / "responses.csv"),
+                              "--likert", str(out / "likert.csv"), "--out", str(b)])
+    assert r1.exit_code == 0 and r2.exit_code == 0, (r1.output, r2.output)
+    for table in ("table2.csv", "table3.csv", "normality.csv"):
+        assert (a / table).read_text() == (b / table).read_text(), table
+    unknown = runner.invoke(main, ["export", "--study", "nope", "--out", str(out), "--db",
+                                   settings.database_url])
+    assert unknown.exit_code == 1 and "no study named 'nope' (studies: t1)" in unknown.output
+
+
+def test_withdrawal_deletes_that_participant_and_nothing_else(settings, study_id):
+    make_admin(settings)
+    complete_session(client(settings), "PID1")
+    complete_session(client(settings), "PID2")
+    models = (Participant, SessionItem, Stroke, LikertAnswer)
+    with session_factory(settings.database_url)() as s:
+        before = {m: count(s, m) for m in models}
+        gone = s.scalar(select(Participant).where(Participant.external_id == "PID1"))
+        gone_id, gone_slot = gone.id, gone.slot
+        kept = s.scalar(select(Participant).where(Participant.external_id == "PID2"))
+        kept_items = [i.id for i in kept.items]
+        kept_strokes = count(s, Stroke) // 2
+    c = client(settings)
+    login(c)
+    page = c.get("/admin/studies/t1/participants").text
+    r = c.post("/admin/studies/t1/withdraw", data={"csrf": csrf_of(page), "who": "PID1"})
+    assert r.status_code == 200 and "P%05d withdrawn" % gone_id in r.text
+    with session_factory(settings.database_url)() as s:
+        assert s.get(Participant, gone_id) is None
+        assert count(s, Participant) == before[Participant] - 1
+        assert count(s, SessionItem) == before[SessionItem] - len(kept_items)
+        assert count(s, Stroke) == kept_strokes
+        assert count(s, LikertAnswer) == before[LikertAnswer] // 2
+        assert sorted(i.id for i in s.scalars(select(SessionItem))) == sorted(kept_items)
+        entry = s.scalar(select(AuditEntry))
+        assert (entry.actor, entry.action, entry.participant_code) == ("alice", "withdraw",
+                                                                        f"P{gone_id:05d}")
+        assert "PID1" not in json.dumps([entry.detail, entry.participant_code])
+    assert "withdraw" in c.get("/admin/audit").text
+    # The freed Latin-square row goes to the next arrival
+    start(client(settings), "PID3")
+    with session_factory(settings.database_url)() as s:
+        assert s.scalar(select(Participant.slot).where(Participant.external_id == "PID3")) == gone_slot
+    missing = c.post("/admin/studies/t1/withdraw", data={"csrf": csrf_of(page), "who": "PID1"})
+    assert missing.status_code == 404
+
+
+def test_pilot_sessions_are_flagged_and_left_out_of_exports(settings, study_id):
+    make_admin(settings)
+    c = client(settings)
+    login(c)
+    r = c.post("/admin/studies/t1/preview", data={"csrf": csrf_of(c.get("/admin").text)})
+    assert "About you" in r.text  # the researcher walks through the real pages
+    r = c.post("/s/t1/demographics", data={"age_band": "25-34", "gender": "female",
+                                          "familiarity": "3", "prior_studies": "no"})
+    assert "Thank you!" in finish_session(c, c.get("/s/t1/step"))
+    with session_factory(settings.database_url)() as s:
+        pilot = s.scalar(select(Participant))
+        assert pilot.pilot and pilot.slot is None and pilot.status == "completed"
+    assert len(exported(c, "likert")) == 0 and len(exported(c, "responses")) == 0
+    with_pilot = c.get("/admin/studies/t1/export/likert.csv?include_pilot=true").text
+    assert len(with_pilot.strip().splitlines()) == 1 + 12
+    assert "0 of 15 completed" in c.get("/admin").text and "1 pilot" in c.get("/admin").text
+
+
+def test_admin_cli_accounts(settings):
+    runner = CliRunner()
+    db = ["--db", settings.database_url]
+    r = runner.invoke(main, ["admin", "create-user", "bob", "--password-stdin", *db],
+                      input=PASSWORD + "\n")
+    assert r.exit_code == 0, r.output
+    assert PASSWORD not in r.output
+    again = runner.invoke(main, ["admin", "create-user", "bob", "--password-stdin", *db],
+                          input=PASSWORD + "\n")
+    assert again.exit_code == 1 and "exists" in again.output
+    short = runner.invoke(main, ["admin", "create-user", "carol", "--password-stdin", *db],
+                          input="short\n")
+    assert short.exit_code == 1 and "at least 10 characters" in short.output
+    prompted = runner.invoke(main, ["admin", "create-user", "dave", *db],
+                             input=f"{PASSWORD}\n{PASSWORD}\n")
+    assert prompted.exit_code == 0, prompted.output
+    listed = runner.invoke(main, ["admin", "list", *db])
+    assert "bob" in listed.output and "dave" in listed.output and "carol" not in listed.output
+    c = client(settings)
+    assert login(c, "bob").status_code == 200
+    r = runner.invoke(main, ["admin", "reset-password", "bob", "--password-stdin", *db],
+                      input="another long password\n")
+    assert r.exit_code == 0
+    assert c.get("/admin", follow_redirects=False).status_code == 401  # sessions ended
+    assert login(client(settings), "bob", "another long password").status_code == 200
+    with session_factory(settings.database_url)() as s:
+        from app.models import AdminUser
+
+        hashes = [u.password_hash for u in s.scalars(select(AdminUser))]
+        assert all(h.startswith("$argon2id$") for h in hashes)
