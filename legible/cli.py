@@ -353,9 +353,11 @@ def export(study_name: str, out: str, include_pilot: bool, clips_dir: str | None
 @click.option("--delay", default=0.3, show_default=True, help="Observer reaction delay (s).")
 @click.option("--beta", default=10.0, show_default=True, help="Bayes observer rationality (1/m).")
 @click.option("--threshold", default=0.6, show_default=True, help="Bayes observer confidence.")
+@click.option("--predictor", type=click.Path(exists=True),
+              help="seq2seq observer: a training run (its latest predictor) or a predictor.pt.")
 @click.option("--title", default="Legibility study", show_default=True)
 def analyze(responses, strokes, views, observer, clips, likert, db_url, study_name, out, alpha,
-            delay, beta, threshold, title) -> None:
+            delay, beta, threshold, predictor, title) -> None:
     """Tables II-III, normality, per-category tables, plots and report (md, html, tex).
 
     Give exactly one source: --responses, --strokes with --clips, --observer with --clips,
@@ -381,11 +383,9 @@ def analyze(responses, strokes, views, observer, clips, likert, db_url, study_na
             if not clips:
                 raise click.UsageError("--strokes and --observer need --clips DIR")
             tracks = load_clips(clips)
-            if observer == "seq2seq":
-                raise click.UsageError("the seq2seq observer needs a trained predictor "
-                                       "(not built yet); use nearest or bayes")
             if observer:
-                cfg = ObserverConfig(reaction_delay_s=delay, beta=beta, threshold=threshold)
+                cfg = ObserverConfig(reaction_delay_s=delay, beta=beta, threshold=threshold,
+                                     predictor=predictor)
                 stroke_table, view_table = observe(tracks.values(), observer, cfg)
             else:
                 stroke_table = tidy.read_strokes(strokes)
@@ -394,7 +394,7 @@ def analyze(responses, strokes, views, observer, clips, likert, db_url, study_na
             table = tidy.responses_from_strokes(stroke_table, tracks, view_table)
         if not db_url:
             answers = tidy.read_likert(likert) if likert else None
-    except (tidy.TidyError, ManifestError, LookupError) as exc:
+    except (tidy.TidyError, ManifestError, LookupError, ValueError) as exc:
         raise click.ClickException(str(exc)) from exc
     result = analyse(table, answers, alpha)
     files = write_report(result, out, title)
@@ -403,6 +403,52 @@ def analyze(responses, strokes, views, observer, clips, likert, db_url, study_na
     for h in result.hypotheses:
         click.echo(f"{h.name}: {h.verdict}")
     click.echo(f"wrote {len(files)} tables and reports to {out}")
+
+
+@main.command()
+@click.option("--url", required=True, help="The study server, e.g. http://127.0.0.1:8000.")
+@click.option("--study", "study_name", required=True, help="Study name (its /s/NAME page).")
+@click.option("--participants", default=10, show_default=True, help="Number of bots.")
+@click.option("--clips", required=True, type=click.Path(exists=True, file_okay=False),
+              help="The clips folder the server plays from (bots recognise videos in it).")
+@click.option("--observer", type=click.Choice(["nearest", "bayes", "seq2seq"]), default="bayes",
+              show_default=True, help="How a bot guesses.")
+@click.option("--noise", default=0.0, show_default=True,
+              help="Probability that a guess goes to a random other goal.")
+@click.option("--delay", default=0.6, show_default=True, help="Reaction delay (s).")
+@click.option("--predictor", type=click.Path(exists=True), help="seq2seq: a run or predictor.pt.")
+@click.option("--realtime", is_flag=True, help="Wait out each clip as a person would.")
+@click.option("--concurrency", default=20, show_default=True, help="Bots at the same time.")
+@click.option("--seed", default=0, show_default=True)
+@click.option("--prefix", default="bot", show_default=True,
+              help="Recruitment IDs are PREFIX-0000, PREFIX-0001, ...")
+def simulate(url, study_name, participants, clips, observer, noise, delay, predictor, realtime,
+             concurrency, seed, prefix) -> None:
+    """Simulated participants: bots that play whole sessions through the HTTP API."""
+    import asyncio
+    from pathlib import Path
+
+    import httpx
+    from tqdm import tqdm
+
+    from study.observers import ObserverConfig
+    from study.simulate import BotConfig, SimulationError
+    from study.simulate import simulate as run
+
+    config = BotConfig(observer, ObserverConfig(reaction_delay_s=delay, predictor=predictor),
+                       noise, realtime, seed)
+    try:
+        with tqdm(total=participants, unit="bot", desc="simulate") as bar:
+            results = asyncio.run(run(url, study_name, participants, Path(clips), config,
+                                      concurrency, prefix, bar))
+    except (SimulationError, ValueError) as exc:
+        raise click.ClickException(str(exc)) from exc
+    except httpx.HTTPError as exc:
+        raise click.ClickException(f"cannot talk to {url}: {exc}") from exc
+    views = sum(r.views for r in results)
+    strokes = sum(r.strokes for r in results)
+    click.echo(json.dumps({"participants": len(results), "views": views, "strokes": strokes,
+                           "mean_session_s": round(sum(r.seconds for r in results) / len(results), 2)}))
 
 
 def _from_database(db_url: str, study_name: str, clips: str | None):

@@ -10,8 +10,10 @@ humans and Seq2seq models").
   uniform prior. It guesses the most probable goal once its probability reaches
   `threshold` and keeps that guess until another goal passes the threshold.
 
-The seq2seq observer (goal closest to a trained predictor's 20 predicted positions, the
-TrajDist view) needs the learning part's predictor checkpoint and is not built yet.
+- `seq2seq`: the goal closest to a trained predictor's K = 20 predicted positions (the
+  TrajDist view). The predictor sees what it saw in training: the last H = 10 tool-tip
+  positions one control period apart (interpolated from the clip's frames, padded with the
+  first position before the motion starts).
 
 Every observer reacts `reaction_delay_s` after the frame that made it change its mind; a
 change of guess is one stroke whose start and end are that moment.
@@ -29,7 +31,7 @@ from numpy.typing import NDArray
 from study.manifest import ClipTrack
 from study.measures import COMPLETED
 
-OBSERVERS = ("nearest", "bayes")
+OBSERVERS = ("nearest", "bayes", "seq2seq")
 
 
 @dataclass(frozen=True)
@@ -37,6 +39,8 @@ class ObserverConfig:
     reaction_delay_s: float = 0.3
     beta: float = 10.0  # rationality (1/m): how sharply path length tells goals apart
     threshold: float = 0.6  # bayes: the probability at which it commits to a guess
+    #: seq2seq: a training run directory (its latest predictor) or a predictor.pt file.
+    predictor: str | None = None
 
 
 def _motion_frames(track: ClipTrack) -> NDArray[np.bool_]:
@@ -75,12 +79,50 @@ def bayes_guesses(track: ClipTrack, beta: float, threshold: float) -> NDArray[np
     return guesses
 
 
-def guess_strokes(track: ClipTrack, observer: str, config: ObserverConfig) -> list[dict]:
+def load_predictor(source: str):
+    """(predictor, control period) from a run directory or a bare predictor.pt."""
+    from pathlib import Path
+
+    from training.predictor import MotionPredictor
+
+    path = Path(source)
+    if path.is_dir():
+        from training.joint import latest_checkpoint, load_predictor as from_run, read_config
+
+        config = read_config(path)
+        return from_run(latest_checkpoint(path), config), config.env.physics.control_period
+    if not path.is_file():
+        raise ValueError(f"--predictor {source}: no such run directory or predictor file")
+    from training.config import PhysicsConfig
+
+    return MotionPredictor.load(path), PhysicsConfig().control_period
+
+
+def seq2seq_guesses(track: ClipTrack, predictor, period: float) -> NDArray[np.int64]:
+    """Per motion frame, the goal nearest to any of the predicted positions (one batched
+    prediction for all frames of the clip)."""
+    times = track.times[_motion_frames(track)]
+    h = predictor.config.history_len
+    lags = times[:, None] - period * np.arange(h - 1, -1, -1)[None, :]  # oldest first
+    clamped = np.clip(lags, 0.0, None)  # before the motion: the first position
+    history = np.stack([np.interp(clamped, track.times, track.ee_world[:, k]) for k in range(3)],
+                       axis=-1)
+    _, predicted = predictor.predict(history)
+    dist = np.linalg.norm(predicted[:, :, None] - track.goals_world[None, None], axis=-1)
+    return dist.min(axis=1).argmin(axis=1)
+
+
+def guess_strokes(track: ClipTrack, observer: str, config: ObserverConfig,
+                  predictor=None) -> list[dict]:
     """The observer's strokes on one clip: one per change of guess, in motion time."""
     if observer == "nearest":
         guesses = nearest_guesses(track)
     elif observer == "bayes":
         guesses = bayes_guesses(track, config.beta, config.threshold)
+    elif observer == "seq2seq":
+        if predictor is None:
+            raise ValueError("the seq2seq observer needs a predictor (--predictor RUN)")
+        guesses = seq2seq_guesses(track, *predictor)
     else:
         raise ValueError(f"unknown observer {observer!r}; choose from {', '.join(OBSERVERS)}")
     times = track.times[_motion_frames(track)]
@@ -97,11 +139,16 @@ def observe(clips: Iterable[ClipTrack], observer: str,
             config: ObserverConfig | None = None) -> tuple[pd.DataFrame, pd.DataFrame]:
     """(strokes, views) in the tidy form, the observer playing one participant per clip set."""
     config = config or ObserverConfig()
+    predictor = None
+    if observer == "seq2seq":
+        if not config.predictor:
+            raise ValueError("the seq2seq observer needs a predictor (--predictor RUN)")
+        predictor = load_predictor(config.predictor)
     strokes, views = [], []
     for track in clips:
         views.append({"participant": observer, "clip": track.id, "view": 1, "block": np.nan,
                       "view_status": COMPLETED})
-        for k, s in enumerate(guess_strokes(track, observer, config), start=1):
+        for k, s in enumerate(guess_strokes(track, observer, config, predictor), start=1):
             strokes.append({"participant": observer, "clip": track.id, "view": 1, "stroke": k,
                             **s, "n_points": 1})
     cols = ["participant", "clip", "view", "stroke", "start_s", "end_s", "goal", "n_points"]

@@ -4,4 +4,4 @@ import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-from server_fixtures import clips_root, database_url, settings, study_id  # noqa: E402,F401
+from server_fixtures import clips_root, database_url, live, settings, study_id  # noqa: E402,F401

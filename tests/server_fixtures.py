@@ -7,9 +7,14 @@ import json
 import math
 import os
 import re
+import socket
+import subprocess
+import sys
+import time
 import uuid
 from pathlib import Path
 
+import httpx
 import psycopg
 import pytest
 
@@ -98,6 +103,39 @@ def study_id(settings) -> int:
         study = create_study(session, study_config(), settings.clips_dir)
         session.commit()
         return study.id
+
+
+# -- a live server (uvicorn in its own process) -------------------------------------------------
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def start_server(settings, port: int, workers: int = 1) -> subprocess.Popen:
+    env = {**os.environ, "LEGIBLE_DATABASE_URL": settings.database_url,
+           "LEGIBLE_CLIPS_DIR": str(settings.clips_dir), "LEGIBLE_DATA_DIR": str(settings.data_dir),
+           "LEGIBLE_SECRET_KEY": "test"}
+    proc = subprocess.Popen([sys.executable, "-m", "uvicorn", "app.asgi:app", "--host", "127.0.0.1",
+                             "--port", str(port), "--workers", str(workers), "--log-level", "warning"],
+                            env=env)
+    for _ in range(100):
+        try:
+            if httpx.get(f"http://127.0.0.1:{port}/api/health", timeout=0.5).status_code == 200:
+                return proc
+        except httpx.HTTPError:
+            time.sleep(0.1)
+    proc.kill()
+    raise RuntimeError("the server did not start")
+
+
+@pytest.fixture
+def live(settings, study_id):
+    port = free_port()
+    proc = start_server(settings, port)
+    yield f"http://127.0.0.1:{port}", settings
+    proc.terminate()
+    proc.wait(10)
 
 
 # -- driving a participant through HTTP ---------------------------------------------------------

@@ -11,7 +11,8 @@ from scipy import stats as sps
 
 from legible.cli import main
 from study.manifest import ClipTrack, ManifestError, load_clips
-from study.observers import ObserverConfig, bayes_guesses, goal_posterior, guess_strokes
+from study.observers import (ObserverConfig, bayes_guesses, goal_posterior, guess_strokes,
+                             load_predictor, observe)
 from study.report import analyse
 from study.synthetic import make_clips, make_sessions
 from study.tidy import RESPONSE_COLUMNS, TidyError, read_strokes, responses_from_strokes
@@ -157,7 +158,32 @@ def test_analyze_with_an_observer(study, tmp_path):
     t2 = pd.read_csv(tmp_path / "o" / "table2.csv")
     assert set(t2.method) == {"fastapp", "effdist", "trajdist"} and (t2.n > 0).all()
     r = _run(["--observer", "seq2seq", "--clips", str(root / "clips"), "--out", str(tmp_path)])
-    assert r.exit_code == 2 and "trained predictor" in r.output
+    assert r.exit_code == 1 and "needs a predictor (--predictor RUN)" in r.output
+
+
+def test_seq2seq_observer_reads_the_predicted_path(tmp_path):
+    """A predictor that learned straight lines sees where a line is going before the tool
+    is nearer to that goal than to the others: it guesses earlier than `nearest`."""
+    from training.predictor import MotionPredictor
+
+    rng = np.random.default_rng(0)
+    lines = []
+    for _ in range(60):
+        d = rng.normal(size=3)
+        lines.append(rng.uniform(-0.5, 0.5, 3) + 0.03 * np.arange(40)[:, None] * d / np.linalg.norm(d))
+    predictor = MotionPredictor(seed=0)
+    predictor.train(lines, rng, steps=400)
+    predictor.save(tmp_path / "p.pt")
+    goals = [[1.0, 0, 0], [0, 0.6, 0], [-1.0, 0, 0]]
+    ee = [[0.03 * k, 0.45 - 0.0135 * k, 0] for k in range(34)]  # starts by goal 1, heads to 0
+    track = _track(ee, goals)
+    cfg = ObserverConfig(reaction_delay_s=0.0, predictor=str(tmp_path / "p.pt"))
+    seq = guess_strokes(track, "seq2seq", cfg, predictor=load_predictor(cfg.predictor))
+    near = guess_strokes(track, "nearest", cfg)
+    assert seq[-1]["goal"] == 0 and near[-1]["goal"] == 0 and near[0]["goal"] == 1
+    assert seq[-1]["end_s"] < near[-1]["end_s"] - 0.3
+    strokes, views = observe([track], "seq2seq", cfg)
+    assert list(strokes["goal"]) == [s["goal"] for s in seq] and len(views) == 1
 
 
 def test_unknown_clip_in_strokes_is_refused(study):

@@ -6,12 +6,7 @@ phone viewport with touch (where autoplay is refused and "tap to start" is used)
 
 from __future__ import annotations
 
-import os
 import shutil
-import socket
-import subprocess
-import sys
-import time
 from pathlib import Path
 
 import httpx
@@ -20,43 +15,12 @@ from sqlalchemy import select
 
 from app.db import session_factory
 from app.models import LikertAnswer, Participant, SessionItem, Stroke
+from server_fixtures import free_port, start_server
 
 CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
 ARTIFACTS = Path(__file__).resolve().parent.parent / "test-artifacts"
 pytestmark = pytest.mark.skipif(not Path(CHROMIUM).exists(),
                                 reason="Debian's chromium is not installed (apt-get install chromium)")
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def start_server(settings, port: int, workers: int = 1) -> subprocess.Popen:
-    env = {**os.environ, "LEGIBLE_DATABASE_URL": settings.database_url,
-           "LEGIBLE_CLIPS_DIR": str(settings.clips_dir), "LEGIBLE_DATA_DIR": str(settings.data_dir),
-           "LEGIBLE_SECRET_KEY": "test"}
-    proc = subprocess.Popen([sys.executable, "-m", "uvicorn", "app.asgi:app", "--host", "127.0.0.1",
-                             "--port", str(port), "--workers", str(workers), "--log-level", "warning"],
-                            env=env)
-    for _ in range(100):
-        try:
-            if httpx.get(f"http://127.0.0.1:{port}/api/health", timeout=0.5).status_code == 200:
-                return proc
-        except httpx.HTTPError:
-            time.sleep(0.1)
-    proc.kill()
-    raise RuntimeError("the server did not start")
-
-
-@pytest.fixture
-def live(settings, study_id):
-    port = free_port()
-    proc = start_server(settings, port)
-    yield f"http://127.0.0.1:{port}", settings
-    proc.terminate()
-    proc.wait(10)
 
 
 def launch(playwright):

@@ -51,7 +51,7 @@ METRIC_COLUMNS = (
 )
 
 
-class RunError(Exception):
+class RunError(ValueError):
     """A run directory that cannot be used as asked (the message says why and what to do)."""
 
 

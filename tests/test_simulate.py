@@ -1,0 +1,48 @@
+"""Simulated participants through the real HTTP API of a live server, then the analysis."""
+
+import json
+
+import pandas as pd
+from click.testing import CliRunner
+from sqlalchemy import func, select
+
+from app.db import session_factory
+from app.models import LikertAnswer, Participant, Stroke
+from legible.cli import main
+
+
+def test_ten_bots_complete_the_study_and_analyze_reads_their_database(live, tmp_path):
+    base, settings = live
+    runner = CliRunner()
+    r = runner.invoke(main, ["simulate", "--url", base, "--study", "t1", "--participants", "10",
+                             "--clips", str(settings.clips_dir), "--observer", "bayes",
+                             "--delay", "0.3", "--concurrency", "5"])
+    assert r.exit_code == 0, r.output
+    summary = json.loads(r.stdout.strip().splitlines()[-1])
+    assert summary["participants"] == 10 and summary["views"] == 10 * 7
+    with session_factory(settings.database_url)() as s:
+        people = s.scalars(select(Participant)).all()
+        assert len(people) == 10 and {p.status for p in people} == {"completed"}
+        assert sorted(p.external_id for p in people) == [f"bot-{k:04d}" for k in range(10)]
+        strokes = s.scalars(select(Stroke)).all()
+        assert len(strokes) == summary["strokes"] > 0
+        assert all(st.goal == st.client_goal for st in strokes)  # drawn around the named goal
+        assert s.scalar(select(func.count()).select_from(LikertAnswer)) == 10 * 2 * 6
+        slots = sorted(p.slot for p in people)
+        assert slots.count(0) == slots.count(1) == 5  # the Latin square stays balanced
+    out = tmp_path / "analysis"
+    r = runner.invoke(main, ["analyze", "--db", settings.database_url, "--study", "t1",
+                             "--clips", str(settings.clips_dir), "--out", str(out)])
+    assert r.exit_code == 0, r.output
+    t2 = pd.read_csv(out / "table2.csv")
+    assert set(t2.method) == {"fastapp", "effdist"}
+    assert (t2[t2.measure == "idle_time_s"].n > 0).all()
+    again = runner.invoke(main, ["simulate", "--url", base, "--study", "nope", "--participants",
+                                 "1", "--clips", str(settings.clips_dir)])
+    assert again.exit_code == 1 and "welcome page did not come (404)" in again.output
+
+
+def test_simulate_says_when_the_server_is_unreachable(tmp_path, clips_root):
+    r = CliRunner().invoke(main, ["simulate", "--url", "http://127.0.0.1:9", "--study", "t1",
+                                  "--participants", "1", "--clips", str(clips_root)])
+    assert r.exit_code == 1 and "cannot talk to http://127.0.0.1:9" in r.output
