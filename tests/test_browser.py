@@ -253,3 +253,52 @@ def test_two_workers_share_assignment_and_idempotency(settings, study_id):
         slots = [p.slot for p in s.scalars(select(Participant))]
         assert len(slots) == 20 and slots.count(0) == 10 and slots.count(1) == 10
         assert len(s.scalars(select(Stroke).where(Stroke.uuid == uid)).all()) == 1
+
+
+def test_every_dashboard_page_renders_in_the_browser(live):
+    """A researcher logs in through the real form and opens every dashboard page of a study
+    with two finished sessions; each page loads with its charts and no console error (a CSP
+    violation would be one), and is kept as a screenshot."""
+    from playwright.sync_api import sync_playwright
+
+    from app.services.accounts import create_user
+    from server_fixtures import client, complete_session
+
+    base, settings = live
+    complete_session(client(settings), "PID1")
+    complete_session(client(settings), "PID2", guesses=(1,))
+    with session_factory(settings.database_url)() as s:
+        create_user(s, "alice", "correct horse battery")
+    pages = {"studies": "/admin", "progress": "/admin/studies/t1",
+             "results": "/admin/studies/t1/results",
+             "participants": "/admin/studies/t1/participants",
+             "participant": "/admin/studies/t1/participants/P00001", "audit": "/admin/audit"}
+    with sync_playwright() as pw:
+        browser = launch(pw)
+        ctx = browser.new_context(viewport={"width": 1280, "height": 900})
+        page = ctx.new_page()
+        errors: list[str] = []
+        page.on("console", lambda m: errors.append(m.text) if m.type == "error" else None)
+        page.on("response", lambda r: errors.append(f"{r.status} {r.url}") if r.status >= 400 else None)
+        page.goto(f"{base}/admin/studies/t1")
+        assert page.url.endswith("/admin/login")  # anonymous: sent to the login page
+        page.fill("input[name=username]", "alice")
+        page.fill("input[name=password]", "correct horse battery")
+        with page.expect_navigation():
+            page.click("text=Log in")
+        for name, path in pages.items():
+            page.goto(base + path)
+            page.wait_for_load_state("networkidle")
+            assert page.locator("h1").count() == 1, name
+            broken = page.evaluate("[...document.images].filter(i => !i.naturalWidth).length")
+            assert broken == 0, f"{name}: {broken} image(s) did not load"
+            page.screenshot(path=str(artifact(f"admin-{name}.png")), full_page=True)
+        assert page.locator("text=Nothing recorded yet").count() == 1
+        phone = browser.new_context(viewport={"width": 390, "height": 844}, is_mobile=True,
+                                    storage_state=ctx.storage_state())
+        small = phone.new_page()
+        small.goto(f"{base}/admin/studies/t1")
+        small.screenshot(path=str(artifact("admin-progress-phone.png")), full_page=True)
+        assert small.evaluate("document.documentElement.scrollWidth") <= 400  # no sideways scroll
+        browser.close()
+    assert errors == [], errors

@@ -116,18 +116,23 @@ def timeline_png(session: Session, study: Study) -> bytes:
 
     people = session.scalars(select(Participant).where(Participant.study_id == study.id,
                                                        Participant.pilot.is_(False))).all()
+    import matplotlib.dates as mdates
+
     fig, ax = plt.subplots(figsize=(6, 2.6))
     for label, times in (("consented", [_aware(p.created_at) for p in people]),
                          ("completed", [_aware(p.completed_at) for p in people
                                         if p.completed_at is not None])):
         times = sorted(times)
         if times:
-            ax.step(times, range(1, len(times) + 1), where="post", label=label)
-    ax.set(ylabel="participants")
+            ax.step([times[0], *times], range(len(times) + 1), where="post", label=label)
+    ax.set(ylabel="participants", ylim=(0, None))
+    ax.yaxis.get_major_locator().set_params(integer=True)
+    locator = mdates.AutoDateLocator()
+    ax.xaxis.set_major_locator(locator)
+    ax.xaxis.set_major_formatter(mdates.ConciseDateFormatter(locator))
     ax.grid(alpha=0.3)
     if people:
         ax.legend(loc="upper left")
-    fig.autofmt_xdate()
     return _png(fig)
 
 
