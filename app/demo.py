@@ -1,4 +1,10 @@
-"""`legible demo`: a small study on SQLite, ready to serve."""
+"""`legible demo`: a small study on SQLite, ready to serve, with an admin account.
+
+The clips come from the bundled policies (policies/<method>/, see README "Bundled
+policies") when all of them are present, else from the scripted controller. The admin
+password is generated on the first run and kept in `<data>/admin_password` (mode 600), so
+every later run can print it again.
+"""
 
 from __future__ import annotations
 
@@ -6,20 +12,61 @@ from pathlib import Path
 
 from tqdm import tqdm
 
+import secrets
+
 from app.db import session_factory, upgrade
-from app.models import Study
+from app.models import AdminUser, Study
+from app.services.accounts import create_user, reset_password
 from app.services.studies import create_study
 from study.protocol import StudyConfig
 
+ROOT = Path(__file__).resolve().parent.parent
+BUNDLED = ROOT / "policies"
+METHODS = ("fastapp", "effdist", "trajdist")
+ADMIN_USER = "admin"
+
 DEMO = {
     "name": "demo", "title": "Legible robot motion (demo)", "clip_sets": ["demo"],
-    "practice_set": "practice", "practice_clips": 1, "labels": {"scripted": "Robot A"},
+    "practice_set": "practice", "practice_clips": 1,
     "clips_per_category": 2, "completion_code": "DEMO-1234", "target_participants": 5,
 }
 
 
-def prepare_demo(data_dir: str | Path, progress: bool = False) -> str:
-    """Render the demo clips (once), migrate the database, create the study; returns the URL."""
+def demo_sources() -> list:
+    """The bundled policies when all are present; the scripted controller otherwise."""
+    from training.clips import Source
+    from training.controllers import ScriptedController
+
+    runs = [BUNDLED / m for m in METHODS]
+    if all((r / "config.json").exists() for r in runs):
+        from functools import partial
+
+        from training.joint import config_digest, latest_checkpoint, read_config
+        from training.policy import TrainedPolicy
+
+        return [Source(m, f"run:bundled:{m}:{latest_checkpoint(r).iteration}:"
+                          f"{config_digest(read_config(r))}", partial(TrainedPolicy, r))
+                for m, r in zip(METHODS, runs)]
+    return [Source("scripted", "controller:scripted", ScriptedController)]
+
+
+def demo_admin(url: str, data: Path) -> tuple[str, str]:
+    """The demo's admin account and its password (generated once, kept in the data folder)."""
+    secret = data / "admin_password"
+    with session_factory(url)() as session:
+        exists = session.query(AdminUser).filter_by(username=ADMIN_USER).first() is not None
+        if secret.exists() and exists:
+            return ADMIN_USER, secret.read_text().strip()
+        password = secrets.token_urlsafe(12)
+        (reset_password if exists else create_user)(session, ADMIN_USER, password)
+    secret.write_text(password)
+    secret.chmod(0o600)
+    return ADMIN_USER, password
+
+
+def prepare_demo(data_dir: str | Path, progress: bool = False) -> tuple[str, tuple[str, str]]:
+    """Render the demo clips (once), migrate the database, create the study and the admin;
+    returns the database URL and the admin's (name, password)."""
     from training.clips import Source, build_clip_set
     from training.controllers import ScriptedController
     from training.video import select_gl_backend
@@ -27,14 +74,17 @@ def prepare_demo(data_dir: str | Path, progress: bool = False) -> str:
     data = Path(data_dir)
     clips = data / "clips"
     select_gl_backend()
-    source = Source("scripted", "controller:scripted", ScriptedController)
+    sources = demo_sources()
     bar = tqdm if progress else None
-    build_clip_set([source], "demo", clips, per_category=2, seed=0, workers=2, progress=bar)
-    build_clip_set([source], "practice", clips, per_category=1, seed=1000, workers=1, progress=bar)
+    build_clip_set(sources, "demo", clips, per_category=2, seed=0, workers=2, progress=bar)
+    practice = Source("practice", "controller:scripted", ScriptedController)
+    build_clip_set([practice], "practice", clips, per_category=1, seed=1000, workers=1,
+                   progress=bar)
     url = f"sqlite:///{(data / 'demo.db').resolve()}"
     upgrade(url)
+    labels = {s.method: f"Robot {chr(65 + k)}" for k, s in enumerate(sources)}
     with session_factory(url)() as session:
         if session.query(Study).filter_by(name="demo").first() is None:
-            create_study(session, StudyConfig.model_validate(DEMO), clips)
+            create_study(session, StudyConfig.model_validate({**DEMO, "labels": labels}), clips)
             session.commit()
-    return url
+    return url, demo_admin(url, data)

@@ -225,9 +225,9 @@ def demo(host: str, port: int, data_dir: str, no_serve: bool) -> None:
     creates the study and serves it."""
     from app.demo import prepare_demo
 
-    url = prepare_demo(data_dir, progress=True)
+    url, (user, password) = prepare_demo(data_dir, progress=True)
     click.echo(f"participant: http://{host}:{port}/s/demo")
-    click.echo("admin: not built yet (admin dashboard issue)")
+    click.echo(f"admin:       http://{host}:{port}/admin  (user {user}, password {password})")
     if no_serve:
         return
     import uvicorn

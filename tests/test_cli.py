@@ -43,3 +43,30 @@ def test_console_script_is_installed():
     out = subprocess.run([sys.executable, "-m", "legible.cli", "--help"], capture_output=True,
                          text=True, check=True).stdout
     assert "train" in out and "demo" in out
+
+
+@pytest.mark.slow
+def test_demo_prepares_the_study_and_prints_the_admin_login(tmp_path):
+    import re
+
+    from fastapi.testclient import TestClient
+
+    from app.config import Settings
+    from app.main import create_app
+
+    data = tmp_path / "demo"
+    first = CliRunner().invoke(main, ["demo", "--no-serve", "--data", str(data)])
+    assert first.exit_code == 0, first.output
+    assert "participant: http://127.0.0.1:8000/s/demo" in first.output
+    user, password = re.search(r"/admin  \(user (\S+), password (\S+)\)", first.output).groups()
+    again = CliRunner().invoke(main, ["demo", "--no-serve", "--data", str(data)])
+    assert f"password {password})" in again.output  # kept, not regenerated
+    assert oct((data / "admin_password").stat().st_mode)[-3:] == "600"
+    settings = Settings(database_url=f"sqlite:///{data / 'demo.db'}", clips_dir=data / "clips",
+                        data_dir=data)
+    c = TestClient(create_app(settings))
+    page = c.get("/admin/login")
+    token = re.search(r'name="csrf" value="([^"]+)"', page.text).group(1)
+    r = c.post("/admin/login", data={"csrf": token, "username": user, "password": password})
+    assert r.status_code == 200 and "Legible robot motion (demo)" in r.text
+    assert c.get("/s/demo").status_code == 200

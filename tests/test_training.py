@@ -141,7 +141,7 @@ def test_ppo_learns_an_easy_reach(tmp_path):
     """Goals count as reached at 15 cm: success climbs clearly within ~75k env steps."""
     easy = EnvConfig(rewards=RewardConfig(arrival_distance=0.15), max_episode_steps=100)
     config = TrainConfig(iterations=1, updates_per_iteration=30, envs=16, env=easy,
-                         ppo=PPOConfig(n_steps=32, batch_size=256))
+                         ppo=PPOConfig(n_steps=32, batch_size=256), curriculum=None)
     start_run(config, tmp_path / "easy")
     train(tmp_path / "easy", progress=False)
     df = pd.read_csv(tmp_path / "easy" / "metrics.csv")
@@ -156,3 +156,16 @@ def test_render_takes_runs_and_says_when_a_policy_cannot_fill_a_set(tmp_path, tr
     bad = CliRunner().invoke(main, ["render", "--run", str(tmp_path / "none"), "--set", "t",
                                     "--out", str(tmp_path)])
     assert bad.exit_code == 2 and "not a training run" in bad.output
+
+
+def test_analyze_with_the_seq2seq_observer_of_a_run(tmp_path, trajdist_run):
+    from study.synthetic import make_clips
+
+    (tmp_path / "clips").mkdir()
+    (tmp_path / "clips" / "manifest.json").write_text(json.dumps(make_clips(per_method=4, seed=2)))
+    result = CliRunner().invoke(main, ["analyze", "--observer", "seq2seq", "--predictor",
+                                       str(trajdist_run), "--clips", str(tmp_path / "clips"),
+                                       "--out", str(tmp_path / "out")])
+    assert result.exit_code == 0, result.output
+    t2 = pd.read_csv(tmp_path / "out" / "table2.csv")
+    assert set(t2.method) == {"fastapp", "effdist", "trajdist"}

@@ -245,6 +245,22 @@ class PPOConfig:
 
 
 @dataclass(frozen=True)
+class CurriculumConfig:
+    """Arrival-radius curriculum: training starts with goals that count as reached from
+    `start` metres and tightens the radius by `factor` after every PPO update whose success
+    rate exceeds `target`, down to the task's own radius (RewardConfig.arrival_distance).
+
+    Random exploration almost never brings the tool within 5 cm of a ball without hitting
+    something first, so from scratch PPO learns to keep still; a wide radius first teaches
+    heading for the goal. The rewards are the paper's throughout; evaluation, clips and the
+    success figures always use the task's radius."""
+
+    start: float = 0.35
+    target: float = 0.5
+    factor: float = 0.9
+
+
+@dataclass(frozen=True)
 class TrainConfig:
     """One `legible train` run (Algorithm 1): what `config.json` of a run directory holds."""
 
@@ -259,6 +275,8 @@ class TrainConfig:
     env: EnvConfig = field(default_factory=EnvConfig)
     ppo: PPOConfig = field(default_factory=PPOConfig)
     predictor: PredictorConfig = field(default_factory=PredictorConfig)
+    #: None: no curriculum (goals count as reached at the task's radius from the start).
+    curriculum: CurriculumConfig | None = field(default_factory=CurriculumConfig)
 
     def __post_init__(self) -> None:
         if self.reward not in REWARDS:
@@ -288,4 +306,6 @@ class TrainConfig:
             ppo["hidden"] = tuple(ppo["hidden"])
         values["ppo"] = PPOConfig(**ppo)
         values["predictor"] = PredictorConfig(**values.get("predictor", {}))
+        if values.get("curriculum") is not None:
+            values["curriculum"] = CurriculumConfig(**values["curriculum"])
         return cls(**values)

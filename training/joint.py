@@ -21,6 +21,7 @@ A run directory::
 from __future__ import annotations
 
 import csv
+import dataclasses
 import hashlib
 import json
 import os
@@ -38,14 +39,15 @@ from stable_baselines3.common.utils import set_random_seed
 from stable_baselines3.common.vec_env import VecNormalize
 from tqdm import tqdm
 
-from training.config import TrainConfig
+from training.config import EnvConfig, TrainConfig
 from training.env import ReachBatch
 from training.predictor import MotionPredictor
 from training.plots import plot_training
 from training.sb3_env import EpisodeStats, SB3ReachEnv
 
 METRIC_COLUMNS = (
-    "kind", "iteration", "update", "env_steps", "reward", "episodes", "success_rate",
+    "kind", "iteration", "update", "env_steps", "reward", "arrival_distance", "episodes",
+    "success_rate",
     "collision_rate", "episode_length", "task_reward", "legible_reward",
     "predictor_train_loss", "predictor_val_loss", "predictor_val_l2",
 )
@@ -57,6 +59,28 @@ class RunError(ValueError):
 
 def config_digest(config: TrainConfig) -> str:
     return hashlib.sha256(json.dumps(config.to_dict(), sort_keys=True).encode()).hexdigest()[:16]
+
+
+class Curriculum:
+    """The arrival radius now (see CurriculumConfig); saved with every checkpoint."""
+
+    def __init__(self, config: TrainConfig, radius: float | None = None):
+        self.config = config.curriculum
+        final = config.env.rewards.arrival_distance
+        self.final = final
+        self.radius = radius if radius is not None else (
+            max(self.config.start, final) if self.config else final)
+
+    def apply(self, env: EnvConfig) -> EnvConfig:
+        return dataclasses.replace(env, rewards=dataclasses.replace(
+            env.rewards, arrival_distance=self.radius))
+
+    def update(self, success_rate: float) -> bool:
+        """Tighten after a successful update; True when the radius changed."""
+        if self.config is None or self.radius <= self.final or success_rate <= self.config.target:
+            return False
+        self.radius = max(self.final, self.radius * self.config.factor)
+        return True
 
 
 def iteration_seed(seed: int, iteration: int) -> int:
@@ -116,7 +140,8 @@ def load_normalizer(ckpt: Checkpoint) -> VecNormalize:
 
 
 def _save_checkpoint(run: Path, iteration: int, model: PPO, venv: VecNormalize,
-                     predictor: MotionPredictor, config: TrainConfig) -> None:
+                     predictor: MotionPredictor, config: TrainConfig,
+                     curriculum: Curriculum) -> None:
     """Write the iteration's checkpoint into a temporary folder and rename it into place."""
     final = run / "checkpoints" / f"iter-{iteration:04d}"
     tmp = final.with_name(final.name + ".tmp")
@@ -127,7 +152,7 @@ def _save_checkpoint(run: Path, iteration: int, model: PPO, venv: VecNormalize,
     torch.save(predictor.state_dict(), tmp / "predictor.pt")
     (tmp / "state.json").write_text(json.dumps(
         {"iteration": iteration, "num_timesteps": model.num_timesteps,
-         "env_steps": venv.venv.env_steps,
+         "env_steps": venv.venv.env_steps, "arrival_distance": curriculum.radius,
          "config_digest": config_digest(config)}, indent=1))
     shutil.rmtree(final, ignore_errors=True)
     os.replace(tmp, final)
@@ -175,11 +200,12 @@ class _UpdateLogger(BaseCallback):
     """After each rollout: one metrics row, one tick of the progress bar."""
 
     def __init__(self, env: SB3ReachEnv, log: _MetricsLog, bar: tqdm, iteration: int,
-                 reward: str, first_update: int):
+                 env_config: EnvConfig, first_update: int, curriculum: Curriculum):
         super().__init__()
         self.env, self.log, self.bar = env, log, bar
-        self.iteration, self.reward = iteration, reward
+        self.iteration, self.env_config = iteration, env_config
         self.update = first_update
+        self.curriculum = curriculum
 
     def _on_step(self) -> bool:
         return True
@@ -188,8 +214,10 @@ class _UpdateLogger(BaseCallback):
         self.update += 1
         stats = summarize(self.env.drain())
         self.log.write({"kind": "ppo", "iteration": self.iteration, "update": self.update,
-                        "env_steps": self.env.env_steps,
-                        "reward": self.reward, **stats})
+                        "env_steps": self.env.env_steps, "reward": self.env_config.reward,
+                        "arrival_distance": self.curriculum.radius, **stats})
+        if stats["episodes"] and self.curriculum.update(stats["success_rate"]):
+            self.env.batch.config = self.curriculum.apply(self.env_config)
         if stats["episodes"]:
             self.bar.set_postfix(it=self.iteration, success=f"{stats['success_rate']:.2f}",
                                  task=f"{stats['task_reward']:.0f}",
@@ -239,13 +267,16 @@ def train(out: Path, iterations: int | None = None, progress: bool = True) -> Pa
         venv = load_normalizer(ckpt)
         venv.set_venv(raw)
         model = PPO.load(ckpt.path / "policy.zip", env=venv, device="cpu")
-        raw.env_steps = json.loads((ckpt.path / "state.json").read_text())["env_steps"]
+        state = json.loads((ckpt.path / "state.json").read_text())
+        raw.env_steps = state["env_steps"]
+        curriculum = Curriculum(config, state["arrival_distance"])
         done = ckpt.iteration
     else:
         venv = VecNormalize(raw, norm_obs=True, norm_reward=config.ppo.norm_reward,
                             gamma=config.ppo.gamma)
         model = _new_model(config, venv)
-        _save_checkpoint(out, 0, model, venv, predictor, config)
+        curriculum = Curriculum(config)
+        _save_checkpoint(out, 0, model, venv, predictor, config, curriculum)
         done = 0
     log = _MetricsLog(out / "metrics.csv", keep_through_iteration=done)
     per_iter = config.updates_per_iteration
@@ -253,8 +284,8 @@ def train(out: Path, iterations: int | None = None, progress: bool = True) -> Pa
                desc=f"train {config.reward}", disable=not progress, dynamic_ncols=True)
     try:
         for iteration in range(done + 1, iterations + 1):
-            _run_iteration(config, iteration, model, venv, raw, predictor, log, bar)
-            _save_checkpoint(out, iteration, model, venv, predictor, config)
+            _run_iteration(config, iteration, model, venv, raw, predictor, log, bar, curriculum)
+            _save_checkpoint(out, iteration, model, venv, predictor, config, curriculum)
     finally:
         bar.close()
         log.close()
@@ -264,16 +295,16 @@ def train(out: Path, iterations: int | None = None, progress: bool = True) -> Pa
 
 def _run_iteration(config: TrainConfig, iteration: int, model: PPO, venv: VecNormalize,
                    raw: SB3ReachEnv, predictor: MotionPredictor, log: _MetricsLog,
-                   bar: tqdm) -> None:
+                   bar: tqdm, curriculum: Curriculum) -> None:
     seed = iteration_seed(config.seed, iteration)
     set_random_seed(seed)
     venv.seed(seed)
     env_config = config.env_config(iteration)
-    raw.batch.config = env_config
+    raw.batch.config = curriculum.apply(env_config)
     model._last_obs = None  # start the iteration from a fresh reset of every episode
     raw.record_paths = True
     first = (iteration - 1) * config.updates_per_iteration
-    callback = _UpdateLogger(raw, log, bar, iteration, env_config.reward, first)
+    callback = _UpdateLogger(raw, log, bar, iteration, env_config, first, curriculum)
     model.learn(config.updates_per_iteration * config.ppo.n_steps * config.envs,
                 callback=callback, reset_num_timesteps=False, progress_bar=False)
     paths = raw.take_paths()

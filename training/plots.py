@@ -16,13 +16,14 @@ from training.recording import Episode  # noqa: E402
 
 
 def plot_training(metrics_csv: Path, out: Path) -> None:
-    """Predictor validation loss per iteration; task and legibility reward per update."""
+    """Predictor validation loss per iteration; task and legibility reward, success and
+    collision rate per update."""
     if not metrics_csv.exists():
         return
     df = pd.read_csv(metrics_csv)
     ppo = df[(df["kind"] == "ppo") & df["task_reward"].notna()]
     pred = df[df["kind"] == "predictor"]
-    fig, axes = plt.subplots(1, 3, figsize=(13, 3.6))
+    fig, axes = plt.subplots(1, 4, figsize=(17, 3.6))
     ax = axes[0]
     if len(pred):
         ax.plot(pred["iteration"], pred["predictor_val_loss"], "o-", label="validation")
@@ -34,6 +35,14 @@ def plot_training(metrics_csv: Path, out: Path) -> None:
         for (it, reward), part in ppo.groupby(["iteration", "reward"]):
             ax.plot(part["env_steps"], part[column], lw=1, label=f"it {it} ({reward})")
         ax.set(title=title, xlabel="environment steps")
+    ax = axes[3]
+    ax.plot(ppo["env_steps"], ppo["success_rate"], lw=1, label="success (training radius)")
+    ax.plot(ppo["env_steps"], ppo["collision_rate"], lw=1, label="collision")
+    if "arrival_distance" in ppo:
+        ax.plot(ppo["env_steps"], ppo["arrival_distance"] / ppo["arrival_distance"].max(),
+                "k--", lw=1, label="arrival radius (scaled)")
+    ax.set(title="Episodes", xlabel="environment steps", ylim=(0, 1))
+    ax.legend(fontsize=7)
     axes[1].legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(out, dpi=120)
