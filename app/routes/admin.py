@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import datetime as dt
 import secrets
+from collections.abc import Iterator
 from typing import Annotated
 
 from fastapi import APIRouter, Depends, HTTPException, Request
@@ -257,9 +258,13 @@ def preview(name: str, request: Request, session: SessionDep, admin: CsrfDep) ->
 
 
 # -- exports ----------------------------------------------------------------------------------
-def _exporter(request: Request, session, name: str, include_pilot: bool) -> Exporter:
-    study, _ = _study(session, name)
-    return Exporter(session, study, request.app.state.settings.clips_dir, include_pilot)
+def _streamed(request: Request, name: str, include_pilot: bool, produce) -> Iterator:
+    """Chunks of an export from a session of its own: the request's session is closed
+    before a streamed body is sent, and the exporter reads while it streams."""
+    with request.app.state.sessions() as session:
+        study, _ = _study(session, name)
+        exporter = Exporter(session, study, request.app.state.settings.clips_dir, include_pilot)
+        yield from produce(exporter)
 
 
 @router.get("/studies/{name}/export/{kind}.csv")
@@ -267,17 +272,21 @@ def export_csv(name: str, kind: str, request: Request, session: SessionDep, admi
                include_pilot: bool = False) -> Response:
     if kind not in KINDS:
         raise HTTPException(404, f"exports are {', '.join(KINDS)}")
-    exporter = _exporter(request, session, name, include_pilot)
-    return StreamingResponse(exporter.csv_chunks(kind), media_type="text/csv; charset=utf-8",
+    _study(session, name)  # a 404 now, not a broken download later
+    session.close()  # end this transaction (SQLite: its lock) before the export's own begins
+    chunks = _streamed(request, name, include_pilot, lambda e: e.csv_chunks(kind))
+    return StreamingResponse(chunks, media_type="text/csv; charset=utf-8",
                              headers={"Content-Disposition": f'attachment; filename="{kind}.csv"'})
 
 
 @router.get("/studies/{name}/export.zip")
 def export_zip(name: str, request: Request, session: SessionDep, admin: AdminDep,
                include_pilot: bool = False) -> Response:
-    exporter = _exporter(request, session, name, include_pilot)
-    return Response(exporter.zip_bytes(), media_type="application/zip",
-                    headers={"Content-Disposition": f'attachment; filename="{name}.zip"'})
+    _study(session, name)
+    session.close()
+    chunks = _streamed(request, name, include_pilot, lambda e: e.zip_chunks())
+    return StreamingResponse(chunks, media_type="application/zip",
+                             headers={"Content-Disposition": f'attachment; filename="{name}.zip"'})
 
 
 @router.get("/audit", response_class=HTMLResponse)

@@ -4,7 +4,8 @@ One mapping serves the dashboard's downloads, `legible export` and `legible anal
 so the CSV files and the database can never disagree. `responses` is not stored: it is
 recomputed per participant from the strokes and the clips' manifests by the analysis
 module's own function (`study.tidy.responses_from_strokes`), exactly as `legible analyze
---strokes` would. Rows are produced one participant at a time, so a download streams.
+--strokes` would. Rows are produced one participant at a time, so a download streams (the ZIP through a
+spooled temporary file).
 
 Participants appear under a pseudonymous code (P00042), never their cookie token or
 recruitment ID. Practice views and pilot sessions are left out (pilots on request).
@@ -15,6 +16,7 @@ from __future__ import annotations
 import csv
 import io
 import json
+import tempfile
 import zipfile
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
@@ -173,15 +175,20 @@ class Exporter:
         paths["codebook"].write_text(json.dumps(CODEBOOK, indent=1))
         return paths
 
-    def zip_bytes(self) -> bytes:
-        buffer = io.BytesIO()
-        with zipfile.ZipFile(buffer, "w", zipfile.ZIP_DEFLATED) as z:
-            for kind in KINDS:
-                with z.open(f"{kind}.csv", "w") as f:
-                    for chunk in self.csv_chunks(kind):
-                        f.write(chunk.encode("utf-8"))
-            z.writestr("codebook.json", json.dumps(CODEBOOK, indent=1))
-        return buffer.getvalue()
+    def zip_chunks(self, chunk_size: int = 1 << 16) -> Iterator[bytes]:
+        """The three CSV files and the codebook as one ZIP, written to a temporary file
+        (in memory up to 8 MB, on disk beyond) and read back in chunks, so a large study
+        never sits in memory whole."""
+        with tempfile.SpooledTemporaryFile(max_size=8 << 20) as spool:
+            with zipfile.ZipFile(spool, "w", zipfile.ZIP_DEFLATED) as z:
+                for kind in KINDS:
+                    with z.open(f"{kind}.csv", "w") as f:
+                        for chunk in self.csv_chunks(kind):
+                            f.write(chunk.encode("utf-8"))
+                z.writestr("codebook.json", json.dumps(CODEBOOK, indent=1))
+            spool.seek(0)
+            while block := spool.read(chunk_size):
+                yield block
 
 
 def _csv_chunks(rows: Iterable[dict], columns: list[str], every: int = 500) -> Iterator[str]:
