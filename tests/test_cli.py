@@ -10,7 +10,7 @@ from click.testing import CliRunner
 from legible.cli import main
 
 COMMANDS = ["demo", "train", "evaluate", "render", "serve", "admin", "export", "analyze",
-            "db", "study"]
+            "db", "study", "simulate"]
 
 
 @pytest.mark.parametrize("command", COMMANDS)
@@ -32,11 +32,6 @@ def test_evaluate_runs_scripted_episodes():
 def test_evaluate_needs_a_run_or_a_controller():
     result = CliRunner().invoke(main, ["evaluate", "--episodes", "1"])
     assert result.exit_code == 2 and "RUN directory or --controller" in result.output
-
-
-def test_unbuilt_commands_say_so_and_fail():
-    result = CliRunner().invoke(main, ["export", "--study", "x"])  # until the admin issue lands
-    assert result.exit_code == 2 and "not built yet" in result.output
 
 
 def test_console_script_is_installed():

@@ -180,8 +180,9 @@ def test_render_command(tmp_path):
     assert result.exit_code == 0, result.output
     manifest = json.loads((tmp_path / "p" / "manifest.json").read_text())
     assert len(manifest["clips"]) == 3 and manifest["set"]["width"] == 160
-    result = CliRunner().invoke(main, ["render", "--run", "a=runs/a", "--set", "p", "--out", str(tmp_path)])
-    assert result.exit_code == 2 and "learning part" in result.output
+    result = CliRunner().invoke(main, ["render", "--controller", "x=unknown", "--set", "p",
+                                       "--out", str(tmp_path)])
+    assert result.exit_code == 2 and "unknown controller 'unknown'" in result.output
 
 
 def test_missing_opengl_is_a_clear_error(monkeypatch):

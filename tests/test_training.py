@@ -72,8 +72,14 @@ def test_checkpoint_round_trip_gives_the_same_actions(trajdist_run):
     obs = a.normalizer.normalize_obs(batch.observe())
     expected, _ = a.model.predict(obs, deterministic=True)
     np.testing.assert_array_equal(a.act(batch), expected)
-    # The encoder state in the observation is the trained predictor's, not zeros.
+    # The encoder state in the observation is a trained predictor's, not zeros: the one the
+    # final policy was trained with (iteration 1's), not the one trained after it.
     assert np.abs(batch.encoder_state).sum() > 0
+    seen = torch.load(trajdist_run / "checkpoints" / "iter-0001" / "predictor.pt", weights_only=False)
+    newest = torch.load(trajdist_run / "checkpoints" / "iter-0002" / "predictor.pt", weights_only=False)
+    used = a.predictor.state_dict()["net"]
+    assert all(torch.equal(used[k], seen["net"][k]) for k in used)
+    assert not all(torch.equal(used[k], newest["net"][k]) for k in used)
 
 
 def test_same_seed_same_result_and_resume_is_exact(tmp_path, trajdist_run):

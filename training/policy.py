@@ -1,7 +1,7 @@
 """A trained run as a controller: its policy, observation normaliser and predictor together.
 
 The recording loop (and so evaluation and the clip renderer) drives it like the scripted
-controller. It acts deterministically (the Gaussian's mean) and, like in training, holds each
+controller, with the predictor whose encoder state the policy saw in training. It acts deterministically (the Gaussian's mean) and, like in training, holds each
 decision for `action_repeat` control steps.
 """
 
@@ -32,7 +32,13 @@ class TrainedPolicy:
                            (f" for iteration {iteration}" if iteration is not None else ""))
         self.checkpoint: Checkpoint = found[-1]
         check_checkpoint(self.checkpoint, self.train_config)
-        self.predictor: MotionPredictor = load_predictor(self.checkpoint, self.train_config)
+        # The policy of iteration k was trained observing the predictor of iteration k − 1
+        # (Algorithm 1 trains the predictor after the policy), so that is the one it acts
+        # through; the checkpoint's own predictor is the newer, better one (the seq2seq
+        # observer's).
+        before = [c for c in checkpoints(self.run) if c.iteration == self.checkpoint.iteration - 1]
+        seen = before[0] if before else self.checkpoint
+        self.predictor: MotionPredictor = load_predictor(seen, self.train_config)
         self.normalizer = load_normalizer(self.checkpoint)
         self.model = PPO.load(self.checkpoint.path / "policy.zip", device="cpu")
         self.action_repeat = self.train_config.ppo.action_repeat
