@@ -7,7 +7,7 @@ from typing import Annotated
 
 from fastapi import Depends, HTTPException, Request
 from sqlalchemy import select
-from sqlalchemy.orm import Session, selectinload
+from sqlalchemy.orm import Session, joinedload, selectinload
 
 from app.models import Participant, SessionItem, Study
 
@@ -53,7 +53,7 @@ def item_of_cookie(request: Request, session: Session, key: str) -> SessionItem:
         select(SessionItem, Participant.token, Study.name)
         .join(Participant, Participant.id == SessionItem.participant_id)
         .join(Study, Study.id == Participant.study_id)
-        .options(selectinload(SessionItem.clip))
+        .options(joinedload(SessionItem.clip))  # one query: the hot path
         .where(SessionItem.key == key, Participant.status != "withdrawn")).first()
     if row is None:
         raise HTTPException(404, "unknown view")

@@ -30,9 +30,11 @@ from pathlib import Path
 import httpx
 import numpy as np
 
-from app.db import session_factory, upgrade
-from app.services.studies import create_study
-from study.protocol import StudyConfig
+os.environ.setdefault("MUJOCO_GL", "egl")  # the demo clips are rendered off-screen
+
+from app.db import session_factory, upgrade  # noqa: E402
+from app.services.studies import create_study  # noqa: E402
+from study.protocol import StudyConfig  # noqa: E402
 
 
 def free_port() -> int:

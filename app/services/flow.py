@@ -14,7 +14,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from sqlalchemy import func, select, update
+from sqlalchemy import bindparam, func, select, update
 from sqlalchemy.dialects.postgresql import insert as pg_insert
 from sqlalchemy.dialects.sqlite import insert as sqlite_insert
 from sqlalchemy.orm import Session
@@ -23,6 +23,14 @@ from app.models import LikertAnswer, Participant, SessionItem, Stroke, now
 from study.protocol import resolve_guess
 
 VIEW_KINDS = ("practice", "clip")
+
+#: The stroke path's statements, built once: building a Core statement per request cost more
+#: than running it (benchmarks/server_load.py); SQLAlchemy caches their compiled form.
+_INSERT_STROKE = {
+    name: make(Stroke).on_conflict_do_nothing(index_elements=["uuid"]).returning(Stroke.id)
+    for name, make in (("sqlite", sqlite_insert), ("postgresql", pg_insert))}
+_TOUCH = (update(Participant).where(Participant.id == bindparam("pid"))
+          .values(last_seen_at=bindparam("seen")))
 
 
 class FlowError(ValueError):
@@ -89,11 +97,11 @@ def add_stroke(session: Session, item: SessionItem, uuid: str, points: list[list
     sx, sy = clip.width / display[0], clip.height / display[1]
     video_points = [[p[0] * sx, p[1] * sy, p[2], p[3]] for p in points]
     goal = resolve_guess([p[:2] for p in video_points], clip.goals_px)
-    insert = (sqlite_insert if session.bind.dialect.name == "sqlite" else pg_insert)(Stroke)
-    result = session.connection().execute(insert.values(
-        uuid=uuid, item_id=item.id, points=video_points, start_s=float(points[0][2]),
-        end_s=float(points[-1][2]), goal=goal, client_goal=client_goal, client_time=client_time,
-        server_time=now()).on_conflict_do_nothing(index_elements=["uuid"]).returning(Stroke.id))
+    connection = session.connection()
+    result = connection.execute(_INSERT_STROKE[session.bind.dialect.name], {
+        "uuid": uuid, "item_id": item.id, "points": video_points, "start_s": float(points[0][2]),
+        "end_s": float(points[-1][2]), "goal": goal, "client_goal": client_goal,
+        "client_time": client_time, "server_time": now()})
     created = result.first() is not None  # no row back: the UUID was stored already
     if not created:
         existing = session.execute(select(Stroke.item_id, Stroke.goal)
@@ -102,8 +110,7 @@ def add_stroke(session: Session, item: SessionItem, uuid: str, points: list[list
             session.rollback()
             raise FlowError("this stroke id belongs to another view")
         goal = existing.goal
-    session.execute(update(Participant).where(Participant.id == item.participant_id)
-                    .values(last_seen_at=now()))
+    connection.execute(_TOUCH, {"pid": item.participant_id, "seen": now()})
     session.commit()
     return goal, created
 
