@@ -175,3 +175,19 @@ def test_analyze_with_the_seq2seq_observer_of_a_run(tmp_path, trajdist_run):
     assert result.exit_code == 0, result.output
     t2 = pd.read_csv(tmp_path / "out" / "table2.csv")
     assert set(t2.method) == {"fastapp", "effdist", "trajdist"}
+
+
+def test_curriculum_tightens_to_the_task_radius_and_no_further():
+    from training.config import CurriculumConfig
+    from training.joint import Curriculum
+
+    config = TrainConfig(curriculum=CurriculumConfig(start=0.1, target=0.5, factor=0.5))
+    c = Curriculum(config)
+    assert c.radius == 0.1
+    assert not c.update(0.5)  # at the target is not above it
+    assert c.update(0.9) and c.radius == pytest.approx(0.05)  # 0.05 = the task's radius
+    assert not c.update(1.0) and c.radius == pytest.approx(0.05)
+    env = c.apply(config.env_config(2))
+    assert env.rewards.arrival_distance == pytest.approx(0.05) and env.reward == "fastapp"
+    assert Curriculum(TrainConfig(curriculum=None)).radius == 0.05
+    assert Curriculum(config, radius=0.07).radius == 0.07  # restored from a checkpoint
