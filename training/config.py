@@ -217,10 +217,12 @@ class PredictorConfig:
 
 @dataclass(frozen=True)
 class PPOConfig:
-    """PPO (Algorithm 2) through Stable-Baselines3: lr and γ from the paper, the rest from the
-    usual MuJoCo settings (SB3 zoo / CleanRL), chosen by the learning curves in the README."""
+    """PPO (Algorithm 2) through Stable-Baselines3: γ from the paper, the rest from the usual
+    MuJoCo settings (SB3 zoo / CleanRL), chosen by the learning curves in the README."""
 
-    learning_rate: float = 1e-3
+    #: The paper's 1e-3 learned 7x worse here: 6 % success at 5 cm after 4.0 M steps, against
+    #: 44 % after 2.5 M steps at 3e-4 (same seed and schedule; README, "Learning").
+    learning_rate: float = 3e-4
     gamma: float = 0.99
     #: Decisions per environment per update (× envs × action_repeat control steps).
     n_steps: int = 64
