@@ -13,6 +13,9 @@ import sys
 
 import click
 
+# Only dataclasses: cheap to import, and the defaults in --help come from the config itself.
+from training.config import REWARDS, TrainConfig
+
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 
@@ -22,14 +25,17 @@ def main() -> None:
 
 
 @main.command()
-@click.option("--reward", type=click.Choice(["fastapp", "effdist", "trajdist"]),
+@click.option("--reward", type=click.Choice(list(REWARDS)),
               help="Legibility reward of iterations 2+ (iteration 1 is always FastApp).  "
-                   "[default: fastapp]")
+                   f"[default: {TrainConfig.reward}]")
 @click.option("--omega", type=float, help="Legibility weight ω (default: the paper's for the reward).")
-@click.option("--iterations", type=int, help="Iterations of Algorithm 1.  [default: 3]")
-@click.option("--updates-per-iteration", type=int, help="PPO updates per iteration.  [default: 300]")
-@click.option("--envs", type=int, help="Parallel environments.  [default: 32]")
-@click.option("--seed", type=int, help="Seed of everything random in the run.  [default: 0]")
+@click.option("--iterations", type=int,
+              help=f"Iterations of Algorithm 1.  [default: {TrainConfig.iterations}]")
+@click.option("--updates-per-iteration", type=int,
+              help=f"PPO updates per iteration.  [default: {TrainConfig.updates_per_iteration}]")
+@click.option("--envs", type=int, help=f"Parallel environments.  [default: {TrainConfig.envs}]")
+@click.option("--seed", type=int,
+              help=f"Seed of everything random in the run.  [default: {TrainConfig.seed}]")
 @click.option("--out", required=True, type=click.Path(file_okay=False),
               help="Run directory (runs/NAME).")
 @click.option("--resume", is_flag=True, help="Continue the run in --out from its last checkpoint "
@@ -44,7 +50,6 @@ def train(reward, omega, iterations, updates_per_iteration, envs, seed, out, res
     """
     from pathlib import Path
 
-    from training.config import TrainConfig
     from training.joint import RunError, read_config, start_run
     from training.joint import train as run_training
 

@@ -76,8 +76,10 @@ class ClipLibrary:
         return self.tracks[clip_id]
 
 
-def circle_points(cx: float, cy: float, t0: float, t1: float, r: float = 14.0, n: int = 16):
-    wall = int(time.time() * 1000)
+def circle_points(cx: float, cy: float, t0: float, t1: float, r: float = 14.0, n: int = 16,
+                  wall_ms: int | None = None) -> list[list[float]]:
+    """A closed circle of n + 1 stroke points [x, y, video_time, wall_clock_ms]."""
+    wall = int(time.time() * 1000) if wall_ms is None else wall_ms
     return [[cx + r * math.cos(2 * math.pi * k / n), cy + r * math.sin(2 * math.pi * k / n),
              t0 + (t1 - t0) * k / n, wall + k] for k in range(n + 1)]
 

@@ -4,7 +4,6 @@ one is reachable — required when CI is set), a migrated schema and a study."""
 from __future__ import annotations
 
 import json
-import math
 import os
 import re
 import socket
@@ -25,6 +24,7 @@ from app.db import get_engine, session_factory, upgrade
 from app.main import create_app
 from app.services.studies import create_study
 from study.protocol import StudyConfig
+from study.simulate import VIEW_DATA, circle_points
 from training.clips import Source, build_clip_set
 from training.config import RenderConfig
 from training.controllers import ScriptedController
@@ -139,9 +139,6 @@ def live(settings, study_id):
 
 
 # -- driving a participant through HTTP ---------------------------------------------------------
-VIEW_DATA = re.compile(r'<script type="application/json" id="view-data">(.*?)</script>', re.S)
-
-
 def client(settings) -> TestClient:
     return TestClient(create_app(settings), follow_redirects=True)
 
@@ -151,8 +148,7 @@ def view_of(html: str) -> dict:
 
 
 def circle(cx, cy, r=12, n=16, t0=0.5, t1=1.0):
-    return [[cx + r * math.cos(2 * math.pi * k / n), cy + r * math.sin(2 * math.pi * k / n),
-             t0 + (t1 - t0) * k / n, 1_700_000_000_000 + k] for k in range(n + 1)]
+    return circle_points(cx, cy, t0, t1, r=r, n=n, wall_ms=1_700_000_000_000)
 
 
 def draw(c: TestClient, view: dict, goal: int, t0=0.5, t1=1.0, uid=None, display=None):

@@ -13,8 +13,8 @@ Observation (float32), in this order (`observation_layout` gives the slices):
 Action: desired joint velocities (rad/s), Box(−0.5, 0.5)⁷; `control.py` applies the limits.
 Reward: r_task + ω · r_legible with the configured legibility reward; every legibility term
 is also returned in `info` for logging (TrajDist only when it is the reward: it needs the
-predictor's decoder, which the other rewards skip). t in EffDist/TrajDist is the index of the state the
-step arrives at (1 for the first step of an episode).
+predictor's decoder, which the other rewards skip). t in EffDist/TrajDist is the index of
+the state the step arrives at (1 for the first step of an episode).
 """
 
 from __future__ import annotations

@@ -116,13 +116,19 @@ def latest_checkpoint(run: Path) -> Checkpoint:
     return found[-1]
 
 
-def check_checkpoint(ckpt: Checkpoint, config: TrainConfig) -> None:
-    """Refuse a checkpoint written under another config than the run's config.json."""
-    state = json.loads((ckpt.path / "state.json").read_text())
+def read_state(ckpt: Checkpoint) -> dict:
+    return json.loads((ckpt.path / "state.json").read_text())
+
+
+def check_checkpoint(ckpt: Checkpoint, config: TrainConfig) -> dict:
+    """Refuse a checkpoint written under another config than the run's config.json;
+    returns its state."""
+    state = read_state(ckpt)
     if state["config_digest"] != config_digest(config):
         raise RunError(f"checkpoint {ckpt.path} was written with a different config "
                        f"({state['config_digest']}) than {ckpt.path.parents[1]}/config.json "
                        f"({config_digest(config)}); restore the config.json that made it")
+    return state
 
 
 def load_predictor(ckpt: Checkpoint, config: TrainConfig) -> MotionPredictor:
@@ -216,9 +222,9 @@ class _UpdateLogger(BaseCallback):
         self.log.write({"kind": "ppo", "iteration": self.iteration, "update": self.update,
                         "env_steps": self.env.env_steps, "reward": self.env_config.reward,
                         "arrival_distance": self.curriculum.radius, **stats})
-        if stats["episodes"] and self.curriculum.update(stats["success_rate"]):
-            self.env.batch.config = self.curriculum.apply(self.env_config)
         if stats["episodes"]:
+            if self.curriculum.update(stats["success_rate"]):
+                self.env.batch.config = self.curriculum.apply(self.env_config)
             self.bar.set_postfix(it=self.iteration, success=f"{stats['success_rate']:.2f}",
                                  task=f"{stats['task_reward']:.0f}",
                                  legible=f"{stats['legible_reward']:.3f}")
@@ -258,20 +264,20 @@ def train(out: Path, iterations: int | None = None, progress: bool = True) -> Pa
     iterations = iterations or config.iterations
     torch.set_num_threads(1)  # small networks: one thread is fastest and deterministic
     found = checkpoints(out)
-    predictor = MotionPredictor(config.predictor, seed=config.seed)
-    raw = _make_env(config, predictor)
     if found:
         ckpt = found[-1]
-        check_checkpoint(ckpt, config)
-        predictor.load_state_dict(torch.load(ckpt.path / "predictor.pt", weights_only=False))
+        state = check_checkpoint(ckpt, config)
+        predictor = load_predictor(ckpt, config)
+        raw = _make_env(config, predictor)
         venv = load_normalizer(ckpt)
         venv.set_venv(raw)
         model = PPO.load(ckpt.path / "policy.zip", env=venv, device="cpu")
-        state = json.loads((ckpt.path / "state.json").read_text())
         raw.env_steps = state["env_steps"]
         curriculum = Curriculum(config, state["arrival_distance"])
         done = ckpt.iteration
     else:
+        predictor = MotionPredictor(config.predictor, seed=config.seed)
+        raw = _make_env(config, predictor)
         venv = VecNormalize(raw, norm_obs=True, norm_reward=config.ppo.norm_reward,
                             gamma=config.ppo.gamma)
         model = _new_model(config, venv)

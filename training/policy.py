@@ -1,8 +1,9 @@
 """A trained run as a controller: its policy, observation normaliser and predictor together.
 
 The recording loop (and so evaluation and the clip renderer) drives it like the scripted
-controller, with the predictor whose encoder state the policy saw in training. It acts deterministically (the Gaussian's mean) and, like in training, holds each
-decision for `action_repeat` control steps.
+controller, with the predictor whose encoder state the policy saw in training. It acts
+deterministically (the Gaussian's mean) and, like in training, holds each decision for
+`action_repeat` control steps.
 """
 
 from __future__ import annotations
@@ -24,20 +25,18 @@ class TrainedPolicy:
     def __init__(self, run: Path, iteration: int | None = None):
         self.run = Path(run)
         self.train_config: TrainConfig = read_config(self.run)
-        found = checkpoints(self.run)
-        if iteration is not None:
-            found = [c for c in found if c.iteration == iteration]
-        if not found:
+        every = {c.iteration: c for c in checkpoints(self.run)}
+        wanted = iteration if iteration is not None else max(every, default=None)
+        if wanted not in every:
             raise RunError(f"{self.run} has no checkpoint" +
                            (f" for iteration {iteration}" if iteration is not None else ""))
-        self.checkpoint: Checkpoint = found[-1]
+        self.checkpoint: Checkpoint = every[wanted]
         check_checkpoint(self.checkpoint, self.train_config)
         # The policy of iteration k was trained observing the predictor of iteration k − 1
         # (Algorithm 1 trains the predictor after the policy), so that is the one it acts
         # through; the checkpoint's own predictor is the newer, better one (the seq2seq
         # observer's).
-        before = [c for c in checkpoints(self.run) if c.iteration == self.checkpoint.iteration - 1]
-        seen = before[0] if before else self.checkpoint
+        seen = every.get(self.checkpoint.iteration - 1, self.checkpoint)
         self.predictor: MotionPredictor = load_predictor(seen, self.train_config)
         self.normalizer = load_normalizer(self.checkpoint)
         self.model = PPO.load(self.checkpoint.path / "policy.zip", device="cpu")

@@ -153,7 +153,7 @@ class MotionPredictor:
         if len(xt) > cfg.max_windows:
             keep = rng.choice(len(xt), cfg.max_windows, replace=False)
             xt, yt = xt[keep], yt[keep]
-        self.normalizer = Normalizer.fit(np.concatenate([t for t in train]))
+        self.normalizer = Normalizer.fit(np.concatenate(train))
         xt_n = torch.as_tensor(self.normalizer.apply(xt), dtype=torch.float32)
         yt_n = torch.as_tensor(self.normalizer.apply(yt), dtype=torch.float32)
         loss_fn = nn.MSELoss()

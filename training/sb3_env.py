@@ -8,11 +8,11 @@ The policy decides every `action_repeat` control steps and its command is held i
 step; only the policy's decision rate is lower. Under the 0.1 rad/s² acceleration limit one
 0.1 s step can change a joint's velocity by 0.008 rad/s at most, so a single decision barely
 matters and PPO's credit assignment drowns in noise; holding it for a few steps is what makes
-the task learnable in minutes (README, "Training"). An episode that ends inside a repeat stops
+the task learnable in minutes (README, "Learning"). An episode that ends inside a repeat stops
 there: the batch's `active` mask freezes it until the others finish the decision.
 
 The adapter also keeps the per-episode figures of the training log (task and legibility
-return, success, length, path length) and, while `record_paths` is on, every finished
+return, success, collision, length) and, while `record_paths` is on, every finished
 episode's tool-tip path: the trajectory buffer of Algorithm 1.
 """
 
@@ -34,8 +34,6 @@ class EpisodeStats:
     length: int
     task_return: float
     legible_return: float
-    path_length: float
-    start_goal_distance: float
 
 
 class SB3ReachEnv(VecEnv):
@@ -56,14 +54,12 @@ class SB3ReachEnv(VecEnv):
         #: Control steps simulated so far (all episodes); saved with a checkpoint.
         self.env_steps = 0
         n = batch.num
-        self._task, self._legible, self._path = np.zeros(n), np.zeros(n), np.zeros(n)
-        self._start = np.zeros(n)
+        self._task, self._legible = np.zeros(n), np.zeros(n)
         self._trace: list[list[NDArray]] = [[] for _ in range(n)]
 
     def _begin(self, i: int) -> None:
         self.batch.reset_env(i, random_scenario(self._rng, self.batch.config))
-        self._task[i] = self._legible[i] = self._path[i] = 0.0
-        self._start[i] = self.batch.distance[i]
+        self._task[i] = self._legible[i] = 0.0
         self._trace[i] = [self.batch.history[i, -1].copy()]
 
     def reset(self) -> NDArray[np.float32]:
@@ -90,13 +86,11 @@ class SB3ReachEnv(VecEnv):
         terminated, truncated = np.zeros(n, bool), np.zeros(n, bool)
         final: dict[str, NDArray] = {}
         for _ in range(self.action_repeat):
-            before = b.history[:, -1].copy()
             reward, term, trunc, info = b.step(self._actions, active)
             self.env_steps += int(active.sum())
             total[active] += reward[active]
             self._task[active] += info["r_task"][active]
             self._legible[active] += info["r_legible"][active]
-            self._path[active] += np.linalg.norm(b.history[active, -1] - before[active], axis=1)
             if self.record_paths:
                 for i in np.flatnonzero(active):
                     self._trace[i].append(b.history[i, -1].copy())
@@ -117,8 +111,7 @@ class SB3ReachEnv(VecEnv):
                             "TimeLimit.truncated": bool(truncated[i] and not terminated[i])}
                 self.completed.append(EpisodeStats(
                     bool(final["success"][i]), bool(final["collision"][i]), int(final["t"][i]),
-                    float(self._task[i]), float(self._legible[i]), float(self._path[i]),
-                    float(self._start[i])))
+                    float(self._task[i]), float(self._legible[i])))
                 if self.record_paths:
                     self.paths.append(np.array(self._trace[i]))
                 self._begin(i)

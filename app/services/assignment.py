@@ -22,8 +22,13 @@ from study.protocol import StudyConfig, balanced_latin_square, plan_blocks
 ACTIVE = ("consented", "in_progress")
 
 
+def dropout_cutoff(config: StudyConfig) -> dt.datetime:
+    """Participants not seen since this moment (and not finished) have dropped out."""
+    return now() - dt.timedelta(minutes=config.dropout_minutes)
+
+
 def active_filter(study: Study, config: StudyConfig):
-    cutoff = now() - dt.timedelta(minutes=config.dropout_minutes)
+    cutoff = dropout_cutoff(config)
     return (Participant.study_id == study.id) & (Participant.pilot.is_(False)) & or_(
         Participant.status == "completed",
         (Participant.status.in_(ACTIVE)) & (Participant.last_seen_at >= cutoff))

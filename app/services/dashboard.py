@@ -16,7 +16,8 @@ from pathlib import Path
 from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
-from app.models import Decline, Participant, SessionItem, Stroke, Study, StudyClip, now
+from app.models import Decline, Participant, SessionItem, Stroke, Study, StudyClip
+from app.services.assignment import dropout_cutoff
 from app.services.exports import Exporter, participant_code
 from study.protocol import StudyConfig
 
@@ -34,7 +35,7 @@ class Progress:
     target: int
     #: (method, category) → completed views
     responses: dict[tuple[str, str], int]
-    #: clip id → (method, category, times assigned)
+    #: (clip id, method, category, times assigned), per clip
     exposure: list[tuple[str, str, str, int]]
     slots: dict[int, int]
     flags: dict[str, int]
@@ -45,8 +46,7 @@ def participant_state(p: Participant, config: StudyConfig) -> str:
     """completed / in_progress / dropped / withdrawn (dropped: idle past the dropout window)."""
     if p.status in ("completed", "withdrawn"):
         return p.status
-    idle = now() - _aware(p.last_seen_at)
-    return "dropped" if idle > dt.timedelta(minutes=config.dropout_minutes) else "in_progress"
+    return "dropped" if _aware(p.last_seen_at) < dropout_cutoff(config) else "in_progress"
 
 
 def progress(session: Session, study: Study) -> Progress:
@@ -93,18 +93,17 @@ def progress(session: Session, study: Study) -> Progress:
 def _fast_sessions(session: Session, study: Study, people: list[Participant]) -> list[str]:
     """Completed sessions shorter than the running time of their own clips: nobody can
     watch every clip that fast, so some views were skipped through."""
-    out = []
-    for p in people:
-        if p.status != "completed" or p.completed_at is None:
-            continue
-        watched = session.scalar(
-            select(func.coalesce(func.sum(StudyClip.duration_s + StudyClip.motion_start_s), 0.0))
-            .join(SessionItem, SessionItem.study_clip_id == StudyClip.id)
-            .where(SessionItem.participant_id == p.id))
-        took = (_aware(p.completed_at) - _aware(p.created_at)).total_seconds()
-        if took < watched:
-            out.append(participant_code(p))
-    return out
+    done = {p.id: p for p in people if p.status == "completed" and p.completed_at is not None}
+    if not done:
+        return []
+    watched = dict(session.execute(
+        select(SessionItem.participant_id,
+               func.sum(StudyClip.duration_s + StudyClip.motion_start_s))
+        .join(StudyClip, SessionItem.study_clip_id == StudyClip.id)
+        .where(SessionItem.participant_id.in_(done)).group_by(SessionItem.participant_id)).all())
+    return [participant_code(p) for pid, p in done.items()
+            if (_aware(p.completed_at) - _aware(p.created_at)).total_seconds()
+            < (watched.get(pid) or 0.0)]
 
 
 def timeline_png(session: Session, study: Study) -> bytes:
@@ -112,12 +111,11 @@ def timeline_png(session: Session, study: Study) -> bytes:
     import matplotlib
 
     matplotlib.use("Agg")
+    import matplotlib.dates as mdates
     import matplotlib.pyplot as plt
 
     people = session.scalars(select(Participant).where(Participant.study_id == study.id,
                                                        Participant.pilot.is_(False))).all()
-    import matplotlib.dates as mdates
-
     fig, ax = plt.subplots(figsize=(6, 2.6))
     for label, times in (("consented", [_aware(p.created_at) for p in people]),
                          ("completed", [_aware(p.completed_at) for p in people
