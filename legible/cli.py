@@ -14,7 +14,7 @@ import sys
 import click
 
 # Only dataclasses: cheap to import, and the defaults in --help come from the config itself.
-from training.config import REWARDS, TrainConfig
+from training.config import BASES, REWARDS, CurriculumConfig, TrainConfig
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
@@ -36,13 +36,19 @@ def main() -> None:
 @click.option("--envs", type=int, help=f"Parallel environments.  [default: {TrainConfig.envs}]")
 @click.option("--seed", type=int,
               help=f"Seed of everything random in the run.  [default: {TrainConfig.seed}]")
+@click.option("--base", type=click.Choice([*BASES, "none"]),
+              help="Controller the policy's action is a residual on; 'none': the policy "
+                   f"alone (the paper's setting).  [default: {TrainConfig.base}]")
+@click.option("--curriculum", is_flag=True, default=None,
+              help="Arrival-radius curriculum (CurriculumConfig); what a run with --base none "
+                   "needs to learn at all.")
 @click.option("--out", required=True, type=click.Path(file_okay=False),
               help="Run directory (runs/NAME).")
 @click.option("--resume", is_flag=True, help="Continue the run in --out from its last checkpoint "
                                              "(--iterations may extend it).")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
-def train(reward, omega, iterations, updates_per_iteration, envs, seed, out, resume,
-          quiet) -> None:
+def train(reward, omega, iterations, updates_per_iteration, envs, seed, base, curriculum, out,
+          resume, quiet) -> None:
     """Train a planner with the joint actor-critic loop (Algorithm 1).
 
     Ctrl-C stops at once and keeps the last finished iteration's checkpoint; `--resume`
@@ -54,18 +60,23 @@ def train(reward, omega, iterations, updates_per_iteration, envs, seed, out, res
     from training.joint import train as run_training
 
     out_dir = Path(out)
-    given = {"reward": reward, "omega": omega, "updates_per_iteration": updates_per_iteration,
-             "envs": envs, "seed": seed}
+    given = {k: v for k, v in {"reward": reward, "omega": omega, "envs": envs, "seed": seed,
+                               "updates_per_iteration": updates_per_iteration}.items()
+             if v is not None}
+    if base is not None:  # "none" is a choice, not an absent option
+        given["base"] = None if base == "none" else base
+    if curriculum:
+        given["curriculum"] = CurriculumConfig()
     try:
         if resume:
             stored = read_config(out_dir)
-            clash = {k: v for k, v in given.items() if v is not None and getattr(stored, k) != v}
+            clash = {k: v for k, v in given.items() if getattr(stored, k) != v}
             if clash:
                 raise RunError(f"{out} was made with " + ", ".join(
                     f"{k}={getattr(stored, k)!r}" for k in clash) + "; drop those options to "
                     "resume it, or train a new run into another --out")
         else:
-            options = {k: v for k, v in given.items() if v is not None}
+            options = dict(given)
             if iterations is not None:
                 options["iterations"] = iterations
             start_run(TrainConfig(**options), out_dir)

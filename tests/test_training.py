@@ -71,7 +71,9 @@ def test_checkpoint_round_trip_gives_the_same_actions(trajdist_run):
         batch.reset_env(i, s)
     obs = a.normalizer.normalize_obs(batch.observe())
     expected, _ = a.model.predict(obs, deterministic=True)
-    np.testing.assert_array_equal(a.act(batch), expected)
+    # A residual policy: the scripted reach's command plus the scaled action.
+    scale = a.train_config.residual_scale
+    np.testing.assert_allclose(a.act(batch), a.base.act(batch) + scale * expected, atol=1e-8)
     # The encoder state in the observation is a trained predictor's, not zeros: the one the
     # final policy was trained with (iteration 1's), not the one trained after it.
     assert np.abs(batch.encoder_state).sum() > 0
@@ -144,10 +146,12 @@ def test_compare_draws_the_three_methods(tmp_path, trajdist_run):
 
 @pytest.mark.slow
 def test_ppo_learns_an_easy_reach(tmp_path):
-    """Goals count as reached at 15 cm: success climbs clearly within ~75k env steps."""
+    """From scratch (no base), goals counting as reached at 15 cm: success climbs clearly
+    within ~75k env steps."""
     easy = EnvConfig(rewards=RewardConfig(arrival_distance=0.15), max_episode_steps=100)
     config = TrainConfig(iterations=1, updates_per_iteration=30, envs=16, env=easy,
-                         ppo=PPOConfig(n_steps=32, batch_size=256), curriculum=None)
+                         ppo=PPOConfig(n_steps=32, batch_size=256, use_sde=True),
+                         curriculum=None, base=None)
     start_run(config, tmp_path / "easy")
     train(tmp_path / "easy", progress=False)
     df = pd.read_csv(tmp_path / "easy" / "metrics.csv")
@@ -155,8 +159,9 @@ def test_ppo_learns_an_easy_reach(tmp_path):
     assert success[-10:].mean() > success[:10].mean() + 0.05, success
 
 
-def test_render_takes_runs_and_says_when_a_policy_cannot_fill_a_set(tmp_path, trajdist_run):
-    result = CliRunner().invoke(main, ["render", "--run", f"td={trajdist_run}", "--set", "t",
+def test_render_takes_runs_and_says_when_a_policy_cannot_fill_a_set(tmp_path):
+    alone = tiny_run(tmp_path / "alone", base=None)  # untrained, without the scripted base
+    result = CliRunner().invoke(main, ["render", "--run", f"td={alone}", "--set", "t",
                                        "--per-category", "1", "--out", str(tmp_path)])
     assert result.exit_code == 1 and "td succeeded on only 0 of" in result.output
     bad = CliRunner().invoke(main, ["render", "--run", str(tmp_path / "none"), "--set", "t",
@@ -175,6 +180,45 @@ def test_analyze_with_the_seq2seq_observer_of_a_run(tmp_path, trajdist_run):
     assert result.exit_code == 0, result.output
     t2 = pd.read_csv(tmp_path / "out" / "table2.csv")
     assert set(t2.method) == {"fastapp", "effdist", "trajdist"}
+
+
+def test_a_residual_policy_adds_a_bounded_correction_to_the_scripted_reach(trajdist_run):
+    from training.controllers import ScriptedController
+    from training.residual import base_controller, command
+
+    policy = TrainedPolicy(trajdist_run)
+    config = policy.config
+    scenarios = [scenario(3, c, i, config) for c in ("same_side", "middle") for i in range(2)]
+    batch = ReachBatch(config, len(scenarios), policy.predictor)
+    for i, sc in enumerate(scenarios):
+        batch.reset_env(i, sc)
+    base = ScriptedController(seed=policy.train_config.seed)
+    zero = np.zeros((len(scenarios), 7))
+    np.testing.assert_array_equal(command(base, batch, zero, 0.1), base.act(batch))
+    np.testing.assert_array_equal(command(None, batch, zero + 0.3, 0.1), zero + 0.3)
+    bound = policy.train_config.residual_scale * config.limits.max_velocity
+    for _ in range(12):  # the correction stays within scale x the action's range
+        correction = policy.act(batch) - base.act(batch)
+        assert np.abs(correction).max() <= bound + 1e-9
+        batch.step(policy.act(batch))
+    assert base_controller(None, 0) is None
+    with pytest.raises(ValueError, match="base must be one of scripted"):
+        TrainConfig(base="rrt")
+    # A fresh residual run reaches like its base: the policy starts from a near-zero action.
+    episodes = record(scenarios, policy, config)
+    assert [e.outcome for e in episodes] == ["success"] * len(scenarios)
+
+
+def test_cli_train_takes_the_base_and_the_curriculum(tmp_path):
+    out = tmp_path / "scratch"
+    result = CliRunner().invoke(main, ["train", "--base", "none", "--curriculum", "--iterations",
+                                       "1", "--updates-per-iteration", "1", "--envs", "2",
+                                       "--quiet", "--out", str(out)])
+    assert result.exit_code == 0, result.output
+    config = json.loads((out / "config.json").read_text())
+    assert config["base"] is None and config["curriculum"]["start"] == 0.35
+    clash = CliRunner().invoke(main, ["train", "--resume", "--base", "scripted", "--out", str(out)])
+    assert clash.exit_code == 1 and "base=None" in clash.output
 
 
 def test_curriculum_tightens_to_the_task_radius_and_no_further():

@@ -27,6 +27,9 @@ REWARDS: tuple[str, ...] = ("fastapp", "effdist", "trajdist")
 
 CATEGORIES: tuple[str, ...] = ("same_side", "different_side", "middle")
 
+#: Controllers a policy's action can be a residual on (training/residual.py).
+BASES: tuple[str, ...] = ("scripted",)
+
 
 @dataclass(frozen=True)
 class SceneConfig:
@@ -240,8 +243,10 @@ class PPOConfig:
     #: Running normalisation of the rewards (the observations are always normalised).
     norm_reward: bool = True
     #: Generalised state-dependent exploration (SB3 `use_sde`): noise that stays coherent
-    #: over a rollout instead of flipping every step, which the slow arm needs.
-    use_sde: bool = True
+    #: over a rollout. From scratch (base None) the slow arm needs it; as a residual on the
+    #: scripted reach it made 15–25 % of the training episodes collide against 1–2 % with
+    #: plain Gaussian noise, so it is off by default.
+    use_sde: bool = False
     #: Control steps each policy decision is held for (see training/sb3_env.py).
     action_repeat: int = 5
 
@@ -278,11 +283,27 @@ class TrainConfig:
     ppo: PPOConfig = field(default_factory=PPOConfig)
     predictor: PredictorConfig = field(default_factory=PredictorConfig)
     #: None: no curriculum (goals count as reached at the task's radius from the start).
-    curriculum: CurriculumConfig | None = field(default_factory=CurriculumConfig)
+    #: A policy without a base needs it (`legible train --base none --curriculum`); on the
+    #: scripted base it hurts: the residual learnt for the wide radius's short episodes
+    #: drove the arm into the table once the radius shrank (collisions 2 % → 45 %).
+    curriculum: CurriculumConfig | None = None
+    #: The controller whose command the policy's action is added to (residual RL,
+    #: training/residual.py); None: the policy alone commands the joints, as in the paper.
+    #: From scratch PPO reached 56 % success after 4 M steps here (README, "Learning"), far
+    #: from the 95 % the bundled policies need; on the scripted reach it starts near 99 %
+    #: and the legibility reward shapes the motion from the first update.
+    base: str | None = "scripted"
+    #: The policy's action (in ±max_velocity) is scaled by this before it is added to the
+    #: base's command. A 7-joint arm magnifies joint noise at the tool tip: exploring at
+    #: 0.135 rad/s on the full scale made half the episodes collide; at 0.1 the bundled
+    #: policies bend the base's path by a few centimetres (README, "Bundled policies").
+    residual_scale: float = 0.1
 
     def __post_init__(self) -> None:
         if self.reward not in REWARDS:
             raise ValueError(f"reward must be one of {', '.join(REWARDS)}, not {self.reward!r}")
+        if self.base is not None and self.base not in BASES:
+            raise ValueError(f"base must be one of {', '.join(BASES)} or None, not {self.base!r}")
         if self.iterations < 1 or self.updates_per_iteration < 1 or self.envs < 1:
             raise ValueError("iterations, updates per iteration and envs must be at least 1")
         if (self.env.history_len, self.env.prediction_len, self.env.encoder_state_dim) != (

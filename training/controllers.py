@@ -43,6 +43,10 @@ class ScriptedConfig:
     clearance: float = 0.015
     path_checks: int = 60
     tracking_gain: float = 1.0  # 1/s, feedback on the joint tracking error
+    #: The path is timed at these fractions of the limiter's speed and acceleration, a
+    #: little inside its envelope so that the feedback has room to act.
+    speed_fraction: float = 0.9
+    accel_fraction: float = 0.9
 
 
 class _Planner:
@@ -141,14 +145,23 @@ class ScriptedController:
         rng = np.random.default_rng([self.seed, sc.seed, sc.index])
         end = self._planner.plan(sc.start_qpos, goal, rng)
         limits = batch.config.limits
-        # Plan a little inside the limiter's envelope so feedback has room to act.
-        speed = 0.9 * limits.max_velocity * limits.command_fraction
-        accel = 0.9 * limits.max_acceleration * limits.command_fraction
+        speed = self.config.speed_fraction * limits.max_velocity * limits.command_fraction
+        accel = self.config.accel_fraction * limits.max_acceleration * limits.command_fraction
         dt = batch.config.physics.control_period
         path = (_timed_path(sc.start_qpos, end, speed, accel, dt) if end is not None
                 else sc.start_qpos[None].copy())  # no clear plan: stay still (a timeout)
         self._paths[i] = (sc, path)
         return path
+
+    def remaining(self, batch: ReachBatch) -> NDArray[np.float64]:
+        """(B,) the fraction of each planned path still ahead: 1 at the start, 0 once the
+        timed path has ended (and for an episode without a plan)."""
+        out = np.zeros(batch.num)
+        for i in range(batch.num):
+            steps = len(self._path(batch, i)) - 1
+            if steps > 0:
+                out[i] = max(0.0, 1.0 - batch.t[i] / steps)
+        return out
 
     def act(self, batch: ReachBatch) -> NDArray[np.float64]:
         dt = batch.config.physics.control_period

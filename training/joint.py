@@ -42,6 +42,7 @@ from tqdm import tqdm
 from training.config import EnvConfig, TrainConfig
 from training.env import ReachBatch
 from training.predictor import MotionPredictor
+from training.residual import base_controller
 from training.plots import plot_training
 from training.sb3_env import EpisodeStats, SB3ReachEnv
 
@@ -234,7 +235,8 @@ class _UpdateLogger(BaseCallback):
 # -- training -------------------------------------------------------------------------------
 def _make_env(config: TrainConfig, predictor: MotionPredictor) -> SB3ReachEnv:
     batch = ReachBatch(config.env_config(1), config.envs, predictor)
-    return SB3ReachEnv(batch, config.ppo.action_repeat)
+    return SB3ReachEnv(batch, config.ppo.action_repeat, base_controller(config.base, config.seed),
+                       config.residual_scale)
 
 
 def _new_model(config: TrainConfig, venv: VecNormalize) -> PPO:

@@ -3,7 +3,7 @@
 The recording loop (and so evaluation and the clip renderer) drives it like the scripted
 controller, with the predictor whose encoder state the policy saw in training. It acts
 deterministically (the Gaussian's mean) and, like in training, holds each decision for
-`action_repeat` control steps.
+`action_repeat` control steps, added to the run's base controller's command if it has one.
 """
 
 from __future__ import annotations
@@ -19,6 +19,7 @@ from training.env import N_JOINTS, ReachBatch
 from training.joint import (Checkpoint, RunError, check_checkpoint, checkpoints, load_normalizer,
                             load_predictor, read_config)
 from training.predictor import MotionPredictor
+from training.residual import base_controller, command
 
 
 class TrainedPolicy:
@@ -41,6 +42,7 @@ class TrainedPolicy:
         self.normalizer = load_normalizer(self.checkpoint)
         self.model = PPO.load(self.checkpoint.path / "policy.zip", device="cpu")
         self.action_repeat = self.train_config.ppo.action_repeat
+        self.base = base_controller(self.train_config.base, self.train_config.seed)
         self._held: NDArray[np.float64] | None = None
 
     @property
@@ -60,4 +62,4 @@ class TrainedPolicy:
         if decide.any():
             action, _ = self.model.predict(obs[decide], deterministic=True)
             self._held[decide] = action
-        return self._held.copy()
+        return command(self.base, batch, self._held.copy(), self.train_config.residual_scale)

@@ -24,7 +24,9 @@ import numpy as np
 from numpy.typing import NDArray
 from stable_baselines3.common.vec_env import VecEnv
 
+from training.controllers import ScriptedController
 from training.env import ReachBatch, random_scenario, spaces
+from training.residual import command
 
 
 @dataclass(frozen=True)
@@ -39,12 +41,15 @@ class EpisodeStats:
 class SB3ReachEnv(VecEnv):
     """`num` episodes of a ReachBatch as an SB3 VecEnv (autoreset, per-env info dicts)."""
 
-    def __init__(self, batch: ReachBatch, action_repeat: int = 1):
+    def __init__(self, batch: ReachBatch, action_repeat: int = 1,
+                 base: ScriptedController | None = None, residual_scale: float = 1.0):
         obs_space, act_space = spaces(batch.config, batch.obs_dim)
         self.batch = batch
         self.render_mode = None  # nothing to show: clips are rendered by training/clips.py
         super().__init__(batch.num, obs_space, act_space)
         self.action_repeat = action_repeat
+        #: The policy's action is added to this controller's command (training/residual.py).
+        self.base, self.residual_scale = base, residual_scale
         self.record_paths = False
         self.paths: list[NDArray[np.float64]] = []
         self.completed: list[EpisodeStats] = []
@@ -86,7 +91,7 @@ class SB3ReachEnv(VecEnv):
         terminated, truncated = np.zeros(n, bool), np.zeros(n, bool)
         final: dict[str, NDArray] = {}
         for _ in range(self.action_repeat):
-            reward, term, trunc, info = b.step(self._actions, active)
+            reward, term, trunc, info = b.step(command(self.base, b, self._actions, self.residual_scale), active)
             self.env_steps += int(active.sum())
             total[active] += reward[active]
             self._task[active] += info["r_task"][active]
