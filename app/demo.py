@@ -50,6 +50,11 @@ def demo_sources() -> list:
     return [Source("scripted", "controller:scripted", ScriptedController)]
 
 
+def blinded_labels(sources: list) -> dict[str, str]:
+    """Method → the name participants see ("Robot A", ...), in the sources' order."""
+    return {s.method: f"Robot {chr(65 + k)}" for k, s in enumerate(sources)}
+
+
 def demo_admin(url: str, data: Path) -> tuple[str, str]:
     """The demo's admin account and its password (generated once, kept in the data folder)."""
     secret = data / "admin_password"
@@ -82,7 +87,7 @@ def prepare_demo(data_dir: str | Path, progress: bool = False) -> tuple[str, tup
                    progress=bar)
     url = f"sqlite:///{(data / 'demo.db').resolve()}"
     upgrade(url)
-    labels = {s.method: f"Robot {chr(65 + k)}" for k, s in enumerate(sources)}
+    labels = blinded_labels(sources)
     with session_factory(url)() as session:
         if session.query(Study).filter_by(name="demo").first() is None:
             create_study(session, StudyConfig.model_validate({**DEMO, "labels": labels}), clips)

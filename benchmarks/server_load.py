@@ -44,7 +44,7 @@ def free_port() -> int:
 
 
 def prepare(tmp: Path, data: Path) -> tuple[str, Path]:
-    from app.demo import prepare_demo
+    from app.demo import blinded_labels, demo_sources, prepare_demo
 
     prepare_demo(data)  # the demo clips, rendered once and then reused
     bench_url = f"sqlite:///{tmp / 'bench.db'}"
@@ -52,7 +52,7 @@ def prepare(tmp: Path, data: Path) -> tuple[str, Path]:
     with session_factory(bench_url)() as s:
         create_study(s, StudyConfig.model_validate({
             "name": "bench", "clip_sets": ["demo"], "practice_set": "practice",
-            "labels": {"scripted": "Robot A"}, "clips_per_category": 2}), data / "clips")
+            "labels": blinded_labels(demo_sources()), "clips_per_category": 2}), data / "clips")
         s.commit()
     return bench_url, data / "clips"
 
