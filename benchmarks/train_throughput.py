@@ -48,7 +48,7 @@ def main() -> None:
     args = parser.parse_args()
     torch.set_num_threads(1)
     config = EnvConfig(reward="trajdist")
-    ppo = PPOConfig(n_steps=128, action_repeat=1)
+    ppo = PPOConfig(n_steps=128, action_repeat=1, use_sde=True)  # a bare policy, as measured
     predictor = MotionPredictor()
     ours = timed_learn(SB3ReachEnv(ReachBatch(config, args.envs, predictor), 1), ppo,
                        args.updates, args.envs)

@@ -150,7 +150,7 @@ def test_ppo_learns_an_easy_reach(tmp_path):
     within ~75k env steps."""
     easy = EnvConfig(rewards=RewardConfig(arrival_distance=0.15), max_episode_steps=100)
     config = TrainConfig(iterations=1, updates_per_iteration=30, envs=16, env=easy,
-                         ppo=PPOConfig(n_steps=32, batch_size=256, use_sde=True),
+                         ppo=PPOConfig(n_steps=32, batch_size=256),
                          curriculum=None, base=None)
     start_run(config, tmp_path / "easy")
     train(tmp_path / "easy", progress=False)
@@ -217,6 +217,7 @@ def test_cli_train_takes_the_base_and_the_curriculum(tmp_path):
     assert result.exit_code == 0, result.output
     config = json.loads((out / "config.json").read_text())
     assert config["base"] is None and config["curriculum"]["start"] == 0.35
+    assert TrainConfig.from_dict(config).sde and not TrainConfig().sde  # gSDE without a base
     clash = CliRunner().invoke(main, ["train", "--resume", "--base", "scripted", "--out", str(out)])
     assert clash.exit_code == 1 and "base=None" in clash.output
 

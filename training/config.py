@@ -245,8 +245,8 @@ class PPOConfig:
     #: Generalised state-dependent exploration (SB3 `use_sde`): noise that stays coherent
     #: over a rollout. From scratch (base None) the slow arm needs it; as a residual on the
     #: scripted reach it made 15–25 % of the training episodes collide against 1–2 % with
-    #: plain Gaussian noise, so it is off by default.
-    use_sde: bool = False
+    #: plain Gaussian noise. None: on without a base, off with one (`TrainConfig.sde`).
+    use_sde: bool | None = None
     #: Control steps each policy decision is held for (see training/sb3_env.py).
     action_repeat: int = 5
 
@@ -310,6 +310,11 @@ class TrainConfig:
                 self.predictor.history_len, self.predictor.horizon, self.predictor.state_dim):
             raise ValueError("the predictor's history, horizon and state size must match the "
                              "environment's history_len, prediction_len and encoder_state_dim")
+
+    @property
+    def sde(self) -> bool:
+        """Whether PPO explores with gSDE (PPOConfig.use_sde, or by the base when None)."""
+        return self.ppo.use_sde if self.ppo.use_sde is not None else self.base is None
 
     def env_config(self, iteration: int) -> EnvConfig:
         """Iteration 1 trains with FastApp only (Algorithm 1); later ones with the chosen reward."""

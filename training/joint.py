@@ -247,7 +247,7 @@ def _new_model(config: TrainConfig, venv: VecNormalize) -> PPO:
                vf_coef=p.vf_coef, max_grad_norm=p.max_grad_norm,
                policy_kwargs={"net_arch": {"pi": list(p.hidden), "vf": list(p.hidden)},
                               "log_std_init": p.log_std_init},
-               use_sde=p.use_sde, seed=config.seed, device="cpu", verbose=0)
+               use_sde=config.sde, seed=config.seed, device="cpu", verbose=0)
 
 
 def start_run(config: TrainConfig, out: Path) -> None:
