@@ -2,10 +2,11 @@
 against one uvicorn worker on SQLite, compared with the same server's trivial endpoint in the
 same run. Counts lost and duplicate events (both must be 0).
 
-Phases: enrol N participants; a realistic phase (each participant sends a stroke every
-~1.5 s, jittered); a full-speed phase (every participant sends back to back, 5 % of them
-re-sent as a retry would); the trivial endpoint `/api/health` at full speed with the same
-concurrency. Targets (issue): stroke p99 < 50 ms at 200 participants on SQLite; full-speed
+Phases: enrol N participants; the realistic schedule (a request every ~1.5 s per
+participant, jittered) against the trivial endpoint `/api/health`, the latency baseline;
+the same schedule sending strokes (the realistic phase); a full-speed phase (every
+participant sends back to back, 5 % of them re-sent as a retry would); the trivial endpoint
+at full speed with the same concurrency. Targets (issue): stroke p99 < 50 ms at 200 participants on SQLite; full-speed
 ingestion >= 30 % of the trivial endpoint's requests per second.
 
     python benchmarks/server_load.py [--participants 200] [--seconds 10]
@@ -100,7 +101,7 @@ async def main_async(args) -> dict:
         acked: set[str] = set()
         sent = 0
         errors: dict[str, int] = {}
-        lat_real, lat_full, lat_trivial = [], [], []
+        lat_real, lat_full, lat_trivial, lat_trivial_real = [], [], [], []
 
         async def post(c, key, body, record):
             nonlocal sent
@@ -123,6 +124,16 @@ async def main_async(args) -> dict:
                 await post(c, key, stroke_body(), lat_real)
                 await asyncio.sleep(random.uniform(1.0, 2.0))
 
+        async def realistic_trivial(c, until):
+            """The realistic schedule against /api/health: the latency that the clients and
+            the shared CPU add by themselves, the baseline of the stroke p99."""
+            await asyncio.sleep(random.uniform(0, 1.5))
+            while time.perf_counter() < until:
+                start = time.perf_counter()
+                await c.get("/api/health")
+                lat_trivial_real.append(time.perf_counter() - start)
+                await asyncio.sleep(random.uniform(1.0, 2.0))
+
         async def full_speed(c, key, until):
             while time.perf_counter() < until:
                 body = stroke_body()
@@ -136,6 +147,8 @@ async def main_async(args) -> dict:
                 await c.get("/api/health")
                 lat_trivial.append(time.perf_counter() - start)
 
+        t = time.perf_counter()
+        await asyncio.gather(*(realistic_trivial(c, t + args.seconds) for c, _ in clients))
         t = time.perf_counter()
         await asyncio.gather(*(realistic(c, k, t + args.seconds) for c, k in clients))
         t = time.perf_counter()
@@ -161,7 +174,11 @@ async def main_async(args) -> dict:
     return {
         "benchmark": "server_load", "participants": args.participants, "database": "sqlite",
         "realistic_strokes": len(lat_real), "stroke_p50_ms": ms(lat_real, 50),
-        "stroke_p99_ms": ms(lat_real, 99), "full_speed_strokes_per_s": round(full_rps, 1),
+        "stroke_p99_ms": ms(lat_real, 99), "trivial_realistic_p50_ms": ms(lat_trivial_real, 50),
+        "trivial_realistic_p99_ms": ms(lat_trivial_real, 99),
+        "ratio_stroke_p99_to_trivial_realistic": round(
+            float(np.percentile(lat_real, 99) / np.percentile(lat_trivial_real, 99)), 2),
+        "full_speed_strokes_per_s": round(full_rps, 1),
         "full_speed_p50_ms": ms(lat_full, 50), "full_speed_p99_ms": ms(lat_full, 99),
         "trivial_requests_per_s": round(trivial_rps, 1), "trivial_p50_ms": ms(lat_trivial, 50),
         "trivial_p99_ms": ms(lat_trivial, 99),
