@@ -4,9 +4,9 @@ Residual reinforcement learning (Johannink et al., ICRA 2019; Silver et al., 201
 start from a controller that already reaches the goal: the policy's output, zero at
 initialisation, is added to the base's desired joint velocities, and the sum goes through
 the same limiter (control.py) as any command; its authority fades out over the base's
-timed path, so that the reach still ends where the base plans it (`command`). The paper's rewards then only have to teach
-*how* to reach (legibly), not *that* reaching is possible, which from scratch costs millions
-of steps under the 0.1 rad/s² acceleration limit. The base here is the collision-checked
+timed path, so that the reach still ends where the base plans it (`command`). The paper's
+rewards then only have to teach *how* to reach (legibly), not *that* reaching is possible,
+which from scratch costs millions of steps under the 0.1 rad/s² acceleration limit. The base here is the collision-checked
 scripted reach (controllers.py): deterministic per scenario, so training, evaluation and the
 clips all see the same base motion for the same scenario.
 """
