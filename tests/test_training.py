@@ -198,9 +198,9 @@ def test_a_residual_policy_adds_a_bounded_correction_to_the_scripted_reach(trajd
     np.testing.assert_array_equal(command(None, batch, zero + 0.3, 0.1), zero + 0.3)
     bound = policy.train_config.residual_scale * config.limits.max_velocity
     for _ in range(12):  # the correction stays within scale x the action's range
-        correction = policy.act(batch) - base.act(batch)
-        assert np.abs(correction).max() <= bound + 1e-9
-        batch.step(policy.act(batch))
+        desired = policy.act(batch)
+        assert np.abs(desired - base.act(batch)).max() <= bound + 1e-9
+        batch.step(desired)
     assert base_controller(None, 0) is None
     with pytest.raises(ValueError, match="base must be one of scripted"):
         TrainConfig(base="rrt")

@@ -6,9 +6,10 @@ initialisation, is added to the base's desired joint velocities, and the sum goe
 the same limiter (control.py) as any command; its authority fades out over the base's
 timed path, so that the reach still ends where the base plans it (`command`). The paper's
 rewards then only have to teach *how* to reach (legibly), not *that* reaching is possible,
-which from scratch costs millions of steps under the 0.1 rad/s² acceleration limit. The base here is the collision-checked
-scripted reach (controllers.py): deterministic per scenario, so training, evaluation and the
-clips all see the same base motion for the same scenario.
+which from scratch costs millions of steps under the 0.1 rad/s² acceleration limit. The
+base here is the collision-checked scripted reach (controllers.py): deterministic per
+scenario, so training, evaluation and the clips all see the same base motion for the same
+scenario.
 """
 
 from __future__ import annotations

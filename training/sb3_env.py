@@ -91,7 +91,8 @@ class SB3ReachEnv(VecEnv):
         terminated, truncated = np.zeros(n, bool), np.zeros(n, bool)
         final: dict[str, NDArray] = {}
         for _ in range(self.action_repeat):
-            reward, term, trunc, info = b.step(command(self.base, b, self._actions, self.residual_scale), active)
+            desired = command(self.base, b, self._actions, self.residual_scale)
+            reward, term, trunc, info = b.step(desired, active)
             self.env_steps += int(active.sum())
             total[active] += reward[active]
             self._task[active] += info["r_task"][active]
