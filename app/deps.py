@@ -2,14 +2,14 @@
 
 from __future__ import annotations
 
-from collections.abc import AsyncIterator
+from collections.abc import AsyncIterator, Mapping
 from typing import Annotated
 
 from fastapi import Depends, HTTPException, Request
-from sqlalchemy import select
-from sqlalchemy.orm import Session, joinedload, selectinload
+from sqlalchemy import Row, bindparam, select
+from sqlalchemy.orm import Session, selectinload
 
-from app.models import Participant, SessionItem, Study
+from app.models import Participant, SessionItem, Study, StudyClip
 
 
 async def get_session(request: Request) -> AsyncIterator[Session]:
@@ -47,20 +47,28 @@ def participant_from_cookie(request: Request, session: Session, study: Study) ->
                                  Participant.status != "withdrawn"))
 
 
-def item_of_cookie(request: Request, session: Session, key: str) -> SessionItem:
-    """A view key's item, checked against the cookie in one query (the stroke hot path)."""
-    row = session.execute(
-        select(SessionItem, Participant.token, Study.name)
-        .join(Participant, Participant.id == SessionItem.participant_id)
-        .join(Study, Study.id == Participant.study_id)
-        .options(joinedload(SessionItem.clip))  # one query: the hot path
-        .where(SessionItem.key == key, Participant.status != "withdrawn")).first()
-    if row is None:
+#: The look-up of a view key for the stroke and video paths, built once: building the
+#: statement per request cost more than running it, and plain rows cost less than entities.
+_VIEW_OF_KEY = (
+    select(SessionItem.id, SessionItem.kind, SessionItem.participant_id, StudyClip.clip_set,
+           StudyClip.file, StudyClip.width, StudyClip.height, StudyClip.goals_px,
+           Participant.token, Study.name.label("study"))
+    .join(Participant, Participant.id == SessionItem.participant_id)
+    .join(Study, Study.id == Participant.study_id)
+    .outerjoin(StudyClip, StudyClip.id == SessionItem.study_clip_id)
+    .where(SessionItem.key == bindparam("key"), Participant.status != "withdrawn"))
+
+
+def view_of_cookie(cookies: Mapping[str, str], session: Session, key: str) -> Row:
+    """A view key's item and clip (`id, kind, participant_id, clip_set, file, width, height,
+    goals_px`), checked against the request's cookies in one query. It takes the cookies,
+    not the request, because the stroke path runs it on app.writer's thread."""
+    view = session.connection().execute(_VIEW_OF_KEY, {"key": key}).first()
+    if view is None:
         raise HTTPException(404, "unknown view")
-    item, token, study_name = row
-    if request.cookies.get(cookie_name(study_name)) != token:
+    if cookies.get(cookie_name(view.study)) != view.token:
         raise HTTPException(403, "this view belongs to another session")
-    return item
+    return view
 
 
 def participant_of_item(request: Request, session: Session, key: str) -> tuple[Participant, SessionItem]:

@@ -7,6 +7,8 @@ PostgreSQL. It refuses to start on a database that is not migrated to the latest
 
 from __future__ import annotations
 
+import gc
+from contextlib import asynccontextmanager
 from pathlib import Path
 
 from fastapi import FastAPI, Request
@@ -18,6 +20,7 @@ from fastapi.templating import Jinja2Templates
 from app.config import Settings, get_settings
 from app.db import check_migrated, session_factory
 from app.routes import admin, api, media, participant
+from app.writer import BatchWriter
 
 ROOT = Path(__file__).resolve().parent.parent
 SECURITY_HEADERS = {
@@ -34,9 +37,24 @@ def create_app(settings: Settings | None = None, check_schema: bool = True) -> F
     settings = settings or get_settings()
     if check_schema:
         check_migrated(settings.database_url)
-    app = FastAPI(title="Legible study server", version="0.1.0")
+    sessions = session_factory(settings.database_url)
+    writer = BatchWriter(sessions)
+
+    @asynccontextmanager
+    async def lifespan(_app: FastAPI):
+        """At start, put what is loaded so far (numpy, pandas, SQLAlchemy: ~170 k objects) out
+        of the garbage collector's reach: its full collections walked them all, took 80-170 ms
+        and stalled every request in flight, the stroke p99's worst cause (measured with
+        benchmarks/server_load.py). At shutdown, after uvicorn has finished the requests in
+        flight, store what the writer still holds."""
+        gc.freeze()
+        yield
+        writer.close()
+
+    app = FastAPI(title="Legible study server", version="0.1.0", lifespan=lifespan)
     app.state.settings = settings
-    app.state.sessions = session_factory(settings.database_url)
+    app.state.sessions = sessions
+    app.state.writer = writer
     app.state.templates = Jinja2Templates(directory=str(ROOT / "templates"))
     app.mount("/static", StaticFiles(directory=str(ROOT / "static")), name="static")
     for router in (participant.router, api.router, media.router, admin.router):

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import gc
 import json
 import os
 import random
@@ -99,6 +100,10 @@ async def main_async(args) -> dict:
                 return await enrol(base, k)
 
         clients = await asyncio.gather(*(guarded(k) for k in range(args.participants)))
+        # The clients are the instrument: their own full garbage collections (numpy, httpx,
+        # 200 clients) would stall every request in flight and be counted as server latency.
+        gc.collect()
+        gc.freeze()
         acked: set[str] = set()
         sent = 0
         errors: dict[str, int] = {}

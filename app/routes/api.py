@@ -6,8 +6,9 @@ import math
 
 from fastapi import APIRouter, HTTPException, Request
 from pydantic import BaseModel, Field, field_validator
+from sqlalchemy.orm import Session
 
-from app.deps import SessionDep, item_of_cookie, participant_of_item
+from app.deps import SessionDep, participant_of_item, view_of_cookie
 from app.services import flow
 
 router = APIRouter(prefix="/api", tags=["api"])
@@ -46,14 +47,21 @@ class StrokeOut(BaseModel):
 
 
 @router.post("/views/{key}/strokes", response_model=StrokeOut)
-def post_stroke(key: str, stroke: StrokeIn, request: Request, session: SessionDep) -> StrokeOut:
-    item = item_of_cookie(request, session, key)
-    try:
-        goal, created = flow.add_stroke(session, item, stroke.uuid, stroke.points, stroke.display,
-                                        stroke.client_goal, stroke.client_time)
-    except flow.FlowError as exc:
-        raise HTTPException(409, str(exc)) from exc
-    return StrokeOut(uuid=stroke.uuid, goal=goal, created=created)
+async def post_stroke(key: str, stroke: StrokeIn, request: Request) -> StrokeOut:
+    """Answered once the stroke is committed; stored on the app's writer thread (app.writer),
+    batched with the strokes that arrive meanwhile."""
+    cookies = dict(request.cookies)
+
+    def store(session: Session) -> StrokeOut:
+        view = view_of_cookie(cookies, session, key)
+        try:
+            goal, created = flow.add_stroke(session, view, stroke.uuid, stroke.points,
+                                            stroke.display, stroke.client_goal, stroke.client_time)
+        except flow.FlowError as exc:
+            raise HTTPException(409, str(exc)) from exc
+        return StrokeOut(uuid=stroke.uuid, goal=goal, created=created)
+
+    return await request.app.state.writer.run(store)
 
 
 class Done(BaseModel):

@@ -5,17 +5,17 @@ from __future__ import annotations
 from fastapi import APIRouter, HTTPException, Request
 from fastapi.responses import FileResponse
 
-from app.deps import SessionDep, item_of_cookie
+from app.deps import SessionDep, view_of_cookie
 
 router = APIRouter(tags=["media"])
 
 
 @router.get("/v/{key}", response_class=FileResponse)
 def video(key: str, request: Request, session: SessionDep) -> FileResponse:
-    item = item_of_cookie(request, session, key)
-    if item.clip is None:
+    view = view_of_cookie(request.cookies, session, key)
+    if view.file is None:
         raise HTTPException(404, "no video for this step")
-    path = request.app.state.settings.clips_dir / item.clip.clip_set / item.clip.file
+    path = request.app.state.settings.clips_dir / view.clip_set / view.file
     if not path.is_file():
         raise HTTPException(404, "the video file is missing on the server")
     # No filename in the headers: the URL and the response reveal nothing about the clip.

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from sqlalchemy import bindparam, func, select, update
+from sqlalchemy import Row, bindparam, func, select, update
 from sqlalchemy.dialects.postgresql import insert as pg_insert
 from sqlalchemy.dialects.sqlite import insert as sqlite_insert
 from sqlalchemy.orm import Session
@@ -85,33 +85,32 @@ def item_of(participant: Participant, key: str) -> SessionItem:
     raise LookupError("no such view in this session")
 
 
-def add_stroke(session: Session, item: SessionItem, uuid: str, points: list[list[float]],
+def add_stroke(session: Session, view: Row, uuid: str, points: list[list[float]],
                display: tuple[float, float], client_goal: int | None,
                client_time: str | None) -> tuple[int | None, bool]:
     """Store a stroke once; returns (resolved goal, created). Points arrive in displayed
     pixels. The hot path of the server: one INSERT ... ON CONFLICT DO NOTHING, so a retry or
-    a double send (also through another worker) never makes a second row."""
-    if item.kind not in VIEW_KINDS:
+    a double send (also through another worker) never makes a second row. `view` is
+    app.deps.view_of_cookie's row. The caller commits (app.writer batches many strokes per
+    transaction)."""
+    if view.kind not in VIEW_KINDS:
         raise FlowError("strokes belong to clip views")
-    clip = item.clip
-    sx, sy = clip.width / display[0], clip.height / display[1]
+    sx, sy = view.width / display[0], view.height / display[1]
     video_points = [[p[0] * sx, p[1] * sy, p[2], p[3]] for p in points]
-    goal = resolve_guess([p[:2] for p in video_points], clip.goals_px)
+    goal = resolve_guess([p[:2] for p in video_points], view.goals_px)
     connection = session.connection()
     result = connection.execute(_INSERT_STROKE[session.bind.dialect.name], {
-        "uuid": uuid, "item_id": item.id, "points": video_points, "start_s": float(points[0][2]),
+        "uuid": uuid, "item_id": view.id, "points": video_points, "start_s": float(points[0][2]),
         "end_s": float(points[-1][2]), "goal": goal, "client_goal": client_goal,
         "client_time": client_time, "server_time": now()})
     created = result.first() is not None  # no row back: the UUID was stored already
     if not created:
         existing = session.execute(select(Stroke.item_id, Stroke.goal)
                                    .where(Stroke.uuid == uuid)).one()
-        if existing.item_id != item.id:
-            session.rollback()
+        if existing.item_id != view.id:
             raise FlowError("this stroke id belongs to another view")
         goal = existing.goal
-    connection.execute(_TOUCH, {"pid": item.participant_id, "seen": now()})
-    session.commit()
+    connection.execute(_TOUCH, {"pid": view.participant_id, "seen": now()})
     return goal, created
 
 
