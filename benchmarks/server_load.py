@@ -1,6 +1,7 @@
 """Stroke ingestion under load: N simulated participants (async HTTP clients on this machine)
-against one uvicorn worker on SQLite, compared with the same server's trivial endpoint in the
-same run. Counts lost and duplicate events (both must be 0).
+against one uvicorn worker on SQLite (or `--workers N`, or a fresh PostgreSQL database with
+`--postgres`), compared with the same server's trivial endpoint in the same run. Counts lost
+and duplicate events (both must be 0).
 
 Phases: enrol N participants; the realistic schedule (a request every ~1.5 s per
 participant, jittered) against the trivial endpoint `/api/health`, the latency baseline;
@@ -10,7 +11,8 @@ at full speed with the same concurrency. Targets (issue): stroke p99 < 50 ms at 
 participants on SQLite; full-speed ingestion >= 30 % of the trivial endpoint's requests per
 second.
 
-    python benchmarks/server_load.py [--participants 200] [--seconds 10]
+    python benchmarks/server_load.py [--participants 200] [--seconds 10] [--workers 1]
+                                     [--postgres postgresql://postgres@127.0.0.1:5432/test]
 """
 
 from __future__ import annotations
@@ -28,6 +30,8 @@ import sys
 import tempfile
 import time
 import uuid
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 import httpx
@@ -35,7 +39,7 @@ import numpy as np
 
 os.environ.setdefault("MUJOCO_GL", "egl")  # the demo clips are rendered off-screen
 
-from app.db import session_factory, upgrade  # noqa: E402
+from app.db import normalise_url, session_factory, upgrade  # noqa: E402
 from app.services.studies import create_study  # noqa: E402
 from study.protocol import StudyConfig  # noqa: E402
 
@@ -46,18 +50,36 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-def prepare(tmp: Path, data: Path) -> tuple[str, Path]:
+@contextmanager
+def bench_database(tmp: Path, postgres: str | None) -> Iterator[str]:
+    """A fresh database: SQLite in `tmp`, or a new database on the PostgreSQL server that the
+    admin URL `postgres` reaches, dropped afterwards."""
+    if postgres is None:
+        yield f"sqlite:///{tmp / 'bench.db'}"
+        return
+    import psycopg
+
+    name = f"legible_bench_{uuid.uuid4().hex[:8]}"
+    with psycopg.connect(postgres, autocommit=True) as conn:
+        conn.execute(f'CREATE DATABASE "{name}"')
+    try:
+        yield normalise_url(postgres).rsplit("/", 1)[0] + "/" + name
+    finally:
+        with psycopg.connect(postgres, autocommit=True) as conn:
+            conn.execute(f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)')
+
+
+def prepare(bench_url: str, data: Path) -> Path:
     from app.demo import blinded_labels, demo_sources, prepare_demo
 
     prepare_demo(data)  # the demo clips, rendered once and then reused
-    bench_url = f"sqlite:///{tmp / 'bench.db'}"
     upgrade(bench_url)
     with session_factory(bench_url)() as s:
         create_study(s, StudyConfig.model_validate({
             "name": "bench", "clip_sets": ["demo"], "practice_set": "practice",
             "labels": blinded_labels(demo_sources()), "clips_per_category": 2}), data / "clips")
         s.commit()
-    return bench_url, data / "clips"
+    return data / "clips"
 
 
 def stroke_body() -> dict:
@@ -77,15 +99,14 @@ async def enrol(base: str, k: int) -> tuple[httpx.AsyncClient, str]:
     return c, re.search(r'"key": "([^"]+)"', page).group(1)
 
 
-async def main_async(args) -> dict:
-    tmp = Path(tempfile.mkdtemp(prefix="legible-bench-"))
-    db_url, clips = prepare(tmp, Path(args.data))
+async def run_load(args, tmp: Path, db_url: str) -> dict:
+    clips = prepare(db_url, Path(args.data))
     port = free_port()
     base = f"http://127.0.0.1:{port}"
     env = {**os.environ, "LEGIBLE_DATABASE_URL": db_url, "LEGIBLE_CLIPS_DIR": str(clips),
            "LEGIBLE_DATA_DIR": str(tmp), "LEGIBLE_SECRET_KEY": "bench"}
     server = subprocess.Popen([sys.executable, "-m", "uvicorn", "app.asgi:app", "--port", str(port),
-                               "--log-level", "warning"], env=env)
+                               "--workers", str(args.workers), "--log-level", "warning"], env=env)
     try:
         for _ in range(100):
             try:
@@ -178,7 +199,8 @@ async def main_async(args) -> dict:
     ms = lambda xs, q: round(1000 * float(np.percentile(xs, q)), 2)  # noqa: E731
     full_rps, trivial_rps = len(lat_full) / full_wall, len(lat_trivial) / trivial_wall
     return {
-        "benchmark": "server_load", "participants": args.participants, "database": "sqlite",
+        "benchmark": "server_load", "participants": args.participants,
+        "database": db_url.split(":", 1)[0].split("+")[0], "workers": args.workers,
         "realistic_strokes": len(lat_real), "stroke_p50_ms": ms(lat_real, 50),
         "stroke_p99_ms": ms(lat_real, 99), "trivial_realistic_p50_ms": ms(lat_trivial_real, 50),
         "trivial_realistic_p99_ms": ms(lat_trivial_real, 99),
@@ -200,8 +222,15 @@ def main() -> None:
     parser.add_argument("--participants", type=int, default=200)
     parser.add_argument("--seconds", type=float, default=10.0)
     parser.add_argument("--data", default="demo-data", help="The demo's data folder (clips).")
+    parser.add_argument("--workers", type=int, default=1, help="uvicorn worker processes")
+    parser.add_argument("--postgres", metavar="ADMIN_URL", default=None,
+                        help="run on a fresh database on this PostgreSQL server (created and "
+                             "dropped), e.g. postgresql://postgres@127.0.0.1:5432/test; "
+                             "default: SQLite")
     args = parser.parse_args()
-    print(json.dumps(asyncio.run(main_async(args))))
+    tmp = Path(tempfile.mkdtemp(prefix="legible-bench-"))
+    with bench_database(tmp, args.postgres) as db_url:
+        print(json.dumps(asyncio.run(run_load(args, tmp, db_url))))
 
 
 if __name__ == "__main__":

@@ -146,8 +146,13 @@ def test_compare_draws_the_three_methods(tmp_path, trajdist_run):
 
 @pytest.mark.slow
 def test_ppo_learns_an_easy_reach(tmp_path):
-    """From scratch (no base), goals counting as reached at 15 cm: success climbs clearly
-    within ~75k env steps."""
+    """From scratch (no base), goals counting as reached at 15 cm: within ~75k env steps the
+    task return that PPO maximises climbs clearly and collisions fall. Measured on this
+    machine, last 10 vs first 10 updates: seeds 0-2 gain 8-13 in task reward and lose 7-12
+    points of collisions; with the learning rate at 1e-12 the task reward fell by 2 and
+    collisions stayed put. (Success itself moves only a few points this early and, run to run
+    on other CPUs, not always upwards: it was this test's measure until a machine where seed 0
+    went 4.5 % -> 7.0 %.)"""
     easy = EnvConfig(rewards=RewardConfig(arrival_distance=0.15), max_episode_steps=100)
     config = TrainConfig(iterations=1, updates_per_iteration=30, envs=16, env=easy,
                          ppo=PPOConfig(n_steps=32, batch_size=256),
@@ -155,8 +160,11 @@ def test_ppo_learns_an_easy_reach(tmp_path):
     start_run(config, tmp_path / "easy")
     train(tmp_path / "easy", progress=False)
     df = pd.read_csv(tmp_path / "easy" / "metrics.csv")
-    success = df[df.kind == "ppo"].success_rate.to_numpy()
-    assert success[-10:].mean() > success[:10].mean() + 0.05, success
+    ppo = df[df.kind == "ppo"]
+    first, last = ppo.iloc[:10], ppo.iloc[-10:]
+    assert last.task_reward.mean() > first.task_reward.mean() + 4, ppo.task_reward.to_numpy()
+    assert last.collision_rate.mean() < first.collision_rate.mean() - 0.03, \
+        ppo.collision_rate.to_numpy()
 
 
 def test_render_takes_runs_and_says_when_a_policy_cannot_fill_a_set(tmp_path):
