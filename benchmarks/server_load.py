@@ -36,6 +36,7 @@ from pathlib import Path
 
 import httpx
 import numpy as np
+from sqlalchemy.engine import make_url
 
 os.environ.setdefault("MUJOCO_GL", "egl")  # the demo clips are rendered off-screen
 
@@ -200,7 +201,7 @@ async def run_load(args, tmp: Path, db_url: str) -> dict:
     full_rps, trivial_rps = len(lat_full) / full_wall, len(lat_trivial) / trivial_wall
     return {
         "benchmark": "server_load", "participants": args.participants,
-        "database": db_url.split(":", 1)[0].split("+")[0], "workers": args.workers,
+        "database": make_url(db_url).get_backend_name(), "workers": args.workers,
         "realistic_strokes": len(lat_real), "stroke_p50_ms": ms(lat_real, 50),
         "stroke_p99_ms": ms(lat_real, 99), "trivial_realistic_p50_ms": ms(lat_trivial_real, 50),
         "trivial_realistic_p99_ms": ms(lat_trivial_real, 99),
