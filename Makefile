@@ -6,9 +6,9 @@ PYTHON ?= python3
 VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed-$(shell sha1sum pyproject.toml | cut -c1-12)
-export MUJOCO_GL ?= egl
 
-.PHONY: install demo test bench clean browser
+
+.PHONY: install demo test lint bench clean browser policies
 
 $(STAMP): pyproject.toml
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -30,6 +30,26 @@ browser:
 
 test: install browser
 	$(BIN)/python -m pytest -q
+
+# ruff (style, imports, common bugs) over the tree and mypy over app/, study/, contracts/.
+lint: install
+	$(BIN)/ruff check .
+	$(BIN)/mypy
+
+# Retrain the three bundled policies (README "Bundled policies"): all three at once, one
+# per process (about 50 min on 2 cores), into policies.new/, then evaluate each and measure
+# their legibility. Move policies.new/* to policies/ to bundle them.
+POLICY_ARGS ?= --iterations 4 --updates-per-iteration 60 --envs 32 --seed 1
+policies: install
+	rm -rf policies.new && mkdir -p policies.new
+	for r in fastapp effdist trajdist; do \
+	  $(BIN)/legible train --reward $$r $(POLICY_ARGS) --quiet --out policies.new/$$r \
+	    > policies.new/$$r.log 2>&1 & \
+	done; wait; tail -n 1 policies.new/*.log
+	for r in fastapp effdist trajdist; do \
+	  $(BIN)/legible evaluate policies.new/$$r --episodes 1000 --seed 0 --json; done
+	$(BIN)/python benchmarks/legibility.py --run fastapp=policies.new/fastapp \
+	  --run effdist=policies.new/effdist --run trajdist=policies.new/trajdist --episodes 0
 
 bench: install
 	$(BIN)/python benchmarks/env_step.py

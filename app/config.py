@@ -33,7 +33,7 @@ class Settings(BaseSettings):
     login_window_minutes: float = 15.0
 
     @model_validator(mode="after")
-    def _secret(self) -> "Settings":
+    def _secret(self) -> Settings:
         if self.secret_key:
             return self
         if self.production:

@@ -1,18 +1,18 @@
 """Engine and sessions. SQLite runs in WAL mode with foreign keys on, takes its write lock at
-BEGIN (so concurrent assignments serialise instead of failing half-way); PostgreSQL is used through psycopg 3 (`postgresql+psycopg://...`, a
-plain `postgresql://` URL is mapped)."""
+BEGIN (so concurrent assignments serialise instead of failing half-way); PostgreSQL is used
+through psycopg 3 (`postgresql+psycopg://...`, a plain `postgresql://` URL is mapped)."""
 
 from __future__ import annotations
 
-from collections.abc import Iterator
 from functools import lru_cache
-from pathlib import Path
 
 from sqlalchemy import create_engine, event, inspect
 from sqlalchemy.engine import Engine
 from sqlalchemy.orm import Session, sessionmaker
 
-MIGRATIONS = Path(__file__).resolve().parent.parent / "migrations"
+from contracts.resources import shipped_folder
+
+MIGRATIONS = shipped_folder("app", "migrations")
 
 
 def normalise_url(url: str) -> str:
@@ -78,8 +78,3 @@ def check_migrated(url: str) -> None:
         state = "is empty" if not tables else f"is at revision {current}"
         raise NotMigrated(f"the database {state}, not at the latest schema ({head}): "
                           f"run `legible db upgrade` (with LEGIBLE_DATABASE_URL={url})")
-
-
-def sessions(factory: sessionmaker[Session]) -> Iterator[Session]:
-    with factory() as session:
-        yield session

@@ -1,15 +1,25 @@
-"""Request dependencies: the database session and the current participant."""
+"""Request dependencies, as in the FastAPI full-stack template's `api/deps.py`: the
+database session, the posted form, the study of the path, the current participant (with the
+study's parsed config) and the current admin (with the CSRF check of state-changing forms).
+
+A dependency that must send the browser elsewhere raises `Redirect`; the app answers it with
+a 303 See Other (main.py).
+"""
 
 from __future__ import annotations
 
+import secrets
 from collections.abc import AsyncIterator, Mapping
+from dataclasses import dataclass
 from typing import Annotated
 
 from fastapi import Depends, HTTPException, Request
 from sqlalchemy import Row, bindparam, select
 from sqlalchemy.orm import Session, selectinload
 
-from app.models import Participant, SessionItem, Study, StudyClip
+from app.models import AdminSession, Participant, SessionItem, Study, StudyClip
+from app.services import accounts
+from study.protocol import StudyConfig
 
 
 async def get_session(request: Request) -> AsyncIterator[Session]:
@@ -43,8 +53,108 @@ def participant_from_cookie(request: Request, session: Session, study: Study) ->
     if not token:
         return None
     return session.scalar(select(Participant).options(selectinload(Participant.items))
-                          .where(Participant.token == token, Participant.study_id == study.id,
-                                 Participant.status != "withdrawn"))
+                          .where(Participant.token == token, Participant.study_id == study.id))
+
+
+class Redirect(Exception):
+    """Go to `url` instead (303 See Other): raised where a dependency, not a route, knows."""
+
+    def __init__(self, url: str):
+        super().__init__(url)
+        self.url = url
+
+
+async def form_fields(request: Request) -> dict[str, str]:
+    """The posted form, parsed on the event loop so that the (blocking, database-using)
+    handlers can run as plain functions in the thread pool. An async handler that waited on
+    the database would block the event loop, and with it the request holding SQLite's write
+    lock."""
+    form = await request.form()
+    return {k: str(v)[:500] for k, v in form.items()}
+
+
+FormDep = Annotated[dict[str, str], Depends(form_fields)]
+
+
+def study_of_path(study_name: str, session: SessionDep) -> Study:
+    """The study named in the path (/s/{study_name}, /admin/studies/{study_name}), or 404."""
+    return get_study(session, study_name)
+
+
+StudyDep = Annotated[Study, Depends(study_of_path)]
+
+
+def config_of(study: StudyDep) -> StudyConfig:
+    return StudyConfig.model_validate(study.config)
+
+
+StudyConfigDep = Annotated[StudyConfig, Depends(config_of)]
+
+
+@dataclass(frozen=True)
+class CurrentParticipant:
+    """Who is asking, in which study, under which definition."""
+
+    study: Study
+    config: StudyConfig
+    participant: Participant
+
+
+def enrolled(request: Request, session: SessionDep, study: StudyDep,
+             config: StudyConfigDep) -> CurrentParticipant:
+    """The participant whose cookie the request carries; without one, back to the welcome."""
+    participant = participant_from_cookie(request, session, study)
+    if participant is None:
+        raise Redirect(f"/s/{study.name}")
+    return CurrentParticipant(study, config, participant)
+
+
+EnrolledDep = Annotated[CurrentParticipant, Depends(enrolled)]
+
+
+def with_demographics(current: EnrolledDep) -> CurrentParticipant:
+    """An enrolled participant, sent to the demographics form until it is answered."""
+    if current.participant.demographics is None:
+        raise Redirect(f"/s/{current.study.name}/demographics")
+    return current
+
+
+ParticipantDep = Annotated[CurrentParticipant, Depends(with_demographics)]
+
+
+# -- admins -----------------------------------------------------------------------------------
+ADMIN_COOKIE = "legible_admin"
+
+
+class LoginRequired(Exception):
+    """Raised by `require_admin`; the app turns it into a redirect or a 401."""
+
+
+def require_admin(request: Request, session: SessionDep) -> AdminSession:
+    row = accounts.session_of(session, request.cookies.get(ADMIN_COOKIE))
+    if row is None:
+        raise LoginRequired()
+    request.state.admin = row
+    return row
+
+
+AdminDep = Annotated[AdminSession, Depends(require_admin)]
+
+
+def tokens_match(given: str, expected: str) -> bool:
+    """Constant-time comparison that also takes tokens with non-ASCII characters (a
+    forged form field must get a 403, not a TypeError)."""
+    return secrets.compare_digest(given.encode(), expected.encode())
+
+
+def require_csrf(admin: AdminDep, form: FormDep) -> AdminSession:
+    if not tokens_match(form.get("csrf", ""), admin.csrf_token):
+        raise HTTPException(403, "the form is missing its security token; reload the page "
+                                 "and try again")
+    return admin
+
+
+CsrfDep = Annotated[AdminSession, Depends(require_csrf)]
 
 
 #: The look-up of a view key for the stroke and video paths, built once: building the
@@ -56,7 +166,7 @@ _VIEW_OF_KEY = (
     .join(Participant, Participant.id == SessionItem.participant_id)
     .join(Study, Study.id == Participant.study_id)
     .outerjoin(StudyClip, StudyClip.id == SessionItem.study_clip_id)
-    .where(SessionItem.key == bindparam("key"), Participant.status != "withdrawn"))
+    .where(SessionItem.key == bindparam("key")))
 
 
 def view_of_cookie(cookies: Mapping[str, str], session: Session, key: str) -> Row:
@@ -76,9 +186,9 @@ def participant_of_item(request: Request, session: Session, key: str) -> tuple[P
     item = session.scalar(select(SessionItem).where(SessionItem.key == key))
     if item is None:
         raise HTTPException(404, "unknown view")
-    participant = session.scalar(select(Participant).options(selectinload(Participant.items))
-                                 .where(Participant.id == item.participant_id))
-    study = session.get(Study, participant.study_id)
+    participant = session.scalars(select(Participant).options(selectinload(Participant.items))
+                                  .where(Participant.id == item.participant_id)).one()
+    study = session.get_one(Study, participant.study_id)
     if request.cookies.get(cookie_name(study.name)) != participant.token:
         raise HTTPException(403, "this view belongs to another session")
     return participant, item

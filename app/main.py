@@ -9,20 +9,21 @@ from __future__ import annotations
 
 import gc
 from contextlib import asynccontextmanager
-from pathlib import Path
 
 from fastapi import FastAPI, Request
 from fastapi.exceptions import HTTPException, RequestValidationError
-from fastapi.responses import HTMLResponse, JSONResponse, RedirectResponse
+from fastapi.responses import JSONResponse, RedirectResponse
 from fastapi.staticfiles import StaticFiles
 from fastapi.templating import Jinja2Templates
 
 from app.config import Settings, get_settings
 from app.db import check_migrated, session_factory
+from app.deps import LoginRequired, Redirect
 from app.routes import admin, api, media, participant
+from app.services.dashboard import ResultsCache
 from app.writer import BatchWriter
+from contracts.resources import shipped_folder
 
-ROOT = Path(__file__).resolve().parent.parent
 SECURITY_HEADERS = {
     "Content-Security-Policy": "default-src 'self'; script-src 'self'; style-src 'self'; "
                                "img-src 'self' data:; media-src 'self'; frame-ancestors 'none'; "
@@ -55,8 +56,10 @@ def create_app(settings: Settings | None = None, check_schema: bool = True) -> F
     app.state.settings = settings
     app.state.sessions = sessions
     app.state.writer = writer
-    app.state.templates = Jinja2Templates(directory=str(ROOT / "templates"))
-    app.mount("/static", StaticFiles(directory=str(ROOT / "static")), name="static")
+    app.state.results = ResultsCache()
+    app.state.templates = Jinja2Templates(directory=str(shipped_folder("app", "templates")))
+    app.mount("/static", StaticFiles(directory=str(shipped_folder("app", "static"))),
+              name="static")
     for router in (participant.router, api.router, media.router, admin.router):
         app.include_router(router)
 
@@ -70,8 +73,12 @@ def create_app(settings: Settings | None = None, check_schema: bool = True) -> F
     def wants_html(request: Request) -> bool:
         return request.url.path.startswith(("/s/", "/admin"))
 
-    @app.exception_handler(admin.LoginRequired)
-    async def login_required(request: Request, exc: admin.LoginRequired):
+    @app.exception_handler(Redirect)
+    async def redirect(request: Request, exc: Redirect):
+        return RedirectResponse(exc.url, status_code=303)
+
+    @app.exception_handler(LoginRequired)
+    async def login_required(request: Request, exc: LoginRequired):
         """Browsers asking for a page go to the login form; anything else gets 401."""
         if request.method == "GET" and "text/html" in request.headers.get("accept", ""):
             return RedirectResponse("/admin/login", status_code=303)
@@ -79,7 +86,7 @@ def create_app(settings: Settings | None = None, check_schema: bool = True) -> F
 
     @app.exception_handler(HTTPException)
     async def http_error(request: Request, exc: HTTPException):
-        if exc.status_code in (301, 302, 303, 307) or not wants_html(request):
+        if not wants_html(request):
             return JSONResponse({"detail": exc.detail}, exc.status_code, headers=exc.headers)
         return app.state.templates.TemplateResponse(
             request, "error.html", {"message": exc.detail}, status_code=exc.status_code)

@@ -9,9 +9,11 @@ import secrets
 from sqlalchemy import JSON, Boolean, DateTime, Float, ForeignKey, Integer, String, UniqueConstraint
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column, relationship
 
+from app.statuses import ItemStatus, StudyStatus
+
 
 def now() -> dt.datetime:
-    return dt.datetime.now(dt.timezone.utc)
+    return dt.datetime.now(dt.UTC)
 
 
 def token() -> str:
@@ -27,7 +29,7 @@ class Study(Base):
     id: Mapped[int] = mapped_column(primary_key=True)
     name: Mapped[str] = mapped_column(String(64), unique=True)
     title: Mapped[str] = mapped_column(String(200))
-    status: Mapped[str] = mapped_column(String(16), default="open")  # draft/open/paused/closed
+    status: Mapped[str] = mapped_column(String(16), default=StudyStatus.OPEN)  # StudyStatus
     config: Mapped[dict] = mapped_column(JSON)
     created_at: Mapped[dt.datetime] = mapped_column(DateTime(timezone=True), default=now)
     clips: Mapped[list[StudyClip]] = relationship(back_populates="study")
@@ -61,7 +63,7 @@ class Participant(Base):
     token: Mapped[str] = mapped_column(String(64), unique=True, default=token)
     external_id: Mapped[str | None] = mapped_column(String(128), nullable=True)
     recruitment: Mapped[dict] = mapped_column(JSON, default=dict)
-    #: declined / consented / in_progress / completed / withdrawn
+    #: ParticipantStatus
     status: Mapped[str] = mapped_column(String(16), index=True)
     slot: Mapped[int | None] = mapped_column(Integer, nullable=True)
     demographics: Mapped[dict | None] = mapped_column(JSON, nullable=True)
@@ -88,8 +90,9 @@ class SessionItem(Base):
     method: Mapped[str | None] = mapped_column(String(64), nullable=True)
     study_clip_id: Mapped[int | None] = mapped_column(ForeignKey("study_clips.id"), nullable=True)
     key: Mapped[str] = mapped_column(String(64), unique=True, default=token)
-    #: views: pending / started / completed / interrupted; likert: pending / completed
-    status: Mapped[str] = mapped_column(String(16), default="pending")
+    #: ItemStatus (views: pending / started / completed / interrupted; Likert: pending /
+    #: completed)
+    status: Mapped[str] = mapped_column(String(16), default=ItemStatus.PENDING)
     started_at: Mapped[dt.datetime | None] = mapped_column(DateTime(timezone=True), nullable=True)
     completed_at: Mapped[dt.datetime | None] = mapped_column(DateTime(timezone=True), nullable=True)
     participant: Mapped[Participant] = relationship(back_populates="items")

@@ -18,19 +18,21 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from contracts.manifest import Manifest
 from study.manifest import load_clips
 from study.report import analyse, write_report
 from study.synthetic import make_clips
 from study.tidy import read_strokes, responses_from_strokes
 
 
-def make_strokes(manifest: dict, responses: int, per: int, seed: int = 0) -> tuple[pd.DataFrame, pd.DataFrame]:
+def make_strokes(manifest: Manifest, responses: int, per: int,
+                 seed: int = 0) -> tuple[pd.DataFrame, pd.DataFrame]:
     rng = np.random.default_rng(seed)
-    clips = manifest["clips"]
+    clips = manifest.clips
     pick = rng.integers(len(clips), size=responses)
-    clip_ids = np.array([c["id"] for c in clips])[pick]
-    true = np.array([c["true_goal"] for c in clips])[pick]
-    dur = np.array([c["duration_s"] for c in clips])[pick]
+    clip_ids = np.array([c.id for c in clips])[pick]
+    true = np.array([c.true_goal for c in clips])[pick]
+    dur = np.array([c.duration_s for c in clips])[pick]
     participant = np.array([f"P{i:05d}" for i in range(responses // 45 + 1)])[np.arange(responses) // 45]
     views = pd.DataFrame({"participant": participant, "clip": clip_ids, "view": np.arange(responses) + 1,
                           "block": 1, "view_status": "completed"})
@@ -53,7 +55,7 @@ def main() -> None:
         tmp = Path(tmp)
         manifest = make_clips(per_method=90, fps=30)
         (tmp / "clips").mkdir()
-        (tmp / "clips" / "manifest.json").write_text(json.dumps(manifest))
+        manifest.write(tmp / "clips")
         strokes, views = make_strokes(manifest, args.responses, args.strokes_per_response)
         strokes.to_csv(tmp / "strokes.csv", index=False)
 

@@ -21,10 +21,16 @@ from training.video import select_gl_backend
 select_gl_backend()
 
 import mujoco  # noqa: E402
-import numpy as np  # noqa: E402
 
-from training.clips import (Source, _frame_qpos, build_clip_set, clip_frames,  # noqa: E402
-                            make_job, render_clip, select)
+from training.clips import (  # noqa: E402
+    Source,
+    _frame_qpos,
+    build_clip_set,
+    clip_frames,
+    make_job,
+    render_clip,
+    select,
+)
 from training.config import EnvConfig, RenderConfig  # noqa: E402
 from training.controllers import ScriptedController  # noqa: E402
 from training.scene import SceneIndex, build_model  # noqa: E402
@@ -89,7 +95,7 @@ def main() -> None:
                        for m in ("a", "b", "c")]
             start = time.perf_counter()
             manifest = build_clip_set(sources, "full", tmp, per_category=30, workers=args.workers)
-            result.update(full_set_clips=len(manifest["clips"]), full_set_workers=args.workers,
+            result.update(full_set_clips=len(manifest.clips), full_set_workers=args.workers,
                           full_set_minutes=round((time.perf_counter() - start) / 60, 2),
                           target_minutes=15)
     print(json.dumps(result))

@@ -71,7 +71,7 @@ def bench_database(tmp: Path, postgres: str | None) -> Iterator[str]:
 
 
 def prepare(bench_url: str, data: Path) -> Path:
-    from app.demo import blinded_labels, demo_sources, prepare_demo
+    from legible.demo import blinded_labels, demo_sources, prepare_demo
 
     prepare_demo(data)  # the demo clips, rendered once and then reused
     upgrade(bench_url)

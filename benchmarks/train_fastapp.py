@@ -36,7 +36,7 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=1)
     args = parser.parse_args()
     run = Path(tempfile.mkdtemp(prefix="legible-train-bench-")) / "fastapp"
-    config = TrainConfig(reward="fastapp", iterations=args.iterations,
+    config = TrainConfig(iterations=args.iterations,
                          updates_per_iteration=args.updates, seed=args.seed)
     start_run(config, run)
     walls = [0.0]

@@ -14,9 +14,18 @@ import sys
 import click
 
 # Only dataclasses: cheap to import, and the defaults in --help come from the config itself.
-from training.config import BASES, REWARDS, CurriculumConfig, TrainConfig
+from training.config import BASES, REWARDS, CurriculumConfig, RenderConfig, TrainConfig
 
-os.environ.setdefault("MUJOCO_GL", "egl")
+
+def _choose_gl_backend() -> None:
+    """Pick MuJoCo's off-screen backend before anything imports mujoco (it reads MUJOCO_GL
+    at import), so a machine without one gets the install hint, not MuJoCo's error."""
+    from training.video import RenderError, select_gl_backend
+
+    try:
+        select_gl_backend()
+    except RenderError as exc:
+        raise click.ClickException(str(exc)) from exc
 
 
 @click.group(context_settings={"help_option_names": ["-h", "--help"]})
@@ -24,22 +33,55 @@ def main() -> None:
     """Legible robot motion: train planners, render clips, run the human study, analyse it."""
 
 
+def _get(config, path: str):
+    for name in path.split("."):
+        config = getattr(config, name)
+    return config
+
+
+def _with(config, path: str, value):
+    """`config` with the (dotted) field `path` set to `value`, nested dataclasses rebuilt."""
+    head, _, rest = path.partition(".")
+    if rest:
+        value = _with(getattr(config, head), rest, value)
+    return dataclasses.replace(config, **{head: value})
+
+
+#: `legible train`'s options, each setting one TrainConfig field (a dotted path): the only
+#: place that ties the command line to the config; --help shows the config's defaults.
+TRAIN_OPTIONS: dict[str, tuple[str, object, str]] = {
+    "reward": ("env.reward", click.Choice(list(REWARDS)),
+               "Legibility reward of iterations 2+ (iteration 1 is always FastApp)."),
+    "omega": ("env.omega", float, "Legibility weight ω (default: the paper's for the reward)."),
+    "iterations": ("iterations", int, "Iterations of Algorithm 1."),
+    "updates-per-iteration": ("updates_per_iteration", int, "PPO updates per iteration."),
+    "envs": ("envs", int, "Parallel environments."),
+    "seed": ("seed", int, "Seed of everything random in the run."),
+    "learning-rate": ("ppo.learning_rate", float, "PPO's learning rate."),
+    "action-repeat": ("ppo.action_repeat", int, "Control steps each policy decision is held."),
+    "n-steps": ("ppo.n_steps", int, "Decisions per environment per PPO update."),
+    "residual-scale": ("residual.scale", float,
+                       "Largest tool-tip offset (m) the policy may bend the base's reach by."),
+}
+
+
+def _with_default(text: str, default) -> str:
+    return text if default is None else f"{text}  [default: {default}]"
+
+
+def _train_options(command):
+    for flag, (path, kind, text) in reversed(TRAIN_OPTIONS.items()):
+        command = click.option(f"--{flag}", path.replace(".", "__"), type=kind, default=None,
+                               help=_with_default(text, _get(TrainConfig(), path)))(command)
+    return command
+
+
 @main.command()
-@click.option("--reward", type=click.Choice(list(REWARDS)),
-              help="Legibility reward of iterations 2+ (iteration 1 is always FastApp).  "
-                   f"[default: {TrainConfig.reward}]")
-@click.option("--omega", type=float, help="Legibility weight ω (default: the paper's for the reward).")
-@click.option("--iterations", type=int,
-              help=f"Iterations of Algorithm 1.  [default: {TrainConfig.iterations}]")
-@click.option("--updates-per-iteration", type=int,
-              help=f"PPO updates per iteration.  [default: {TrainConfig.updates_per_iteration}]")
-@click.option("--envs", type=int, help=f"Parallel environments.  [default: {TrainConfig.envs}]")
-@click.option("--seed", type=int,
-              help=f"Seed of everything random in the run.  [default: {TrainConfig.seed}]")
-@click.option("--base", type=click.Choice([*BASES, "none"]),
-              help="Controller the policy's action is a residual on; 'none': the policy "
-                   f"alone (the paper's setting).  [default: {TrainConfig.base}]")
-@click.option("--curriculum", is_flag=True, default=None,
+@_train_options
+@click.option("--base", "base", type=click.Choice([*BASES, "none"]),
+              help="Controller whose reach the policy bends; 'none': the policy alone (the "
+                   f"paper's setting).  [default: {TrainConfig.base}]")
+@click.option("--curriculum", "curriculum", is_flag=True, default=None,
               help="Arrival-radius curriculum (CurriculumConfig); what a run with --base none "
                    "needs to learn at all.")
 @click.option("--out", required=True, type=click.Path(file_okay=False),
@@ -47,8 +89,7 @@ def main() -> None:
 @click.option("--resume", is_flag=True, help="Continue the run in --out from its last checkpoint "
                                              "(--iterations may extend it).")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
-def train(reward, omega, iterations, updates_per_iteration, envs, seed, base, curriculum, out,
-          resume, quiet) -> None:
+def train(out: str, resume: bool, quiet: bool, **options) -> None:
     """Train a planner with the joint actor-critic loop (Algorithm 1).
 
     Ctrl-C stops at once and keeps the last finished iteration's checkpoint; `--resume`
@@ -60,28 +101,29 @@ def train(reward, omega, iterations, updates_per_iteration, envs, seed, base, cu
     from training.joint import train as run_training
 
     out_dir = Path(out)
-    given = {k: v for k, v in {"reward": reward, "omega": omega, "envs": envs, "seed": seed,
-                               "updates_per_iteration": updates_per_iteration}.items()
-             if v is not None}
-    if base is not None:  # "none" is a choice, not an absent option
-        given["base"] = None if base == "none" else base
-    if curriculum:
+    given = {name.replace("__", "."): value for name, value in options.items()
+             if value is not None}
+    if "base" in given:  # "none" is a choice, not an absent option
+        given["base"] = None if given["base"] == "none" else given["base"]
+    if given.pop("curriculum", None):
         given["curriculum"] = CurriculumConfig()
+    iterations = given.pop("iterations", None)
     try:
         if resume:
             stored = read_config(out_dir)
-            clash = {k: v for k, v in given.items() if getattr(stored, k) != v}
+            clash = {k: v for k, v in given.items() if _get(stored, k) != v}
             if clash:
                 raise RunError(f"{out} was made with " + ", ".join(
-                    f"{k}={getattr(stored, k)!r}" for k in clash) + "; drop those options to "
+                    f"{k}={_get(stored, k)!r}" for k in clash) + "; drop those options to "
                     "resume it, or train a new run into another --out")
         else:
-            options = dict(given)
-            if iterations is not None:
-                options["iterations"] = iterations
-            start_run(TrainConfig(**options), out_dir)
+            config = TrainConfig()
+            for path, value in {**given, **({"iterations": iterations} if iterations else {})
+                                }.items():
+                config = _with(config, path, value)
+            start_run(config, out_dir)
         last = run_training(out_dir, iterations=iterations, progress=not quiet)
-    except RunError as exc:
+    except (RunError, ValueError) as exc:
         raise click.ClickException(str(exc)) from exc
     except KeyboardInterrupt:
         click.echo(f"\nstopped; the last finished iteration is saved. Continue with: "
@@ -237,9 +279,10 @@ def serve(host: str, port: int, workers: int) -> None:
               type=click.Path(file_okay=False), help="Where the demo keeps clips and its database.")
 @click.option("--no-serve", is_flag=True, help="Set everything up, print the addresses, exit.")
 def demo(host: str, port: int, data_dir: str, no_serve: bool) -> None:
-    """The demo study on SQLite: renders a small clip set with the scripted controller,
-    creates the study and serves it."""
-    from app.demo import prepare_demo
+    """The demo study on SQLite: renders a small clip set from the bundled policies (once),
+    creates the study and an admin account, and serves it (Ctrl-C stops it)."""
+    _choose_gl_backend()
+    from legible.demo import prepare_demo
 
     url, (user, password) = prepare_demo(data_dir, progress=True)
     click.echo(f"participant: http://{host}:{port}/s/demo")
@@ -535,10 +578,13 @@ def _sources(controllers: tuple[str, ...], runs: tuple[str, ...]):
 @click.option("--set", "set_name", required=True, help="Clip-set name (a folder under --out).")
 @click.option("--per-category", default=30, show_default=True,
               help="Successful scenarios per category and method.")
-@click.option("--seed", default=0, show_default=True, help="Scenario seed.")
-@click.option("--width", default=640, show_default=True)
-@click.option("--height", default=480, show_default=True)
-@click.option("--fps", default=30, show_default=True)
+@click.option("--seed", type=int,
+              help="Scenario seed. Without one a random seed is drawn and written only to "
+                   "the manifest: a study's seed must stay secret, since it regenerates "
+                   "every scenario's true goal.")
+@click.option("--width", default=RenderConfig.width, show_default=True)
+@click.option("--height", default=RenderConfig.height, show_default=True)
+@click.option("--fps", default=RenderConfig.fps, show_default=True)
 @click.option("--workers", default=max(1, (os.cpu_count() or 1)), show_default=True,
               help="Rendering processes.")
 @click.option("--out", default="clips", show_default=True, type=click.Path(file_okay=False))
@@ -551,25 +597,26 @@ def render(runs, controllers, set_name, per_category, seed, width, height, fps, 
     unchanged since the last run. A practice set is a set of its own (another --set and
     --seed).
     """
+    import secrets
+
     from tqdm import tqdm
 
-    from training.clips import build_clip_set
-    from training.config import RenderConfig
-    from training.video import RenderError, select_gl_backend
+    _choose_gl_backend()
+    from contracts.manifest import Manifest
+    from training.clips import SelectionError, build_clip_set
 
     sources = _sources(controllers, runs)
-    try:
-        select_gl_backend()
-    except RenderError as exc:
-        raise click.ClickException(str(exc)) from exc
+    if seed is None:
+        previous = Manifest.read_if_present(os.path.join(out, set_name))
+        seed = previous.clip_set.seed if previous else secrets.randbelow(2**31)
     try:
         manifest = build_clip_set(sources, set_name, out, per_category, seed,
                                   render=RenderConfig(width=width, height=height, fps=fps),
                                   workers=workers, progress=tqdm)
-    except RuntimeError as exc:  # a method that cannot fill its categories
+    except SelectionError as exc:  # a method that cannot fill its categories
         raise click.ClickException(str(exc)) from exc
-    click.echo(f"{len(manifest['clips'])} clips, {len(manifest['skipped'])} skipped scenarios "
-               f"-> {os.path.join(out, set_name, 'manifest.json')}")
+    click.echo(f"{len(manifest.clips)} clips, {len(manifest.skipped)} skipped scenarios "
+               f"-> {Manifest.path(os.path.join(out, set_name))}")
 
 
 if __name__ == "__main__":

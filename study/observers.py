@@ -79,15 +79,18 @@ def bayes_guesses(track: ClipTrack, beta: float, threshold: float) -> NDArray[np
     return guesses
 
 
-def load_predictor(source: str):
+def load_predictor(source: str | None):
     """(predictor, control period) from a run directory or a bare predictor.pt."""
     from pathlib import Path
 
+    if not source:
+        raise ValueError("the seq2seq observer needs a predictor (--predictor RUN)")
     from training.predictor import MotionPredictor
 
     path = Path(source)
     if path.is_dir():
-        from training.joint import latest_checkpoint, load_predictor as from_run, read_config
+        from training.joint import latest_checkpoint, read_config
+        from training.joint import load_predictor as from_run
 
         config = read_config(path)
         return from_run(latest_checkpoint(path), config), config.env.physics.control_period
@@ -141,8 +144,6 @@ def observe(clips: Iterable[ClipTrack], observer: str,
     config = config or ObserverConfig()
     predictor = None
     if observer == "seq2seq":
-        if not config.predictor:
-            raise ValueError("the seq2seq observer needs a predictor (--predictor RUN)")
         predictor = load_predictor(config.predictor)
     strokes, views = [], []
     for track in clips:

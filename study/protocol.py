@@ -17,6 +17,8 @@ from pathlib import Path
 import numpy as np
 from pydantic import BaseModel, Field, field_validator, model_validator
 
+from contracts.names import CATEGORIES
+
 TABLE_I = (
     "The robot motion clearly conveys its target to me.",
     "It was easy to predict which goal the robot wants to reach.",
@@ -45,7 +47,7 @@ class StudyConfig(BaseModel):
     #: method name in the manifests → the label participants see ("Robot A").
     labels: dict[str, str]
     clips_per_category: int = Field(5, ge=1, le=30)
-    categories: list[str] = ["same_side", "different_side", "middle"]
+    categories: list[str] = list(CATEGORIES)
     consent_text: str = DEFAULT_CONSENT
     likert_items: list[str] = list(TABLE_I)
     completion_code: str | None = None
@@ -66,7 +68,7 @@ class StudyConfig(BaseModel):
         return items
 
     @model_validator(mode="after")
-    def _labels_are_distinct(self) -> "StudyConfig":
+    def _labels_are_distinct(self) -> StudyConfig:
         if len(set(self.labels.values())) != len(self.labels):
             raise ValueError("each method needs its own label")
         if len(self.labels) < 1:
@@ -78,7 +80,7 @@ class StudyConfig(BaseModel):
         return list(self.labels)
 
     @classmethod
-    def from_toml(cls, path: str | Path) -> "StudyConfig":
+    def from_toml(cls, path: str | Path) -> StudyConfig:
         with open(path, "rb") as f:
             return cls.model_validate(tomllib.load(f))
 

@@ -8,17 +8,28 @@ figures (PNG + SVG).
 
 from __future__ import annotations
 
-import html
 import math
 from dataclasses import dataclass
 from pathlib import Path
 
 import pandas as pd
+from jinja2 import Environment, PackageLoader, select_autoescape
 
 from study import plots
-from study.tables import (LABELS, OBJECTIVE, Hypothesis, accuracy, by_category, display_name,
-                          hypotheses, method_order, normality_table, observations, table2,
-                          table3)
+from study.tables import (
+    LABELS,
+    OBJECTIVE,
+    Hypothesis,
+    accuracy,
+    by_category,
+    display_name,
+    hypotheses,
+    method_order,
+    normality_table,
+    observations,
+    table2,
+    table3,
+)
 
 
 @dataclass
@@ -70,7 +81,7 @@ def _table2_wide(a: Analysis) -> pd.DataFrame:
     """The paper's layout: one row per measure, M / SD / Mdn per method."""
     rows = []
     for measure in [m for m in LABELS if m in set(a.table2.measure)]:
-        row = {"Measure": LABELS[measure]}
+        row: dict[str, object] = {"Measure": LABELS[measure]}
         for method in a.methods:
             d = a.table2[(a.table2.measure == measure) & (a.table2.method == method)].iloc[0]
             name = display_name(method)
@@ -91,14 +102,20 @@ def _table3_wide(a: Analysis) -> pd.DataFrame:
 
 
 def _latex(frame: pd.DataFrame, caption: str) -> str:
-    esc = lambda s: str(s).replace("&", r"\&").replace("%", r"\%").replace("_", r"\_").replace("<", "$<$")  # noqa: E731
-    cols = "l" + "r" * (len(frame.columns) - 1)
-    lines = [r"\begin{table}[t]", r"\centering", rf"\caption{{{caption}}}",
-             rf"\begin{{tabular}}{{{cols}}}", r"\hline",
-             " & ".join(esc(c) for c in frame.columns) + r" \\", r"\hline"]
-    lines += [" & ".join(esc(_fmt(v)) for v in row) + r" \\" for row in frame.itertuples(index=False)]
-    lines += [r"\hline", r"\end{tabular}", r"\end{table}", ""]
-    return "\n".join(lines)
+    """A LaTeX table (pandas' writer escapes every special character: & % $ # _ { } ~ ^ \\)."""
+    shown = frame.map(_fmt)
+    return shown.to_latex(index=False, caption=caption, position="t", escape=True,
+                          column_format="l" + "r" * (len(frame.columns) - 1))
+
+
+_TEMPLATES = Environment(loader=PackageLoader("study", "templates"),
+                         autoescape=select_autoescape(["html", "j2"]))
+
+METHOD_NOTE = ("Objective measures over effective responses (completed views with a correct final "
+               "guess); each Likert answer is one observation of its scale. Tests: two-sided "
+               "Wilcoxon rank-sum (normal approximation, tie and continuity corrections), "
+               "effect size r = z/√N, Holm adjustment within each measure. Shapiro–Wilk p is "
+               "approximate for n > 5000.")
 
 
 def write_report(a: Analysis, out: str | Path, title: str = "Legibility study") -> dict[str, Path]:
@@ -133,33 +150,19 @@ def write_report(a: Analysis, out: str | Path, title: str = "Legibility study") 
         ("Objective measures by category", a.by_category),
     ]
     hyp_md = [f"- **{h.name}** ({h.verdict}): {h.claim} {h.reason}." for h in a.hypotheses]
-    md = [f"# {title}", "",
-          "Objective measures over effective responses (completed views with a correct final "
-          "guess); each Likert answer is one observation of its scale. Tests: two-sided "
-          "Wilcoxon rank-sum (normal approximation, tie and continuity corrections), "
-          "effect size r = z/√N, Holm adjustment within each measure. Shapiro–Wilk p is "
-          "approximate for n > 5000.", "",
-          "## Hypotheses", "", *hyp_md, ""]
+    md = [f"# {title}", "", METHOD_NOTE, "", "## Hypotheses", "", *hyp_md, ""]
     for heading, frame in sections:
         md += [f"## {heading}", "", _markdown(frame), ""]
     md += ["## Figures", ""] + [f"![{p.stem}]({p.name})" for p in pngs] + [""]
     files["report.md"] = out / "report.md"
     files["report.md"].write_text("\n".join(md), encoding="utf-8")
 
-    body = [f"<h1>{html.escape(title)}</h1>", "<h2>Hypotheses</h2><ul>"]
-    body += [f"<li><b>{h.name}</b> ({html.escape(h.verdict)}): {html.escape(h.claim)} "
-             f"{html.escape(h.reason)}.</li>" for h in a.hypotheses]
-    body.append("</ul>")
-    for heading, frame in sections:
-        body += [f"<h2>{html.escape(heading)}</h2>",
-                 frame.to_html(index=False, na_rep="–", float_format=lambda v: f"{v:.3f}")]
-    body += ["<h2>Figures</h2>"] + [f'<p><img src="{p.with_suffix(".svg").name}" alt="{p.stem}"'
-                                    ' style="max-width:100%"></p>' for p in pngs]
-    page = ("<!doctype html><html lang='en'><head><meta charset='utf-8'>"
-            f"<title>{html.escape(title)}</title><style>body{{font-family:sans-serif;"
-            "max-width:70em;margin:auto;padding:1em}table{border-collapse:collapse}"
-            "td,th{border:1px solid #ccc;padding:.2em .5em}</style></head><body>"
-            + "\n".join(body) + "</body></html>")
+    page = _TEMPLATES.get_template("report.html.j2").render(
+        title=title, method_note=METHOD_NOTE, hypotheses=a.hypotheses,
+        sections=[(heading, frame.to_html(index=False, na_rep="–",
+                                          float_format=lambda v: f"{v:.3f}"))
+                  for heading, frame in sections],
+        figures=[{"src": p.with_suffix(".svg").name, "alt": p.stem} for p in pngs])
     files["report.html"] = out / "report.html"
     files["report.html"].write_text(page, encoding="utf-8")
     return files

@@ -26,7 +26,8 @@ from pathlib import Path
 import httpx
 import numpy as np
 
-from study.manifest import MANIFEST, ClipTrack, load_clips
+from contracts.manifest import manifests_under
+from study.manifest import ClipTrack, track
 from study.observers import ObserverConfig, guess_strokes, load_predictor
 
 VIEW_DATA = re.compile(r'<script type="application/json" id="view-data">(.*?)</script>', re.S)
@@ -60,12 +61,13 @@ class ClipLibrary:
     """Every clip under a clips folder, found by the SHA-256 of its video file."""
 
     def __init__(self, root: Path):
-        self.tracks: dict[str, ClipTrack] = load_clips(root)
+        self.tracks: dict[str, ClipTrack] = {}
         self.by_hash: dict[str, str] = {}
-        for manifest in sorted(Path(root).rglob(MANIFEST)):
-            for clip in json.loads(manifest.read_text())["clips"]:
-                digest = hashlib.sha256((manifest.parent / clip["file"]).read_bytes()).hexdigest()
-                self.by_hash[digest] = str(clip["id"])
+        for folder, manifest in manifests_under(root):
+            for clip in manifest.clips:
+                self.tracks[clip.id] = track(clip)
+                digest = hashlib.sha256((folder / clip.file).read_bytes()).hexdigest()
+                self.by_hash[digest] = clip.id
         if not self.by_hash:
             raise SimulationError(f"no clip sets under {root}")
 

@@ -10,23 +10,21 @@ same code that serves real data.
 
 from __future__ import annotations
 
-import json
-from pathlib import Path
-
 import numpy as np
 import pandas as pd
 
+from contracts.manifest import Camera, Clip, ClipSet, Frame, Manifest
+from contracts.names import CATEGORIES, METHODS
 from study.tidy import LIKERT_SCALES
 
 #: Mean share of the motion elapsed before the right guess, per method (lower: more legible).
 SETTLE = {"fastapp": 0.7, "effdist": 0.5, "trajdist": 0.45}
 LIKERT_MEAN = {"fastapp": 2.9, "effdist": 3.8, "trajdist": 4.0}
-CATEGORIES = ("same_side", "different_side", "middle")
+assert tuple(SETTLE) == tuple(LIKERT_MEAN) == METHODS
 
 
-def make_clips(per_method: int = 30, methods=tuple(SETTLE), fps: int = 30,
-               seed: int = 0) -> dict:
-    """A manifest dict (the contract's fields the analysis reads, plus ids and files)."""
+def make_clips(per_method: int = 30, methods=METHODS, fps: int = 30, seed: int = 0) -> Manifest:
+    """A manifest of straight reaches (no video files: the analysis reads only the tracks)."""
     rng = np.random.default_rng(seed)
     clips = []
     hold = 0.5
@@ -45,60 +43,59 @@ def make_clips(per_method: int = 30, methods=tuple(SETTLE), fps: int = 30,
             step = np.r_[0.0, np.linalg.norm(np.diff(ee, axis=0), axis=1)]
             path = np.cumsum(step)
             clip_id = f"{method[:1]}{seed}{k:04d}{rng.integers(1 << 20):05x}"
-            clips.append({
-                "id": clip_id, "file": f"{clip_id}.mp4", "method": method, "category": category,
-                "scenario_seed": seed, "true_goal": true_goal, "goals_world": goals.tolist(),
-                "goals_px": [[100 + 200 * i, 300] for i in range(3)], "motion_start_s": hold,
-                "duration_s": duration, "path_length_total": float(path[-1]),
-                "frames": [{"t": float(ti), "ee_world": e.tolist(), "ee_px": [0, 0],
-                            "path_length": float(p)} for ti, e, p in zip(t, ee, path)],
-            })
-    return {"set": {"name": f"synthetic-{seed}", "fps": fps, "width": 640, "height": 480},
-            "clips": clips, "skipped": []}
+            clips.append(Clip(
+                id=clip_id, file=f"{clip_id}.mp4", method=method, category=category,
+                scenario_seed=seed, scenario_index=k, true_goal=true_goal,
+                goals_world=goals.tolist(), goals_px=[(100 + 200 * i, 300) for i in range(3)],
+                motion_start_s=hold, duration_s=duration, n_frames=n,
+                path_length_total=float(path[-1]),
+                frames=[Frame(t=float(ti), ee_world=tuple(e.tolist()), ee_px=(0.0, 0.0),
+                              path_length=float(p)) for ti, e, p in zip(t, ee, path)]))
+    camera = Camera(position=(2.45, 0.75, 1.25), look_at=(1.1, 0.75, 0.5), fovy_deg=45.0,
+                    intrinsics={"fx": 579.4, "fy": 579.4, "cx": 320.0, "cy": 240.0})
+    info = ClipSet(name=f"synthetic-{seed}", created="1970-01-01T00:00:00+00:00", fps=fps,
+                   width=640, height=480, camera=camera, env_config_hash="synthetic",
+                   hold_start_s=hold, hold_end_s=hold, seed=seed, per_category=per_method // 3,
+                   methods=list(methods))
+    return Manifest(clip_set=info, clips=clips)
 
 
-def write_clips(folder: str | Path, **kwargs) -> Path:
-    folder = Path(folder)
-    folder.mkdir(parents=True, exist_ok=True)
-    (folder / "manifest.json").write_text(json.dumps(make_clips(**kwargs)))
-    return folder
-
-
-def make_sessions(manifest: dict, participants: int = 15, views_per_participant: int = 45,
+def make_sessions(manifest: Manifest, participants: int = 15, views_per_participant: int = 45,
                   strokes_per_view: float = 1.6, seed: int = 0
                   ) -> tuple[pd.DataFrame, pd.DataFrame, pd.DataFrame]:
     """(strokes, views, likert) for simulated participants watching the manifest's clips."""
     rng = np.random.default_rng(seed)
-    clips = manifest["clips"]
-    by_method: dict[str, list[dict]] = {}
-    for c in clips:
-        by_method.setdefault(c["method"], []).append(c)
-    strokes, views, likert = [], [], []
+    by_method: dict[str, list[Clip]] = {}
+    for c in manifest.clips:
+        by_method.setdefault(c.method, []).append(c)
+    strokes: list[dict] = []
+    views: list[dict] = []
+    likert: list[dict] = []
     methods = list(by_method)
     for p in range(participants):
         pid = f"P{p:05d}"
         per_block = max(1, views_per_participant // len(methods))
         for block, method in enumerate(methods, start=1):
             pool = by_method[method]
-            for v in range(per_block):
+            for _ in range(per_block):
                 clip = pool[int(rng.integers(len(pool)))]
                 view = len(views) + 1
                 status = "completed" if rng.random() > 0.02 else "interrupted"
-                views.append({"participant": pid, "clip": clip["id"], "view": view,
+                views.append({"participant": pid, "clip": clip.id, "view": view,
                               "block": block, "view_status": status})
-                d = clip["duration_s"]
+                d = clip.duration_s
                 settle = float(np.clip(rng.normal(SETTLE[method], 0.2), 0.02, 1.2)) * d
                 n = max(1, int(rng.poisson(strokes_per_view)))
                 first = float(rng.uniform(0.1, max(0.2, settle)))
                 settle = max(settle, first + 0.1)
                 ends = np.sort(rng.uniform(first + 0.05, settle, n - 1)) if n > 1 else np.array([])
-                goals = [int(rng.choice([g for g in range(3) if g != clip["true_goal"]]))
+                goals = [int(rng.choice([g for g in range(3) if g != clip.true_goal]))
                          for _ in ends]
-                final = clip["true_goal"] if rng.random() > 0.05 else goals[-1] if goals else 0
+                final = clip.true_goal if rng.random() > 0.05 else goals[-1] if goals else 0
                 times = [*ends.tolist(), settle]
                 for k, (end, goal) in enumerate(zip(times, [*goals, final]), start=1):
                     start = first if k == 1 else end - 0.3
-                    strokes.append({"participant": pid, "clip": clip["id"], "view": view,
+                    strokes.append({"participant": pid, "clip": clip.id, "view": view,
                                     "stroke": k, "start_s": start, "end_s": end,
                                     "goal": goal, "n_points": 24})
             for item, scale in LIKERT_SCALES.items():

@@ -13,25 +13,21 @@ from dataclasses import asdict, dataclass
 import numpy as np
 import pandas as pd
 
+from contracts.exports import MEASURE_LABELS, OBJECTIVE
+from contracts.names import DISPLAY_NAMES, METHODS
 from study.stats import describe, holm, normality, rank_sum
 
-OBJECTIVE = {"trajectory_ratio": "Trajectory ratio", "time_ratio": "Time ratio",
-             "idle_time_s": "User idle time"}
-SUBJECTIVE = {"legibility": "Legibility", "learnability": "Learnability",
-              "naturalness": "Naturalness"}
-LABELS = {**OBJECTIVE, **SUBJECTIVE}
-#: The paper's methods in its order; other names follow alphabetically.
-PAPER_METHODS = ("fastapp", "effdist", "trajdist")
-PAPER_NAMES = {"fastapp": "FastApp", "effdist": "EffDist", "trajdist": "TrajDist"}
+LABELS = MEASURE_LABELS
 
 
 def method_order(names) -> list[str]:
+    """The paper's methods in its order; other names follow alphabetically."""
     names = sorted(set(map(str, names)))
-    return [m for m in PAPER_METHODS if m in names] + [m for m in names if m not in PAPER_METHODS]
+    return [m for m in METHODS if m in names] + [m for m in names if m not in METHODS]
 
 
 def display_name(method: str) -> str:
-    return PAPER_NAMES.get(method, method)
+    return DISPLAY_NAMES.get(method, method)
 
 
 def observations(responses: pd.DataFrame, likert: pd.DataFrame | None) -> pd.DataFrame:
@@ -74,10 +70,10 @@ def normality_table(obs: pd.DataFrame, methods: list[str]) -> pd.DataFrame:
 
 
 def table3(obs: pd.DataFrame, methods: list[str]) -> pd.DataFrame:
-    rows = []
+    rows: list[dict] = []
     for measure in _measures_present(obs):
         sel = obs[obs.measure == measure]
-        tests = []
+        tests: list[dict] = []
         for a, b in itertools.combinations(methods, 2):
             res = rank_sum(sel.loc[sel.method == a, "value"], sel.loc[sel.method == b, "value"])
             tests.append({"measure": measure, "method_a": a, "method_b": b, "U": res.U,
@@ -141,7 +137,7 @@ def hypotheses(t2: pd.DataFrame, t3: pd.DataFrame, alpha: float = 0.05) -> list[
     out = []
     h1 = ("H1", "Legibility is rated higher for both EffDist and TrajDist than for FastApp.")
     h2 = ("H2", "Learnability ranks TrajDist highest, then EffDist, then FastApp.")
-    if not set(PAPER_METHODS) <= have or "legibility" not in set(t2.measure):
+    if not set(METHODS) <= have or "legibility" not in set(t2.measure):
         reason = "needs the methods fastapp, effdist and trajdist and the Likert answers"
         return [Hypothesis(*h1, "not evaluated", reason), Hypothesis(*h2, "not evaluated", reason)]
 

@@ -13,20 +13,12 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from contracts.exports import LIKERT_COLUMNS, LIKERT_SCALES, RESPONSE_COLUMNS, STROKE_COLUMNS
 from study.manifest import ClipTrack
 from study.measures import COMPLETED, Stroke, response_measures
 
-RESPONSE_COLUMNS = [
-    "participant", "block", "method", "category", "clip", "view_status", "duration_s",
-    "first_stroke_s", "correct_s", "final_goal", "true_goal", "idle_time_s", "time_ratio",
-    "trajectory_ratio", "effective", "exclusion_reason",
-]
-STROKE_COLUMNS = ["participant", "clip", "view", "stroke", "start_s", "end_s", "goal", "n_points"]
-LIKERT_COLUMNS = ["participant", "method", "item", "scale", "value"]
-
-#: Table I: item number → scale.
-LIKERT_SCALES = {1: "legibility", 2: "legibility", 3: "learnability", 4: "learnability",
-                 5: "naturalness", 6: "naturalness"}
+__all__ = ["LIKERT_COLUMNS", "LIKERT_SCALES", "RESPONSE_COLUMNS", "STROKE_COLUMNS", "TidyError",
+           "read_csv", "read_likert", "read_responses", "read_strokes", "responses_from_strokes"]
 
 
 class TidyError(ValueError):

@@ -16,7 +16,6 @@ from pathlib import Path
 import httpx
 import psycopg
 import pytest
-
 from fastapi.testclient import TestClient
 
 from app.config import Settings

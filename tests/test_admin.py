@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import csv
 import io
 import json
 import re
@@ -12,19 +11,26 @@ import pandas as pd
 import pytest
 from click.testing import CliRunner
 from fastapi.routing import APIRoute
+from server_fixtures import client, complete_session, finish_session, start
 from sqlalchemy import func, select
 
 from app.db import session_factory
 from app.main import create_app
-from app.models import (AdminSession, AuditEntry, LikertAnswer, Participant, SessionItem, Stroke,
-                        StudyClip)
+from app.models import (
+    AdminSession,
+    AuditEntry,
+    LikertAnswer,
+    Participant,
+    SessionItem,
+    Stroke,
+    StudyClip,
+)
 from app.services.accounts import create_user
 from app.services.exports import CODEBOOK, KINDS
 from legible.cli import main
-from server_fixtures import client, complete_session, finish_session, start
 
 PASSWORD = "correct horse battery"
-PATH_VALUES = {"name": "t1", "kind": "responses", "code": "P00001", "measure": "idle_time_s"}
+PATH_VALUES = {"study_name": "t1", "kind": "responses", "code": "P00001", "measure": "idle_time_s"}
 
 
 def make_admin(settings, name="alice"):
@@ -88,6 +94,12 @@ def test_every_admin_route_refuses_anonymous_participants_and_missing_csrf(setti
             assert r.status_code == 403 and "security token" in r.text, path
     with session_factory(settings.database_url)() as s:  # nothing changed
         assert count(s, AuditEntry) == 0 and count(s, AdminSession) == 1
+    # An anonymous client learns nothing from a study name either: the login check comes
+    # before the study look-up on every route.
+    for method, path in routes:
+        r = anonymous.request(method, path.replace("/t1", "/no-such-study"),
+                              follow_redirects=False)
+        assert r.status_code == 401, (method, path)
 
 
 def test_login_cookie_rate_limit_and_logout(settings, study_id):
@@ -130,6 +142,14 @@ def test_dashboard_pages_show_the_study(settings, study_id):
     results = c.get("/admin/studies/t1/results").text
     assert "Table II so far" in results and "User idle time" in results
     assert c.get("/admin/studies/t1/results/idle_time_s.png").content[:4] == b"\x89PNG"
+    # The page and its plots share one analysis until the data change (results cache).
+    cache = c.app.state.results
+    assert cache.computed == 1
+    assert c.get("/admin/studies/t1/results/time_ratio.png").status_code == 200
+    assert cache.computed == 1
+    complete_session(client(settings), "PID3")  # another participant on another app
+    again = c.get("/admin/studies/t1/results").text
+    assert cache.computed == 2 and "Table II so far" in again
     people = c.get("/admin/studies/t1/participants").text
     assert "P00001" in people and "PID1" in people
     one = c.get("/admin/studies/t1/participants/P00001").text
@@ -225,7 +245,7 @@ def test_withdrawal_deletes_that_participant_and_nothing_else(settings, study_id
     login(c)
     page = c.get("/admin/studies/t1/participants").text
     r = c.post("/admin/studies/t1/withdraw", data={"csrf": csrf_of(page), "who": "PID1"})
-    assert r.status_code == 200 and "P%05d withdrawn" % gone_id in r.text
+    assert r.status_code == 200 and f"P{gone_id:05d} withdrawn" in r.text
     with session_factory(settings.database_url)() as s:
         assert s.get(Participant, gone_id) is None
         assert count(s, Participant) == before[Participant] - 1

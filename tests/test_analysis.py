@@ -11,9 +11,15 @@ from scipy import stats as sps
 
 from legible.cli import main
 from study.manifest import ClipTrack, ManifestError, load_clips
-from study.observers import (ObserverConfig, bayes_guesses, goal_posterior, guess_strokes,
-                             load_predictor, observe)
-from study.report import analyse
+from study.observers import (
+    ObserverConfig,
+    bayes_guesses,
+    goal_posterior,
+    guess_strokes,
+    load_predictor,
+    observe,
+)
+from study.report import analyse, write_report
 from study.synthetic import make_clips, make_sessions
 from study.tidy import RESPONSE_COLUMNS, TidyError, read_strokes, responses_from_strokes
 
@@ -24,7 +30,7 @@ def study(tmp_path_factory):
     root = tmp_path_factory.mktemp("study")
     manifest = make_clips(per_method=12, seed=1)
     (root / "clips").mkdir()
-    (root / "clips" / "manifest.json").write_text(json.dumps(manifest))
+    manifest.write(root / "clips")
     strokes, views, likert = make_sessions(manifest, participants=12, seed=1)
     strokes.to_csv(root / "strokes.csv", index=False)
     views.to_csv(root / "views.csv", index=False)
@@ -36,14 +42,14 @@ def study(tmp_path_factory):
 
 def test_measures_from_strokes_and_manifest(study):
     root, manifest, responses, _ = study
-    clip = manifest["clips"][0]
-    track = load_clips(root / "clips")[clip["id"]]
+    clip = manifest.clips[0]
+    track = load_clips(root / "clips")[clip.id]
     # motion time is video time minus motion_start_s
-    assert track.times[0] == pytest.approx(-clip["motion_start_s"])
-    strokes = pd.DataFrame([{"participant": "x", "clip": clip["id"], "view": 1, "stroke": 1,
-                             "start_s": 0.5, "end_s": 1.0, "goal": clip["true_goal"], "n_points": 3}])
-    row = responses_from_strokes(strokes, {clip["id"]: track}).iloc[0]
-    d = clip["duration_s"]
+    assert track.times[0] == pytest.approx(-clip.motion_start_s)
+    strokes = pd.DataFrame([{"participant": "x", "clip": clip.id, "view": 1, "stroke": 1,
+                             "start_s": 0.5, "end_s": 1.0, "goal": clip.true_goal, "n_points": 3}])
+    row = responses_from_strokes(strokes, {clip.id: track}).iloc[0]
+    d = clip.duration_s
     assert row.time_ratio == pytest.approx(1.0 / d)
     at = np.interp(1.0, track.times, track.path_length)
     assert row.trajectory_ratio == pytest.approx(1 - at / np.interp(d, track.times, track.path_length))
@@ -57,14 +63,14 @@ def test_table2_and_table3_match_direct_computation(study):
     for method in a.methods:
         x = eff.loc[eff.method == method, "time_ratio"]
         row = a.table2[(a.table2.measure == "time_ratio") & (a.table2.method == method)].iloc[0]
-        assert row.n == len(x) and row.M == pytest.approx(x.mean())
-        assert row.SD == pytest.approx(x.std(ddof=1)) and row.Mdn == pytest.approx(x.median())
+        assert row.n == len(x) and pytest.approx(x.mean()) == row.M
+        assert pytest.approx(x.std(ddof=1)) == row.SD and row.Mdn == pytest.approx(x.median())
     leg = likert[likert.scale == "legibility"]
     ref = sps.mannwhitneyu(leg.loc[leg.method == "fastapp", "value"],
                            leg.loc[leg.method == "trajdist", "value"], method="asymptotic")
     row = a.table3[(a.table3.measure == "legibility") & (a.table3.method_a == "fastapp")
                    & (a.table3.method_b == "trajdist")].iloc[0]
-    assert row.p == pytest.approx(ref.pvalue) and row.U == ref.statistic
+    assert row.p == pytest.approx(ref.pvalue) and ref.statistic == row.U
     assert row.p_holm >= row.p
 
 
@@ -193,7 +199,41 @@ def test_unknown_clip_in_strokes_is_refused(study):
         responses_from_strokes(strokes, load_clips(root / "clips"))
 
 
-def test_garbled_manifest_is_refused(tmp_path):
-    (tmp_path / "manifest.json").write_text(json.dumps({"clips": [{"id": "a"}]}))
-    with pytest.raises(ManifestError, match="clip 'a'"):
-        load_clips(tmp_path)
+def test_garbled_old_and_foreign_manifests_are_refused_clearly(tmp_path, study):
+    root, manifest, *_ = study
+    good = json.loads((root / "clips" / "manifest.json").read_text())
+    assert good["version"] == 2 and "set" in good  # the contract's spelling on disk
+    cases = {
+        "old": ({k: v for k, v in good.items() if k != "version"},
+                "old manifest without a version"),
+        "future": ({**good, "version": 3}, "manifest version 3"),
+        "foreign": ({"name": "something else"}, "is not a clip manifest"),
+        "garbled": ({**good, "clips": [{**good["clips"][0], "true_goal": "left"}]},
+                    r"clips\.0\.true_goal"),
+    }
+    for name, (data, message) in cases.items():
+        (tmp_path / name).mkdir()
+        (tmp_path / name / "manifest.json").write_text(json.dumps(data))
+        with pytest.raises(ManifestError, match=message):
+            load_clips(tmp_path / name)
+    (tmp_path / "broken").mkdir()
+    (tmp_path / "broken" / "manifest.json").write_text("{not json")
+    with pytest.raises(ManifestError, match="not valid JSON"):
+        load_clips(tmp_path / "broken")
+
+
+def test_latex_and_html_escape_every_special_character(study, tmp_path):
+    from study.report import _latex
+
+    frame = pd.DataFrame({"Measure": ["a_b & c 50% #1 {x} ~y ^z \\w $"], "p": [0.0004]})
+    tex = _latex(frame, "Descriptive statistics.")
+    for escaped in (r"a\_b \& c 50\% \#1 \{x\}", r"\textasciitilde y", r"\textasciicircum z",
+                    r"\textbackslash w", r"\$"):
+        assert escaped in tex, (escaped, tex)
+    assert r"\begin{tabular}{lr}" in tex and r"\caption{Descriptive statistics.}" in tex
+    _, _, responses, likert = study
+    out = tmp_path / "report"
+    write_report(analyse(responses, likert), out, title="<script>alert(1)</script> & co")
+    page = (out / "report.html").read_text()
+    assert "<script>" not in page and "&lt;script&gt;alert(1)&lt;/script&gt; &amp; co" in page
+    assert page.count("<table") >= 5 and "<img src=\"box_trajectory_ratio.svg\"" in page

@@ -11,11 +11,11 @@ from pathlib import Path
 
 import httpx
 import pytest
+from server_fixtures import free_port, start_server
 from sqlalchemy import select
 
 from app.db import session_factory
 from app.models import LikertAnswer, Participant, SessionItem, Stroke
-from server_fixtures import free_port, start_server
 
 CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
 ARTIFACTS = Path(__file__).resolve().parent.parent / "test-artifacts"
@@ -54,7 +54,8 @@ def draw_mouse(page, goal):
 
 def draw_touch(page, cdp, goal):
     pts = circle_points(*goal_on_screen(page, goal))
-    cdp.send("Input.dispatchTouchEvent", {"type": "touchStart", "touchPoints": [{"x": pts[0][0], "y": pts[0][1]}]})
+    cdp.send("Input.dispatchTouchEvent",
+             {"type": "touchStart", "touchPoints": [{"x": pts[0][0], "y": pts[0][1]}]})
     for x, y in pts[1:]:
         cdp.send("Input.dispatchTouchEvent", {"type": "touchMove", "touchPoints": [{"x": x, "y": y}]})
     cdp.send("Input.dispatchTouchEvent", {"type": "touchEnd", "touchPoints": []})
@@ -213,10 +214,9 @@ def test_server_killed_mid_session_loses_nothing(settings, study_id):
 def test_two_workers_share_assignment_and_idempotency(settings, study_id):
     """Two uvicorn worker processes on one database: concurrent arrivals get balanced,
     distinct enrolments, and one stroke sent many times is stored once."""
-    from concurrent.futures import ThreadPoolExecutor
-
     import re
     import uuid
+    from concurrent.futures import ThreadPoolExecutor
 
     port = free_port()
     base = f"http://127.0.0.1:{port}"
@@ -260,9 +260,9 @@ def test_every_dashboard_page_renders_in_the_browser(live):
     with two finished sessions; each page loads with its charts and no console error (a CSP
     violation would be one), and is kept as a screenshot."""
     from playwright.sync_api import sync_playwright
+    from server_fixtures import client, complete_session
 
     from app.services.accounts import create_user
-    from server_fixtures import client, complete_session
 
     base, settings = live
     complete_session(client(settings), "PID1")

@@ -1,7 +1,10 @@
 """Clip sets: selection, browser-ready video, manifest contract, pixel-true projection, resume."""
 
 import json
+import os
 import re
+import subprocess
+import sys
 
 import imageio_ffmpeg
 import numpy as np
@@ -26,7 +29,7 @@ def clip_set(tmp_path_factory):
     out = tmp_path_factory.mktemp("clips")
     source = Source("scripted", "controller:scripted", ScriptedController)
     manifest = build_clip_set([source], "ci", out, per_category=3, seed=0, workers=2)
-    return out / "ci", manifest
+    return out / "ci", manifest.model_dump(mode="json", by_alias=True)
 
 
 def decode(path, width, height):
@@ -47,7 +50,7 @@ def test_manifest_follows_the_contract(clip_set):
     assert sorted(c["category"] for c in manifest["clips"]) == sorted(
         ["same_side", "different_side", "middle"] * 3)
     for clip in manifest["clips"]:
-        assert CLIP_FIELDS <= set(clip)
+        assert set(clip) >= CLIP_FIELDS
         frames = clip["frames"]
         assert len(frames) == clip["n_frames"]
         t = np.array([f["t"] for f in frames])
@@ -92,6 +95,11 @@ def test_projection_matches_the_rendered_pixels():
     checked_goals = checked_tips = 0
     for ep in episodes:
         t, _, camera, ee, frames = clip_frames(make_job(source, ep, env, render, "."), every=15)
+        # Every frame's tip position is there before a single frame is rendered, also for
+        # the frames that `every` skips: the track follows the recorded episode.
+        assert len(ee) == len(t) and np.isfinite(ee).all() and (np.abs(ee).sum(axis=1) > 0).all()
+        np.testing.assert_allclose(ee[0], ep.ee[0], atol=1e-6)
+        np.testing.assert_allclose(ee[-1], ep.ee[-1], atol=1e-6)
         goals_px = camera.project(ep.scenario.goals)
         for k, f in zip(range(0, len(t), 15), frames):
             f = f.astype(int)
@@ -145,8 +153,8 @@ def test_resume_renders_nothing_when_inputs_are_unchanged(clip_set, tmp_path):
     mtimes = {c["file"]: (folder / c["file"]).stat().st_mtime_ns for c in manifest["clips"]}
     source = Source("scripted", "controller:scripted", ScriptedController)
     again = build_clip_set([source], "ci", folder.parent, per_category=3, seed=0, workers=1)
-    assert [c["id"] for c in again["clips"]] == [c["id"] for c in manifest["clips"]]
-    assert {c["file"]: (folder / c["file"]).stat().st_mtime_ns for c in again["clips"]} == mtimes
+    assert [c.id for c in again.clips] == [c["id"] for c in manifest["clips"]]
+    assert {c.file: (folder / c.file).stat().st_mtime_ns for c in again.clips} == mtimes
 
 
 class _FailsOnOddScenarios(ScriptedController):
@@ -162,7 +170,8 @@ class _FailsOnOddScenarios(ScriptedController):
 def test_failures_are_skipped_and_listed(tmp_path):
     source = Source("flaky", "controller:flaky", _FailsOnOddScenarios)
     manifest = build_clip_set([source], "s", tmp_path, per_category=2, seed=0,
-                              render=RenderConfig(width=160, height=120), workers=1)
+                              render=RenderConfig(width=160, height=120),
+                              workers=1).model_dump(mode="json", by_alias=True)
     for category in ("same_side", "different_side", "middle"):
         chosen = [c["scenario_index"] for c in manifest["clips"] if c["category"] == category]
         skipped = {s["scenario_index"] for s in manifest["skipped"] if s["category"] == category}
@@ -183,6 +192,41 @@ def test_render_command(tmp_path):
     result = CliRunner().invoke(main, ["render", "--controller", "x=unknown", "--set", "p",
                                        "--out", str(tmp_path)])
     assert result.exit_code == 2 and "unknown controller 'unknown'" in result.output
+
+
+def _cli_without(libraries: set[str], args: list[str], **env: str):
+    """Run the CLI in a fresh interpreter in which ctypes finds none of `libraries`."""
+    code = ("import ctypes.util, sys\n"
+            f"hidden = {sorted(libraries)!r}\n"
+            "real = ctypes.util.find_library\n"
+            "ctypes.util.find_library = lambda name: None if name in hidden else real(name)\n"
+            "from legible.cli import main\n"
+            "sys.argv = ['legible', *sys.argv[1:]]\n"
+            "main()\n")
+    environ = {k: v for k, v in os.environ.items() if k != "MUJOCO_GL"} | env
+    return subprocess.run([sys.executable, "-c", code, *args], env=environ, capture_output=True,
+                          text=True, timeout=300)
+
+
+def test_render_without_opengl_says_what_to_install(tmp_path):
+    args = ["render", "--controller", "scripted", "--set", "x", "--per-category", "1",
+            "--seed", "0", "--out", str(tmp_path)]
+    bare = _cli_without({"EGL", "OSMesa"}, args)
+    assert bare.returncode == 1, bare.stderr
+    assert "no off-screen OpenGL found" in bare.stderr and "apt-get install" in bare.stderr
+    assert "Traceback" not in bare.stderr
+    forced = _cli_without({"EGL", "OSMesa"}, args, MUJOCO_GL="egl")
+    assert forced.returncode == 1 and "MUJOCO_GL=egl, but EGL is not installed" in forced.stderr
+    # Without EGL the OSMesa fallback is chosen before mujoco is imported (MuJoCo reads
+    # MUJOCO_GL at import, so choosing later would be too late).
+    code = ("import ctypes.util, os, sys\n"
+            "ctypes.util.find_library = lambda n: 'libOSMesa.so' if n == 'OSMesa' else None\n"
+            "from training.video import select_gl_backend\n"
+            "print(select_gl_backend(), os.environ['MUJOCO_GL'], 'mujoco' in sys.modules)\n")
+    env = {k: v for k, v in os.environ.items() if k != "MUJOCO_GL"}
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
+    assert out.stdout.split() == ["osmesa", "osmesa", "False"], out.stderr
+    assert not (tmp_path / "x").exists()  # nothing was written
 
 
 def test_missing_opengl_is_a_clear_error(monkeypatch):

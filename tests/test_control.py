@@ -1,6 +1,5 @@
 """The limiter on its own (pure function) and on the simulated arm (what the arm does)."""
 
-import mujoco
 import numpy as np
 import pytest
 

@@ -43,6 +43,14 @@ def test_observation_layout_matches_the_state():
     d = np.linalg.norm(sc.goals - sc.start_ee, axis=1)
     others = [i for i in range(len(d)) if i != sc.true_goal]
     np.testing.assert_allclose(obs[lay["distances"]], d[[sc.true_goal, *others]], atol=1e-6)
+    # Where each goal lies from the tip, in the reach frame: the true goal straight ahead
+    # (no sideways part), at its horizontal distance along x̂; the others keep their distances.
+    offsets = obs[lay["goal_offsets"]].reshape(-1, 3)
+    true = sc.goals[sc.true_goal] - sc.start_ee
+    np.testing.assert_allclose(offsets[0], [np.linalg.norm(true[:2]), 0.0, true[2]], atol=1e-5)
+    np.testing.assert_allclose(np.linalg.norm(offsets, axis=1),
+                               np.linalg.norm(sc.goals[[sc.true_goal, *others]] - sc.start_ee,
+                                              axis=1), atol=1e-5)
     np.testing.assert_array_equal(obs[lay["encoder_state"]], 0.0)  # no predictor plugged in
 
 
@@ -81,7 +89,7 @@ def test_rewards_in_info_follow_the_formulas():
 def test_time_limit_truncates():
     env = ReachEnv(max_episode_steps=5)
     env.reset(seed=0)
-    for k in range(5):
+    for _ in range(5):
         _, _, term, trunc, _ = env.step(np.zeros(7, np.float32))
     assert trunc and not term
 
@@ -192,7 +200,7 @@ def test_vector_env_make_vec_and_autoreset():
     assert isinstance(venv, ReachVectorEnv)
     obs, _ = venv.reset(seed=0)
     assert obs.shape == (4, venv.single_observation_space.shape[0])
-    for k in range(3):
+    for _ in range(3):
         obs, rew, term, trunc, info = venv.step(np.zeros((4, 7), np.float32))
     assert trunc.all() and "final_obs" in info and info["_final_obs"].all()
     assert (venv.unwrapped.batch.t == 0).all()  # reset in the same step

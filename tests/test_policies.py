@@ -4,7 +4,7 @@ renders, and reach the goal on scenarios they were not trained on. The README's 
 
 import pytest
 
-from app.demo import BUNDLED, METHODS, demo_sources
+from legible.demo import BUNDLED, METHODS, demo_sources
 from training.evaluate import evaluate
 from training.policy import TrainedPolicy
 
@@ -22,3 +22,45 @@ def test_the_demo_renders_from_the_bundled_policies():
     sources = demo_sources()
     assert [s.method for s in sources] == list(METHODS)
     assert all(s.identity.startswith(f"run:bundled:{s.method}:") for s in sources)
+
+
+@pytest.fixture(scope="module")
+def legibility():
+    """Every bundled policy and the scripted reach on the same held-out seeded test set
+    (the first 10 successes per category, as `legible render` selects them), watched by the
+    Bayes observer with no reaction delay (benchmarks/legibility.py, at a tenth the size)."""
+    import pandas as pd
+
+    from study.legibility import episode_track, observer_measures
+    from study.observers import ObserverConfig
+    from training.clips import Source, select
+    from training.config import EnvConfig
+    from training.controllers import ScriptedController
+
+    env = EnvConfig()
+    sources = [Source("scripted", "controller:scripted", lambda: ScriptedController(seed=1))]
+    sources += [Source(m, m, lambda m=m: TrainedPolicy(BUNDLED / m)) for m in METHODS]
+    frames = []
+    for source in sources:
+        episodes, _ = select(source, env, seed=2027, per_category=10)
+        tracks = [episode_track(e, source.method, env.physics.control_period) for e in episodes]
+        frames.append(observer_measures(tracks, "bayes", ObserverConfig(reaction_delay_s=0.0)))
+    return pd.concat(frames).groupby("method")[["path_ratio", "trajectory_ratio",
+                                               "time_ratio"]].mean()
+
+
+@pytest.mark.parametrize("method", ["effdist", "trajdist"])
+def test_the_legible_policies_bend_their_paths_and_read_earlier(legibility, method):
+    """The paper's ordering (README "Bundled policies" has the full-size figures): longer
+    paths than FastApp's, more of the path left when the observer settles, less time."""
+    fast, legible = legibility.loc["fastapp"], legibility.loc[method]
+    assert legible.path_ratio > 1.1 * fast.path_ratio, legibility
+    assert legible.trajectory_ratio > fast.trajectory_ratio + 0.03, legibility
+    assert legible.time_ratio < fast.time_ratio, legibility
+
+
+def test_fastapp_stays_the_functional_reach(legibility):
+    """FastApp is the baseline motion: about as (il)legible as the scripted reach it bends."""
+    fast, base = legibility.loc["fastapp"], legibility.loc["scripted"]
+    assert abs(fast.trajectory_ratio - base.trajectory_ratio) < 0.08, legibility
+    assert fast.path_ratio < 1.1 * base.path_ratio, legibility

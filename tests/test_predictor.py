@@ -5,7 +5,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from training.config import PredictorConfig
+from training.config import PredictorConfig, PredictorTrainingConfig
 from training.predictor import MotionPredictor, cut_windows, pad_history
 
 
@@ -45,7 +45,8 @@ def test_windows_take_only_complete_futures():
 
 def test_overfits_lines_and_arcs_and_extrapolates_a_line():
     paths = lines_and_arcs(8, length=50)
-    predictor = MotionPredictor(PredictorConfig(val_fraction=0.0, batch_size=128), seed=0)
+    predictor = MotionPredictor(PredictorConfig(),
+                                PredictorTrainingConfig(val_fraction=0.0, batch_size=128), seed=0)
     hist, fut = cut_windows(paths, 10, 20)
     predictor.normalizer = predictor.normalizer.fit(np.concatenate(paths))
     initial = predictor.loss(hist, fut)["mse"]

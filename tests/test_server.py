@@ -2,20 +2,19 @@
 
 from __future__ import annotations
 
-import json
 import re
 import uuid
 from concurrent.futures import ThreadPoolExecutor
 
 import pytest
-from fastapi.testclient import TestClient
+from server_fixtures import METHODS, client, draw, start, view_of
 from sqlalchemy import func, select
 
 from app.db import NotMigrated, session_factory
 from app.main import create_app
 from app.models import Decline, LikertAnswer, Participant, SessionItem, Stroke, Study, StudyClip
 from app.services.assignment import enrol
-from server_fixtures import METHODS, client, draw, start, view_of
+
 
 def test_refuses_an_unmigrated_database(tmp_path, clips_root):
     from app.config import Settings
@@ -204,3 +203,24 @@ def test_concurrent_arrivals_get_distinct_balanced_slots(settings, study_id):
     with ThreadPoolExecutor(8) as pool:
         slots = list(pool.map(arrive, range(24)))
     assert sorted(slots).count(0) == 12 and sorted(slots).count(1) == 12
+
+
+def test_the_server_process_loads_no_simulator_and_no_analysis(tmp_path):
+    """app/ never imports training/ (DESIGN.md layers): a worker starts without torch or
+    mujoco, and pandas and scipy load only when the dashboard's results ask for them."""
+    import subprocess
+    import sys
+
+    url = f"sqlite:///{tmp_path / 'layers.db'}"
+    code = ("import sys\n"
+            "from app.db import upgrade\n"
+            f"upgrade({url!r})\n"
+            "from app.config import Settings\n"
+            "from app.main import create_app\n"
+            f"create_app(Settings(database_url={url!r}))\n"
+            "heavy = ('torch', 'mujoco', 'training', 'stable_baselines3', 'pandas', 'scipy',\n"
+            "         'matplotlib')\n"
+            "print(' '.join(m for m in heavy if m in sys.modules) or 'none')\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=120)
+    assert out.stdout.strip() == "none", out.stdout + out.stderr

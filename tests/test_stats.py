@@ -1,4 +1,5 @@
-"""Statistics against a hand-worked example and against scipy directly."""
+"""Statistics against hand-worked examples, R's figures and, as an independent cross-check
+of our own rank arithmetic, scipy."""
 
 import math
 
@@ -13,7 +14,7 @@ def test_describe_uses_the_sample_sd():
     d = describe([1.0, 2.0, 3.0, 4.0, 10.0])
     # M = 20/5 = 4; deviations -3,-2,-1,0,6 -> squares 9+4+1+0+36 = 50; SD = sqrt(50/4)
     assert d.n == 5 and d.M == 4.0 and d.Mdn == 3.0
-    assert d.SD == pytest.approx(math.sqrt(12.5))
+    assert pytest.approx(math.sqrt(12.5)) == d.SD
 
 
 def test_describe_ignores_missing_values():
@@ -35,6 +36,18 @@ def test_rank_sum_hand_worked_with_ties():
     assert res.z == pytest.approx(-0.917249, abs=1e-6) and res.p == pytest.approx(0.359012, abs=1e-6)
 
 
+def test_rank_sum_hand_worked_without_ties():
+    """The normal approximation of R's wilcox.test(a, b, exact = FALSE, correct = TRUE):
+    pooled ranks of a are 1, 2, 4, 5, 6 -> R = 18, U = 18 - 5*6/2 = 3 (W in R); mean 10,
+    sigma^2 = 5*4*10/12; z = -(10 - 3 - 0.5) / sigma = -1.59217;
+    p = 2 Phi(-|z|) = erfc(|z| / sqrt 2) = 0.11135."""
+    res = rank_sum([1.1, 2.2, 3.3, 4.4, 5.5], [3.0, 6.1, 7.2, 8.3])
+    assert res.U == 3.0
+    assert res.z == pytest.approx(-6.5 / math.sqrt(200 / 12))
+    assert res.z == pytest.approx(-1.592168, abs=1e-6) and res.p == pytest.approx(0.111347, abs=1e-6)
+    assert (res.n_a, res.n_b) == (5, 4) and res.r == pytest.approx(res.z / 3.0)
+
+
 def test_rank_sum_matches_scipy():
     rng = np.random.default_rng(1)
     for _ in range(25):
@@ -42,7 +55,7 @@ def test_rank_sum_matches_scipy():
         b = rng.integers(1, 6, size=rng.integers(5, 40)).astype(float)
         ref = sps.mannwhitneyu(a, b, alternative="two-sided", method="asymptotic")
         res = rank_sum(a, b)
-        assert res.U == pytest.approx(ref.statistic)
+        assert pytest.approx(ref.statistic) == res.U
         assert res.p == pytest.approx(ref.pvalue, rel=1e-9)
         assert 2 * sps.norm.sf(abs(res.z)) == pytest.approx(ref.pvalue, rel=1e-9)
 

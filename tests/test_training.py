@@ -10,7 +10,7 @@ import torch
 from click.testing import CliRunner
 
 from legible.cli import main
-from training.config import EnvConfig, PPOConfig, PredictorConfig, RewardConfig, TrainConfig
+from training.config import EnvConfig, PPOConfig, PredictorTrainingConfig, RewardConfig, TrainConfig
 from training.env import ReachBatch
 from training.joint import RunError, checkpoints, start_run, train
 from training.policy import TrainedPolicy
@@ -18,12 +18,16 @@ from training.recording import record
 from training.scenarios import scenario
 
 TINY = dict(iterations=2, updates_per_iteration=2, envs=4,
-            ppo=PPOConfig(n_steps=16, batch_size=32, n_epochs=2),
-            predictor=PredictorConfig(steps=10))
+            ppo=PPOConfig(n_steps=16, batch_size=32, n_epochs=2, action_repeat=5),
+            predictor_training=PredictorTrainingConfig(steps=10))
 
 
-def tiny_run(path, **overrides):
-    start_run(TrainConfig(**{**TINY, **overrides}), path)
+def tiny_config(reward: str = "fastapp", **overrides) -> TrainConfig:
+    return TrainConfig(**{**TINY, "env": EnvConfig(reward=reward), **overrides})
+
+
+def tiny_run(path, reward: str = "fastapp", **overrides):
+    start_run(tiny_config(reward, **overrides), path)
     train(path, progress=False)
     return path
 
@@ -44,7 +48,7 @@ def trajdist_run(tmp_path_factory):
 def test_a_short_run_goes_through_every_part_of_the_loop(trajdist_run):
     run = trajdist_run
     config = json.loads((run / "config.json").read_text())
-    assert config["reward"] == "trajdist"
+    assert config["env"]["reward"] == "trajdist"
     assert [c.iteration for c in checkpoints(run)] == [0, 1, 2]
     for name in ("policy.zip", "normalizer.pkl", "predictor.pt", "state.json"):
         assert (run / "checkpoints" / "iter-0002" / name).exists()
@@ -71,14 +75,16 @@ def test_checkpoint_round_trip_gives_the_same_actions(trajdist_run):
         batch.reset_env(i, s)
     obs = a.normalizer.normalize_obs(batch.observe())
     expected, _ = a.model.predict(obs, deterministic=True)
-    # A residual policy: the scripted reach's command plus the scaled action.
-    scale = a.train_config.residual_scale
-    np.testing.assert_allclose(a.act(batch), a.base.act(batch) + scale * expected, atol=1e-8)
+    # A residual policy: the scripted reach bent by the action's tip offset.
+    from training.residual import command
+
+    np.testing.assert_allclose(a.act(batch), command(a.base, batch, expected,
+                                                     a.train_config.residual), atol=1e-8)
     # The encoder state in the observation is a trained predictor's, not zeros: the one the
     # final policy was trained with (iteration 1's), not the one trained after it.
     assert np.abs(batch.encoder_state).sum() > 0
-    seen = torch.load(trajdist_run / "checkpoints" / "iter-0001" / "predictor.pt", weights_only=False)
-    newest = torch.load(trajdist_run / "checkpoints" / "iter-0002" / "predictor.pt", weights_only=False)
+    seen = torch.load(trajdist_run / "checkpoints" / "iter-0001" / "predictor.pt", weights_only=True)
+    newest = torch.load(trajdist_run / "checkpoints" / "iter-0002" / "predictor.pt", weights_only=True)
     used = a.predictor.state_dict()["net"]
     assert all(torch.equal(used[k], seen["net"][k]) for k in used)
     assert not all(torch.equal(used[k], newest["net"][k]) for k in used)
@@ -91,7 +97,7 @@ def test_same_seed_same_result_and_resume_is_exact(tmp_path, trajdist_run):
                                   pd.read_csv(trajdist_run / "metrics.csv"))
 
     stopped = tmp_path / "stopped"
-    start_run(TrainConfig(**{**TINY, "reward": "trajdist"}), stopped)
+    start_run(tiny_config("trajdist"), stopped)
     train(stopped, iterations=1, progress=False)  # as if stopped after iteration 1
     train(stopped, progress=False)                # --resume
     assert same_params(policy_params(stopped), policy_params(trajdist_run))
@@ -114,6 +120,24 @@ def test_loading_refuses_a_mismatched_config(tmp_path, trajdist_run):
         TrainedPolicy(run)
     with pytest.raises(RunError, match="already holds a run"):
         start_run(TrainConfig(), run)
+    config["bogus"] = 1  # an older or hand-edited config: a message, not a traceback
+    (run / "config.json").write_text(json.dumps(config))
+    with pytest.raises(RunError, match="not a config this version of Legible can read"):
+        TrainedPolicy(run)
+
+
+def test_the_reward_lives_in_one_place():
+    """config.json names the run's reward once (env.reward); iteration 1 trains FastApp."""
+    config = tiny_config("effdist", env=EnvConfig(reward="effdist", omega=12.0))
+    stored = json.loads(json.dumps(config.to_dict()))
+    assert "reward" not in stored and "omega" not in stored and "predictor" not in stored
+    assert stored["env"]["reward"] == "effdist" and stored["env"]["omega"] == 12.0
+    assert config.env_config(1).reward == "fastapp" and config.env_config(1).omega is None
+    assert config.env_config(2) == config.env and config.env_config(2).legibility_weight == 12.0
+    assert TrainConfig.from_dict(stored) == config
+    # The env's history, horizon and encoder state come from the predictor's shape.
+    env = config.env
+    assert (env.history_len, env.prediction_len, env.encoder_state_dim) == (10, 20, 16)
 
 
 def test_cli_train_resume_and_evaluate(tmp_path, trajdist_run):
@@ -121,7 +145,7 @@ def test_cli_train_resume_and_evaluate(tmp_path, trajdist_run):
     shutil.copytree(trajdist_run, out)
     runner = CliRunner()
     clash = runner.invoke(main, ["train", "--resume", "--out", str(out), "--reward", "effdist"])
-    assert clash.exit_code == 1 and "was made with reward='trajdist'" in clash.output
+    assert clash.exit_code == 1 and "was made with env.reward='trajdist'" in clash.output
     fresh = runner.invoke(main, ["train", "--out", str(out)])
     assert fresh.exit_code == 1 and "already holds a run" in fresh.output
     result = runner.invoke(main, ["evaluate", str(out), "--episodes", "6", "--json"])
@@ -155,7 +179,7 @@ def test_ppo_learns_an_easy_reach(tmp_path):
     went 4.5 % -> 7.0 %.)"""
     easy = EnvConfig(rewards=RewardConfig(arrival_distance=0.15), max_episode_steps=100)
     config = TrainConfig(iterations=1, updates_per_iteration=30, envs=16, env=easy,
-                         ppo=PPOConfig(n_steps=32, batch_size=256),
+                         ppo=PPOConfig(n_steps=32, batch_size=256, action_repeat=5),
                          curriculum=None, base=None)
     start_run(config, tmp_path / "easy")
     train(tmp_path / "easy", progress=False)
@@ -181,7 +205,7 @@ def test_analyze_with_the_seq2seq_observer_of_a_run(tmp_path, trajdist_run):
     from study.synthetic import make_clips
 
     (tmp_path / "clips").mkdir()
-    (tmp_path / "clips" / "manifest.json").write_text(json.dumps(make_clips(per_method=4, seed=2)))
+    make_clips(per_method=4, seed=2).write(tmp_path / "clips")
     result = CliRunner().invoke(main, ["analyze", "--observer", "seq2seq", "--predictor",
                                        str(trajdist_run), "--clips", str(tmp_path / "clips"),
                                        "--out", str(tmp_path / "out")])
@@ -190,9 +214,10 @@ def test_analyze_with_the_seq2seq_observer_of_a_run(tmp_path, trajdist_run):
     assert set(t2.method) == {"fastapp", "effdist", "trajdist"}
 
 
-def test_a_residual_policy_adds_a_bounded_correction_to_the_scripted_reach(trajdist_run):
+def test_a_residual_policy_offsets_the_tool_tip_of_the_scripted_reach(trajdist_run):
+    from training.config import ResidualConfig
     from training.controllers import ScriptedController
-    from training.residual import base_controller, command
+    from training.residual import base_controller, command, joint_offsets, tip_jacobians
 
     policy = TrainedPolicy(trajdist_run)
     config = policy.config
@@ -201,14 +226,32 @@ def test_a_residual_policy_adds_a_bounded_correction_to_the_scripted_reach(trajd
     for i, sc in enumerate(scenarios):
         batch.reset_env(i, sc)
     base = ScriptedController(seed=policy.train_config.seed)
-    zero = np.zeros((len(scenarios), 7))
-    np.testing.assert_array_equal(command(base, batch, zero, 0.1), base.act(batch))
-    np.testing.assert_array_equal(command(None, batch, zero + 0.3, 0.1), zero + 0.3)
-    bound = policy.train_config.residual_scale * config.limits.max_velocity
-    for _ in range(12):  # the correction stays within scale x the action's range
-        desired = policy.act(batch)
-        assert np.abs(desired - base.act(batch)).max() <= bound + 1e-9
-        batch.step(desired)
+    residual = ResidualConfig()
+    zero = np.zeros((len(scenarios), 3))
+    np.testing.assert_array_equal(command(base, batch, zero, residual), base.act(batch))
+    bare = np.zeros((len(scenarios), 7)) + 0.3
+    np.testing.assert_array_equal(command(None, batch, bare, residual), bare)
+    # The joint offset moves the tip by the asked offset (to first order): J Δq ≈ Δx.
+    jac = tip_jacobians(batch)
+    dx = np.array([[0.05, 0.0, 0.0], [0.0, -0.05, 0.0], [0.0, 0.0, 0.05], [0.03, 0.03, 0.0]])
+    dq = joint_offsets(jac, dx, residual.damping)
+    np.testing.assert_allclose(np.einsum("bij,bj->bi", jac, dq), dx, atol=0.01)
+    # ... and is the minimum-norm one: nothing of it lies in the Jacobian's null space.
+    for j, q in zip(jac, dq):
+        null = np.eye(7) - np.linalg.pinv(j) @ j
+        assert np.linalg.norm(null @ q) < 1e-6 * max(1.0, np.linalg.norm(q))
+    # Pushing the tip to the left of the reach (the reach frame's ŷ) at full authority moves
+    # it to the left of the base's path.
+    push = np.tile([0.0, 1.0, 0.0], (len(scenarios), 1))
+    ref, bent = ReachBatch(config, len(scenarios)), ReachBatch(config, len(scenarios))
+    for b in (ref, bent):
+        for i, sc in enumerate(scenarios):
+            b.reset_env(i, sc)
+    for _ in range(20):
+        ref.step(command(base, ref, zero, residual))
+        bent.step(command(base, bent, push, residual))
+    left = bent.frames[:, 1]  # ŷ of each episode in world coordinates
+    assert (np.einsum("bi,bi->b", bent.sim.ee() - ref.sim.ee(), left)).min() > 0.02
     assert base_controller(None, 0) is None
     with pytest.raises(ValueError, match="base must be one of scripted"):
         TrainConfig(base="rrt")
@@ -244,3 +287,34 @@ def test_curriculum_tightens_to_the_task_radius_and_no_further():
     assert env.rewards.arrival_distance == pytest.approx(0.05) and env.reward == "fastapp"
     assert Curriculum(TrainConfig(curriculum=None)).radius == 0.05
     assert Curriculum(config, radius=0.07).radius == 0.07  # restored from a checkpoint
+
+
+def _legibility_return(policy: TrainedPolicy, scenarios) -> np.ndarray:
+    """Each episode's undiscounted EffDist sum Σ r_legible, the policy acting deterministically."""
+    batch = ReachBatch(policy.config, len(scenarios), policy.predictor)
+    for i, sc in enumerate(scenarios):
+        batch.reset_env(i, sc)
+    total, active = np.zeros(len(scenarios)), np.ones(len(scenarios), bool)
+    while active.any():
+        _, term, trunc, info = batch.step(policy.act(batch), active)
+        total[active] += info["r_effdist"][active]
+        active &= ~(term | trunc)
+    return total
+
+
+def test_a_short_effdist_run_raises_the_legibility_return(tmp_path):
+    """Iteration 1 trains FastApp, iteration 2 EffDist (Algorithm 1): on the same held-out
+    scenarios the EffDist return of iteration 2's policy beats iteration 1's, and its path
+    is longer: the task-space residual lets the paper's reward bend the reach."""
+    config = TrainConfig(iterations=2, updates_per_iteration=12, envs=16, seed=0,
+                         env=EnvConfig(reward="effdist"),
+                         ppo=PPOConfig(n_steps=16, batch_size=256),
+                         predictor_training=PredictorTrainingConfig(steps=50))
+    run = tmp_path / "effdist"
+    start_run(config, run)
+    train(run, progress=False)
+    scenarios = [scenario(99, c, i) for c in ("same_side", "different_side", "middle")
+                 for i in range(8)]
+    before = _legibility_return(TrainedPolicy(run, iteration=1), scenarios)
+    after = _legibility_return(TrainedPolicy(run, iteration=2), scenarios)
+    assert after.mean() > before.mean() + 0.05, (before.mean(), after.mean())

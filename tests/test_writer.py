@@ -9,13 +9,13 @@ import uuid
 
 import httpx
 from fastapi import HTTPException
+from server_fixtures import circle, client, start, view_of
 from sqlalchemy import event, func, select
 
 from app.db import session_factory
 from app.main import create_app
 from app.models import Decline, Stroke
 from app.writer import BatchWriter
-from server_fixtures import circle, client, start, view_of
 
 
 def decline_job(study_id: int, fail: bool = False, seen: list | None = None):

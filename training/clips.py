@@ -30,11 +30,14 @@ from pathlib import Path
 
 import numpy as np
 
+from contracts.manifest import Camera, Clip, ClipSet, Manifest, Skipped
 from training.config import CATEGORIES, EnvConfig, RenderConfig
 from training.recording import Controller, Episode, record
 from training.scenarios import scenario
 
-MANIFEST = "manifest.json"
+
+class SelectionError(RuntimeError):
+    """A method that cannot fill a category of the clip set within the tries."""
 
 
 @dataclass(frozen=True)
@@ -54,7 +57,7 @@ def clip_id(source: Source, sc_key: str, env: EnvConfig, render: RenderConfig) -
 
 def select(source: Source, env: EnvConfig, seed: int, per_category: int,
            categories: Iterable[str] = CATEGORIES, chunk: int | None = None,
-           max_tries: int = 20) -> tuple[list[Episode], list[dict]]:
+           max_tries: int = 20) -> tuple[list[Episode], list[Skipped]]:
     """The first `per_category` successful episodes per category, and the skipped ones."""
     chosen, skipped = [], []
     for category in categories:
@@ -68,14 +71,15 @@ def select(source: Source, env: EnvConfig, seed: int, per_category: int,
                 if ep.outcome == "success":
                     found.append(ep)
                 else:
-                    skipped.append({"method": source.method, "category": category,
-                                    "scenario_seed": seed, "scenario_index": ep.scenario.index,
-                                    "reason": ep.outcome})
+                    skipped.append(Skipped(method=source.method, category=category,
+                                           scenario_seed=seed,
+                                           scenario_index=ep.scenario.index,
+                                           reason=ep.outcome))
             start += size
             if len(found) == per_category:
                 break
         else:
-            raise RuntimeError(f"{source.method} succeeded on only {len(found)} of "
+            raise SelectionError(f"{source.method} succeeded on only {len(found)} of "
                                f"{start} {category} scenarios; wanted {per_category}")
         chosen.extend(found)
     return chosen, skipped
@@ -109,7 +113,8 @@ def clip_frames(job: dict, every: int = 1):
     when asked (previews, checks).
 
     Returns (frame times in video seconds, motion duration, camera, ee, frame iterator);
-    `ee` (F, 3) receives each frame's tool-tip position as the iterator renders it.
+    `ee` (F, 3) is every frame's tool-tip position, complete before any frame is rendered
+    (kinematics only, so it costs nothing beside the rendering).
     """
     import mujoco
 
@@ -128,23 +133,26 @@ def clip_frames(job: dict, every: int = 1):
     model, data, idx, renderer = (_worker[k] for k in ("model", "data", "index", "renderer"))
     data.mocap_pos[idx.goal_mocap] = np.asarray(job["goals"], float)
     t, q, duration = _frame_qpos(np.asarray(job["qpos"], float), env.physics.control_period, render)
+    ee = np.zeros((len(t), 3))
+    for i, qi in enumerate(q):
+        data.qpos[idx.qpos_adr] = qi
+        mujoco.mj_kinematics(model, data)
+        ee[i] = data.site_xpos[idx.tool_tip]
     data.qpos[idx.qpos_adr] = q[0]
     mujoco.mj_forward(model, data)
     camera = camera_from(model, data, idx.camera, render.width, render.height)
-    ee = np.zeros((len(t), 3))
 
     def frames():
         for i in range(0, len(q), every):
             data.qpos[idx.qpos_adr] = q[i]
             mujoco.mj_kinematics(model, data)
-            ee[i] = data.site_xpos[idx.tool_tip]
             renderer.update_scene(data, camera=idx.camera)
             yield renderer.render()
 
     return t, duration, camera, ee, frames()
 
 
-def render_clip(job: dict) -> dict:
+def render_clip(job: dict) -> Clip:
     """Render and encode one clip; returns its manifest record (runs in a worker)."""
     from training.video import encode
 
@@ -158,20 +166,19 @@ def render_clip(job: dict) -> dict:
     step = np.r_[0.0, np.linalg.norm(np.diff(ee, axis=0), axis=1)]
     path_length = np.cumsum(step)
     ee_px = camera.project(ee)
-    return {
-        "id": job["id"], "file": path.name, "method": job["method"],
-        "category": job["category"], "scenario_seed": job["scenario_seed"],
-        "scenario_index": job["scenario_index"], "true_goal": job["true_goal"],
-        "goals_world": goals.tolist(), "goals_px": camera.project(goals).round(2).tolist(),
-        "motion_start_s": render.hold_start_s, "duration_s": round(duration, 6),
-        "n_frames": count, "path_length_total": round(float(path_length[-1]), 6),
-        "frames": [{"t": round(float(ti), 6), "ee_world": e.round(6).tolist(),
-                    "ee_px": p.round(2).tolist(), "path_length": round(float(L), 6)}
-                   for ti, e, p, L in zip(t, ee, ee_px, path_length)],
-    }
+    return Clip(
+        id=job["id"], file=path.name, method=job["method"], category=job["category"],
+        scenario_seed=job["scenario_seed"], scenario_index=job["scenario_index"],
+        true_goal=job["true_goal"], goals_world=goals.tolist(),
+        goals_px=camera.project(goals).round(2).tolist(), motion_start_s=render.hold_start_s,
+        duration_s=round(duration, 6), n_frames=count,
+        path_length_total=round(float(path_length[-1]), 6),
+        frames=[{"t": round(float(ti), 6), "ee_world": e.round(6).tolist(),
+                 "ee_px": p.round(2).tolist(), "path_length": round(float(L), 6)}
+                for ti, e, p, L in zip(t, ee, ee_px, path_length)])
 
 
-def scene_camera(env: EnvConfig, render: RenderConfig) -> dict:
+def scene_camera(env: EnvConfig, render: RenderConfig) -> Camera:
     """The participant camera's pose and intrinsics (it is fixed in the world)."""
     import mujoco
 
@@ -181,8 +188,8 @@ def scene_camera(env: EnvConfig, render: RenderConfig) -> dict:
     model = build_model(env)
     data = mujoco.MjData(model)
     mujoco.mj_forward(model, data)
-    return camera_from(model, data, SceneIndex(model).camera, render.width,
-                       render.height).to_json()
+    return Camera(**camera_from(model, data, SceneIndex(model).camera, render.width,
+                                render.height).to_json())
 
 
 # -- driver -----------------------------------------------------------------------------------
@@ -197,25 +204,17 @@ def make_job(source: Source, episode: Episode, env: EnvConfig, render: RenderCon
             "env": env.to_dict(), "render": dataclasses.asdict(render)}
 
 
-def _write_atomic(path: Path, data: dict) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(data))
-    os.replace(tmp, path)
-
-
 def build_clip_set(sources: list[Source], name: str, out: str | Path, per_category: int,
                    seed: int = 0, env: EnvConfig | None = None,
                    render: RenderConfig | None = None, workers: int = 1,
-                   progress: Callable | None = None) -> dict:
+                   progress: Callable | None = None) -> Manifest:
     """Select, render (resuming) and write the manifest of one clip set; returns it."""
     env = env or EnvConfig()
     render = render or RenderConfig()
     folder = Path(out) / name
     folder.mkdir(parents=True, exist_ok=True)
-    manifest_path = folder / MANIFEST
-    old = {}
-    if manifest_path.exists():
-        old = {c["id"]: c for c in json.loads(manifest_path.read_text()).get("clips", [])}
+    previous = Manifest.read_if_present(folder)
+    old = {c.id: c for c in previous.clips} if previous else {}
 
     jobs, kept, skipped = [], [], []
     for source in sources:
@@ -224,7 +223,7 @@ def build_clip_set(sources: list[Source], name: str, out: str | Path, per_catego
         for ep in episodes:
             sc = ep.scenario
             cid = clip_id(source, sc.key(), env, render)
-            if cid in old and (folder / old[cid]["file"]).exists():
+            if cid in old and (folder / old[cid].file).exists():
                 kept.append(old[cid])
                 continue
             jobs.append(make_job(source, ep, env, render, folder))
@@ -248,20 +247,18 @@ def build_clip_set(sources: list[Source], name: str, out: str | Path, per_catego
         bar.close()
 
     order = {(s.method): k for k, s in enumerate(sources)}
-    records.sort(key=lambda c: (order.get(c["method"], 99), CATEGORIES.index(c["category"]),
-                                c["scenario_index"]))
-    manifest = {
-        "set": {"name": name, "created": dt.datetime.now(dt.timezone.utc).isoformat(),
-                "fps": render.fps, "width": render.width, "height": render.height,
-                "camera": scene_camera(env, render), "env_config_hash": env.config_hash(),
-                "hold_start_s": render.hold_start_s, "hold_end_s": render.hold_end_s,
-                "seed": seed, "per_category": per_category,
-                "methods": [s.method for s in sources]},
-        "clips": records,
-        "skipped": skipped,
-    }
-    _write_atomic(manifest_path, manifest)
-    live = {c["file"] for c in records}
+    records.sort(key=lambda c: (order.get(c.method, 99), CATEGORIES.index(c.category),
+                                c.scenario_index))
+    manifest = Manifest(
+        clip_set=ClipSet(name=name, created=dt.datetime.now(dt.UTC).isoformat(),
+                         fps=render.fps, width=render.width, height=render.height,
+                         camera=scene_camera(env, render), env_config_hash=env.config_hash(),
+                         hold_start_s=render.hold_start_s, hold_end_s=render.hold_end_s,
+                         seed=seed, per_category=per_category,
+                         methods=[s.method for s in sources]),
+        clips=records, skipped=skipped)
+    manifest.write(folder)
+    live = {c.file for c in records}
     for stale in folder.glob("*.mp4"):  # clips of an earlier selection that no longer belong
         if stale.name not in live:
             stale.unlink()

@@ -12,6 +12,16 @@ import dataclasses
 import hashlib
 import json
 from dataclasses import dataclass, field
+from typing import Any, Self
+
+from pydantic import ConfigDict, TypeAdapter
+
+from contracts.names import CATEGORIES, METHODS
+
+__all__ = ["ARM_JOINTS", "BASES", "CATEGORIES", "REWARDS", "CurriculumConfig", "EnvConfig",
+           "LimitsConfig", "PPOConfig", "PhysicsConfig", "PredictorConfig",
+           "PredictorTrainingConfig", "RenderConfig", "ResidualConfig", "RewardConfig",
+           "SceneConfig", "TrainConfig"]
 
 ARM_JOINTS: tuple[str, ...] = (
     "robot0:shoulder_pan_joint",
@@ -23,12 +33,24 @@ ARM_JOINTS: tuple[str, ...] = (
     "robot0:wrist_roll_joint",
 )
 
-REWARDS: tuple[str, ...] = ("fastapp", "effdist", "trajdist")
-
-CATEGORIES: tuple[str, ...] = ("same_side", "different_side", "middle")
+#: The legibility rewards are the study's methods (contracts/names.py).
+REWARDS: tuple[str, ...] = METHODS
 
 #: Controllers a policy's action can be a residual on (training/residual.py).
 BASES: tuple[str, ...] = ("scripted",)
+
+
+class _Stored:
+    """What a config that is written to disk (config.json, a clip's job) can do."""
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)  # type: ignore[call-overload]
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> Self:
+        """Inverse of `to_dict`, validated: pydantic builds the nested dataclasses, turns
+        JSON's lists back into tuples, and refuses an unknown key or a wrong type."""
+        return TypeAdapter(cls).validate_python(data)
 
 
 @dataclass(frozen=True)
@@ -130,7 +152,24 @@ class RewardConfig:
 
 
 @dataclass(frozen=True)
-class EnvConfig:
+class PredictorConfig:
+    """The motion predictor's shape; the defaults are the paper's (2 × 8 GRU, 10 → 20). The
+    env's history, prediction horizon and encoder-state size are derived from it."""
+
+    #: Past tool-tip positions in the predictor's input (and in the observation).
+    history_len: int = 10
+    #: Predicted future positions (used by TrajDist).
+    horizon: int = 20
+    layers: int = 2
+    units: int = 8
+
+    @property
+    def state_dim(self) -> int:
+        return self.layers * self.units
+
+
+@dataclass(frozen=True)
+class EnvConfig(_Stored):
     """Everything that defines an episode; passed whole to the env's constructor."""
 
     scene: SceneConfig = field(default_factory=SceneConfig)
@@ -141,12 +180,7 @@ class EnvConfig:
     #: None: use rewards.omega[reward]; a number overrides it.
     omega: float | None = None
     max_episode_steps: int = 250
-    #: Past end-effector positions in the observation and in the predictor's input.
-    history_len: int = 10
-    #: Predicted future positions (the predictor's output horizon, used by TrajDist).
-    prediction_len: int = 20
-    #: Size of the predictor's encoder state in the observation (2 layers × 8 units).
-    encoder_state_dim: int = 16
+    predictor: PredictorConfig = field(default_factory=PredictorConfig)
 
     def __post_init__(self) -> None:
         if self.reward not in REWARDS:
@@ -158,20 +192,19 @@ class EnvConfig:
     def legibility_weight(self) -> float:
         return self.rewards.omega[self.reward] if self.omega is None else float(self.omega)
 
-    def to_dict(self) -> dict:
-        return dataclasses.asdict(self)
+    @property
+    def history_len(self) -> int:
+        """Past tool-tip positions in the observation: the predictor's input length."""
+        return self.predictor.history_len
 
-    @classmethod
-    def from_dict(cls, data: dict) -> "EnvConfig":
-        """Inverse of `to_dict` (JSON turns tuples into lists; this turns them back)."""
-        parts = {"scene": SceneConfig, "physics": PhysicsConfig, "limits": LimitsConfig,
-                 "rewards": RewardConfig}
-        values = dict(data)
-        for name, kind in parts.items():
-            if name in values:
-                values[name] = kind(**{k: tuple(v) if isinstance(v, list) else v
-                                       for k, v in values[name].items()})
-        return cls(**values)
+    @property
+    def prediction_len(self) -> int:
+        return self.predictor.horizon
+
+    @property
+    def encoder_state_dim(self) -> int:
+        return self.predictor.state_dim
+
 
     def config_hash(self) -> str:
         """A short stable digest: two configs that simulate the same episodes hash equal."""
@@ -196,16 +229,12 @@ class RenderConfig:
 
 
 @dataclass(frozen=True)
-class PredictorConfig:
-    """Network size and training schedule; the defaults are the paper's (2 × 8 GRU, 10 → 20)."""
+class PredictorTrainingConfig:
+    """The predictor's training schedule (Algorithm 1, lines 13–16)."""
 
-    history_len: int = 10
-    horizon: int = 20
-    layers: int = 2
-    units: int = 8
     lr: float = 3e-3
     batch_size: int = 256
-    #: Optimiser steps per predictor-training phase (Algorithm 1, lines 13–16).
+    #: Optimiser steps per predictor-training phase.
     steps: int = 600
     #: Fraction of the buffer's trajectories held out for validation (whole trajectories, so
     #: overlapping windows of one trajectory never sit on both sides).
@@ -213,22 +242,17 @@ class PredictorConfig:
     #: At most this many windows are cut from the buffer (a random subset beyond it).
     max_windows: int = 200_000
 
-    @property
-    def state_dim(self) -> int:
-        return self.layers * self.units
-
 
 @dataclass(frozen=True)
 class PPOConfig:
     """PPO (Algorithm 2) through Stable-Baselines3: γ from the paper, the rest from the usual
     MuJoCo settings (SB3 zoo / CleanRL), chosen by the learning curves in the README."""
 
-    #: The paper's 1e-3 learned 7x worse here: 6 % success at 5 cm after 4.0 M steps, against
-    #: 44 % after 2.5 M steps at 3e-4 (same seed and schedule; README, "Learning").
+    #: Not the paper's 1e-3, which learned far worse here (README, "Learning").
     learning_rate: float = 3e-4
     gamma: float = 0.99
     #: Decisions per environment per update (× envs × action_repeat control steps).
-    n_steps: int = 64
+    n_steps: int = 32
     batch_size: int = 512
     n_epochs: int = 10
     gae_lambda: float = 0.95
@@ -238,17 +262,20 @@ class PPOConfig:
     max_grad_norm: float = 0.5
     #: Hidden layers of the policy (and, separately, of the value network).
     hidden: tuple[int, ...] = (64, 64)
-    #: Initial log standard deviation of the (state-independent) Gaussian policy.
+    #: Initial log standard deviation of the (state-independent) Gaussian policy: on the
+    #: scripted base e^−1 · 0.2 m ≈ 7 cm of exploration at the tool tip.
     log_std_init: float = -1.0
     #: Running normalisation of the rewards (the observations are always normalised).
     norm_reward: bool = True
     #: Generalised state-dependent exploration (SB3 `use_sde`): noise that stays coherent
-    #: over a rollout. From scratch (base None) the slow arm needs it; as a residual on the
-    #: scripted reach it made 15–25 % of the training episodes collide against 1–2 % with
-    #: plain Gaussian noise. None: on without a base, off with one (`TrainConfig.sde`).
+    #: over a rollout, which the slow arm needs from scratch and which made a residual on
+    #: the scripted reach collide (README, "Learning"). None: on without a base, off with
+    #: one (`TrainConfig.sde`).
     use_sde: bool | None = None
-    #: Control steps each policy decision is held for (see training/sb3_env.py).
-    action_repeat: int = 5
+    #: Control steps each policy decision is held for (see training/sb3_env.py): 1 s, so
+    #: that one decision moves the tip measurably under the acceleration limit (README,
+    #: "Learning"; the from-scratch runs there used 5).
+    action_repeat: int = 10
 
 
 @dataclass(frozen=True)
@@ -268,12 +295,38 @@ class CurriculumConfig:
 
 
 @dataclass(frozen=True)
-class TrainConfig:
-    """One `legible train` run (Algorithm 1): what `config.json` of a run directory holds."""
+class ResidualConfig:
+    """The task-space residual on the scripted reach (training/residual.py).
 
-    reward: str = "fastapp"
-    #: None: the paper's ω for the reward (RewardConfig.omega).
-    omega: float | None = None
+    The policy's action a ∈ [−1, 1]³ asks for the tool tip to be `scale`·a metres away from
+    where the base's planned path puts it, fading out with the fraction of that path still
+    ahead (so the reach still ends at the goal). Legibility lives in the tool tip's path, so
+    a 3-D tip offset is what the rewards act on directly (README, "Learning", for why not
+    joint-velocity residuals). The offset is mapped to joints by damped least squares (the
+    minimum-norm joint change, so no null-space drift) and goes through the same limiter
+    as any command.
+    """
+
+    #: The largest tip offset (m) per axis; the paper's legible paths bend 10–20 cm.
+    scale: float = 0.2
+    #: 1/s: how fast the arm is pulled towards the offset path (the base's own tracking
+    #: gain is 1/s; the acceleration limit is what really bounds it).
+    gain: float = 2.0
+    #: Damping of the least-squares inverse of the tip Jacobian (m).
+    damping: float = 0.05
+
+    def __post_init__(self) -> None:
+        if self.scale <= 0 or self.gain <= 0 or self.damping <= 0:
+            raise ValueError("residual scale, gain and damping must be positive")
+
+
+@dataclass(frozen=True)
+class TrainConfig(_Stored):
+    """One `legible train` run (Algorithm 1): what `config.json` of a run directory holds.
+
+    The reward of iterations 2+ and its ω are the env's (`env.reward`, `env.omega`):
+    iteration 1 always trains with FastApp (`env_config`)."""
+
     iterations: int = 3
     #: PPO updates per iteration; one update = n_steps × envs environment steps.
     updates_per_iteration: int = 300
@@ -281,35 +334,31 @@ class TrainConfig:
     seed: int = 0
     env: EnvConfig = field(default_factory=EnvConfig)
     ppo: PPOConfig = field(default_factory=PPOConfig)
-    predictor: PredictorConfig = field(default_factory=PredictorConfig)
+    predictor_training: PredictorTrainingConfig = field(default_factory=PredictorTrainingConfig)
     #: None: no curriculum (goals count as reached at the task's radius from the start).
     #: A policy without a base needs it (`legible train --base none --curriculum`); on the
-    #: scripted base it hurts: the residual learnt for the wide radius's short episodes
-    #: drove the arm into the table once the radius shrank (collisions 2 % → 45 %).
+    #: scripted base it hurts (README, "Learning").
     curriculum: CurriculumConfig | None = None
-    #: The controller whose command the policy's action is added to (residual RL,
+    #: The controller whose reach the policy's action bends (residual RL,
     #: training/residual.py); None: the policy alone commands the joints, as in the paper.
-    #: From scratch PPO reached 56 % success after 4 M steps here (README, "Learning"), far
-    #: from the 95 % the bundled policies need; on the scripted reach it starts near 99 %
-    #: and the legibility reward shapes the motion from the first update.
     base: str | None = "scripted"
-    #: The policy's action (in ±max_velocity) is scaled by this before it is added to the
-    #: base's command. A 7-joint arm magnifies joint noise at the tool tip: exploring at
-    #: 0.135 rad/s on the full scale made half the episodes collide; at 0.1 the bundled
-    #: policies bend the base's path by a few centimetres (README, "Bundled policies").
-    residual_scale: float = 0.1
+    #: How the policy bends the base's reach (training/residual.py).
+    residual: ResidualConfig = field(default_factory=ResidualConfig)
 
     def __post_init__(self) -> None:
-        if self.reward not in REWARDS:
-            raise ValueError(f"reward must be one of {', '.join(REWARDS)}, not {self.reward!r}")
         if self.base is not None and self.base not in BASES:
             raise ValueError(f"base must be one of {', '.join(BASES)} or None, not {self.base!r}")
         if self.iterations < 1 or self.updates_per_iteration < 1 or self.envs < 1:
             raise ValueError("iterations, updates per iteration and envs must be at least 1")
-        if (self.env.history_len, self.env.prediction_len, self.env.encoder_state_dim) != (
-                self.predictor.history_len, self.predictor.horizon, self.predictor.state_dim):
-            raise ValueError("the predictor's history, horizon and state size must match the "
-                             "environment's history_len, prediction_len and encoder_state_dim")
+
+    @property
+    def reward(self) -> str:
+        """The legibility reward the run is for (that of iterations 2+)."""
+        return self.env.reward
+
+    @property
+    def predictor(self) -> PredictorConfig:
+        return self.env.predictor
 
     @property
     def sde(self) -> bool:
@@ -318,22 +367,13 @@ class TrainConfig:
 
     def env_config(self, iteration: int) -> EnvConfig:
         """Iteration 1 trains with FastApp only (Algorithm 1); later ones with the chosen reward."""
-        reward = "fastapp" if iteration == 1 else self.reward
-        omega = self.omega if reward == self.reward else None
-        return dataclasses.replace(self.env, reward=reward, omega=omega)
+        if iteration == 1 and self.env.reward != "fastapp":
+            return dataclasses.replace(self.env, reward="fastapp", omega=None)
+        return self.env
 
-    def to_dict(self) -> dict:
-        return dataclasses.asdict(self)
 
-    @classmethod
-    def from_dict(cls, data: dict) -> "TrainConfig":
-        values = dict(data)
-        values["env"] = EnvConfig.from_dict(values.get("env", {}))
-        ppo = dict(values.get("ppo", {}))
-        if "hidden" in ppo:
-            ppo["hidden"] = tuple(ppo["hidden"])
-        values["ppo"] = PPOConfig(**ppo)
-        values["predictor"] = PredictorConfig(**values.get("predictor", {}))
-        if values.get("curriculum") is not None:
-            values["curriculum"] = CurriculumConfig(**values["curriculum"])
-        return cls(**values)
+
+for _kind in (SceneConfig, PhysicsConfig, LimitsConfig, RewardConfig, PredictorConfig, EnvConfig,
+              RenderConfig, PredictorTrainingConfig, PPOConfig, CurriculumConfig, ResidualConfig,
+              TrainConfig):
+    _kind.__pydantic_config__ = ConfigDict(extra="forbid", strict=False)  # type: ignore[attr-defined]

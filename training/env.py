@@ -9,7 +9,10 @@ a batch of one, so the two can never drift apart. Importing this module register
 Observation (float32), in this order (`observation_layout` gives the slices):
     joint angles (7) · joint velocities (7) · last H tool-tip positions, oldest first (3H) ·
     true goal position (3) · distances to all goals, true goal first, then the others in
-    left-to-right order (N) · predictor encoder state (E, zeros without a predictor).
+    left-to-right order (N) · every goal's position relative to the tool tip, in the same
+    order and in the episode's reach frame (3N, see `reach_frame`) · predictor encoder
+    state (E, zeros without a predictor). A policy needs the directions to the *other*
+    goals to move away from them (distances alone do not say which way they lie).
 Action: desired joint velocities (rad/s), Box(−0.5, 0.5)⁷; `control.py` applies the limits.
 Reward: r_task + ω · r_legible with the configured legibility reward; every legibility term
 is also returned in `info` for logging (TrajDist only when it is the reward: it needs the
@@ -43,12 +46,27 @@ def observation_layout(config: EnvConfig) -> dict[str, slice]:
     """Name → slice of each part of the observation vector."""
     sizes = {"qpos": N_JOINTS, "qvel": N_JOINTS, "ee_history": 3 * config.history_len,
              "goal": 3, "distances": config.scene.n_goals,
+             "goal_offsets": 3 * config.scene.n_goals,
              "encoder_state": config.encoder_state_dim}
     layout, start = {}, 0
     for name, size in sizes.items():
         layout[name] = slice(start, start + size)
         start += size
     return layout
+
+
+def reach_frame(start: NDArray[np.float64], goal: NDArray[np.float64]) -> NDArray[np.float64]:
+    """(3, 3) rows x̂, ŷ, ẑ of an episode's reach frame: x̂ the horizontal direction from the
+    tool tip's start to the true goal, ẑ up, ŷ = ẑ × x̂ (to the left of the reach).
+
+    Which way a goal lies *relative to the reach* is what legibility is about, and it reads
+    the same in every scenario in this frame; the world frame would make a policy learn the
+    rotation first."""
+    x = np.array([goal[0] - start[0], goal[1] - start[1], 0.0])
+    norm = np.linalg.norm(x)
+    x = x / norm if norm > 1e-9 else np.array([1.0, 0.0, 0.0])
+    z = np.array([0.0, 0.0, 1.0])
+    return np.stack([x, np.cross(z, x), z])
 
 
 def make_config(config: EnvConfig | None = None, **overrides: Any) -> EnvConfig:
@@ -75,6 +93,8 @@ class ReachBatch:
         self.encoder_state = np.zeros((num, config.encoder_state_dim))
         self.predicted = np.zeros((num, config.prediction_len, 3))
         self.scenarios: list[Scenario | None] = [None] * num
+        #: Each episode's reach frame (rows x̂, ŷ, ẑ), fixed at its reset.
+        self.frames = np.tile(np.eye(3), (num, 1, 1))
         self.obs_dim = observation_layout(config)["encoder_state"].stop
         # Distances are reported true goal first: a per-env permutation of goal indices.
         self._order = np.zeros((num, n), dtype=int)
@@ -88,6 +108,7 @@ class ReachBatch:
         self._order[i] = [sc.true_goal, *others]
         self.t[i] = 0
         ee = self.sim.datas[i].site_xpos[self.sim.index.tool_tip]
+        self.frames[i] = reach_frame(ee, sc.goals[sc.true_goal])
         self.history[i] = ee  # a short history is padded with the first position
         self.distance[i] = np.linalg.norm(ee - sc.goals[sc.true_goal])
         enc, pred = self.predictor.predict(self.history[i:i + 1], self._wants_predictions)
@@ -104,9 +125,11 @@ class ReachBatch:
         b = np.arange(self.num)
         ee = self.history[:, -1]
         d_all = rewards.goal_distances(ee, self.goals)
+        ordered = np.take_along_axis(self.goals, self._order[..., None], 1)  # true first
+        offsets = np.einsum("bij,bnj->bni", self.frames, ordered - ee[:, None])
         parts = [self.sim.qpos(), self.sim.qvel(), self.history.reshape(self.num, -1),
                  self.goals[b, self.true_goal], np.take_along_axis(d_all, self._order, 1),
-                 self.encoder_state]
+                 offsets.reshape(self.num, -1), self.encoder_state]
         return np.concatenate(parts, axis=1).astype(np.float32)
 
     def step(self, actions: NDArray, active: NDArray[np.bool_] | None = None

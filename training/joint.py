@@ -27,23 +27,23 @@ import json
 import os
 import pickle
 import shutil
-from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import torch
+from pydantic import ValidationError
 from stable_baselines3 import PPO
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.utils import set_random_seed
-from stable_baselines3.common.vec_env import VecNormalize
+from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 from tqdm import tqdm
 
 from training.config import EnvConfig, TrainConfig
 from training.env import ReachBatch
+from training.plots import plot_training
 from training.predictor import MotionPredictor
 from training.residual import base_controller
-from training.plots import plot_training
 from training.sb3_env import EpisodeStats, SB3ReachEnv
 
 METRIC_COLUMNS = (
@@ -100,7 +100,11 @@ def read_config(run: Path) -> TrainConfig:
     if not path.exists():
         raise RunError(f"{run} is not a training run (no config.json); "
                        f"make one with `legible train --out {run}`")
-    return TrainConfig.from_dict(json.loads(path.read_text()))
+    try:
+        return TrainConfig.from_dict(json.loads(path.read_text()))
+    except (json.JSONDecodeError, ValidationError) as exc:
+        raise RunError(f"{path} is not a config this version of Legible can read (an older "
+                       f"run's, or edited by hand): {exc}") from exc
 
 
 def checkpoints(run: Path) -> list[Checkpoint]:
@@ -132,17 +136,25 @@ def check_checkpoint(ckpt: Checkpoint, config: TrainConfig) -> dict:
     return state
 
 
+def new_predictor(config: TrainConfig) -> MotionPredictor:
+    return MotionPredictor(config.predictor, config.predictor_training, seed=config.seed)
+
+
 def load_predictor(ckpt: Checkpoint, config: TrainConfig) -> MotionPredictor:
-    predictor = MotionPredictor(config.predictor, seed=config.seed)
+    predictor = new_predictor(config)
     try:
-        predictor.load_state_dict(torch.load(ckpt.path / "predictor.pt", weights_only=False))
+        predictor.load_state_dict(torch.load(ckpt.path / "predictor.pt", weights_only=True))
     except ValueError as exc:
         raise RunError(f"{ckpt.path}: {exc}") from exc
     return predictor
 
 
-def load_normalizer(ckpt: Checkpoint) -> VecNormalize:
-    with open(ckpt.path / "normalizer.pkl", "rb") as f:
+def load_normalizer(ckpt: Checkpoint, venv: VecEnv | None = None) -> VecNormalize:
+    """The checkpoint's observation (and reward) normaliser, wrapping `venv` when given (the
+    policy alone only needs its statistics)."""
+    if venv is not None:
+        return VecNormalize.load(str(ckpt.path / "normalizer.pkl"), venv)
+    with open(ckpt.path / "normalizer.pkl", "rb") as f:  # what VecNormalize.load reads
         return pickle.load(f)
 
 
@@ -174,7 +186,7 @@ class _MetricsLog:
         if keep_through_iteration is not None and path.exists():
             with open(path, newline="") as f:
                 rows = [r for r in csv.DictReader(f) if int(r["iteration"]) <= keep_through_iteration]
-        self.file = open(path, "w", newline="")
+        self.file = open(path, "w", newline="")  # noqa: SIM115 (open while the run lasts)
         self.writer = csv.DictWriter(self.file, METRIC_COLUMNS)
         self.writer.writeheader()
         self.writer.writerows(rows)
@@ -236,7 +248,7 @@ class _UpdateLogger(BaseCallback):
 def _make_env(config: TrainConfig, predictor: MotionPredictor) -> SB3ReachEnv:
     batch = ReachBatch(config.env_config(1), config.envs, predictor)
     return SB3ReachEnv(batch, config.ppo.action_repeat, base_controller(config.base, config.seed),
-                       config.residual_scale)
+                       config.residual)
 
 
 def _new_model(config: TrainConfig, venv: VecNormalize) -> PPO:
@@ -271,14 +283,13 @@ def train(out: Path, iterations: int | None = None, progress: bool = True) -> Pa
         state = check_checkpoint(ckpt, config)
         predictor = load_predictor(ckpt, config)
         raw = _make_env(config, predictor)
-        venv = load_normalizer(ckpt)
-        venv.set_venv(raw)
+        venv = load_normalizer(ckpt, raw)
         model = PPO.load(ckpt.path / "policy.zip", env=venv, device="cpu")
         raw.env_steps = state["env_steps"]
         curriculum = Curriculum(config, state["arrival_distance"])
         done = ckpt.iteration
     else:
-        predictor = MotionPredictor(config.predictor, seed=config.seed)
+        predictor = new_predictor(config)
         raw = _make_env(config, predictor)
         venv = VecNormalize(raw, norm_obs=True, norm_reward=config.ppo.norm_reward,
                             gamma=config.ppo.gamma)

@@ -50,25 +50,36 @@ def plot_training(metrics_csv: Path, out: Path) -> None:
 
 
 def plot_paths(episodes: Mapping[str, Episode], out: Path) -> None:
-    """The methods' tool-tip paths on one scenario, with goals and start, from two viewpoints
-    (the paper's Fig. 6)."""
+    """The methods' tool-tip paths on one scenario, with goals and start (the paper's Fig. 6):
+    in 3-D from the participant's side, and as a plain top view (a 2-D plot: a 3-D axis
+    seen from above crowds its z tick labels)."""
     first = next(iter(episodes.values())).scenario
     goals = first.goals
-    fig = plt.figure(figsize=(11, 5))
-    for k, (elev, azim, title) in enumerate(((25, -150, "participant's side"),
-                                             (80, -90, "from above"))):
-        ax = fig.add_subplot(1, 2, k + 1, projection="3d")
-        for method, ep in episodes.items():
-            ax.plot(*ep.ee.T, lw=2, label=f"{method} ({ep.outcome})")
-        for g, pos in enumerate(goals):
-            true = g == first.true_goal
-            ax.scatter(*pos, s=160 if true else 80, c="green", marker="*" if true else "o",
-                       edgecolors="k")
-        ax.scatter(*first.start_ee, s=60, c="red", marker="^", label="start")
-        ax.view_init(elev=elev, azim=azim)
-        ax.set(title=title, xlabel="x (m)", ylabel="y (m)", zlabel="z (m)")
-        ax.set_box_aspect(np.ptp(np.vstack([goals, *[e.ee for e in episodes.values()]]),
-                                 axis=0) + 1e-3)
+    fig = plt.figure(figsize=(12, 5))
+    ax = fig.add_subplot(1, 2, 1, projection="3d")
+    for method, ep in episodes.items():
+        ax.plot(*ep.ee.T, lw=2, label=f"{method} ({ep.outcome})")
+    for g, pos in enumerate(goals):
+        true = g == first.true_goal
+        ax.scatter(*pos, s=160 if true else 80, c="green", marker="*" if true else "o",
+                   edgecolors="k")
+    ax.scatter(*first.start_ee, s=60, c="red", marker="^", label="start")
+    ax.view_init(elev=25, azim=-150)
+    ax.set(title="participant's side", xlabel="x (m)", ylabel="y (m)", zlabel="z (m)")
+    ax.set_box_aspect(np.ptp(np.vstack([goals, *[e.ee for e in episodes.values()]]),
+                             axis=0) + 1e-3)
+    top = fig.add_subplot(1, 2, 2)
+    for method, ep in episodes.items():
+        top.plot(ep.ee[:, 1], ep.ee[:, 0], lw=2, label=method)
+    for g, pos in enumerate(goals):
+        true = g == first.true_goal
+        top.scatter(pos[1], pos[0], s=220 if true else 110, c="green",
+                    marker="*" if true else "o", edgecolors="k", zorder=3)
+    top.scatter(first.start_ee[1], first.start_ee[0], s=70, c="red", marker="^", zorder=3)
+    top.set(title="from above (robot at the top, participant at the bottom)",
+            xlabel="y (m): the participant's left to right", ylabel="x (m)", aspect="equal")
+    top.invert_yaxis()  # the participant, at large x, looks up the page towards the robot
+    top.grid(alpha=0.3)
     fig.axes[0].legend(loc="upper left", fontsize=8)
     fig.suptitle(f"scenario {first.key()} (true goal: star)")
     fig.tight_layout()

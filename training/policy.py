@@ -15,9 +15,16 @@ from numpy.typing import NDArray
 from stable_baselines3 import PPO
 
 from training.config import EnvConfig, TrainConfig
-from training.env import N_JOINTS, ReachBatch
-from training.joint import (Checkpoint, RunError, check_checkpoint, checkpoints, load_normalizer,
-                            load_predictor, read_config)
+from training.env import ReachBatch
+from training.joint import (
+    Checkpoint,
+    RunError,
+    check_checkpoint,
+    checkpoints,
+    load_normalizer,
+    load_predictor,
+    read_config,
+)
 from training.predictor import MotionPredictor
 from training.residual import base_controller, command
 
@@ -57,9 +64,9 @@ class TrainedPolicy:
     def act(self, batch: ReachBatch) -> NDArray[np.float64]:
         obs = self.normalizer.normalize_obs(batch.observe())
         if self._held is None or len(self._held) != batch.num:
-            self._held = np.zeros((batch.num, N_JOINTS))
+            self._held = np.zeros((batch.num, *self.model.action_space.shape))
         decide = batch.t % self.action_repeat == 0
         if decide.any():
             action, _ = self.model.predict(obs[decide], deterministic=True)
             self._held[decide] = action
-        return command(self.base, batch, self._held.copy(), self.train_config.residual_scale)
+        return command(self.base, batch, self._held.copy(), self.train_config.residual)

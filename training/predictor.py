@@ -23,7 +23,7 @@ import torch
 from numpy.typing import NDArray
 from torch import nn
 
-from training.config import PredictorConfig
+from training.config import PredictorConfig, PredictorTrainingConfig
 
 
 class Seq2Seq(nn.Module):
@@ -69,12 +69,12 @@ class Normalizer:
     std: NDArray[np.float64]
 
     @classmethod
-    def fit(cls, positions: NDArray[np.float64]) -> "Normalizer":
+    def fit(cls, positions: NDArray[np.float64]) -> Normalizer:
         flat = positions.reshape(-1, 3)
         return cls(flat.mean(0), np.maximum(flat.std(0), 1e-6))
 
     @classmethod
-    def identity(cls) -> "Normalizer":
+    def identity(cls) -> Normalizer:
         return cls(np.zeros(3), np.ones(3))
 
     def apply(self, x: NDArray) -> NDArray:
@@ -117,12 +117,14 @@ def cut_windows(trajectories: Sequence[NDArray[np.float64]], history_len: int, h
 class MotionPredictor:
     """A trained (or training) seq2seq with its normaliser; the env's `Predictor`."""
 
-    def __init__(self, config: PredictorConfig | None = None, seed: int = 0):
+    def __init__(self, config: PredictorConfig | None = None,
+                 training: PredictorTrainingConfig | None = None, seed: int = 0):
         self.config = config or PredictorConfig()
+        self.training = training or PredictorTrainingConfig()
         torch.manual_seed(seed)
         self.net = Seq2Seq(self.config)
         self.normalizer = Normalizer.identity()
-        self.optimizer = torch.optim.Adam(self.net.parameters(), lr=self.config.lr)
+        self.optimizer = torch.optim.Adam(self.net.parameters(), lr=self.training.lr)
 
     @torch.no_grad()
     def predict(self, history: NDArray[np.float64], positions: bool = True
@@ -142,24 +144,24 @@ class MotionPredictor:
               steps: int | None = None) -> dict[str, float]:
         """Fit on the buffer (a list of (T, 3) tool-tip paths); returns train and validation
         loss (MSE on normalised positions) and the paper's variant (mean L2 norm, metres)."""
-        cfg = self.config
+        cfg, schedule = self.config, self.training
         order = rng.permutation(len(trajectories))
-        n_val = min(round(cfg.val_fraction * len(trajectories)), len(trajectories) - 1)
+        n_val = min(round(schedule.val_fraction * len(trajectories)), len(trajectories) - 1)
         val = [trajectories[i] for i in order[:n_val]]
         train = [trajectories[i] for i in order[n_val:]]
         xt, yt = cut_windows(train, cfg.history_len, cfg.horizon)
         if len(xt) == 0:
             raise ValueError(f"the buffer holds no trajectory longer than {cfg.horizon} steps")
-        if len(xt) > cfg.max_windows:
-            keep = rng.choice(len(xt), cfg.max_windows, replace=False)
+        if len(xt) > schedule.max_windows:
+            keep = rng.choice(len(xt), schedule.max_windows, replace=False)
             xt, yt = xt[keep], yt[keep]
         self.normalizer = Normalizer.fit(np.concatenate(train))
         xt_n = torch.as_tensor(self.normalizer.apply(xt), dtype=torch.float32)
         yt_n = torch.as_tensor(self.normalizer.apply(yt), dtype=torch.float32)
         loss_fn = nn.MSELoss()
         self.net.train()
-        for _ in range(steps if steps is not None else cfg.steps):
-            batch = torch.as_tensor(rng.integers(0, len(xt_n), cfg.batch_size))
+        for _ in range(steps if steps is not None else schedule.steps):
+            batch = torch.as_tensor(rng.integers(0, len(xt_n), schedule.batch_size))
             _, pred = self.net(xt_n[batch])
             loss = loss_fn(pred, yt_n[batch])
             self.optimizer.zero_grad()
@@ -198,8 +200,8 @@ class MotionPredictor:
         torch.save(self.state_dict(), path)
 
     @classmethod
-    def load(cls, path: Path) -> "MotionPredictor":
-        state = torch.load(path, weights_only=False)
+    def load(cls, path: Path) -> MotionPredictor:
+        state = torch.load(path, weights_only=True)
         predictor = cls(PredictorConfig(**state["config"]))
         predictor.load_state_dict(state)
         return predictor

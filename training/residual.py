@@ -1,22 +1,33 @@
-"""Residual control: the policy's action is a correction added to a base controller's command.
+"""Residual control: the policy bends a base controller's reach by offsetting its tool tip.
 
 Residual reinforcement learning (Johannink et al., ICRA 2019; Silver et al., 2018) lets PPO
 start from a controller that already reaches the goal: the policy's output, zero at
-initialisation, is added to the base's desired joint velocities, and the sum goes through
-the same limiter (control.py) as any command; its authority fades out over the base's
-timed path, so that the reach still ends where the base plans it (`command`). The paper's
-rewards then only have to teach *how* to reach (legibly), not *that* reaching is possible,
-which from scratch costs millions of steps under the 0.1 rad/s² acceleration limit. The
-base here is the collision-checked scripted reach (controllers.py): deterministic per
-scenario, so training, evaluation and the clips all see the same base motion for the same
-scenario.
+initialisation, corrects the base's command, and the sum goes through the same limiter
+(control.py) as any command. The paper's rewards then only have to teach *how* to reach
+(legibly), not *that* reaching is possible, which from scratch costs millions of steps under
+the 0.1 rad/s² acceleration limit. The base is the collision-checked scripted reach
+(controllers.py): deterministic per scenario, so training, evaluation and the clips all see
+the same base motion for the same scenario.
+
+The correction lives in task space (`ResidualConfig`): the action a ∈ [−1, 1]³ is the offset
+(scale · a metres, in the episode's reach frame, `training.env.reach_frame`: along the
+reach, to its left, up) at which the tool tip should follow the base's planned path, faded
+by the fraction of that path still ahead. Damped least squares on the tip Jacobian
+turns it into the minimum-norm joint offset Δq, and the arm is pulled towards q_ref + Δq at
+`gain`. Three things follow: legibility, which is a property of the tip's path, is what the
+action controls; exploration noise of a few centimetres at the tip stays a few centimetres
+(joint noise is multiplied along a 7-joint arm); and at the end of the base's path the
+offset is zero, so the reach still ends where the base plans it.
 """
 
 from __future__ import annotations
 
+import gymnasium as gym
+import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
+from training.config import ResidualConfig
 from training.controllers import ScriptedController
 from training.env import ReachBatch
 
@@ -30,17 +41,47 @@ def base_controller(name: str | None, seed: int) -> ScriptedController | None:
     raise ValueError(f"unknown base controller {name!r}")
 
 
-def command(base: ScriptedController | None, batch: ReachBatch, action: NDArray[np.float64],
-            scale: float) -> NDArray[np.float64]:
-    """The desired joint velocities of this control step: the base's command plus the
-    action, scaled by `scale` and by the fraction of the base's timed path still ahead (the
-    action alone without a base).
+def residual_action_space() -> gym.spaces.Box:
+    """The policy's action on a base: a tip offset in units of `ResidualConfig.scale`."""
+    return gym.spaces.Box(-1.0, 1.0, shape=(3,), dtype=np.float32)
 
-    The fade is what lets a legible bend end in an arrival: a constant residual against the
-    base's position feedback leaves a steady offset at the end of the path, and with it the
-    first residual policies timed out 4 % of the time (and fell below 95 % success) where
-    the base alone times out 0.7 %. Legibility is about the early part of the motion, where
-    the residual keeps its full authority."""
+
+def tip_jacobians(batch: ReachBatch) -> NDArray[np.float64]:
+    """(B, 3, 7) the tool tip's positional Jacobian over the arm joints, at each copy's
+    current state (the sim leaves every copy's kinematics up to date after a step)."""
+    sim = batch.sim
+    jac = np.zeros((3, sim.model.nv))
+    out = np.empty((batch.num, 3, len(sim.index.dof_adr)))
+    for i, d in enumerate(sim.datas):
+        mujoco.mj_jacSite(sim.model, d, jac, None, sim.index.tool_tip)
+        out[i] = jac[:, sim.index.dof_adr]
+    return out
+
+
+def joint_offsets(jacobians: NDArray[np.float64], offsets: NDArray[np.float64],
+                  damping: float) -> NDArray[np.float64]:
+    """Δq = Jᵀ (J Jᵀ + λ² I)⁻¹ Δx per copy: (B, 3, 7), (B, 3) → (B, 7).
+
+    The damped least-squares step: the smallest joint change that moves the tip by Δx, and
+    bounded near singular poses, where a plain pseudo-inverse would ask for huge joint
+    motions."""
+    jjt = jacobians @ jacobians.transpose(0, 2, 1) + damping**2 * np.eye(3)
+    return (jacobians.transpose(0, 2, 1) @ np.linalg.solve(jjt, offsets[..., None]))[..., 0]
+
+
+def command(base: ScriptedController | None, batch: ReachBatch, action: NDArray[np.float64],
+            config: ResidualConfig) -> NDArray[np.float64]:
+    """The desired joint velocities of this control step.
+
+    Without a base the action is the joint velocities themselves (the paper's bare policy).
+    With one, the base's command plus `gain` · Δq, where Δq moves the tip by the action's
+    offset times the fraction of the base's timed path still ahead (see the module
+    docstring): a constant offset against the base's position feedback would leave the tip
+    short of the goal, and legibility is about the early part of the motion, where the
+    offset keeps its full authority."""
     if base is None:
         return action
-    return base.act(batch) + scale * base.remaining(batch)[:, None] * action
+    local = config.scale * base.remaining(batch)[:, None] * np.clip(action, -1.0, 1.0)
+    offsets = np.einsum("bji,bj->bi", batch.frames, local)  # reach frame → world
+    return base.act(batch) + config.gain * joint_offsets(tip_jacobians(batch), offsets,
+                                                         config.damping)

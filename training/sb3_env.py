@@ -24,9 +24,10 @@ import numpy as np
 from numpy.typing import NDArray
 from stable_baselines3.common.vec_env import VecEnv
 
+from training.config import ResidualConfig
 from training.controllers import ScriptedController
 from training.env import ReachBatch, random_scenario, spaces
-from training.residual import command
+from training.residual import command, residual_action_space
 
 
 @dataclass(frozen=True)
@@ -42,14 +43,17 @@ class SB3ReachEnv(VecEnv):
     """`num` episodes of a ReachBatch as an SB3 VecEnv (autoreset, per-env info dicts)."""
 
     def __init__(self, batch: ReachBatch, action_repeat: int = 1,
-                 base: ScriptedController | None = None, residual_scale: float = 1.0):
+                 base: ScriptedController | None = None,
+                 residual: ResidualConfig | None = None):
         obs_space, act_space = spaces(batch.config, batch.obs_dim)
+        if base is not None:
+            act_space = residual_action_space()
         self.batch = batch
         self.render_mode = None  # nothing to show: clips are rendered by training/clips.py
         super().__init__(batch.num, obs_space, act_space)
         self.action_repeat = action_repeat
-        #: The policy's action is added to this controller's command (training/residual.py).
-        self.base, self.residual_scale = base, residual_scale
+        #: The policy's action bends this controller's reach (training/residual.py).
+        self.base, self.residual = base, residual or ResidualConfig()
         self.record_paths = False
         self.paths: list[NDArray[np.float64]] = []
         self.completed: list[EpisodeStats] = []
@@ -91,7 +95,7 @@ class SB3ReachEnv(VecEnv):
         terminated, truncated = np.zeros(n, bool), np.zeros(n, bool)
         final: dict[str, NDArray] = {}
         for _ in range(self.action_repeat):
-            desired = command(self.base, b, self._actions, self.residual_scale)
+            desired = command(self.base, b, self._actions, self.residual)
             reward, term, trunc, info = b.step(desired, active)
             self.env_steps += int(active.sum())
             total[active] += reward[active]

@@ -28,19 +28,34 @@ class RenderError(RuntimeError):
     """Off-screen rendering is not available on this machine."""
 
 
+#: MuJoCo's off-screen backends, best first, with the library each needs.
+_BACKENDS = {"egl": "EGL", "osmesa": "OSMesa"}
+_INSTALL_HINT = ("install EGL (Debian: apt-get install libegl1 libgl1-mesa-dri) or OSMesa "
+                 "(apt-get install libosmesa6)")
+
+
 def select_gl_backend() -> str:
-    """Set MUJOCO_GL to a working off-screen backend (call before importing mujoco)."""
+    """Set MUJOCO_GL to a working off-screen backend; returns it.
+
+    MuJoCo reads MUJOCO_GL when it is imported, so this must run before anything imports
+    mujoco (the CLI calls it first thing in every command that renders). A MUJOCO_GL already
+    set is respected when its library is there (or when it names another backend, such as
+    glfw on a desktop); otherwise the error says what to install, instead of MuJoCo's own
+    failure at the first frame."""
     chosen = os.environ.get("MUJOCO_GL")
     if chosen:
+        library = _BACKENDS.get(chosen.lower())
+        if library and not ctypes.util.find_library(library):
+            raise RenderError(f"MUJOCO_GL={chosen}, but {library} is not installed: "
+                              f"{_INSTALL_HINT}, or unset MUJOCO_GL to let Legible choose")
         return chosen
-    for backend, library in (("egl", "EGL"), ("osmesa", "OSMesa")):
+    for backend, library in _BACKENDS.items():
         if ctypes.util.find_library(library):
             os.environ["MUJOCO_GL"] = backend
             if backend == "osmesa":
                 os.environ.setdefault("PYOPENGL_PLATFORM", "osmesa")
             return backend
-    raise RenderError("no off-screen OpenGL found: install EGL (Debian: apt-get install "
-                      "libegl1 libgl1-mesa-dri) or OSMesa (apt-get install libosmesa6)")
+    raise RenderError(f"no off-screen OpenGL found: {_INSTALL_HINT}")
 
 
 @dataclass(frozen=True)

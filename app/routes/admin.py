@@ -12,29 +12,34 @@ from __future__ import annotations
 import datetime as dt
 import secrets
 from collections.abc import Iterator
-from typing import Annotated
 
-from fastapi import APIRouter, Depends, HTTPException, Request
+from fastapi import APIRouter, HTTPException, Request
 from fastapi.responses import HTMLResponse, RedirectResponse, Response, StreamingResponse
-from sqlalchemy import delete, select
+from sqlalchemy import select
 
-from app.deps import SessionDep, cookie_name, get_study
-from app.models import AdminSession, AuditEntry, LikertAnswer, Participant, SessionItem, Stroke, Study
-from app.routes.participant import FormDep
+from app.deps import (
+    ADMIN_COOKIE,
+    AdminDep,
+    CsrfDep,
+    FormDep,
+    SessionDep,
+    StudyConfigDep,
+    StudyDep,
+    cookie_name,
+    get_study,
+    tokens_match,
+)
+from app.models import AdminSession, AuditEntry, LikertAnswer, Participant, Stroke, Study
 from app.services import accounts, dashboard
 from app.services.assignment import enrol
 from app.services.exports import KINDS, Exporter, participant_code
-from study.protocol import StudyConfig
-from study.tables import LABELS
+from app.services.withdrawal import find_participant, participant_by_code, withdraw
+from contracts.exports import MEASURE_LABELS as LABELS
 
 router = APIRouter(prefix="/admin", tags=["admin"], include_in_schema=False)
 
-SESSION_COOKIE = "legible_admin"
+SESSION_COOKIE = ADMIN_COOKIE
 LOGIN_COOKIE = "legible_login_csrf"
-
-
-class LoginRequired(Exception):
-    """Raised by `require_admin`; the app turns it into a redirect or a 401."""
 
 
 def _render(request: Request, template: str, status_code: int = 200, **context) -> HTMLResponse:
@@ -44,32 +49,6 @@ def _render(request: Request, template: str, status_code: int = 200, **context) 
 
 def _secure(request: Request) -> bool:
     return request.app.state.settings.cookies_secure or request.url.scheme == "https"
-
-
-def require_admin(request: Request, session: SessionDep) -> AdminSession:
-    row = accounts.session_of(session, request.cookies.get(SESSION_COOKIE))
-    if row is None:
-        raise LoginRequired()
-    request.state.admin = row
-    return row
-
-
-AdminDep = Annotated[AdminSession, Depends(require_admin)]
-
-
-def require_csrf(admin: AdminDep, form: FormDep) -> AdminSession:
-    if not secrets.compare_digest(form.get("csrf", ""), admin.csrf_token):
-        raise HTTPException(403, "the form is missing its security token; reload the page "
-                                 "and try again")
-    return admin
-
-
-CsrfDep = Annotated[AdminSession, Depends(require_csrf)]
-
-
-def _study(session, name: str) -> tuple[Study, StudyConfig]:
-    study = get_study(session, name)
-    return study, StudyConfig.model_validate(study.config)
 
 
 def _audit(session, admin: AdminSession, action: str, study: Study | None = None,
@@ -96,7 +75,7 @@ def _login_page(request: Request, error: str | None = None, status_code: int = 2
 @router.post("/login", response_class=HTMLResponse)
 def login(request: Request, session: SessionDep, form: FormDep) -> Response:
     cookie = request.cookies.get(LOGIN_COOKIE, "")
-    if not cookie or not secrets.compare_digest(form.get("csrf", ""), cookie):
+    if not cookie or not tokens_match(form.get("csrf", ""), cookie):
         return _login_page(request, "Your login form expired; please try again.", 403)
     settings = request.app.state.settings
     username, password = form.get("username", "").strip(), form.get("password", "")
@@ -136,9 +115,8 @@ def studies(request: Request, session: SessionDep, admin: AdminDep) -> Response:
                    statuses=dashboard.STATUSES)
 
 
-@router.post("/studies/{name}/status")
-def set_status(name: str, session: SessionDep, admin: CsrfDep, form: FormDep) -> Response:
-    study, _ = _study(session, name)
+@router.post("/studies/{study_name}/status")
+def set_status(session: SessionDep, admin: CsrfDep, study: StudyDep, form: FormDep) -> Response:
     status = form.get("status", "")
     if status not in dashboard.STATUSES:
         raise HTTPException(400, f"status must be one of {', '.join(dashboard.STATUSES)}")
@@ -148,9 +126,9 @@ def set_status(name: str, session: SessionDep, admin: CsrfDep, form: FormDep) ->
     return RedirectResponse("/admin", status_code=303)
 
 
-@router.get("/studies/{name}", response_class=HTMLResponse)
-def study_progress(name: str, request: Request, session: SessionDep, admin: AdminDep) -> Response:
-    study, config = _study(session, name)
+@router.get("/studies/{study_name}", response_class=HTMLResponse)
+def study_progress(request: Request, session: SessionDep, admin: AdminDep, study: StudyDep,
+                   config: StudyConfigDep) -> Response:
     prog = dashboard.progress(session, study)
     methods = sorted({m for m, _ in prog.responses} | set(config.labels))
     counts = [e[3] for e in prog.exposure]
@@ -158,59 +136,46 @@ def study_progress(name: str, request: Request, session: SessionDep, admin: Admi
                    methods=methods, exposure_range=(min(counts), max(counts)) if counts else None)
 
 
-@router.get("/studies/{name}/timeline.png")
-def timeline(name: str, session: SessionDep, admin: AdminDep) -> Response:
-    study, _ = _study(session, name)
+@router.get("/studies/{study_name}/timeline.png")
+def timeline(session: SessionDep, admin: AdminDep, study: StudyDep) -> Response:
     return Response(dashboard.timeline_png(session, study), media_type="image/png")
 
 
-@router.get("/studies/{name}/results", response_class=HTMLResponse)
-def results(name: str, request: Request, session: SessionDep, admin: AdminDep) -> Response:
-    study, config = _study(session, name)
-    analysis = dashboard.live_results(session, study, request.app.state.settings.clips_dir)
+@router.get("/studies/{study_name}/results", response_class=HTMLResponse)
+def results(request: Request, session: SessionDep, admin: AdminDep, study: StudyDep,
+            config: StudyConfigDep) -> Response:
+    analysis = request.app.state.results.get(session, study,
+                                             request.app.state.settings.clips_dir)
     return _render(request, "results.html", admin=admin, study=study, config=config,
                    a=analysis, labels=LABELS)
 
 
-@router.get("/studies/{name}/results/{measure}.png")
-def result_plot(name: str, measure: str, request: Request, session: SessionDep,
-                admin: AdminDep) -> Response:
-    study, _ = _study(session, name)
+@router.get("/studies/{study_name}/results/{measure}.png")
+def result_plot(measure: str, request: Request, session: SessionDep, admin: AdminDep,
+                study: StudyDep) -> Response:
     if measure not in LABELS:
         raise HTTPException(404, "no such measure")
-    analysis = dashboard.live_results(session, study, request.app.state.settings.clips_dir)
+    analysis = request.app.state.results.get(session, study,
+                                             request.app.state.settings.clips_dir)
     if analysis is None or measure not in set(analysis.observations.measure):
         raise HTTPException(404, "no data for this measure yet")
     return Response(dashboard.box_png(analysis, measure), media_type="image/png")
 
 
 # -- participants -----------------------------------------------------------------------------
-@router.get("/studies/{name}/participants", response_class=HTMLResponse)
-def participants(name: str, request: Request, session: SessionDep, admin: AdminDep) -> Response:
-    study, config = _study(session, name)
+@router.get("/studies/{study_name}/participants", response_class=HTMLResponse)
+def participants(request: Request, session: SessionDep, admin: AdminDep, study: StudyDep,
+                 config: StudyConfigDep) -> Response:
     people = session.scalars(select(Participant).where(Participant.study_id == study.id)
                              .order_by(Participant.id)).all()
     rows = [(participant_code(p), p, dashboard.participant_state(p, config)) for p in people]
     return _render(request, "participants.html", admin=admin, study=study, rows=rows)
 
 
-def _find_participant(session, study: Study, who: str) -> Participant | None:
-    """By pseudonymous code (P00042), session token or recruitment ID."""
-    who = who.strip()
-    if who.upper().startswith("P") and who[1:].isdigit():
-        p = session.get(Participant, int(who[1:]))
-        if p is not None and p.study_id == study.id:
-            return p
-    return session.scalar(select(Participant).where(
-        Participant.study_id == study.id,
-        (Participant.token == who) | (Participant.external_id == who)))
-
-
-@router.get("/studies/{name}/participants/{code}", response_class=HTMLResponse)
-def participant_page(name: str, code: str, request: Request, session: SessionDep,
-                     admin: AdminDep) -> Response:
-    study, config = _study(session, name)
-    p = _find_participant(session, study, code) if code.upper().startswith("P") else None
+@router.get("/studies/{study_name}/participants/{code}", response_class=HTMLResponse)
+def participant_page(code: str, request: Request, session: SessionDep, admin: AdminDep,
+                     study: StudyDep, config: StudyConfigDep) -> Response:
+    p = participant_by_code(session, study, code)
     if p is None:
         raise HTTPException(404, "no such participant in this study")
     views = []
@@ -225,29 +190,24 @@ def participant_page(name: str, code: str, request: Request, session: SessionDep
                    state=dashboard.participant_state(p, config))
 
 
-@router.post("/studies/{name}/withdraw")
-def withdraw(name: str, session: SessionDep, admin: CsrfDep, form: FormDep) -> Response:
+@router.post("/studies/{study_name}/withdraw")
+def withdraw_participant(session: SessionDep, admin: CsrfDep, study: StudyDep,
+                         form: FormDep) -> Response:
     """Delete every row of one participant; the audit log keeps who did it and when."""
-    study, _ = _study(session, name)
-    p = _find_participant(session, study, form.get("who", ""))
+    p = find_participant(session, study, form.get("who", ""))
     if p is None:
         raise HTTPException(404, "no participant with that code, token or recruitment ID")
     code = participant_code(p)
-    items = select(SessionItem.id).where(SessionItem.participant_id == p.id)
-    session.execute(delete(Stroke).where(Stroke.item_id.in_(items)))
-    session.execute(delete(LikertAnswer).where(LikertAnswer.item_id.in_(items)))
-    session.execute(delete(SessionItem).where(SessionItem.participant_id == p.id))
-    session.execute(delete(Participant).where(Participant.id == p.id))
+    withdraw(session, p)
     _audit(session, admin, "withdraw", study, code)
     session.commit()
     return RedirectResponse(f"/admin/studies/{study.name}/participants?withdrawn={code}",
                             status_code=303)
 
 
-@router.post("/studies/{name}/preview")
-def preview(name: str, request: Request, session: SessionDep, admin: CsrfDep) -> Response:
+@router.post("/studies/{study_name}/preview")
+def preview(request: Request, session: SessionDep, admin: CsrfDep, study: StudyDep) -> Response:
     """A pilot session for the researcher: flagged, outside the Latin square and the exports."""
-    study, _ = _study(session, name)
     p = enrol(session, study.id, {}, None, pilot=True)
     _audit(session, admin, "pilot", study, participant_code(p))
     session.commit()
@@ -262,27 +222,27 @@ def _streamed(request: Request, name: str, include_pilot: bool, produce) -> Iter
     """Chunks of an export from a session of its own: the request's session is closed
     before a streamed body is sent, and the exporter reads while it streams."""
     with request.app.state.sessions() as session:
-        study, _ = _study(session, name)
+        study = get_study(session, name)
         exporter = Exporter(session, study, request.app.state.settings.clips_dir, include_pilot)
         yield from produce(exporter)
 
 
-@router.get("/studies/{name}/export/{kind}.csv")
-def export_csv(name: str, kind: str, request: Request, session: SessionDep, admin: AdminDep,
-               include_pilot: bool = False) -> Response:
+@router.get("/studies/{study_name}/export/{kind}.csv")
+def export_csv(kind: str, request: Request, session: SessionDep, admin: AdminDep,
+               study: StudyDep, include_pilot: bool = False) -> Response:
+    """(StudyDep: a 404 now, not a broken download later.)"""
     if kind not in KINDS:
         raise HTTPException(404, f"exports are {', '.join(KINDS)}")
-    _study(session, name)  # a 404 now, not a broken download later
     session.close()  # end this transaction (SQLite: its lock) before the export's own begins
-    chunks = _streamed(request, name, include_pilot, lambda e: e.csv_chunks(kind))
+    chunks = _streamed(request, study.name, include_pilot, lambda e: e.csv_chunks(kind))
     return StreamingResponse(chunks, media_type="text/csv; charset=utf-8",
                              headers={"Content-Disposition": f'attachment; filename="{kind}.csv"'})
 
 
-@router.get("/studies/{name}/export.zip")
-def export_zip(name: str, request: Request, session: SessionDep, admin: AdminDep,
+@router.get("/studies/{study_name}/export.zip")
+def export_zip(request: Request, session: SessionDep, admin: AdminDep, study: StudyDep,
                include_pilot: bool = False) -> Response:
-    _study(session, name)
+    name = study.name
     session.close()
     chunks = _streamed(request, name, include_pilot, lambda e: e.zip_chunks())
     return StreamingResponse(chunks, media_type="application/zip",

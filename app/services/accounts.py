@@ -68,9 +68,9 @@ def hash_token(token: str) -> str:
 def too_many_failures(session: Session, username: str, client: str, max_failures: int,
                       window: dt.timedelta) -> bool:
     since = now() - window
-    count = session.scalar(select(func.count()).select_from(LoginAttempt).where(
+    count = session.scalars(select(func.count()).select_from(LoginAttempt).where(
         LoginAttempt.at >= since,
-        or_(LoginAttempt.username == username, LoginAttempt.client == client)))
+        or_(LoginAttempt.username == username, LoginAttempt.client == client))).one()
     return count >= max_failures
 
 
@@ -104,7 +104,7 @@ def session_of(session: Session, raw: str | None) -> AdminSession | None:
     row = session.scalar(select(AdminSession).where(AdminSession.token_hash == hash_token(raw)))
     if row is None:
         return None
-    expires = row.expires_at if row.expires_at.tzinfo else row.expires_at.replace(tzinfo=dt.timezone.utc)
+    expires = row.expires_at if row.expires_at.tzinfo else row.expires_at.replace(tzinfo=dt.UTC)
     return row if expires > now() else None
 
 

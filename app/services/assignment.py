@@ -17,9 +17,10 @@ from sqlalchemy import func, or_, select
 from sqlalchemy.orm import Session
 
 from app.models import Participant, SessionItem, Study, StudyClip, now
+from app.statuses import ParticipantStatus
 from study.protocol import StudyConfig, balanced_latin_square, plan_blocks
 
-ACTIVE = ("consented", "in_progress")
+ACTIVE = (ParticipantStatus.CONSENTED, ParticipantStatus.IN_PROGRESS)
 
 
 def dropout_cutoff(config: StudyConfig) -> dt.datetime:
@@ -30,7 +31,7 @@ def dropout_cutoff(config: StudyConfig) -> dt.datetime:
 def active_filter(study: Study, config: StudyConfig):
     cutoff = dropout_cutoff(config)
     return (Participant.study_id == study.id) & (Participant.pilot.is_(False)) & or_(
-        Participant.status == "completed",
+        Participant.status == ParticipantStatus.COMPLETED,
         (Participant.status.in_(ACTIVE)) & (Participant.last_seen_at >= cutoff))
 
 
@@ -55,7 +56,7 @@ def shown_counts(session: Session, study: Study, config: StudyConfig) -> dict[st
 def enrol(session: Session, study_id: int, recruitment: dict, external_id: str | None,
           pilot: bool = False) -> Participant:
     """Create a consented participant with slot and sequence (commits)."""
-    study = session.scalar(select(Study).where(Study.id == study_id).with_for_update())
+    study = session.scalars(select(Study).where(Study.id == study_id).with_for_update()).one()
     config = StudyConfig.model_validate(study.config)
     slot = None if pilot else next_slot(session, study, config)
     square = balanced_latin_square(len(config.methods))
@@ -70,7 +71,7 @@ def enrol(session: Session, study_id: int, recruitment: dict, external_id: str |
     blocks = plan_blocks(by_method, order, config.clips_per_category, config.categories,
                          shown_counts(session, study, config), rng)
     participant = Participant(study_id=study.id, external_id=external_id, recruitment=recruitment,
-                              status="consented", slot=slot, pilot=pilot)
+                              status=ParticipantStatus.CONSENTED, slot=slot, pilot=pilot)
     position = 0
     practice = [c for c in clips if c.practice]
     for k in rng.permutation(len(practice))[:config.practice_clips]:

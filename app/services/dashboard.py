@@ -16,16 +16,31 @@ from pathlib import Path
 from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
-from app.models import Decline, Participant, SessionItem, Stroke, Study, StudyClip
+from app.models import (
+    AuditEntry,
+    Decline,
+    LikertAnswer,
+    Participant,
+    SessionItem,
+    Stroke,
+    Study,
+    StudyClip,
+)
 from app.services.assignment import dropout_cutoff
 from app.services.exports import Exporter, participant_code
+from app.statuses import ItemStatus, ParticipantStatus, StudyStatus
 from study.protocol import StudyConfig
 
-STATUSES = ("draft", "open", "paused", "closed")
+STATUSES = tuple(StudyStatus)
 
 
-def _aware(t: dt.datetime | None) -> dt.datetime | None:
-    return t.replace(tzinfo=dt.timezone.utc) if t is not None and t.tzinfo is None else t
+def _aware(t: dt.datetime) -> dt.datetime:
+    """SQLite hands back naive datetimes (stored as UTC); PostgreSQL aware ones."""
+    return t.replace(tzinfo=dt.UTC) if t.tzinfo is None else t
+
+
+def _count(session: Session, query) -> int:
+    return int(session.scalars(query).one())
 
 
 @dataclass
@@ -43,8 +58,8 @@ class Progress:
 
 
 def participant_state(p: Participant, config: StudyConfig) -> str:
-    """completed / in_progress / dropped / withdrawn (dropped: idle past the dropout window)."""
-    if p.status in ("completed", "withdrawn"):
+    """completed / in_progress / dropped (dropped: idle past the dropout window)."""
+    if p.status == ParticipantStatus.COMPLETED:
         return p.status
     return "dropped" if _aware(p.last_seen_at) < dropout_cutoff(config) else "in_progress"
 
@@ -56,14 +71,16 @@ def progress(session: Session, study: Study) -> Progress:
     states = Counter(participant_state(p, config) for p in real)
     counts = {"consented": len(real), "in_progress": states["in_progress"],
               "completed": states["completed"], "dropped": states["dropped"],
-              "withdrawn": states["withdrawn"],
-              "declined": session.scalar(select(func.count()).select_from(Decline)
-                                         .where(Decline.study_id == study.id))}
+              # withdrawal deletes the rows: the audit log is what remembers it
+              "withdrawn": _count(session, select(func.count()).select_from(AuditEntry).where(
+                  AuditEntry.study_id == study.id, AuditEntry.action == "withdraw")),
+              "declined": _count(session, select(func.count()).select_from(Decline)
+                                 .where(Decline.study_id == study.id))}
     views = (select(StudyClip.method, StudyClip.category, func.count(SessionItem.id))
              .join(SessionItem, SessionItem.study_clip_id == StudyClip.id)
              .join(Participant, Participant.id == SessionItem.participant_id)
              .where(StudyClip.study_id == study.id, Participant.pilot.is_(False),
-                    SessionItem.kind == "clip", SessionItem.status == "completed")
+                    SessionItem.kind == "clip", SessionItem.status == ItemStatus.COMPLETED)
              .group_by(StudyClip.method, StudyClip.category))
     responses = {(m, c): n for m, c, n in session.execute(views)}
     exposure_q = (select(StudyClip.clip_id, StudyClip.method, StudyClip.category,
@@ -72,16 +89,18 @@ def progress(session: Session, study: Study) -> Progress:
                   .where(StudyClip.study_id == study.id, StudyClip.practice.is_(False))
                   .group_by(StudyClip.clip_id, StudyClip.method, StudyClip.category)
                   .order_by(StudyClip.method, StudyClip.category, StudyClip.clip_id))
-    exposure = [tuple(r) for r in session.execute(exposure_q)]
-    slots = Counter(p.slot for p in real if p.slot is not None and p.status != "withdrawn")
-    interrupted = session.scalar(
+    exposure = [(str(c), str(m), str(k), int(n)) for c, m, k, n in session.execute(exposure_q)]
+    slots = Counter(p.slot for p in real if p.slot is not None)
+    interrupted = _count(
+        session,
         select(func.count()).select_from(SessionItem).join(Participant)
         .where(Participant.study_id == study.id, Participant.pilot.is_(False),
-               SessionItem.status == "interrupted"))
-    no_guess = session.scalar(
+               SessionItem.status == ItemStatus.INTERRUPTED))
+    no_guess = _count(
+        session,
         select(func.count()).select_from(SessionItem).join(Participant)
         .where(Participant.study_id == study.id, Participant.pilot.is_(False),
-               SessionItem.kind == "clip", SessionItem.status == "completed",
+               SessionItem.kind == "clip", SessionItem.status == ItemStatus.COMPLETED,
                ~select(Stroke.id).where(Stroke.item_id == SessionItem.id).exists()))
     fast = _fast_sessions(session, study, real)
     return Progress(counts, len(people) - len(real), config.target_participants, responses,
@@ -93,7 +112,8 @@ def progress(session: Session, study: Study) -> Progress:
 def _fast_sessions(session: Session, study: Study, people: list[Participant]) -> list[str]:
     """Completed sessions shorter than the running time of their own clips: nobody can
     watch every clip that fast, so some views were skipped through."""
-    done = {p.id: p for p in people if p.status == "completed" and p.completed_at is not None}
+    done = {p.id: p for p in people
+            if p.status == ParticipantStatus.COMPLETED and p.completed_at is not None}
     if not done:
         return []
     watched = dict(session.execute(
@@ -102,7 +122,8 @@ def _fast_sessions(session: Session, study: Study, people: list[Participant]) ->
         .join(StudyClip, SessionItem.study_clip_id == StudyClip.id)
         .where(SessionItem.participant_id.in_(done)).group_by(SessionItem.participant_id)).all())
     return [participant_code(p) for pid, p in done.items()
-            if (_aware(p.completed_at) - _aware(p.created_at)).total_seconds()
+            if p.completed_at is not None
+            and (_aware(p.completed_at) - _aware(p.created_at)).total_seconds()
             < (watched.get(pid) or 0.0)]
 
 
@@ -113,6 +134,7 @@ def timeline_png(session: Session, study: Study) -> bytes:
     matplotlib.use("Agg")
     import matplotlib.dates as mdates
     import matplotlib.pyplot as plt
+    from matplotlib.ticker import MaxNLocator
 
     people = session.scalars(select(Participant).where(Participant.study_id == study.id,
                                                        Participant.pilot.is_(False))).all()
@@ -122,9 +144,10 @@ def timeline_png(session: Session, study: Study) -> bytes:
                                         if p.completed_at is not None])):
         times = sorted(times)
         if times:
-            ax.step([times[0], *times], range(len(times) + 1), where="post", label=label)
+            ax.step(mdates.date2num([times[0], *times]), range(len(times) + 1), where="post",
+                    label=label)
     ax.set(ylabel="participants", ylim=(0, None))
-    ax.yaxis.get_major_locator().set_params(integer=True)
+    ax.yaxis.set_major_locator(MaxNLocator(integer=True))
     locator = mdates.AutoDateLocator()
     ax.xaxis.set_major_locator(locator)
     ax.xaxis.set_major_formatter(mdates.ConciseDateFormatter(locator))
@@ -141,6 +164,49 @@ def _png(fig) -> bytes:
     fig.savefig(buffer, format="png", dpi=110, bbox_inches="tight")
     plt.close(fig)
     return buffer.getvalue()
+
+
+def data_version(session: Session, study: Study) -> tuple:
+    """What the study's results depend on, in one cheap query: it changes with every stored
+    stroke, answer, finished view, enrolment and withdrawal (ids only grow)."""
+    people = select(Participant.id).where(Participant.study_id == study.id)
+    items = select(SessionItem.id).where(SessionItem.participant_id.in_(people))
+    def scalar(q):
+        return q.scalar_subquery()
+
+    row = session.execute(select(
+        scalar(select(func.count()).where(Participant.study_id == study.id)),
+        scalar(select(func.max(Participant.id)).where(Participant.study_id == study.id)),
+        scalar(select(func.count()).where(Stroke.item_id.in_(items))),
+        scalar(select(func.max(Stroke.id)).where(Stroke.item_id.in_(items))),
+        scalar(select(func.count()).where(LikertAnswer.item_id.in_(items))),
+        scalar(select(func.count()).select_from(SessionItem).where(
+            SessionItem.participant_id.in_(people),
+            SessionItem.status.in_([ItemStatus.COMPLETED, ItemStatus.INTERRUPTED]))))).one()
+    return tuple(row)
+
+
+class ResultsCache:
+    """The live results per study, recomputed only when its data changed (the results page
+    and each of its box plots used to run a whole export and analysis each)."""
+
+    def __init__(self, size: int = 8):
+        self.size = size
+        self._entries: dict[int, tuple[tuple, object]] = {}
+        self.computed = 0  # how many analyses ran (tests read it)
+
+    def get(self, session: Session, study: Study, clips_dir: Path):
+        version = data_version(session, study)
+        hit = self._entries.get(study.id)
+        if hit is not None and hit[0] == version:
+            return hit[1]
+        result = live_results(session, study, clips_dir)
+        self.computed += 1
+        self._entries.pop(study.id, None)
+        if len(self._entries) >= self.size:
+            self._entries.pop(next(iter(self._entries)))
+        self._entries[study.id] = (version, result)
+        return result
 
 
 def live_results(session: Session, study: Study, clips_dir: Path):

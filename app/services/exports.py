@@ -21,15 +21,18 @@ import zipfile
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import pandas as pd
 from sqlalchemy import select
 from sqlalchemy.orm import Session, selectinload
 
 from app.models import LikertAnswer, Participant, SessionItem, Stroke, Study, StudyClip
+from app.statuses import ItemStatus
+from contracts.exports import LIKERT_COLUMNS, LIKERT_SCALES, RESPONSE_COLUMNS, STROKE_COLUMNS
 from study.manifest import ClipTrack, load_clips
-from study.tidy import (LIKERT_COLUMNS, LIKERT_SCALES, RESPONSE_COLUMNS, STROKE_COLUMNS,
-                        responses_from_strokes)
+
+if TYPE_CHECKING:  # pandas is imported by the exports that use it, not by the server
+    import pandas as pd
 
 KINDS = {"responses": RESPONSE_COLUMNS, "strokes": STROKE_COLUMNS, "likert": LIKERT_COLUMNS}
 
@@ -100,8 +103,7 @@ class Exporter:
             self.tracks.update(load_clips(Path(clips_dir) / clip_set))
 
     def _participants(self) -> Iterator[_Participant]:
-        query = (select(Participant).where(Participant.study_id == self.study.id,
-                                           Participant.status != "withdrawn")
+        query = (select(Participant).where(Participant.study_id == self.study.id)
                  .options(selectinload(Participant.items).selectinload(SessionItem.clip))
                  .order_by(Participant.id))
         if not self.include_pilot:
@@ -111,7 +113,9 @@ class Exporter:
 
     def _rows(self, participant: Participant) -> _Participant:
         code = participant_code(participant)
-        views, strokes, likert = [], [], []
+        views: list[dict] = []
+        strokes: list[dict] = []
+        likert: list[dict] = []
         item_ids = [i.id for i in participant.items]
         stroke_rows = self.session.scalars(select(Stroke).where(Stroke.item_id.in_(item_ids))
                                            .order_by(Stroke.end_s, Stroke.id)).all() if item_ids else []
@@ -130,9 +134,12 @@ class Exporter:
                                "scale": LIKERT_SCALES[a.question], "value": a.value}
                               for a in answers_of.get(item.id, []))
                 continue
-            if item.kind != "clip" or item.status not in ("completed", "interrupted"):
+            if item.kind != "clip" or item.status not in (ItemStatus.COMPLETED,
+                                                        ItemStatus.INTERRUPTED):
                 continue  # practice, and views not yet reached or still playing
-            clip, offset = item.clip, item.clip.motion_start_s
+            clip = item.clip
+            assert clip is not None, "a view's item always has its clip"
+            offset = clip.motion_start_s
             views.append({"participant": code, "clip": clip.clip_id, "view": item.position,
                           "block": item.block, "view_status": item.status})
             for k, s in enumerate(by_item.get(item.id, []), start=1):
@@ -151,11 +158,17 @@ class Exporter:
             elif kind == "likert":
                 yield from p.likert
             elif p.views:
+                import pandas as pd
+
+                from study.tidy import responses_from_strokes
+
                 strokes = pd.DataFrame(p.strokes, columns=STROKE_COLUMNS)
                 table = responses_from_strokes(strokes, self.tracks, pd.DataFrame(p.views))
                 yield from table.to_dict("records")
 
     def frame(self, kind: str) -> pd.DataFrame:
+        import pandas as pd
+
         return pd.DataFrame(list(self.rows(kind)), columns=KINDS[kind])
 
     def csv_chunks(self, kind: str) -> Iterator[str]:

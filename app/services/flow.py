@@ -20,6 +20,7 @@ from sqlalchemy.dialects.sqlite import insert as sqlite_insert
 from sqlalchemy.orm import Session
 
 from app.models import LikertAnswer, Participant, SessionItem, Stroke, now
+from app.statuses import ItemStatus, ParticipantStatus
 from study.protocol import resolve_guess
 
 VIEW_KINDS = ("practice", "clip")
@@ -54,20 +55,20 @@ def current_step(session: Session, participant: Participant) -> Step:
     touch(participant)
     while participant.position < len(items):
         item = items[participant.position]
-        if item.kind in VIEW_KINDS and item.status == "started":
-            item.status = "interrupted"
+        if item.kind in VIEW_KINDS and item.status == ItemStatus.STARTED:
+            item.status = ItemStatus.INTERRUPTED
             item.completed_at = now()
             participant.position += 1
             continue
-        if item.kind in VIEW_KINDS and item.status == "pending":
-            item.status = "started"
+        if item.kind in VIEW_KINDS and item.status == ItemStatus.PENDING:
+            item.status = ItemStatus.STARTED
             item.started_at = now()
-        if participant.status == "consented":
-            participant.status = "in_progress"
+        if participant.status == ParticipantStatus.CONSENTED:
+            participant.status = ParticipantStatus.IN_PROGRESS
         break
     else:
-        if participant.status != "completed":
-            participant.status = "completed"
+        if participant.status != ParticipantStatus.COMPLETED:
+            participant.status = ParticipantStatus.COMPLETED
             participant.completed_at = now()
     session.commit()
     if participant.position >= len(items):
@@ -99,7 +100,7 @@ def add_stroke(session: Session, view: Row, uuid: str, points: list[list[float]]
     video_points = [[p[0] * sx, p[1] * sy, p[2], p[3]] for p in points]
     goal = resolve_guess([p[:2] for p in video_points], view.goals_px)
     connection = session.connection()
-    result = connection.execute(_INSERT_STROKE[session.bind.dialect.name], {
+    result = connection.execute(_INSERT_STROKE[connection.dialect.name], {
         "uuid": uuid, "item_id": view.id, "points": video_points, "start_s": float(points[0][2]),
         "end_s": float(points[-1][2]), "goal": goal, "client_goal": client_goal,
         "client_time": client_time, "server_time": now()})
@@ -122,16 +123,17 @@ def has_guess(session: Session, item: SessionItem) -> bool:
 def complete_view(session: Session, participant: Participant, key: str) -> None:
     """Finish the current view (idempotent) and move on."""
     item = item_of(participant, key)
-    if item.status in ("completed", "interrupted"):
+    if item.status in (ItemStatus.COMPLETED, ItemStatus.INTERRUPTED):
         return
     if item.kind not in VIEW_KINDS:
         raise FlowError("only clip views are completed this way")
-    current = participant.items[participant.position] if participant.position < len(participant.items) else None
+    items = participant.items
+    current = items[participant.position] if participant.position < len(items) else None
     if current is not item:
         raise FlowError("this is not the current view")
     if not has_guess(session, item):
         raise FlowError("draw your guess on the video first")
-    item.status = "completed"
+    item.status = ItemStatus.COMPLETED
     item.completed_at = now()
     participant.position += 1
     touch(participant)
@@ -153,8 +155,8 @@ def answer_likert(session: Session, participant: Participant, key: str,
             stored[question].value = value
         else:
             session.add(LikertAnswer(item_id=item.id, question=question, value=value))
-    if item.status != "completed":
-        item.status = "completed"
+    if item.status != ItemStatus.COMPLETED:
+        item.status = ItemStatus.COMPLETED
         item.completed_at = now()
         if participant.items[participant.position] is item:
             participant.position += 1

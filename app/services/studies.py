@@ -2,13 +2,14 @@
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from app.models import Study, StudyClip
+from app.statuses import StudyStatus
+from contracts.manifest import Manifest, ManifestError
 from study.protocol import StudyConfig
 
 
@@ -16,17 +17,17 @@ class StudyError(ValueError):
     """A study definition that cannot be run as written."""
 
 
-def _manifest(clips_dir: Path, clip_set: str) -> dict:
-    path = clips_dir / clip_set / "manifest.json"
-    if not path.is_file():
-        raise StudyError(f"clip set {clip_set!r}: no manifest at {path}")
-    return json.loads(path.read_text())
+def _manifest(clips_dir: Path, clip_set: str) -> Manifest:
+    try:
+        return Manifest.read(clips_dir / clip_set)
+    except ManifestError as exc:
+        raise StudyError(f"clip set {clip_set!r}: {exc}") from exc
 
 
 def create_study(session: Session, config: StudyConfig, clips_dir: Path) -> Study:
     if session.scalar(select(Study).where(Study.name == config.name)):
         raise StudyError(f"a study named {config.name!r} exists already")
-    study = Study(name=config.name, title=config.title, status="open",
+    study = Study(name=config.name, title=config.title, status=StudyStatus.OPEN,
                   config=config.model_dump(mode="json"))
     session.add(study)
     counts: dict[tuple[str, str], int] = {}
@@ -35,19 +36,19 @@ def create_study(session: Session, config: StudyConfig, clips_dir: Path) -> Stud
         sets.append((config.practice_set, True))
     for clip_set, practice in sets:
         manifest = _manifest(clips_dir, clip_set)
-        for clip in manifest["clips"]:
-            if not practice and clip["method"] not in config.labels:
+        for clip in manifest.clips:
+            if not practice and clip.method not in config.labels:
                 continue
-            if not (clips_dir / clip_set / clip["file"]).is_file():
-                raise StudyError(f"clip set {clip_set!r}: {clip['file']} is missing")
+            if not (clips_dir / clip_set / clip.file).is_file():
+                raise StudyError(f"clip set {clip_set!r}: {clip.file} is missing")
             study.clips.append(StudyClip(
-                clip_id=clip["id"], clip_set=clip_set, file=clip["file"], method=clip["method"],
-                category=clip["category"], true_goal=int(clip["true_goal"]),
-                goals_px=clip["goals_px"], width=manifest["set"]["width"],
-                height=manifest["set"]["height"], motion_start_s=float(clip["motion_start_s"]),
-                duration_s=float(clip["duration_s"]), practice=practice))
+                clip_id=clip.id, clip_set=clip_set, file=clip.file, method=clip.method,
+                category=clip.category, true_goal=clip.true_goal,
+                goals_px=[list(p) for p in clip.goals_px], width=manifest.clip_set.width,
+                height=manifest.clip_set.height, motion_start_s=clip.motion_start_s,
+                duration_s=clip.duration_s, practice=practice))
             if not practice:
-                key = (clip["method"], clip["category"])
+                key = (clip.method, clip.category)
                 counts[key] = counts.get(key, 0) + 1
     for method in config.labels:
         for category in config.categories:

@@ -1,5 +1,8 @@
 """`legible demo`: a small study on SQLite, ready to serve, with an admin account.
 
+It orchestrates training/ (rendering) and app/ (database, study), so it lives in the
+command-line layer, the only one that may import both.
+
 The clips come from the bundled policies (policies/<method>/, see README "Bundled
 policies") when all of them are present, else from the scripted controller. The admin
 password is generated on the first run and kept in `<data>/admin_password` (mode 600), so
@@ -8,22 +11,23 @@ every later run can print it again.
 
 from __future__ import annotations
 
+import secrets
 from pathlib import Path
 
+from sqlalchemy import select
 from tqdm import tqdm
-
-import secrets
 
 from app.db import session_factory, upgrade
 from app.models import AdminUser, Study
 from app.services.accounts import create_user, reset_password
 from app.services.studies import create_study
+from contracts.names import METHODS
+from contracts.resources import shipped_folder
 from study.protocol import StudyConfig
 
-ROOT = Path(__file__).resolve().parent.parent
-BUNDLED = ROOT / "policies"
-METHODS = ("fastapp", "effdist", "trajdist")
 ADMIN_USER = "admin"
+#: The bundled policies (README "Bundled policies"), in the checkout or the installed wheel.
+BUNDLED = shipped_folder("legible", "policies")
 
 DEMO = {
     "name": "demo", "title": "Legible robot motion (demo)", "clip_sets": ["demo"],
@@ -59,7 +63,8 @@ def demo_admin(url: str, data: Path) -> tuple[str, str]:
     """The demo's admin account and its password (generated once, kept in the data folder)."""
     secret = data / "admin_password"
     with session_factory(url)() as session:
-        exists = session.query(AdminUser).filter_by(username=ADMIN_USER).first() is not None
+        exists = session.scalar(select(AdminUser).where(AdminUser.username == ADMIN_USER)) \
+            is not None
         if secret.exists() and exists:
             return ADMIN_USER, secret.read_text().strip()
         password = secrets.token_urlsafe(12)
@@ -71,14 +76,13 @@ def demo_admin(url: str, data: Path) -> tuple[str, str]:
 
 def prepare_demo(data_dir: str | Path, progress: bool = False) -> tuple[str, tuple[str, str]]:
     """Render the demo clips (once), migrate the database, create the study and the admin;
-    returns the database URL and the admin's (name, password)."""
+    returns the database URL and the admin's (name, password). Call
+    `training.video.select_gl_backend` first, before anything imports mujoco."""
     from training.clips import Source, build_clip_set
     from training.controllers import ScriptedController
-    from training.video import select_gl_backend
 
     data = Path(data_dir)
     clips = data / "clips"
-    select_gl_backend()
     sources = demo_sources()
     bar = tqdm if progress else None
     build_clip_set(sources, "demo", clips, per_category=2, seed=0, workers=2, progress=bar)
@@ -89,7 +93,7 @@ def prepare_demo(data_dir: str | Path, progress: bool = False) -> tuple[str, tup
     upgrade(url)
     labels = blinded_labels(sources)
     with session_factory(url)() as session:
-        if session.query(Study).filter_by(name="demo").first() is None:
+        if session.scalar(select(Study).where(Study.name == "demo")) is None:
             create_study(session, StudyConfig.model_validate({**DEMO, "labels": labels}), clips)
             session.commit()
     return url, demo_admin(url, data)

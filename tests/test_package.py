@@ -1,0 +1,88 @@
+"""A real package: the wheel carries templates/, static/, migrations/ and policies/, so a
+plain (non-editable) install sets up the demo and serves it from an empty folder.
+
+The fresh virtual environment gets the project only from the wheel; its dependencies come
+from the test environment's site-packages through a path file (a path listed there is put
+on sys.path without running that folder's own .pth files, so the editable install of this
+checkout stays out of reach)."""
+
+from __future__ import annotations
+
+import os
+import site
+import socket
+import subprocess
+import sys
+import time
+import venv
+from pathlib import Path
+
+import httpx
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+@pytest.fixture(scope="module")
+def installed(tmp_path_factory) -> Path:
+    """bin/ of a fresh venv with the wheel built from this checkout installed in it."""
+    work = tmp_path_factory.mktemp("wheel")
+    subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation",
+                    "-q", "-w", str(work / "dist"), str(ROOT)], check=True, timeout=300)
+    wheel = next((work / "dist").glob("legible-*.whl"))
+    env_dir = work / "venv"
+    venv.create(env_dir, with_pip=True)
+    py = env_dir / "bin" / "python"
+    purelib = subprocess.run([py, "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"],
+                             check=True, capture_output=True, text=True).stdout.strip()
+    Path(purelib, "test-dependencies.pth").write_text("\n".join(site.getsitepackages()) + "\n")
+    subprocess.run([py, "-m", "pip", "install", "-q", "--no-deps", "--no-index", str(wheel)],
+                   check=True, timeout=300)
+    return env_dir / "bin"
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_the_wheel_sets_up_and_serves_the_demo_from_an_empty_folder(installed, tmp_path):
+    empty = tmp_path / "elsewhere"
+    empty.mkdir()
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("LEGIBLE_", "PYTHONPATH"))}
+    where = subprocess.run([installed / "python", "-c", "import app, legible, training; "
+                            "print(legible.__file__, app.__file__, training.__file__)"],
+                           cwd=empty, env=env, capture_output=True, text=True, check=True)
+    assert all(str(installed.parent) in p for p in where.stdout.split()), where.stdout
+
+    setup = subprocess.run([installed / "legible", "demo", "--no-serve", "--data", "demo"],
+                           cwd=empty, env=env, capture_output=True, text=True, timeout=900)
+    assert setup.returncode == 0, setup.stderr[-2000:]
+    assert "participant: http://127.0.0.1:8000/s/demo" in setup.stdout
+    clips = empty / "demo" / "clips"
+    assert len(list((clips / "demo").glob("*.mp4"))) == 18  # the bundled policies' clips
+
+    port = _free_port()
+    serve_env = env | {"LEGIBLE_DATABASE_URL": f"sqlite:///{empty / 'demo' / 'demo.db'}",
+                       "LEGIBLE_CLIPS_DIR": str(clips), "LEGIBLE_DATA_DIR": str(empty / "demo")}
+    server = subprocess.Popen([installed / "legible", "serve", "--port", str(port)], cwd=empty,
+                              env=serve_env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                              text=True)
+    try:
+        base = f"http://127.0.0.1:{port}"
+        for _ in range(200):
+            try:
+                if httpx.get(f"{base}/api/health", timeout=1).status_code == 200:
+                    break
+            except httpx.HTTPError:
+                time.sleep(0.1)
+        welcome = httpx.get(f"{base}/s/demo")
+        assert welcome.status_code == 200 and "consent" in welcome.text.lower()
+        css = httpx.get(f"{base}/static/study.css")
+        assert css.status_code == 200 and "text/css" in css.headers["content-type"]
+        assert httpx.get(f"{base}/admin/login").status_code == 200  # the admin templates
+    finally:
+        server.terminate()
+        server.wait(timeout=30)
+    assert not (empty / "legible.db").exists() and not (empty / "secret_key").exists()
