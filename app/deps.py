@@ -160,7 +160,8 @@ CsrfDep = Annotated[AdminSession, Depends(require_csrf)]
 #: The look-up of a view key for the stroke and video paths, built once: building the
 #: statement per request cost more than running it, and plain rows cost less than entities.
 _VIEW_OF_KEY = (
-    select(SessionItem.id, SessionItem.kind, SessionItem.participant_id, StudyClip.clip_set,
+    select(SessionItem.id, SessionItem.kind, SessionItem.status, SessionItem.participant_id,
+           StudyClip.clip_set,
            StudyClip.file, StudyClip.width, StudyClip.height, StudyClip.goals_px,
            Participant.token, Study.name.label("study"))
     .join(Participant, Participant.id == SessionItem.participant_id)
@@ -170,8 +171,8 @@ _VIEW_OF_KEY = (
 
 
 def view_of_cookie(cookies: Mapping[str, str], session: Session, key: str) -> Row:
-    """A view key's item and clip (`id, kind, participant_id, clip_set, file, width, height,
-    goals_px`), checked against the request's cookies in one query. It takes the cookies,
+    """A view key's item and clip (`id, kind, status, participant_id, clip_set, file, width,
+    height, goals_px`), checked against the request's cookies in one query. It takes the cookies,
     not the request, because the stroke path runs it on app.writer's thread."""
     view = session.connection().execute(_VIEW_OF_KEY, {"key": key}).first()
     if view is None:

@@ -52,7 +52,11 @@ def create_app(settings: Settings | None = None, check_schema: bool = True) -> F
         yield
         writer.close()
 
-    app = FastAPI(title="Legible study server", version="0.1.0", lifespan=lifespan)
+    # The API's docs describe every route to anyone: in production they are off.
+    docs = not settings.production
+    app = FastAPI(title="Legible study server", version="0.1.0", lifespan=lifespan,
+                  docs_url="/docs" if docs else None, redoc_url="/redoc" if docs else None,
+                  openapi_url="/openapi.json" if docs else None)
     app.state.settings = settings
     app.state.sessions = sessions
     app.state.writer = writer
@@ -68,6 +72,8 @@ def create_app(settings: Settings | None = None, check_schema: bool = True) -> F
         response = await call_next(request)
         for name, value in SECURITY_HEADERS.items():
             response.headers.setdefault(name, value)
+        if request.url.path.startswith("/admin"):  # dashboard pages and exports: never cached
+            response.headers["Cache-Control"] = "no-store"
         return response
 
     def wants_html(request: Request) -> bool:

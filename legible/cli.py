@@ -532,7 +532,7 @@ def _run_source(spec: str):
 
     from training.clips import Source
     from training.config import EnvConfig
-    from training.joint import RunError, config_digest, latest_checkpoint, read_config
+    from training.joint import RunError, latest_checkpoint, read_config, run_digest
     from training.policy import TrainedPolicy
 
     name, _, path = spec.rpartition("=")
@@ -546,7 +546,7 @@ def _run_source(spec: str):
     if physics != EnvConfig():
         raise click.BadParameter(f"{run} was trained in another scene/physics config than the "
                                  "clip sets are rendered in", param_hint="--run")
-    identity = f"run:{run.resolve()}:{ckpt.iteration}:{config_digest(config)}"
+    identity = f"run:{run.resolve()}:{ckpt.iteration}:{run_digest(run)}"
     return Source(name or config.reward, identity, partial(TrainedPolicy, run))
 
 

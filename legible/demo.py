@@ -45,11 +45,11 @@ def demo_sources() -> list:
     if all((r / "config.json").exists() for r in runs):
         from functools import partial
 
-        from training.joint import config_digest, latest_checkpoint, read_config
+        from training.joint import latest_checkpoint, run_digest
         from training.policy import TrainedPolicy
 
         return [Source(m, f"run:bundled:{m}:{latest_checkpoint(r).iteration}:"
-                          f"{config_digest(read_config(r))}", partial(TrainedPolicy, r))
+                          f"{run_digest(r)}", partial(TrainedPolicy, r))
                 for m, r in zip(METHODS, runs)]
     return [Source("scripted", "controller:scripted", ScriptedController)]
 

@@ -314,3 +314,41 @@ def test_admin_cli_accounts(settings):
 
         hashes = [u.password_hash for u in s.scalars(select(AdminUser))]
         assert all(h.startswith("$argon2id$") for h in hashes)
+
+
+def test_an_unknown_user_name_takes_as_long_as_a_wrong_password(settings, study_id):
+    """The argon2 check runs for unknown names too (against a dummy hash): timing does not
+    tell which admin names exist. Medians of 5 tries each, within a factor of 3."""
+    import statistics
+    import time
+
+    from app.services.accounts import authenticate
+
+    make_admin(settings)
+
+    def took(name: str) -> float:
+        times = []
+        with session_factory(settings.database_url)() as s:
+            for _ in range(5):
+                t0 = time.perf_counter()
+                assert authenticate(s, name, "not the password", "127.0.0.1") is None
+                times.append(time.perf_counter() - t0)
+        return statistics.median(times)
+
+    known, unknown = took("alice"), took("nobody-by-that-name")
+    assert unknown > known / 3 and known > unknown / 3, (known, unknown)
+
+
+def test_admin_pages_and_exports_are_never_cached_and_production_has_no_api_docs(settings,
+                                                                                  study_id):
+    make_admin(settings)
+    c = client(settings)
+    login(c)
+    for path in ("/admin", "/admin/studies/t1", "/admin/studies/t1/export/strokes.csv",
+                 "/admin/studies/t1/export.zip", "/admin/login"):
+        r = c.get(path)
+        assert r.status_code == 200 and r.headers["cache-control"] == "no-store", path
+    assert c.get("/openapi.json").status_code == 200  # development: the docs are there
+    production = client(settings.model_copy(update={"production": True, "secret_key": "s" * 32}))
+    for path in ("/docs", "/redoc", "/openapi.json"):
+        assert production.get(path).status_code == 404, path

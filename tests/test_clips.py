@@ -189,6 +189,18 @@ def test_render_command(tmp_path):
     assert result.exit_code == 0, result.output
     manifest = json.loads((tmp_path / "p" / "manifest.json").read_text())
     assert len(manifest["clips"]) == 3 and manifest["set"]["width"] == 160
+    assert manifest["set"]["seed"] == 5
+    # Without --seed a secret one is drawn, kept in the manifest only, and reused on resume.
+    small = ["--per-category", "1", "--width", "160", "--height", "120", "--workers", "1"]
+    secret = CliRunner().invoke(main, ["render", "--controller", "scripted", "--set", "s",
+                                       *small, "--out", str(tmp_path)])
+    assert secret.exit_code == 0, secret.output
+    drawn = json.loads((tmp_path / "s" / "manifest.json").read_text())["set"]["seed"]
+    assert str(drawn) not in secret.output
+    again = CliRunner().invoke(main, ["render", "--controller", "scripted", "--set", "s",
+                                      *small, "--out", str(tmp_path)])
+    assert again.exit_code == 0
+    assert json.loads((tmp_path / "s" / "manifest.json").read_text())["set"]["seed"] == drawn
     result = CliRunner().invoke(main, ["render", "--controller", "x=unknown", "--set", "p",
                                        "--out", str(tmp_path)])
     assert result.exit_code == 2 and "unknown controller 'unknown'" in result.output

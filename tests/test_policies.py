@@ -52,10 +52,13 @@ def legibility():
 @pytest.mark.parametrize("method", ["effdist", "trajdist"])
 def test_the_legible_policies_bend_their_paths_and_read_earlier(legibility, method):
     """The paper's ordering (README "Bundled policies" has the full-size figures): longer
-    paths than FastApp's, more of the path left when the observer settles, less time."""
+    paths than FastApp's (and well beyond the scripted reach's), more of the path left when
+    the observer settles, less of the time gone."""
     fast, legible = legibility.loc["fastapp"], legibility.loc[method]
-    assert legible.path_ratio > 1.1 * fast.path_ratio, legibility
-    assert legible.trajectory_ratio > fast.trajectory_ratio + 0.03, legibility
+    base = legibility.loc["scripted"]
+    assert legible.path_ratio > fast.path_ratio, legibility
+    assert legible.path_ratio > 1.2 * base.path_ratio, legibility
+    assert legible.trajectory_ratio > fast.trajectory_ratio + 0.05, legibility
     assert legible.time_ratio < fast.time_ratio, legibility
 
 

@@ -37,6 +37,10 @@ def test_a_whole_session(settings, study_id):
             video = c.get(view["video"], headers={"Range": "bytes=0-99"})
             assert video.status_code == 206 and len(video.content) == 100
             assert video.headers["content-type"] == "video/mp4"
+            # Nothing in the headers dates or fingerprints the clip (they named categories).
+            assert "last-modified" not in video.headers and "etag" not in video.headers
+            assert c.get(view["video"]).headers.keys() >= {"content-length", "accept-ranges"}
+            assert "last-modified" not in c.get(view["video"]).headers
             # Next refuses without a guess; a wrong guess, then the right one replaces it
             assert c.post(f"/api/views/{view['key']}/complete").status_code == 409
             assert draw(c, view, 0, 0.4, 0.8).json()["goal"] == 0
@@ -99,9 +103,25 @@ def test_declining_stores_only_the_decline(settings, study_id):
 
 
 def test_the_same_prolific_id_returns_to_the_same_session(settings, study_id):
-    start(client(settings), pid="RETURNING")
+    first = client(settings)
+    start(first, pid="RETURNING")
+    with session_factory(settings.database_url)() as s:
+        before = s.scalar(select(Participant)).last_seen_at
+    # The ID alone (or with other details) is not enough: no cookie, nothing changes.
+    for query in ("PROLIFIC_PID=RETURNING", "PROLIFIC_PID=RETURNING&STUDY_ID=other"):
+        stranger = client(settings)
+        r = stranger.get(f"/s/t1?{query}", follow_redirects=False)
+        assert r.status_code == 409 and "already used with your ID" in r.text
+        assert not stranger.cookies and "set-cookie" not in r.headers
+        r = stranger.post("/s/t1/consent", data={"decision": "agree",
+                                                 "PROLIFIC_PID": "RETURNING"},
+                          follow_redirects=False)
+        assert r.status_code == 409 and not stranger.cookies
+    with session_factory(settings.database_url)() as s:
+        assert s.scalar(select(Participant)).last_seen_at == before
+    # Every recruitment parameter as the session started: back to it, in a new browser.
     other_browser = client(settings)
-    r = other_browser.get("/s/t1?PROLIFIC_PID=RETURNING")
+    r = other_browser.get("/s/t1?PROLIFIC_PID=RETURNING&STUDY_ID=S1")
     assert "Practice video" in r.text or 'id="view-data"' in r.text
     with session_factory(settings.database_url)() as s:
         assert s.scalar(select(func.count(Participant.id))) == 1
@@ -224,3 +244,41 @@ def test_the_server_process_loads_no_simulator_and_no_analysis(tmp_path):
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          timeout=120)
     assert out.stdout.strip() == "none", out.stdout + out.stderr
+
+
+def test_given_answers_are_final(settings, study_id):
+    """A completed view's guess, a submitted questionnaire and the demographics cannot be
+    rewritten: 409 with a message, the stored data unchanged (a retry of a stored stroke is
+    still answered, idempotently)."""
+    c = client(settings)
+    r = start(c)
+    view = view_of(r.text)
+    first = draw(c, view, 0, uid="11111111-2222-3333-4444-555555555555")
+    assert c.post(f"/api/views/{view['key']}/complete").status_code == 200
+    late = draw(c, view, 2)
+    assert late.status_code == 409 and "finished" in late.json()["detail"]
+    retry = draw(c, view, 0, uid="11111111-2222-3333-4444-555555555555")
+    assert retry.status_code == 200 and retry.json() == {**first.json(), "created": False}
+    again = c.post("/s/t1/demographics", data={"age_band": "65+", "gender": "male",
+                                               "familiarity": "5", "prior_studies": "yes"},
+                   follow_redirects=False)
+    assert again.status_code == 409 and "answered these questions already" in again.text
+    # Through the clips to the first questionnaire, answered once ...
+    r = c.get("/s/t1/step")
+    while 'name="q1"' not in r.text:
+        v = view_of(r.text)
+        draw(c, v, 1)
+        assert c.post(f"/api/views/{v['key']}/complete").status_code == 200
+        r = c.get("/s/t1/step")
+    key = re.search(r'name="key" value="([^"]+)"', r.text).group(1)
+    ones = {f"q{i}": "1" for i in range(1, 7)}
+    assert c.post("/s/t1/likert", data={"key": key, **ones}).status_code == 200
+    fives = {f"q{i}": "5" for i in range(1, 7)}
+    rewrite = c.post("/s/t1/likert", data={"key": key, **fives}, follow_redirects=False)
+    assert rewrite.status_code == 409 and "answered these questions already" in rewrite.text
+    with session_factory(settings.database_url)() as s:
+        p = s.scalar(select(Participant))
+        assert p.demographics["age_band"] == "25-34" and not p.demographics["prior_studies"]
+        assert {a.value for a in s.scalars(select(LikertAnswer))} == {1}
+        strokes = s.scalars(select(Stroke).join(SessionItem).where(SessionItem.key == view["key"]))
+        assert [st.goal for st in strokes] == [0]

@@ -314,6 +314,12 @@ class ResidualConfig:
     gain: float = 2.0
     #: Damping of the least-squares inverse of the tip Jacobian (m).
     damping: float = 0.05
+    #: Safety shield: where holding the bent command for this long (s) would bring the arm
+    #: into contact on the base's padded collision model, the base's own (collision-checked)
+    #: command is used instead for that step. 0 turns it off.
+    shield_lookahead_s: float = 1.0
+    #: Points checked along the look-ahead.
+    shield_checks: int = 3
 
     def __post_init__(self) -> None:
         if self.scale <= 0 or self.gain <= 0 or self.damping <= 0:

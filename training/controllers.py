@@ -153,6 +153,15 @@ class ScriptedController:
         self._paths[i] = (sc, path)
         return path
 
+    def segment_collides(self, batch: ReachBatch, start: NDArray[np.float64],
+                         end: NDArray[np.float64], checks: int) -> bool:
+        """Whether the straight joint-space segment start → end touches anything on the
+        planner's padded model (the clearance it plans its own paths with)."""
+        if self._planner is None:
+            self._planner = _Planner(batch.config, self.config)
+        return any(self._planner.collides(start + s * (end - start))
+                   for s in np.linspace(0.0, 1.0, checks + 1)[1:])
+
     def remaining(self, batch: ReachBatch) -> NDArray[np.float64]:
         """(B,) the fraction of each planned path still ahead: 1 at the start, 0 once the
         timed path has ended (and for an episode without a plan)."""

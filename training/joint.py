@@ -58,8 +58,12 @@ class RunError(ValueError):
     """A run directory that cannot be used as asked (the message says why and what to do)."""
 
 
-def config_digest(config: TrainConfig) -> str:
-    return hashlib.sha256(json.dumps(config.to_dict(), sort_keys=True).encode()).hexdigest()[:16]
+def run_digest(run: Path) -> str:
+    """The digest of a run's config.json as written; every checkpoint carries it. It is of
+    the file, not of the config re-serialised by this version, so a field added since (with
+    its default) does not orphan older runs, while an edit of the file is still caught."""
+    data = json.loads((run / "config.json").read_text())
+    return hashlib.sha256(json.dumps(data, sort_keys=True).encode()).hexdigest()[:16]
 
 
 class Curriculum:
@@ -129,10 +133,11 @@ def check_checkpoint(ckpt: Checkpoint, config: TrainConfig) -> dict:
     """Refuse a checkpoint written under another config than the run's config.json;
     returns its state."""
     state = read_state(ckpt)
-    if state["config_digest"] != config_digest(config):
+    run = ckpt.path.parents[1]
+    if state["config_digest"] != run_digest(run):
         raise RunError(f"checkpoint {ckpt.path} was written with a different config "
-                       f"({state['config_digest']}) than {ckpt.path.parents[1]}/config.json "
-                       f"({config_digest(config)}); restore the config.json that made it")
+                       f"({state['config_digest']}) than {run}/config.json "
+                       f"({run_digest(run)}); restore the config.json that made it")
     return state
 
 
@@ -172,7 +177,7 @@ def _save_checkpoint(run: Path, iteration: int, model: PPO, venv: VecNormalize,
     (tmp / "state.json").write_text(json.dumps(
         {"iteration": iteration, "num_timesteps": model.num_timesteps,
          "env_steps": venv.venv.env_steps, "arrival_distance": curriculum.radius,
-         "config_digest": config_digest(config)}, indent=1))
+         "config_digest": run_digest(run)}, indent=1))
     shutil.rmtree(final, ignore_errors=True)
     os.replace(tmp, final)
 

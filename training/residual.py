@@ -83,5 +83,23 @@ def command(base: ScriptedController | None, batch: ReachBatch, action: NDArray[
         return action
     local = config.scale * base.remaining(batch)[:, None] * np.clip(action, -1.0, 1.0)
     offsets = np.einsum("bji,bj->bi", batch.frames, local)  # reach frame → world
-    return base.act(batch) + config.gain * joint_offsets(tip_jacobians(batch), offsets,
-                                                         config.damping)
+    planned = base.act(batch)
+    bent = planned + config.gain * joint_offsets(tip_jacobians(batch), offsets, config.damping)
+    return shield(base, batch, bent, planned, config)
+
+
+def shield(base: ScriptedController, batch: ReachBatch, bent: NDArray[np.float64],
+           planned: NDArray[np.float64], config: ResidualConfig) -> NDArray[np.float64]:
+    """The bent command where it is safe, the base's where it is not: a short look-ahead
+    (the bent velocity held for `shield_lookahead_s`) on the base's padded collision model.
+    The policy keeps full authority away from contacts; near them the collision-checked
+    reach takes over for as long as the bend would hit something."""
+    if config.shield_lookahead_s <= 0:
+        return bent
+    q = batch.sim.qpos()
+    out = bent.copy()
+    for i in range(batch.num):
+        ahead = q[i] + bent[i] * config.shield_lookahead_s
+        if base.segment_collides(batch, q[i], ahead, config.shield_checks):
+            out[i] = planned[i]
+    return out

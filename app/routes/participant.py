@@ -47,7 +47,7 @@ def welcome(request: Request, session: SessionDep, study: StudyDep,
     params = {k: v[:200] for k, v in request.query_params.items() if k in config.recruitment_params}
     if participant_from_cookie(request, session, study) is not None:
         return redirect(f"/s/{study.name}/step")
-    resumed = _resume_by_recruitment_id(request, session, study, params.get(config.identity_param))
+    resumed = _resume_by_recruitment_id(request, session, study, config, params)
     if resumed is not None:
         return resumed
     if study.status != StudyStatus.OPEN:
@@ -61,16 +61,28 @@ def _set_cookie(request: Request, response: Response, study_name: str, token: st
                         max_age=14 * 24 * 3600, path="/")
 
 
-def _resume_by_recruitment_id(request: Request, session, study: Study,
-                              external: str | None) -> Response | None:
+def _resume_by_recruitment_id(request: Request, session, study: Study, config: StudyConfig,
+                              params: dict[str, str]) -> Response | None:
     """A returning recruitment ID (e.g. PROLIFIC_PID) goes back to its own session, in a new
-    browser too: the redirect carries that participant's cookie. None: no such participant."""
+    browser too: the redirect carries that participant's cookie. None: no such participant.
+
+    Only when *every* configured recruitment parameter matches what the session started
+    with (Prolific's STUDY_ID and SESSION_ID too): a recruitment ID alone is no secret, and
+    with it anyone could take over someone's session. A mismatch gets a page that says so
+    and changes nothing of the first session."""
+    external = params.get(config.identity_param)
     if not external:
         return None
     participant = session.scalar(select(Participant).where(Participant.study_id == study.id,
                                                            Participant.external_id == external))
     if participant is None:
         return None
+    stored = participant.recruitment or {}
+    if any(stored.get(k) != params.get(k) for k in config.recruitment_params):
+        return render(request, "error.html", 409, message=(
+            "This study link was already used with your ID in another session, with other "
+            "details. Please continue in the browser where you started, or use the link "
+            "you were given; if that does not work, contact the researcher."))
     response = redirect(f"/s/{study.name}/step")
     _set_cookie(request, response, study.name, participant.token)
     return response
@@ -90,11 +102,10 @@ def consent(request: Request, session: SessionDep, study: StudyDep, config: Stud
     if participant_from_cookie(request, session, study) is not None:
         return redirect(f"/s/{study.name}/step")
     params = {k: form[k][:200] for k in config.recruitment_params if form.get(k)}
-    external = params.get(config.identity_param)
-    resumed = _resume_by_recruitment_id(request, session, study, external)
+    resumed = _resume_by_recruitment_id(request, session, study, config, params)
     if resumed is not None:
         return resumed
-    participant = enrol(session, study.id, params, external)
+    participant = enrol(session, study.id, params, params.get(config.identity_param))
     response = redirect(f"/s/{study.name}/demographics")
     _set_cookie(request, response, study.name, participant.token)
     return response
@@ -118,9 +129,18 @@ def demographics_form(request: Request, current: EnrolledDep) -> Response:
     return _demographics_page(request, current.study)
 
 
+def _final(request: Request, study: Study, message: str) -> HTMLResponse:
+    """409: what was submitted is final (stored answers stay as they are)."""
+    return render(request, "error.html", 409, message=f"{message[:1].upper()}{message[1:]}.",
+                  continue_url=f"/s/{study.name}/step")
+
+
 @router.post("/demographics", response_class=HTMLResponse)
 def demographics(request: Request, session: SessionDep, current: EnrolledDep,
                  form: FormDep) -> Response:
+    if current.participant.demographics is not None:
+        return _final(request, current.study, "you answered these questions already; your "
+                                              "answers are kept")
     try:
         data = Demographics.model_validate({k: form.get(k) for k in Demographics.model_fields})
     except ValidationError:
@@ -173,6 +193,8 @@ def likert(request: Request, session: SessionDep, current: EnrolledDep,
     try:
         answers = {q: int(form.get(f"q{q}", "")) for q in range(1, 7)}
         flow.answer_likert(session, participant, key, answers)
+    except flow.AlreadyAnswered as exc:
+        return _final(request, study, str(exc))
     except (ValueError, LookupError, flow.FlowError):
         now = flow.current_step(session, participant)
         if now.item is None or now.item.kind != "likert":

@@ -21,6 +21,9 @@ from sqlalchemy.orm import Session
 from app.models import AdminSession, AdminUser, LoginAttempt, now
 
 _hasher = PasswordHasher()
+#: Verified against when the user name is unknown, so that a wrong name takes as long as a
+#: wrong password (otherwise the answer's time tells which user names exist).
+_DUMMY_HASH = _hasher.hash(secrets.token_urlsafe(16))
 USERNAME = re.compile(r"^[A-Za-z0-9_.@-]{1,64}$")
 MIN_PASSWORD = 10
 
@@ -78,7 +81,7 @@ def authenticate(session: Session, username: str, password: str, client: str) ->
     """The user if the password is right; a wrong one is recorded as a failure."""
     user = session.scalar(select(AdminUser).where(AdminUser.username == username[:64]))
     try:
-        if user is not None and _hasher.verify(user.password_hash, password):
+        if _hasher.verify(user.password_hash if user else _DUMMY_HASH, password) and user:
             return user
     except (VerificationError, InvalidHashError):
         pass

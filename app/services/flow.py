@@ -38,6 +38,10 @@ class FlowError(ValueError):
     """A request that does not fit the participant's place in the study (a 409)."""
 
 
+class AlreadyAnswered(FlowError):
+    """An answer to what is final already: a completed view, a submitted questionnaire."""
+
+
 @dataclass(frozen=True)
 class Step:
     item: SessionItem | None  # None: the study is finished
@@ -96,6 +100,14 @@ def add_stroke(session: Session, view: Row, uuid: str, points: list[list[float]]
     transaction)."""
     if view.kind not in VIEW_KINDS:
         raise FlowError("strokes belong to clip views")
+    if view.status == ItemStatus.COMPLETED:
+        # A completed view's guess is final: only a retry of a stroke it already holds is
+        # answered (an interrupted view still takes the strokes its page had queued).
+        stored = session.execute(select(Stroke.item_id, Stroke.goal)
+                                 .where(Stroke.uuid == uuid)).first()
+        if stored is None or stored.item_id != view.id:
+            raise AlreadyAnswered("this video is finished; its guess can no longer change")
+        return stored.goal, False
     sx, sy = view.width / display[0], view.height / display[1]
     video_points = [[p[0] * sx, p[1] * sy, p[2], p[3]] for p in points]
     goal = resolve_guess([p[:2] for p in video_points], view.goals_px)
@@ -142,23 +154,19 @@ def complete_view(session: Session, participant: Participant, key: str) -> None:
 
 def answer_likert(session: Session, participant: Participant, key: str,
                   answers: dict[int, int]) -> None:
-    """Store a block's six answers (re-sending replaces them) and move on."""
+    """Store a block's six answers and move on; a submitted block is final."""
     item = item_of(participant, key)
     if item.kind != "likert":
         raise FlowError("these answers belong to a questionnaire")
+    if item.status == ItemStatus.COMPLETED:
+        raise AlreadyAnswered("you answered these questions already; your answers are kept")
     if sorted(answers) != list(range(1, 7)) or not all(1 <= v <= 5 for v in answers.values()):
         raise FlowError("answer all six questions on the 1-5 scale")
-    stored = {a.question: a for a in session.scalars(select(LikertAnswer)
-                                                     .where(LikertAnswer.item_id == item.id))}
     for question, value in answers.items():
-        if question in stored:
-            stored[question].value = value
-        else:
-            session.add(LikertAnswer(item_id=item.id, question=question, value=value))
-    if item.status != ItemStatus.COMPLETED:
-        item.status = ItemStatus.COMPLETED
-        item.completed_at = now()
-        if participant.items[participant.position] is item:
-            participant.position += 1
+        session.add(LikertAnswer(item_id=item.id, question=question, value=value))
+    item.status = ItemStatus.COMPLETED
+    item.completed_at = now()
+    if participant.items[participant.position] is item:
+        participant.position += 1
     touch(participant)
     session.commit()
