@@ -4,4 +4,20 @@ import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
+import pytest  # noqa: E402
 from server_fixtures import clips_root, database_url, live, settings, study_id  # noqa: E402,F401
+
+
+@pytest.fixture(scope="session")
+def demo_run(tmp_path_factory):
+    """`legible demo --no-serve` run once for the session: (data folder, its output). The
+    demo renders 21 clips from the bundled policies (about 90 s); the tests that need a
+    rendered demo share this one."""
+    from click.testing import CliRunner
+
+    from legible.cli import main
+
+    data = tmp_path_factory.mktemp("demo") / "demo"
+    result = CliRunner().invoke(main, ["demo", "--no-serve", "--data", str(data)])
+    assert result.exit_code == 0, result.output
+    return data, result.output

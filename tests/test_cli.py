@@ -41,7 +41,7 @@ def test_console_script_is_installed():
 
 
 @pytest.mark.slow
-def test_demo_prepares_the_study_and_prints_the_admin_login(tmp_path):
+def test_demo_prepares_the_study_and_prints_the_admin_login(demo_run):
     import re
 
     from fastapi.testclient import TestClient
@@ -49,11 +49,9 @@ def test_demo_prepares_the_study_and_prints_the_admin_login(tmp_path):
     from app.config import Settings
     from app.main import create_app
 
-    data = tmp_path / "demo"
-    first = CliRunner().invoke(main, ["demo", "--no-serve", "--data", str(data)])
-    assert first.exit_code == 0, first.output
-    assert "participant: http://127.0.0.1:8000/s/demo" in first.output
-    user, password = re.search(r"/admin  \(user (\S+), password (\S+)\)", first.output).groups()
+    data, output = demo_run
+    assert "participant: http://127.0.0.1:8000/s/demo" in output
+    user, password = re.search(r"/admin  \(user (\S+), password (\S+)\)", output).groups()
     again = CliRunner().invoke(main, ["demo", "--no-serve", "--data", str(data)])
     assert f"password {password})" in again.output  # kept, not regenerated
     assert oct((data / "admin_password").stat().st_mode)[-3:] == "600"

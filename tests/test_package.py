@@ -47,9 +47,17 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-def test_the_wheel_sets_up_and_serves_the_demo_from_an_empty_folder(installed, tmp_path):
+def test_the_wheel_sets_up_and_serves_the_demo_from_an_empty_folder(installed, tmp_path,
+                                                                    demo_run):
+    import shutil
+
     empty = tmp_path / "elsewhere"
     empty.mkdir()
+    # The clips the session's demo rendered: the installed demo finds them unchanged (the
+    # same policies, now read from the wheel, select the same scenarios) and renders none
+    # again; it still loads every policy from the wheel to select them.
+    shutil.copytree(demo_run[0] / "clips", empty / "demo" / "clips")
+    before = {p.name: p.stat().st_mtime_ns for p in (empty / "demo" / "clips").rglob("*.mp4")}
     env = {k: v for k, v in os.environ.items() if not k.startswith(("LEGIBLE_", "PYTHONPATH"))}
     where = subprocess.run([installed / "python", "-c", "import app, legible, training; "
                             "print(legible.__file__, app.__file__, training.__file__)"],
@@ -62,6 +70,7 @@ def test_the_wheel_sets_up_and_serves_the_demo_from_an_empty_folder(installed, t
     assert "participant: http://127.0.0.1:8000/s/demo" in setup.stdout
     clips = empty / "demo" / "clips"
     assert len(list((clips / "demo").glob("*.mp4"))) == 18  # the bundled policies' clips
+    assert {p.name: p.stat().st_mtime_ns for p in clips.rglob("*.mp4")} == before
 
     port = _free_port()
     serve_env = env | {"LEGIBLE_DATABASE_URL": f"sqlite:///{empty / 'demo' / 'demo.db'}",

@@ -226,7 +226,7 @@ def test_a_residual_policy_offsets_the_tool_tip_of_the_scripted_reach(trajdist_r
     for i, sc in enumerate(scenarios):
         batch.reset_env(i, sc)
     base = ScriptedController(seed=policy.train_config.seed)
-    residual = ResidualConfig()
+    residual = ResidualConfig(shield_lookahead_s=0.0)  # the shield has a test of its own
     zero = np.zeros((len(scenarios), 3))
     np.testing.assert_array_equal(command(base, batch, zero, residual), base.act(batch))
     bare = np.zeros((len(scenarios), 7)) + 0.3
@@ -318,3 +318,30 @@ def test_a_short_effdist_run_raises_the_legibility_return(tmp_path):
     before = _legibility_return(TrainedPolicy(run, iteration=1), scenarios)
     after = _legibility_return(TrainedPolicy(run, iteration=2), scenarios)
     assert after.mean() > before.mean() + 0.05, (before.mean(), after.mean())
+
+
+def test_the_shield_keeps_safe_bends_and_replaces_unsafe_ones():
+    """A bend that would drive the tip down through the table within the look-ahead is
+    replaced by the base's command; a small one in the open air is kept."""
+    from training.config import ResidualConfig
+    from training.controllers import ScriptedController
+    from training.residual import joint_offsets, shield, tip_jacobians
+
+    config = EnvConfig()
+    scenarios = [scenario(5, c, i, config) for c in ("same_side", "middle") for i in range(2)]
+    batch = ReachBatch(config, len(scenarios))
+    for i, sc in enumerate(scenarios):
+        batch.reset_env(i, sc)
+    base, residual = ScriptedController(seed=0), ResidualConfig()
+    planned = base.act(batch)
+    jac = tip_jacobians(batch)
+
+    def bent(dz: float):
+        dx = np.tile([0.0, 0.0, dz], (len(scenarios), 1))
+        return planned + joint_offsets(jac, dx, residual.damping)  # dz metres in 1 s
+
+    down, up = bent(-1.0), bent(0.01)
+    np.testing.assert_array_equal(shield(base, batch, down, planned, residual), planned)
+    np.testing.assert_array_equal(shield(base, batch, up, planned, residual), up)
+    off = ResidualConfig(shield_lookahead_s=0.0)
+    np.testing.assert_array_equal(shield(base, batch, down, planned, off), down)
