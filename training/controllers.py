@@ -85,9 +85,13 @@ class _Planner:
             q = np.clip(q + np.clip(step, -0.2, 0.2), self.low, self.high)
         return None
 
-    def path_is_clear(self, start: NDArray[np.float64], end: NDArray[np.float64]) -> bool:
-        return not any(self.collides(start + s * (end - start))
-                       for s in np.linspace(0.0, 1.0, self.config.path_checks))
+    def path_is_clear(self, start: NDArray[np.float64], end: NDArray[np.float64],
+                      fractions: NDArray[np.float64] | None = None) -> bool:
+        """No contact at the given fractions of the straight segment start → end (by
+        default `path_checks` points, both ends included)."""
+        if fractions is None:
+            fractions = np.linspace(0.0, 1.0, self.config.path_checks)
+        return not any(self.collides(start + s * (end - start)) for s in fractions)
 
     def plan(self, start: NDArray[np.float64], target: NDArray[np.float64],
              rng: np.random.Generator) -> NDArray[np.float64] | None:
@@ -134,16 +138,20 @@ class ScriptedController:
         self._paths: dict[int, tuple[object, NDArray[np.float64]]] = {}
         self.predictor = None  # it plans in joint space and needs no motion predictor
 
+    def _planner_for(self, batch: ReachBatch) -> _Planner:
+        """The planner on its padded model, built at first use (it compiles a model)."""
+        if self._planner is None:
+            self._planner = _Planner(batch.config, self.config)
+        return self._planner
+
     def _path(self, batch: ReachBatch, i: int) -> NDArray[np.float64]:
         sc = batch.scenarios[i]
         cached = self._paths.get(i)
         if cached is not None and cached[0] is sc:
             return cached[1]
-        if self._planner is None:
-            self._planner = _Planner(batch.config, self.config)
         goal = sc.goals[sc.true_goal] + [0.0, 0.0, self.config.aim_offset]
         rng = np.random.default_rng([self.seed, sc.seed, sc.index])
-        end = self._planner.plan(sc.start_qpos, goal, rng)
+        end = self._planner_for(batch).plan(sc.start_qpos, goal, rng)
         limits = batch.config.limits
         speed = self.config.speed_fraction * limits.max_velocity * limits.command_fraction
         accel = self.config.accel_fraction * limits.max_acceleration * limits.command_fraction
@@ -157,10 +165,8 @@ class ScriptedController:
                          end: NDArray[np.float64], checks: int) -> bool:
         """Whether the straight joint-space segment start → end touches anything on the
         planner's padded model (the clearance it plans its own paths with)."""
-        if self._planner is None:
-            self._planner = _Planner(batch.config, self.config)
-        return any(self._planner.collides(start + s * (end - start))
-                   for s in np.linspace(0.0, 1.0, checks + 1)[1:])
+        fractions = np.linspace(0.0, 1.0, checks + 1)[1:]  # from where the arm is, onwards
+        return not self._planner_for(batch).path_is_clear(start, end, fractions)
 
     def remaining(self, batch: ReachBatch) -> NDArray[np.float64]:
         """(B,) the fraction of each planned path still ahead: 1 at the start, 0 once the

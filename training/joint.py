@@ -129,7 +129,7 @@ def read_state(ckpt: Checkpoint) -> dict:
     return json.loads((ckpt.path / "state.json").read_text())
 
 
-def check_checkpoint(ckpt: Checkpoint, config: TrainConfig) -> dict:
+def check_checkpoint(ckpt: Checkpoint) -> dict:
     """Refuse a checkpoint written under another config than the run's config.json;
     returns its state."""
     state = read_state(ckpt)
@@ -164,8 +164,7 @@ def load_normalizer(ckpt: Checkpoint, venv: VecEnv | None = None) -> VecNormaliz
 
 
 def _save_checkpoint(run: Path, iteration: int, model: PPO, venv: VecNormalize,
-                     predictor: MotionPredictor, config: TrainConfig,
-                     curriculum: Curriculum) -> None:
+                     predictor: MotionPredictor, curriculum: Curriculum) -> None:
     """Write the iteration's checkpoint into a temporary folder and rename it into place."""
     final = run / "checkpoints" / f"iter-{iteration:04d}"
     tmp = final.with_name(final.name + ".tmp")
@@ -285,7 +284,7 @@ def train(out: Path, iterations: int | None = None, progress: bool = True) -> Pa
     found = checkpoints(out)
     if found:
         ckpt = found[-1]
-        state = check_checkpoint(ckpt, config)
+        state = check_checkpoint(ckpt)
         predictor = load_predictor(ckpt, config)
         raw = _make_env(config, predictor)
         venv = load_normalizer(ckpt, raw)
@@ -300,7 +299,7 @@ def train(out: Path, iterations: int | None = None, progress: bool = True) -> Pa
                             gamma=config.ppo.gamma)
         model = _new_model(config, venv)
         curriculum = Curriculum(config)
-        _save_checkpoint(out, 0, model, venv, predictor, config, curriculum)
+        _save_checkpoint(out, 0, model, venv, predictor, curriculum)
         done = 0
     log = _MetricsLog(out / "metrics.csv", keep_through_iteration=done)
     per_iter = config.updates_per_iteration
@@ -309,7 +308,7 @@ def train(out: Path, iterations: int | None = None, progress: bool = True) -> Pa
     try:
         for iteration in range(done + 1, iterations + 1):
             _run_iteration(config, iteration, model, venv, raw, predictor, log, bar, curriculum)
-            _save_checkpoint(out, iteration, model, venv, predictor, config, curriculum)
+            _save_checkpoint(out, iteration, model, venv, predictor, curriculum)
     finally:
         bar.close()
         log.close()

@@ -39,7 +39,7 @@ class TrainedPolicy:
             raise RunError(f"{self.run} has no checkpoint" +
                            (f" for iteration {iteration}" if iteration is not None else ""))
         self.checkpoint: Checkpoint = every[wanted]
-        check_checkpoint(self.checkpoint, self.train_config)
+        check_checkpoint(self.checkpoint)
         # The policy of iteration k was trained observing the predictor of iteration k − 1
         # (Algorithm 1 trains the predictor after the policy), so that is the one it acts
         # through; the checkpoint's own predictor is the newer, better one (the seq2seq

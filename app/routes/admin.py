@@ -38,7 +38,6 @@ from contracts.exports import MEASURE_LABELS as LABELS
 
 router = APIRouter(prefix="/admin", tags=["admin"], include_in_schema=False)
 
-SESSION_COOKIE = ADMIN_COOKIE
 LOGIN_COOKIE = "legible_login_csrf"
 
 
@@ -89,7 +88,7 @@ def login(request: Request, session: SessionDep, form: FormDep) -> Response:
         return _login_page(request, "Wrong user name or password.", 401)
     raw, _ = accounts.open_session(session, user, settings.admin_session_hours)
     response = RedirectResponse("/admin", status_code=303)
-    response.set_cookie(SESSION_COOKIE, raw, httponly=True, samesite="strict",
+    response.set_cookie(ADMIN_COOKIE, raw, httponly=True, samesite="strict",
                         secure=_secure(request), path="/",
                         max_age=int(settings.admin_session_hours * 3600))
     response.delete_cookie(LOGIN_COOKIE, path="/admin")
@@ -98,9 +97,9 @@ def login(request: Request, session: SessionDep, form: FormDep) -> Response:
 
 @router.post("/logout")
 def logout(request: Request, session: SessionDep, admin: CsrfDep) -> Response:
-    accounts.close_session(session, request.cookies.get(SESSION_COOKIE))
+    accounts.close_session(session, request.cookies.get(ADMIN_COOKIE))
     response = RedirectResponse("/admin/login", status_code=303)
-    response.delete_cookie(SESSION_COOKIE, path="/")
+    response.delete_cookie(ADMIN_COOKIE, path="/")
     return response
 
 
