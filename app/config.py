@@ -1,9 +1,10 @@
 """Server settings: one pydantic Settings object, from `LEGIBLE_*` environment variables.
 
-The secret key signs nothing a participant could forge on its own (participant identity is
-a random token looked up in the database) but keys admin sessions and CSRF tokens; in
-development it is generated once and kept in `<data_dir>/secret_key`, in production it must
-be given.
+The secret key derives participants' cookie tokens (the database keeps only their hash,
+app/services/participants.py) and keys the client addresses the enrolment limit counts;
+in development it is generated once and kept in `<data_dir>/secret_key`, in production it
+must be given. Changing it keeps every session working, but a participant can then no
+longer be given their cookie again in a new browser.
 """
 
 from __future__ import annotations
@@ -14,6 +15,8 @@ from pathlib import Path
 
 from pydantic import model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
+
+from app.services.streaming import StreamPolicy
 
 
 class Settings(BaseSettings):
@@ -28,9 +31,26 @@ class Settings(BaseSettings):
     secure_cookies: bool | None = None
     #: An admin session ends this long after login.
     admin_session_hours: float = 8.0
-    #: Failed logins (per user name, and per client address) allowed within the window.
+    #: Failed logins per (user name, client address) within the window before each further
+    #: try waits: 1 s after the first one over, doubling up to the window's length.
     login_max_failures: int = 5
     login_window_minutes: float = 15.0
+    #: New participants per client address within the window (0: no limit). A campus or a
+    #: household behind one address still fits; a script creating sessions does not.
+    enrol_max_per_client: int = 30
+    enrol_window_minutes: float = 10.0
+    #: Largest request bodies (bytes), refused with 413 before they are read: a stroke (its
+    #: JSON, up to 5,000 points) and any other request (the forms).
+    max_stroke_bytes: int = 1_000_000
+    max_form_bytes: int = 65_536
+    #: Proxies whose X-Forwarded-For / -Proto is believed (comma-separated addresses, "*"
+    #: for any). Default none: the client address is the connection's, so nobody can pin
+    #: their failed logins or enrolments on someone else by sending the header.
+    trusted_proxies: str = ""
+    #: Videos stream no faster than they play (app/services/streaming.py): the file's head
+    #: (bytes) at once, then up to this many seconds ahead of real-time playback.
+    video_head_bytes: int = 65_536
+    video_lead_s: float = 1.5
 
     @model_validator(mode="after")
     def _secret(self) -> Settings:
@@ -47,6 +67,10 @@ class Settings(BaseSettings):
             path.write_text(self.secret_key)
             path.chmod(0o600)
         return self
+
+    @property
+    def stream_policy(self) -> StreamPolicy:
+        return StreamPolicy(self.video_head_bytes, self.video_lead_s)
 
     @property
     def cookies_secure(self) -> bool:

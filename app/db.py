@@ -1,12 +1,18 @@
 """Engine and sessions. SQLite runs in WAL mode with foreign keys on, takes its write lock at
-BEGIN (so concurrent assignments serialise instead of failing half-way); PostgreSQL is used
-through psycopg 3 (`postgresql+psycopg://...`, a plain `postgresql://` URL is mapped)."""
+BEGIN (so concurrent assignments serialise instead of failing half-way) and syncs every
+commit to disk (`synchronous=FULL`: a stroke the server acknowledged survives a power loss;
+NORMAL could lose the last commits, README "Running a study" gives the measured cost). A new
+SQLite file is created readable by its owner only (0600; its WAL files follow its mode).
+PostgreSQL is used through psycopg 3 (`postgresql+psycopg://...`, a plain `postgresql://`
+URL is mapped)."""
 
 from __future__ import annotations
 
+import os
 from functools import lru_cache
+from pathlib import Path
 
-from sqlalchemy import create_engine, event, inspect
+from sqlalchemy import create_engine, event, inspect, make_url
 from sqlalchemy.engine import Engine
 from sqlalchemy.orm import Session, sessionmaker
 
@@ -25,16 +31,28 @@ def _sqlite_pragmas(dbapi_conn, _record) -> None:
     dbapi_conn.isolation_level = None  # we issue BEGIN ourselves (below)
     cur = dbapi_conn.cursor()
     cur.execute("PRAGMA journal_mode=WAL")
-    cur.execute("PRAGMA synchronous=NORMAL")
+    cur.execute("PRAGMA synchronous=FULL")
     cur.execute("PRAGMA foreign_keys=ON")
     cur.execute("PRAGMA busy_timeout=30000")  # writers queue (BEGIN IMMEDIATE) rather than fail
     cur.close()
+
+
+def _create_private(database: str | None) -> None:
+    """Create a SQLite database file with mode 0600 (SQLite itself would use the umask's,
+    0644 as a rule: every user on the machine could read the study's data)."""
+    if not database or database == ":memory:" or database.startswith("file:"):
+        return
+    path = Path(database)
+    if not path.exists():
+        path.parent.mkdir(parents=True, exist_ok=True)
+        os.close(os.open(path, os.O_CREAT | os.O_WRONLY, 0o600))
 
 
 @lru_cache(maxsize=8)
 def get_engine(url: str) -> Engine:
     url = normalise_url(url)
     if url.startswith("sqlite"):
+        _create_private(make_url(url).database)
         engine = create_engine(url, connect_args={"check_same_thread": False})
         event.listen(engine, "connect", _sqlite_pragmas)
         event.listen(engine, "begin", lambda conn: conn.exec_driver_sql("BEGIN IMMEDIATE"))
@@ -58,6 +76,8 @@ def alembic_config(url: str):
 def upgrade(url: str, revision: str = "head") -> None:
     from alembic import command
 
+    if normalise_url(url).startswith("sqlite"):  # alembic opens its own engine
+        _create_private(make_url(normalise_url(url)).database)
     command.upgrade(alembic_config(url), revision)
 
 

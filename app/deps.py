@@ -53,7 +53,8 @@ def participant_from_cookie(request: Request, session: Session, study: Study) ->
     if not token:
         return None
     return session.scalar(select(Participant).options(selectinload(Participant.items))
-                          .where(Participant.token == token, Participant.study_id == study.id))
+                          .where(Participant.token_hash == accounts.hash_token(token),
+                                 Participant.study_id == study.id))
 
 
 class Redirect(Exception):
@@ -70,7 +71,10 @@ async def form_fields(request: Request) -> dict[str, str]:
     the database would block the event loop, and with it the request holding SQLite's write
     lock."""
     form = await request.form()
-    return {k: str(v)[:500] for k, v in form.items()}
+    fields = {k: str(v)[:500] for k, v in form.items()}
+    if any("\x00" in k or "\x00" in v for k, v in fields.items()):
+        raise HTTPException(400, "The form holds a character that is not allowed (NUL).")
+    return fields
 
 
 FormDep = Annotated[dict[str, str], Depends(form_fields)]
@@ -161,24 +165,33 @@ CsrfDep = Annotated[AdminSession, Depends(require_csrf)]
 #: statement per request cost more than running it, and plain rows cost less than entities.
 _VIEW_OF_KEY = (
     select(SessionItem.id, SessionItem.kind, SessionItem.status, SessionItem.participant_id,
-           StudyClip.clip_set,
-           StudyClip.file, StudyClip.width, StudyClip.height, StudyClip.goals_px,
-           Participant.token, Study.name.label("study"))
+           SessionItem.started_at, StudyClip.clip_set, StudyClip.file, StudyClip.width,
+           StudyClip.height, StudyClip.goals_px, StudyClip.motion_start_s,
+           StudyClip.duration_s, StudyClip.video_s,
+           Participant.token_hash, Study.name.label("study"), Study.config.label("config"))
     .join(Participant, Participant.id == SessionItem.participant_id)
     .join(Study, Study.id == Participant.study_id)
     .outerjoin(StudyClip, StudyClip.id == SessionItem.study_clip_id)
     .where(SessionItem.key == bindparam("key")))
 
+#: One answer for a key that does not exist and for someone else's: which of the two it is
+#: would tell a guesser that a key is real.
+UNKNOWN_VIEW = "unknown view"
+
+
+def _holds(cookies: Mapping[str, str], study: str, token_hash: str) -> bool:
+    token = cookies.get(cookie_name(study))
+    return token is not None and tokens_match(accounts.hash_token(token), token_hash)
+
 
 def view_of_cookie(cookies: Mapping[str, str], session: Session, key: str) -> Row:
-    """A view key's item and clip (`id, kind, status, participant_id, clip_set, file, width,
-    height, goals_px`), checked against the request's cookies in one query. It takes the cookies,
-    not the request, because the stroke path runs it on app.writer's thread."""
+    """A view key's item and clip (`id, kind, status, participant_id, started_at, clip_set,
+    file, width, height, goals_px, motion_start_s, duration_s, video_s, config`), checked
+    against the request's cookies in one query. It takes the cookies, not the request,
+    because the stroke path runs it on app.writer's thread."""
     view = session.connection().execute(_VIEW_OF_KEY, {"key": key}).first()
-    if view is None:
-        raise HTTPException(404, "unknown view")
-    if cookies.get(cookie_name(view.study)) != view.token:
-        raise HTTPException(403, "this view belongs to another session")
+    if view is None or not _holds(cookies, view.study, view.token_hash):
+        raise HTTPException(404, UNKNOWN_VIEW)
     return view
 
 
@@ -186,10 +199,10 @@ def participant_of_item(request: Request, session: Session, key: str) -> tuple[P
     """The participant owning a view key, who must also hold that participant's cookie."""
     item = session.scalar(select(SessionItem).where(SessionItem.key == key))
     if item is None:
-        raise HTTPException(404, "unknown view")
+        raise HTTPException(404, UNKNOWN_VIEW)
     participant = session.scalars(select(Participant).options(selectinload(Participant.items))
                                   .where(Participant.id == item.participant_id)).one()
     study = session.get_one(Study, participant.study_id)
-    if request.cookies.get(cookie_name(study.name)) != participant.token:
-        raise HTTPException(403, "this view belongs to another session")
+    if not _holds(request.cookies, study.name, participant.token_hash):
+        raise HTTPException(404, UNKNOWN_VIEW)
     return participant, item

@@ -8,17 +8,21 @@ PostgreSQL. It refuses to start on a database that is not migrated to the latest
 from __future__ import annotations
 
 import gc
+import logging
 from contextlib import asynccontextmanager
+from urllib.parse import unquote
 
 from fastapi import FastAPI, Request
-from fastapi.exceptions import HTTPException, RequestValidationError
+from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse, RedirectResponse
 from fastapi.staticfiles import StaticFiles
 from fastapi.templating import Jinja2Templates
+from starlette.exceptions import HTTPException
 
 from app.config import Settings, get_settings
 from app.db import check_migrated, session_factory
 from app.deps import LoginRequired, Redirect
+from app.limits import BodyLimit
 from app.routes import admin, api, media, participant
 from app.services.dashboard import ResultsCache
 from app.writer import BatchWriter
@@ -67,17 +71,41 @@ def create_app(settings: Settings | None = None, check_schema: bool = True) -> F
     for router in (participant.router, api.router, media.router, admin.router):
         app.include_router(router)
 
+    app.add_middleware(BodyLimit, stroke_bytes=settings.max_stroke_bytes,
+                       form_bytes=settings.max_form_bytes)
+
+    def wants_html(request: Request) -> bool:
+        return request.url.path.startswith(("/s/", "/admin"))
+
+    def error_page(request: Request, status: int, message: str, json_message: str | None = None):
+        if wants_html(request):
+            return app.state.templates.TemplateResponse(request, "error.html",
+                                                        {"message": message}, status_code=status)
+        return JSONResponse({"detail": json_message or message}, status)
+
     @app.middleware("http")
-    async def security_headers(request: Request, call_next):
-        response = await call_next(request)
+    async def guard(request: Request, call_next):
+        """Security headers on every response, the error pages included. A NUL character in
+        the path or query is refused here (PostgreSQL cannot store one; no URL needs it).
+        An unexpected error becomes a 500 page *here*, not in Starlette's outermost error
+        middleware: that one re-raises, and the server then drops the connection, so the
+        next request on the keep-alive connection failed too."""
+        if "\x00" in unquote(request.url.path) or "%00" in request.url.query \
+                or "\x00" in request.url.query:
+            response = error_page(request, 400, "This address is not valid.")
+        else:
+            try:
+                response = await call_next(request)
+            except Exception:
+                logging.getLogger("legible").exception("unhandled error on %s", request.url.path)
+                response = error_page(request, 500, "Something went wrong on our side. Your "
+                                      "answers so far are saved; please reload the page.",
+                                      "internal error; please retry")
         for name, value in SECURITY_HEADERS.items():
             response.headers.setdefault(name, value)
         if request.url.path.startswith("/admin"):  # dashboard pages and exports: never cached
             response.headers["Cache-Control"] = "no-store"
         return response
-
-    def wants_html(request: Request) -> bool:
-        return request.url.path.startswith(("/s/", "/admin"))
 
     @app.exception_handler(Redirect)
     async def redirect(request: Request, exc: Redirect):
@@ -92,32 +120,14 @@ def create_app(settings: Settings | None = None, check_schema: bool = True) -> F
 
     @app.exception_handler(HTTPException)
     async def http_error(request: Request, exc: HTTPException):
-        if not wants_html(request):
-            return JSONResponse({"detail": exc.detail}, exc.status_code, headers=exc.headers)
-        return app.state.templates.TemplateResponse(
-            request, "error.html", {"message": exc.detail}, status_code=exc.status_code)
+        response = error_page(request, exc.status_code, str(exc.detail))
+        response.headers.update(exc.headers or {})
+        return response
 
     @app.exception_handler(RequestValidationError)
     async def invalid(request: Request, exc: RequestValidationError):
         problems = "; ".join(f"{'.'.join(str(p) for p in e['loc'][1:]) or 'request'}: {e['msg']}"
                              for e in exc.errors())
-        if wants_html(request):
-            return app.state.templates.TemplateResponse(
-                request, "error.html", {"message": f"Please check your answer ({problems})."},
-                status_code=422)
-        return JSONResponse({"detail": problems}, 422)
-
-    @app.exception_handler(Exception)
-    async def unexpected(request: Request, exc: Exception):
-        """Never a traceback to a participant: a page that says their answers are safe."""
-        import logging
-
-        logging.getLogger("legible").exception("unhandled error on %s", request.url.path)
-        if wants_html(request):
-            return app.state.templates.TemplateResponse(
-                request, "error.html", {"message": "Something went wrong on our side. Your "
-                                        "answers so far are saved; please reload the page."},
-                status_code=500)
-        return JSONResponse({"detail": "internal error; please retry"}, 500)
+        return error_page(request, 422, f"Please check your answer ({problems}).", problems)
 
     return app

@@ -7,6 +7,7 @@ import datetime as dt
 import secrets
 
 from sqlalchemy import JSON, Boolean, DateTime, Float, ForeignKey, Integer, String, UniqueConstraint
+from sqlalchemy import false as sa_false
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column, relationship
 
 from app.statuses import ItemStatus, StudyStatus
@@ -14,6 +15,11 @@ from app.statuses import ItemStatus, StudyStatus
 
 def now() -> dt.datetime:
     return dt.datetime.now(dt.UTC)
+
+
+def aware(moment: dt.datetime) -> dt.datetime:
+    """A stored time as an aware UTC datetime (SQLite gives them back naive, in UTC)."""
+    return moment if moment.tzinfo else moment.replace(tzinfo=dt.UTC)
 
 
 def token() -> str:
@@ -52,6 +58,12 @@ class StudyClip(Base):
     motion_start_s: Mapped[float] = mapped_column(Float)
     duration_s: Mapped[float] = mapped_column(Float)
     practice: Mapped[bool] = mapped_column(Boolean, default=False)
+    #: The scene the clip shows, the same for every method's clip of it
+    #: ("seed:category:index"): no participant is shown one scene twice (protocol.plan_blocks).
+    scenario: Mapped[str] = mapped_column(String(64), default="", server_default="")
+    #: The video's running time (s), holds included; 0 where unknown (studies created before
+    #: it was stored: the motion's start and duration plus a second stand in for it).
+    video_s: Mapped[float] = mapped_column(Float, default=0.0, server_default="0")
     study: Mapped[Study] = relationship(back_populates="clips")
 
 
@@ -60,7 +72,12 @@ class Participant(Base):
     __table_args__ = (UniqueConstraint("study_id", "external_id"),)
     id: Mapped[int] = mapped_column(primary_key=True)
     study_id: Mapped[int] = mapped_column(ForeignKey("studies.id", ondelete="CASCADE"), index=True)
-    token: Mapped[str] = mapped_column(String(64), unique=True, default=token)
+    #: SHA-256 of the cookie's token (app.services.participants): a leaked database holds
+    #: no cookie that could be replayed.
+    token_hash: Mapped[str] = mapped_column(String(64), unique=True)
+    #: The cookie's token is HMAC(secret key, salt): the server can give a returning
+    #: participant (all recruitment parameters matching) their cookie again without keeping it.
+    token_salt: Mapped[str | None] = mapped_column(String(64), nullable=True)
     external_id: Mapped[str | None] = mapped_column(String(128), nullable=True)
     recruitment: Mapped[dict] = mapped_column(JSON, default=dict)
     #: ParticipantStatus
@@ -95,6 +112,9 @@ class SessionItem(Base):
     status: Mapped[str] = mapped_column(String(16), default=ItemStatus.PENDING)
     started_at: Mapped[dt.datetime | None] = mapped_column(DateTime(timezone=True), nullable=True)
     completed_at: Mapped[dt.datetime | None] = mapped_column(DateTime(timezone=True), nullable=True)
+    #: Completed sooner after its page was served than the clip runs (StudyConfig
+    #: `fast_completion` = "flag" keeps such a view; "refuse" does not let it complete).
+    too_fast: Mapped[bool] = mapped_column(Boolean, default=False, server_default=sa_false())
     participant: Mapped[Participant] = relationship(back_populates="items")
     clip: Mapped[StudyClip | None] = relationship()
 
@@ -168,6 +188,17 @@ class LoginAttempt(Base):
     at: Mapped[dt.datetime] = mapped_column(DateTime(timezone=True), default=now, index=True)
 
 
+class EnrolmentAttempt(Base):
+    """A consent that created a participant, counted per client address for the enrolment
+    rate limit. The address is stored only as its HMAC under the server's secret key, so the
+    table holds no address a leak could reveal."""
+
+    __tablename__ = "enrolment_attempts"
+    id: Mapped[int] = mapped_column(primary_key=True)
+    client: Mapped[str] = mapped_column(String(64), index=True)
+    at: Mapped[dt.datetime] = mapped_column(DateTime(timezone=True), default=now, index=True)
+
+
 class AuditEntry(Base):
     """Who did what to which participant, and when. No personal data: the participant is
     named by their pseudonymous export code only."""
@@ -185,4 +216,4 @@ class AuditEntry(Base):
 
 __all__ = ["Base", "Study", "StudyClip", "Participant", "SessionItem", "Stroke", "LikertAnswer",
            "Decline",
-           "AdminUser", "AdminSession", "LoginAttempt", "AuditEntry"]
+           "AdminUser", "AdminSession", "LoginAttempt", "EnrolmentAttempt", "AuditEntry"]

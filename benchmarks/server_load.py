@@ -71,14 +71,15 @@ def bench_database(tmp: Path, postgres: str | None) -> Iterator[str]:
 
 
 def prepare(bench_url: str, data: Path) -> Path:
-    from legible.demo import blinded_labels, demo_sources, prepare_demo
+    from legible.demo import demo_sources, prepare_demo
 
     prepare_demo(data)  # the demo clips, rendered once and then reused
     upgrade(bench_url)
     with session_factory(bench_url)() as s:
         create_study(s, StudyConfig.model_validate({
             "name": "bench", "clip_sets": ["demo"], "practice_set": "practice",
-            "labels": blinded_labels(demo_sources()), "clips_per_category": 2}), data / "clips")
+            "methods": [s.method for s in demo_sources()], "clips_per_category": 1}),
+            data / "clips")
         s.commit()
     return data / "clips"
 
@@ -105,7 +106,9 @@ async def run_load(args, tmp: Path, db_url: str) -> dict:
     port = free_port()
     base = f"http://127.0.0.1:{port}"
     env = {**os.environ, "LEGIBLE_DATABASE_URL": db_url, "LEGIBLE_CLIPS_DIR": str(clips),
-           "LEGIBLE_DATA_DIR": str(tmp), "LEGIBLE_SECRET_KEY": "bench"}
+           "LEGIBLE_DATA_DIR": str(tmp), "LEGIBLE_SECRET_KEY": "bench",
+           # every simulated participant comes from this machine's address
+           "LEGIBLE_ENROL_MAX_PER_CLIENT": "0"}
     server = subprocess.Popen([sys.executable, "-m", "uvicorn", "app.asgi:app", "--port", str(port),
                                "--workers", str(args.workers), "--log-level", "warning"], env=env)
     try:

@@ -260,16 +260,15 @@ def study_create(toml_file: str) -> None:
 @click.option("--workers", default=1, show_default=True, help="uvicorn worker processes.")
 def serve(host: str, port: int, workers: int) -> None:
     """Serve the study (settings from LEGIBLE_* environment variables)."""
-    import uvicorn
-
     from app.config import get_settings
     from app.db import NotMigrated, check_migrated
+    from app.serving import serve as run_server
 
     try:
         check_migrated(get_settings().database_url)
     except NotMigrated as exc:
         raise click.ClickException(str(exc)) from exc
-    uvicorn.run("app.asgi:app", host=host, port=port, workers=workers, log_level="info")
+    run_server(get_settings(), host, port, workers)
 
 
 @main.command()
@@ -289,11 +288,12 @@ def demo(host: str, port: int, data_dir: str, no_serve: bool) -> None:
     click.echo(f"admin:       http://{host}:{port}/admin  (user {user}, password {password})")
     if no_serve:
         return
-    import uvicorn
+    from app.config import get_settings
+    from app.serving import serve as run_server
 
     os.environ.update(LEGIBLE_DATABASE_URL=url, LEGIBLE_CLIPS_DIR=os.path.join(data_dir, "clips"),
                       LEGIBLE_DATA_DIR=data_dir)
-    uvicorn.run("app.asgi:app", host=host, port=port, log_level="info")
+    run_server(get_settings(), host, port)
 
 
 def _database_session(url: str | None):
@@ -352,6 +352,18 @@ def admin_reset_password(name: str, password_stdin: bool, db_url: str | None) ->
     """Set a new password (the user's open sessions end)."""
     _with_password("reset_password", name, password_stdin, db_url)
     click.echo(f"password of {name!r} changed")
+
+
+@admin.command("unlock")
+@click.argument("name")
+@DB_OPTION
+def admin_unlock(name: str, db_url: str | None) -> None:
+    """Forget a user's failed logins, so that no wait holds their next login."""
+    from app.services.accounts import unlock
+
+    with _database_session(db_url) as session:
+        n = unlock(session, name)
+    click.echo(f"{n} failed login(s) of {name!r} forgotten")
 
 
 @admin.command("list")

@@ -32,7 +32,7 @@ BUNDLED = shipped_folder("legible", "policies")
 DEMO = {
     "name": "demo", "title": "Legible robot motion (demo)", "clip_sets": ["demo"],
     "practice_set": "practice", "practice_clips": 1,
-    "clips_per_category": 2, "completion_code": "DEMO-1234", "target_participants": 5,
+    "clips_per_category": 1, "completion_code": "DEMO-1234", "target_participants": 5,
 }
 
 
@@ -54,9 +54,10 @@ def demo_sources() -> list:
     return [Source("scripted", "controller:scripted", ScriptedController)]
 
 
-def blinded_labels(sources: list) -> dict[str, str]:
-    """Method → the name participants see ("Robot A", ...), in the sources' order."""
-    return {s.method: f"Robot {chr(65 + k)}" for k, s in enumerate(sources)}
+def scenes_per_category(methods: int) -> int:
+    """Scenes to render per category: a session shows no scene twice, so each of its
+    `methods` blocks needs its own `clips_per_category` scenes of every category."""
+    return methods * DEMO["clips_per_category"]
 
 
 def demo_admin(url: str, data: Path) -> tuple[str, str]:
@@ -85,15 +86,16 @@ def prepare_demo(data_dir: str | Path, progress: bool = False) -> tuple[str, tup
     clips = data / "clips"
     sources = demo_sources()
     bar = tqdm if progress else None
-    build_clip_set(sources, "demo", clips, per_category=2, seed=0, workers=2, progress=bar)
+    build_clip_set(sources, "demo", clips, per_category=scenes_per_category(len(sources)),
+                   seed=0, workers=2, progress=bar)
     practice = Source("practice", "controller:scripted", ScriptedController)
     build_clip_set([practice], "practice", clips, per_category=1, seed=1000, workers=1,
                    progress=bar)
     url = f"sqlite:///{(data / 'demo.db').resolve()}"
     upgrade(url)
-    labels = blinded_labels(sources)
+    methods = [s.method for s in sources]  # blinded labels drawn at random, stored
     with session_factory(url)() as session:
         if session.scalar(select(Study).where(Study.name == "demo")) is None:
-            create_study(session, StudyConfig.model_validate({**DEMO, "labels": labels}), clips)
+            create_study(session, StudyConfig.model_validate({**DEMO, "methods": methods}), clips)
             session.commit()
     return url, demo_admin(url, data)

@@ -13,7 +13,10 @@
   stage.style.aspectRatio = data.width + " / " + data.height;
 
   let started = false, ended = false, lastTime = 0, frameTime = null;
-  let stroke = null, lastStroke = null, guess = null;
+  let stroke = null, lastStroke = null, guess = null, guessUuid = null;
+  const strokeUrl = "/api/views/" + data.key + "/strokes";
+  // The server takes up to 5,000 points; a long stroke is thinned evenly (ends kept).
+  const MAX_POINTS = 1000;
 
   // Video time of the frame on screen (requestVideoFrameCallback), else currentTime.
   if ("requestVideoFrameCallback" in HTMLVideoElement.prototype) {
@@ -106,24 +109,60 @@
     events.forEach((ev) => stroke.push(point(ev)));
     draw();
   });
+  // A canonical UUID v4 also where crypto.randomUUID is missing (it needs HTTPS).
+  function newUuid() {
+    if (crypto.randomUUID) return crypto.randomUUID();
+    const b = crypto.getRandomValues(new Uint8Array(16));
+    b[6] = (b[6] & 0x0f) | 0x40; b[8] = (b[8] & 0x3f) | 0x80;
+    const h = Array.from(b, (x) => x.toString(16).padStart(2, "0")).join("");
+    return h.slice(0, 8) + "-" + h.slice(8, 12) + "-" + h.slice(12, 16) + "-" + h.slice(16, 20) + "-" + h.slice(20);
+  }
+  function thin(points) {
+    if (points.length <= MAX_POINTS) return points;
+    const step = (points.length - 1) / (MAX_POINTS - 1);
+    return Array.from({ length: MAX_POINTS }, (_, k) => points[Math.round(k * step)]);
+  }
+  // Same rule as the server (flow.stroke_span): a stroke smaller than this is a tap.
+  function span(points) {
+    const xs = points.map((p) => p[0]), ys = points.map((p) => p[1]);
+    return Math.max(Math.max(...xs) - Math.min(...xs), Math.max(...ys) - Math.min(...ys));
+  }
+  function notSaved(message) {
+    guess = null; guessUuid = null; lastStroke = null;
+    draw(); update();
+    status.textContent = message;
+  }
   function finish(e) {
     if (!stroke) return;
     if (e && e.type === "pointerup") stroke.push(point(e));
-    const points = stroke;
-    stroke = null; lastStroke = points;
-    guess = resolve(points);
-    draw(); update();
-    const uuid = (crypto.randomUUID ? crypto.randomUUID() : String(Date.now()) + "-" + Math.random().toString(16).slice(2)).replace(/[^0-9a-fA-F-]/g, "0");
-    Outbox.push("/api/views/" + data.key + "/strokes", {
-      uuid, points, display: [canvas.clientWidth, canvas.clientHeight],
-      client_goal: guess, client_time: new Date().toISOString(),
+    const points = thin(stroke);
+    stroke = null;
+    const display = [canvas.clientWidth, canvas.clientHeight];
+    if (display[0] < 1 || display[1] < 1) { notSaved("Not saved: the video is not visible. Please draw again."); return; }
+    const uuid = newUuid();
+    const tap = span(points) < data.min_stroke_px;
+    if (tap) {
+      draw();
+      hint.textContent = "That was a tap. Draw a circle around the ball you think the robot is reaching for.";
+    } else {
+      lastStroke = points; guess = resolve(points); guessUuid = uuid;
+      status.textContent = "";
+      draw(); update();
+    }
+    Outbox.push(strokeUrl, {
+      uuid, points, display, client_goal: tap ? null : guess, client_time: new Date().toISOString(),
     });
   }
   canvas.addEventListener("pointerup", finish);
   canvas.addEventListener("pointercancel", finish);
 
-  Outbox.onChange((state, left) => {
-    status.textContent = state === "retrying" ? "Connection problem: your drawing is kept and will be sent (" + left + " waiting)…" : "";
+  Outbox.onChange((state, left, ev, code) => {
+    if (state === "refused" && ev && ev.url === strokeUrl) {
+      if (ev.body.uuid === guessUuid) notSaved("Your drawing was not saved (" + code + "). Please draw your guess again.");
+      return;
+    }
+    if (state === "retrying") status.textContent = "Connection problem: your drawing is kept and will be sent (" + left + " waiting)…";
+    else if (state === "sent" || state === "idle") { if (status.textContent.startsWith("Connection")) status.textContent = ""; }
   });
 
   next.addEventListener("click", async () => {

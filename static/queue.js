@@ -1,6 +1,9 @@
 // A durable outbox: every event is kept in localStorage until the server acknowledges it,
 // and retried with exponential backoff (1 s doubling to 30 s). Pages that leave (Next, the
-// end page's redirect) wait for `Outbox.drained()` first, so nothing is cut off.
+// end page's redirect) wait for `Outbox.drained()` first, so nothing is cut off. A 4xx
+// (other than 408/429) would be refused again and is dropped; the listeners are told, so
+// the page can say "not saved" for its own view (a 409 for an earlier, finished view is
+// an answer that is final already and is dropped quietly).
 "use strict";
 const Outbox = (() => {
   const KEY = "legible-outbox";
@@ -12,7 +15,8 @@ const Outbox = (() => {
   let waiters = [];
   const listeners = [];
   const sleep = (ms) => new Promise((r) => setTimeout(r, ms));
-  const notify = (state) => listeners.forEach((f) => f(state, queue.length));
+  // Listeners get (state, events left, the event, its HTTP status) for "sent" and "refused".
+  const notify = (state, ev, status) => listeners.forEach((f) => f(state, queue.length, ev, status));
 
   async function flush() {
     if (sending) return;
@@ -32,7 +36,7 @@ const Outbox = (() => {
         queue = load().filter((q) => q.id !== ev.id);
         save(queue);
         delay = 1000;
-        notify(status < 300 ? "sent" : "refused");
+        notify(status < 300 ? "sent" : "refused", ev, status);
         continue;
       }
       notify("retrying");

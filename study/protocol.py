@@ -5,14 +5,16 @@
 - `balanced_latin_square`: method orders that counterbalance position and carry-over.
 - `resolve_guess`: which goal a drawn stroke names (the one it encloses, else the one
   nearest its centroid); the browser highlights with the same rule, the server decides.
-- `plan_blocks`: a participant's clips per block, least-shown first, shuffled.
+- `plan_blocks`: a participant's clips per block, no scene twice, least-shown first, shuffled.
 """
 
 from __future__ import annotations
 
+import secrets
 import tomllib
 from collections.abc import Mapping, Sequence
 from pathlib import Path
+from typing import Any, Literal
 
 import numpy as np
 from pydantic import BaseModel, Field, field_validator, model_validator
@@ -44,7 +46,9 @@ class StudyConfig(BaseModel):
     clip_sets: list[str]  # clip-set folders (relative to the clips directory)
     practice_set: str | None = None
     practice_clips: int = Field(1, ge=0, le=5)
-    #: method name in the manifests → the label participants see ("Robot A").
+    #: method name in the manifests → the label participants see ("Robot A"). A definition
+    #: may instead give `methods = [...]`: the labels are then drawn at random when the
+    #: definition is read (and stored with the study), so "Robot A" is not the first method.
     labels: dict[str, str]
     clips_per_category: int = Field(5, ge=1, le=30)
     categories: list[str] = list(CATEGORIES)
@@ -58,6 +62,28 @@ class StudyConfig(BaseModel):
     identity_param: str = "PROLIFIC_PID"
     #: A participant idle this long without finishing counts as dropped (slot reassigned).
     dropout_minutes: float = Field(60.0, gt=0)
+    #: A stroke whose points span less than this (CSS pixels, the larger side of its
+    #: bounding box) is a tap, not a guess: it is stored, but names no goal.
+    min_stroke_px: float = Field(12.0, ge=0, le=200)
+    #: A view completed sooner after its page was served than the clip runs: "refuse" (the
+    #: participant is asked to watch it to the end) or "flag" (kept, marked `too_fast`).
+    fast_completion: Literal["refuse", "flag"] = "refuse"
+
+    @model_validator(mode="before")
+    @classmethod
+    def _draw_labels(cls, data: Any) -> Any:
+        """`methods` without `labels`: each method gets a blinded label at random."""
+        if not isinstance(data, dict) or "methods" not in data:
+            return data
+        if "labels" in data:
+            raise ValueError("give either labels (method = label) or methods (labels drawn "
+                             "at random), not both")
+        methods = list(data["methods"])
+        if not methods or len(set(methods)) != len(methods) or len(methods) > 26:
+            raise ValueError("methods: 1-26 distinct method names")
+        order = secrets.SystemRandom().sample(range(len(methods)), len(methods))
+        rest = {k: v for k, v in data.items() if k != "methods"}
+        return {**rest, "labels": {m: f"Robot {chr(65 + k)}" for m, k in zip(methods, order)}}
 
     @field_validator("likert_items")
     @classmethod
@@ -133,22 +159,32 @@ def resolve_guess(points: Sequence[Sequence[float]], goals_px: Sequence[Sequence
 def plan_blocks(clips_by_method: Mapping[str, Sequence[Mapping]], order: Sequence[str],
                 per_category: int, categories: Sequence[str], shown: Mapping[str, int],
                 rng: np.random.Generator) -> list[list[str]]:
-    """Clip ids per block (one block per method, in `order`).
+    """Clip ids per block (one block per method, in `order`), no scene twice in a session.
 
-    Per block: `per_category` clips of each category, the least-shown first (`shown` counts
-    earlier assignments), ties broken at random; the block's clips are then shuffled.
+    Each clip is a mapping with its "id", "category" and "scenario" (the scene it shows; the
+    methods' clips of one scene share it). Per block: `per_category` clips of each category,
+    from scenes not yet used by an earlier block, the least-shown clip first (`shown` counts
+    earlier participants' assignments of each clip, i.e. of each (scene, method) pair), ties
+    broken at random; the block's clips are then shuffled. A participant who saw a scene
+    once would remember where it went, so the next method's clip of it would measure memory.
     """
+    used: set[str] = set()
     blocks = []
     for method in order:
         chosen = []
         for category in categories:
-            pool = [c for c in clips_by_method[method] if c["category"] == category]
+            pool = [c for c in clips_by_method[method]
+                    if c["category"] == category and c["scenario"] not in used]
             if len(pool) < per_category:
-                raise ValueError(f"{method}: only {len(pool)} {category} clips, "
-                                 f"{per_category} per block needed")
+                raise ValueError(
+                    f"{method}: only {len(pool)} {category} clips of scenes not shown in an "
+                    f"earlier block; {per_category} per block needed (a session of "
+                    f"{len(order)} blocks needs {len(order) * per_category} scenes per category)")
             keys = rng.random(len(pool))
             ranked = sorted(range(len(pool)), key=lambda i: (shown.get(pool[i]["id"], 0), keys[i]))
-            chosen += [pool[i]["id"] for i in ranked[:per_category]]
+            picked = [pool[i] for i in ranked[:per_category]]
+            used.update(c["scenario"] for c in picked)
+            chosen += [c["id"] for c in picked]
         rng.shuffle(chosen)
         blocks.append(chosen)
     return blocks

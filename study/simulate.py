@@ -57,22 +57,34 @@ class BotResult:
     seconds: float
 
 
+#: Bytes of a video a bot recognises it by: its head, which the server serves at once (the
+#: MP4 index, with every frame's size, and the first frame, which shows the scene), as a
+#: person recognises the scene at the first frame. The server streams the rest no faster
+#: than it plays (app/services/streaming.py), so a bot never holds more than a person.
+HEAD_BYTES = 16_384
+
+
 class ClipLibrary:
-    """Every clip under a clips folder, found by the SHA-256 of its video file."""
+    """Every clip under a clips folder, found by the SHA-256 of its video file's head."""
 
     def __init__(self, root: Path):
         self.tracks: dict[str, ClipTrack] = {}
         self.by_hash: dict[str, str] = {}
+        wholes: dict[str, str] = {}  # head digest → whole-file digest
         for folder, manifest in manifests_under(root):
             for clip in manifest.clips:
                 self.tracks[clip.id] = track(clip)
-                digest = hashlib.sha256((folder / clip.file).read_bytes()).hexdigest()
+                data = (folder / clip.file).read_bytes()
+                digest = hashlib.sha256(data[:HEAD_BYTES]).hexdigest()
+                whole = hashlib.sha256(data).hexdigest()
+                if wholes.setdefault(digest, whole) != whole:
+                    raise SimulationError(f"two videos under {root} begin alike ({clip.id})")
                 self.by_hash[digest] = clip.id
         if not self.by_hash:
             raise SimulationError(f"no clip sets under {root}")
 
-    def identify(self, video: bytes) -> ClipTrack:
-        clip_id = self.by_hash.get(hashlib.sha256(video).hexdigest())
+    def identify(self, head: bytes) -> ClipTrack:
+        clip_id = self.by_hash.get(hashlib.sha256(head[:HEAD_BYTES]).hexdigest())
         if clip_id is None:
             raise SimulationError("the server played a video that is not in the clips folder")
         return self.tracks[clip_id]
@@ -106,7 +118,11 @@ async def run_bot(client: httpx.AsyncClient, study: str, name: str, library: Cli
             strokes += await _watch(client, view, library, config, rng, predictor)
             done = await client.post(f"/api/views/{view['key']}/complete")
             if done.status_code != 200:
-                raise SimulationError(f"{name}: completing a view failed: {done.text}")
+                hint = ("; the study refuses views completed faster than their clip runs "
+                        "(fast_completion = \"refuse\"): run the bots with --realtime, or "
+                        "pilot on a study with fast_completion = \"flag\""
+                        if "watch the video" in done.text else "")
+                raise SimulationError(f"{name}: completing a view failed: {done.text}{hint}")
             views += 1
             r = await client.get(view["next"])
         elif (key := LIKERT_KEY.search(r.text)) is not None:
@@ -120,7 +136,9 @@ async def run_bot(client: httpx.AsyncClient, study: str, name: str, library: Cli
 async def _watch(client, view: dict, library: ClipLibrary, config: BotConfig,
                  rng: np.random.Generator, predictor) -> int:
     """Fetch and recognise the video, then draw the observer's guesses on it."""
-    video = await client.get(view["video"])
+    video = await client.get(view["video"], headers={"Range": f"bytes=0-{HEAD_BYTES - 1}"})
+    if video.status_code not in (200, 206):
+        raise SimulationError(f"the video did not come ({video.status_code}): {video.text[:200]}")
     track = library.identify(video.content)
     guesses = guess_strokes(track, config.observer, config.observer_config, predictor)
     if not guesses:  # never sure enough: like a person, guess once the motion is over

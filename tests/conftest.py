@@ -11,7 +11,7 @@ from server_fixtures import clips_root, database_url, live, settings, study_id  
 @pytest.fixture(scope="session")
 def demo_run(tmp_path_factory):
     """`legible demo --no-serve` run once for the session: (data folder, its output). The
-    demo renders 21 clips from the bundled policies (about 90 s); the tests that need a
+    demo renders 30 clips from the bundled policies (about 2 min); the tests that need a
     rendered demo share this one."""
     from click.testing import CliRunner
 

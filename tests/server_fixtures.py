@@ -34,10 +34,11 @@ METHODS = ("fastapp", "effdist")
 
 
 def render_test_clips(root: Path) -> Path:
-    """Two methods x 3 categories x 1 clip, plus 2 practice clips, at 160x120."""
+    """Two methods x 3 categories x 2 scenes, plus 2 practice clips, at 160x120 (a session
+    of two blocks of one clip per category needs two scenes per category)."""
     small = RenderConfig(width=160, height=120, fps=15)
     sources = [Source(m, f"controller:scripted:{m}", ScriptedController) for m in METHODS]
-    build_clip_set(sources, "main", root, per_category=1, seed=0, render=small, workers=2)
+    build_clip_set(sources, "main", root, per_category=2, seed=0, render=small, workers=2)
     build_clip_set([Source("practice", "controller:scripted:practice", ScriptedController)],
                    "practice", root, per_category=1, seed=1000, render=small, workers=1)
     return root
@@ -47,7 +48,9 @@ def study_config(**overrides) -> StudyConfig:
     values = {"name": "t1", "title": "Test study", "clip_sets": ["main"],
               "practice_set": "practice", "practice_clips": 1,
               "labels": {"fastapp": "Robot A", "effdist": "Robot B"}, "clips_per_category": 1,
-              "completion_code": "DONE-42", "redirect_url": None}
+              "completion_code": "DONE-42", "redirect_url": None,
+              # the HTTP tests complete views at once; the refusal has tests of its own
+              "fast_completion": "flag"}
     values.update(overrides)
     return StudyConfig.model_validate(values)
 
@@ -111,13 +114,18 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-def start_server(settings, port: int, workers: int = 1) -> subprocess.Popen:
+def start_server(settings, port: int, workers: int = 1, **env_vars: str) -> subprocess.Popen:
     env = {**os.environ, "LEGIBLE_DATABASE_URL": settings.database_url,
            "LEGIBLE_CLIPS_DIR": str(settings.clips_dir), "LEGIBLE_DATA_DIR": str(settings.data_dir),
-           "LEGIBLE_SECRET_KEY": "test"}
+           "LEGIBLE_SECRET_KEY": "test", **env_vars}
     proc = subprocess.Popen([sys.executable, "-m", "uvicorn", "app.asgi:app", "--host", "127.0.0.1",
                              "--port", str(port), "--workers", str(workers), "--log-level", "warning"],
                             env=env)
+    return await_server(proc, port)
+
+
+def await_server(proc: subprocess.Popen, port: int) -> subprocess.Popen:
+    """The server process once it answers on `port` (killed if it never does)."""
     for _ in range(100):
         try:
             if httpx.get(f"http://127.0.0.1:{port}/api/health", timeout=0.5).status_code == 200:
@@ -173,6 +181,14 @@ def start(c: TestClient, pid: str | None = "PID1"):
                                           "familiarity": "3", "prior_studies": "no"})
     assert r.status_code == 200 and "How it works" in r.text
     return c.get("/s/t1/step")
+
+
+def past_practice(c: TestClient, r):
+    """From the practice clip's page to the first study clip's (where the slot is given)."""
+    view = view_of(r.text)
+    draw(c, view, 0)
+    assert c.post(f"/api/views/{view['key']}/complete").status_code == 200
+    return c.get(view["next"])
 
 
 def finish_session(c: TestClient, r, guesses=(0, 2)) -> str:

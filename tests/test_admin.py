@@ -11,7 +11,7 @@ import pandas as pd
 import pytest
 from click.testing import CliRunner
 from fastapi.routing import APIRoute
-from server_fixtures import client, complete_session, finish_session, start
+from server_fixtures import client, complete_session, finish_session, past_practice, start
 from sqlalchemy import func, select
 
 from app.db import session_factory
@@ -258,8 +258,9 @@ def test_withdrawal_deletes_that_participant_and_nothing_else(settings, study_id
                                                                         f"P{gone_id:05d}")
         assert "PID1" not in json.dumps([entry.detail, entry.participant_code])
     assert "withdraw" in c.get("/admin/audit").text
-    # The freed Latin-square row goes to the next arrival
-    start(client(settings), "PID3")
+    # The freed Latin-square row goes to the next arrival (given at their first clip)
+    newcomer = client(settings)
+    past_practice(newcomer, start(newcomer, "PID3"))
     with session_factory(settings.database_url)() as s:
         assert s.scalar(select(Participant.slot).where(Participant.external_id == "PID3")) == gone_slot
     missing = c.post("/admin/studies/t1/withdraw", data={"csrf": csrf_of(page), "who": "PID1"})

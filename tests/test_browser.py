@@ -172,6 +172,56 @@ def test_participant_on_a_phone_with_touch(live):
     check_database(settings, "PHONE", drawn)
 
 
+def test_taps_refused_strokes_and_streamed_playback(settings, study_id):
+    """A tap is no guess (a hint says so), a stroke the server refuses is shown as not saved
+    (and its highlight removed), and a clip streamed no faster than it plays (a 2 kB head:
+    the small test clips are streamed through) still plays through without stalling."""
+    from playwright.sync_api import sync_playwright
+
+    port = free_port()
+    base = f"http://127.0.0.1:{port}"
+    proc = start_server(settings, port, LEGIBLE_VIDEO_HEAD_BYTES="2000",
+                        LEGIBLE_VIDEO_LEAD_S="1.0")
+    shot = artifact("not-saved.png")
+    try:
+        with sync_playwright() as pw:
+            browser = launch(pw)
+            page = browser.new_page(viewport={"width": 1280, "height": 900}, bypass_csp=True)
+            page.add_init_script("""
+                window.playback = {waiting: 0, playing: null, ended: null};
+                document.addEventListener("waiting", () => window.playback.waiting++, true);
+                document.addEventListener("playing", () => {
+                  if (window.playback.playing === null) window.playback.playing = performance.now(); }, true);
+                document.addEventListener("ended", () => window.playback.ended = performance.now(), true);""")
+            begin(page, base, "TAPS")
+            page.wait_for_function("document.getElementById('clip').currentTime > 0.3")
+            x, y = goal_on_screen(page, 0)
+            page.mouse.click(x, y)  # a tap on a ball
+            assert "That was a tap" in page.locator("#hint").inner_text()
+            # the next stroke reaches the real server with a goal the clip does not have
+            page.route("**/strokes", lambda route: route.continue_(
+                post_data=route.request.post_data.replace('"client_goal":1', '"client_goal":50')))
+            draw_mouse(page, 1)
+            page.wait_for_function("document.getElementById('status').textContent.includes('not saved')")
+            page.screenshot(path=str(shot))
+            page.unroute("**/strokes")
+            page.wait_for_function("window.playback.ended !== null", timeout=30000)
+            assert page.locator("#next").is_disabled()  # the refused guess is no guess
+            draw_mouse(page, 2)
+            page.wait_for_function("!document.getElementById('next').disabled")
+            playback = page.evaluate("window.playback")
+            duration = page.evaluate("document.getElementById('clip').duration")
+            browser.close()
+    finally:
+        proc.kill()
+        proc.wait(10)
+    played = (playback["ended"] - playback["playing"]) / 1000
+    assert playback["waiting"] <= 1 and abs(played - duration) < 0.6, (playback, duration)
+    with session_factory(settings.database_url)() as s:
+        goals = s.scalars(select(Stroke.goal).order_by(Stroke.id)).all()
+    assert goals == [None, 2]  # the tap (no goal) and the last guess; the refused one is not stored
+
+
 def test_server_killed_mid_session_loses_nothing(settings, study_id):
     """SIGKILL the server while the participant keeps drawing: after a restart the session
     resumes, no acknowledged stroke is missing and the queued one arrives."""
@@ -221,6 +271,12 @@ def test_two_workers_share_assignment_and_idempotency(settings, study_id):
     port = free_port()
     base = f"http://127.0.0.1:{port}"
     proc = start_server(settings, port, workers=2)
+
+    def stroke(uid: str) -> dict:
+        return {"uuid": uid, "points": [[10, 10, 0.5, 1.7e12], [30, 20, 0.6, 1.7e12 + 1],
+                                        [10, 40, 0.7, 1.7e12 + 2]],
+                "display": [160, 120], "client_goal": 0}
+
     try:
         def arrive(k):
             with httpx.Client(base_url=base, follow_redirects=True, timeout=30) as c:
@@ -228,7 +284,10 @@ def test_two_workers_share_assignment_and_idempotency(settings, study_id):
                 assert r.status_code == 200, r.text
                 c.post("/s/t1/demographics", data={"age_band": "18-24", "gender": "female",
                                                   "familiarity": "1", "prior_studies": "no"})
-                page = c.get("/s/t1/step").text
+                practice = re.search(r'"key": "([^"]+)"', c.get("/s/t1/step").text).group(1)
+                c.post(f"/api/views/{practice}/strokes", json=stroke(str(uuid.uuid4())))
+                assert c.post(f"/api/views/{practice}/complete").status_code == 200
+                page = c.get("/s/t1/step").text  # the first study clip: the slot is given now
                 key = re.search(r'"key": "([^"]+)"', page).group(1)
                 return dict(c.cookies), key
 
@@ -236,8 +295,7 @@ def test_two_workers_share_assignment_and_idempotency(settings, study_id):
             sessions = list(pool.map(arrive, range(20)))
         cookies, key = sessions[0]
         uid = str(uuid.uuid4())
-        body = {"uuid": uid, "points": [[10, 10, 0.5, 1], [20, 20, 0.6, 2], [10, 30, 0.7, 3]],
-                "display": [160, 120], "client_goal": 0}
+        body = stroke(uid)
 
         def send(_):
             with httpx.Client(base_url=base, cookies=cookies, timeout=30) as c:

@@ -63,3 +63,17 @@ def test_demo_prepares_the_study_and_prints_the_admin_login(demo_run):
     r = c.post("/admin/login", data={"csrf": token, "username": user, "password": password})
     assert r.status_code == 200 and "Legible robot motion (demo)" in r.text
     assert c.get("/s/demo").status_code == 200
+    # three scenes per category for each method: no participant sees a scene twice
+    from contracts.manifest import Manifest
+    from study.protocol import StudyConfig
+
+    clips = Manifest.read(data / "clips" / "demo").clips
+    from collections import Counter
+    assert set(Counter((k.method, k.category) for k in clips).values()) == {3}
+    from app.db import session_factory
+    from app.models import Study
+
+    with session_factory(settings.database_url)() as s:
+        labels = StudyConfig.model_validate(s.query(Study).one().config).labels
+    assert sorted(labels) == ["effdist", "fastapp", "trajdist"]
+    assert sorted(labels.values()) == ["Robot A", "Robot B", "Robot C"]

@@ -13,7 +13,8 @@ from sqlalchemy import func, select
 from app.db import NotMigrated, session_factory
 from app.main import create_app
 from app.models import Decline, LikertAnswer, Participant, SessionItem, Stroke, Study, StudyClip
-from app.services.assignment import enrol
+from app.services.assignment import enrol, plan_session
+from app.services.participants import new_credentials
 
 
 def test_refuses_an_unmigrated_database(tmp_path, clips_root):
@@ -146,18 +147,21 @@ def test_one_participant_cannot_touch_anothers_data(settings, study_id):
     a, b = client(settings), client(settings)
     view = view_of(start(a, pid="A").text)
     start(b, pid="B")
-    assert b.get(view["video"]).status_code == 403
-    assert draw(b, view, 0).status_code == 403
-    assert b.post(f"/api/views/{view['key']}/complete").status_code == 403
-    assert client(settings).get(view["video"]).status_code == 403  # no cookie at all
+    # someone else's view answers as a key that does not exist: nothing tells them it is real
+    unknown = {"detail": "unknown view"}
+    assert b.get(view["video"]).json() == unknown
+    assert draw(b, view, 0).status_code == 404 and draw(b, view, 0).json() == unknown
+    assert b.post(f"/api/views/{view['key']}/complete").json() == unknown
+    assert client(settings).get(view["video"]).status_code == 404  # no cookie at all
+    assert b.get("/v/" + "x" * 32).json() == unknown
 
 
 @pytest.mark.parametrize("body, expect", [
     ({"uuid": "x", "points": [[1, 2, 0.1, 5]], "display": [100, 100]}, "uuid"),
-    ({"uuid": "0" * 32, "points": [], "display": [100, 100]}, "points"),
-    ({"uuid": "0" * 32, "points": [[1, 2, 3]], "display": [100, 100]}, "points"),
-    ({"uuid": "0" * 32, "points": [[1, 2, 0.1, 5]], "display": [0, 100]}, "display"),
-    ({"uuid": "0" * 32, "points": [[1e9, 2, 0.1, 5]], "display": [100, 100]}, "points"),
+    ({"uuid": str(uuid.uuid4()), "points": [], "display": [100, 100]}, "points"),
+    ({"uuid": str(uuid.uuid4()), "points": [[1, 2, 3]], "display": [100, 100]}, "points"),
+    ({"uuid": str(uuid.uuid4()), "points": [[1, 2, 0.1, 1.7e12]], "display": [0, 100]}, "display"),
+    ({"uuid": str(uuid.uuid4()), "points": [[1e9, 2, 0.1, 1.7e12]], "display": [100, 100]}, "points"),
 ])
 def test_bad_strokes_get_a_clear_4xx(settings, study_id, body, expect):
     c = client(settings)
@@ -187,13 +191,21 @@ def _stale(settings, pids):
         s.commit()
 
 
+def arrive(s, study_id: int, pid: str) -> Participant:
+    """A participant enrols and reaches their first clip (when the slot is given)."""
+    p = enrol(s, study_id, {}, pid, new_credentials("test-secret"))
+    plan_session(s, p)
+    s.commit()
+    return p
+
+
 def test_latin_square_over_60_arrivals_with_dropouts(settings, study_id):
     """Every 4th arrival drops out (stale) before the next one comes: their slots are given
     again, so the active participants stay balanced across the square's rows."""
     factory = session_factory(settings.database_url)
     for k in range(60):
         with factory() as s:
-            p = enrol(s, study_id, {}, f"P{k}")
+            p = arrive(s, study_id, f"P{k}")
         if k % 4 == 3:
             _stale(settings, [p.id])
     with factory() as s:
@@ -205,23 +217,28 @@ def test_latin_square_over_60_arrivals_with_dropouts(settings, study_id):
                               .group_by(Participant.slot)).all())
         assert sum(rows.values()) == 45 and set(rows) == {0, 1}
         assert max(rows.values()) - min(rows.values()) <= 1
-        # clip exposure among active participants: each clip shown equally (1 per category)
+        # clip exposure among active participants: every (scene, method) pair shown equally
+        # often, within one (45 sessions x 6 clips over 12 pairs)
         shown = dict(s.execute(select(SessionItem.study_clip_id, func.count())
                                .join(Participant).where(active_filter(study, cfg),
                                                         SessionItem.kind == "clip")
                                .group_by(SessionItem.study_clip_id)).all())
-        assert len(set(shown.values())) == 1
+        assert len(shown) == 12 and max(shown.values()) - min(shown.values()) <= 1
+        # and no participant saw a scene twice (the methods' clips of a scene share it)
+        for p in s.scalars(select(Participant)):
+            scenes = [i.clip.scenario for i in p.items if i.kind == "clip"]
+            assert len(scenes) == 6 and len(set(scenes)) == 6
 
 
 def test_concurrent_arrivals_get_distinct_balanced_slots(settings, study_id):
     factory = session_factory(settings.database_url)
 
-    def arrive(k):
+    def one(k):
         with factory() as s:
-            return enrol(s, study_id, {}, f"C{k}").slot
+            return arrive(s, study_id, f"C{k}").slot
 
     with ThreadPoolExecutor(8) as pool:
-        slots = list(pool.map(arrive, range(24)))
+        slots = list(pool.map(one, range(24)))
     assert sorted(slots).count(0) == 12 and sorted(slots).count(1) == 12
 
 

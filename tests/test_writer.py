@@ -127,7 +127,7 @@ def test_close_stores_what_is_queued(settings, study_id):
 def test_concurrent_strokes_are_stored_once_each(settings, study_id):
     """40 strokes at once through the app, a quarter of them sent twice and one from another
     participant's cookie: every original is acknowledged and stored once, the retries say
-    they were stored already, the stranger gets a 403."""
+    they were stored already, the stranger gets a 404 (as for a key that does not exist)."""
     app = create_app(settings)
     owner, stranger = client(settings), client(settings)
     view = view_of(start(owner, pid="A").text)
@@ -149,7 +149,7 @@ def test_concurrent_strokes_are_stored_once_each(settings, study_id):
 
     *answers, foreign = asyncio.run(main())
     app.state.writer.close()
-    assert [r.status_code for r in answers] == [200] * 50 and foreign.status_code == 403
+    assert [r.status_code for r in answers] == [200] * 50 and foreign.status_code == 404
     created = [r.json()["created"] for r in answers]
     assert sorted(created) == [False] * 10 + [True] * 40  # one of each pair made the row
     assert {r.json()["goal"] for r in answers} == {1}

@@ -10,6 +10,7 @@ protected by a double-submit token (a cookie and a form field that must match).
 from __future__ import annotations
 
 import datetime as dt
+import math
 import secrets
 from collections.abc import Iterator
 
@@ -33,6 +34,7 @@ from app.models import AdminSession, AuditEntry, LikertAnswer, Participant, Stro
 from app.services import accounts, dashboard
 from app.services.assignment import enrol
 from app.services.exports import KINDS, Exporter, participant_code
+from app.services.participants import new_credentials
 from app.services.withdrawal import find_participant, participant_by_code, withdraw
 from contracts.exports import MEASURE_LABELS as LABELS
 
@@ -80,9 +82,10 @@ def login(request: Request, session: SessionDep, form: FormDep) -> Response:
     username, password = form.get("username", "").strip(), form.get("password", "")
     client = request.client.host if request.client else "unknown"
     window = dt.timedelta(minutes=settings.login_window_minutes)
-    if accounts.too_many_failures(session, username, client, settings.login_max_failures, window):
-        return _login_page(request, f"Too many failed logins; wait "
-                                   f"{settings.login_window_minutes:g} minutes and try again.", 429)
+    wait = accounts.login_delay(session, username, client, settings.login_max_failures, window)
+    if wait > 0:
+        return _login_page(request, f"Too many failed logins from here; try again in "
+                                    f"{math.ceil(wait)} s.", 429)
     user = accounts.authenticate(session, username, password, client)
     if user is None:
         return _login_page(request, "Wrong user name or password.", 401)
@@ -130,7 +133,7 @@ def study_progress(request: Request, session: SessionDep, admin: AdminDep, study
                    config: StudyConfigDep) -> Response:
     prog = dashboard.progress(session, study)
     methods = sorted({m for m, _ in prog.responses} | set(config.labels))
-    counts = [e[3] for e in prog.exposure]
+    counts = [e[4] for e in prog.exposure]
     return _render(request, "study.html", admin=admin, study=study, config=config, p=prog,
                    methods=methods, exposure_range=(min(counts), max(counts)) if counts else None)
 
@@ -207,11 +210,12 @@ def withdraw_participant(session: SessionDep, admin: CsrfDep, study: StudyDep,
 @router.post("/studies/{study_name}/preview")
 def preview(request: Request, session: SessionDep, admin: CsrfDep, study: StudyDep) -> Response:
     """A pilot session for the researcher: flagged, outside the Latin square and the exports."""
-    p = enrol(session, study.id, {}, None, pilot=True)
+    credentials = new_credentials(request.app.state.settings.secret_key)
+    p = enrol(session, study.id, {}, None, credentials, pilot=True)
     _audit(session, admin, "pilot", study, participant_code(p))
     session.commit()
     response = RedirectResponse(f"/s/{study.name}/demographics", status_code=303)
-    response.set_cookie(cookie_name(study.name), p.token, httponly=True, samesite="lax",
+    response.set_cookie(cookie_name(study.name), credentials.token, httponly=True, samesite="lax",
                         secure=_secure(request), path="/")
     return response
 

@@ -5,22 +5,46 @@ from __future__ import annotations
 import math
 
 from fastapi import APIRouter, HTTPException, Request
-from pydantic import BaseModel, Field, field_validator
+from pydantic import BaseModel, ConfigDict, Field, field_validator
 from sqlalchemy.orm import Session
 
 from app.deps import SessionDep, participant_of_item, view_of_cookie
+from app.models import Study
 from app.services import flow
+from study.protocol import StudyConfig
 
 router = APIRouter(prefix="/api", tags=["api"])
 
 
+#: A canonical UUID (8-4-4-4-12 hex digits); stored in lower case, so one id is one stroke.
+UUID_PATTERN = r"^[0-9a-fA-F]{8}-[0-9a-fA-F]{4}-[0-9a-fA-F]{4}-[0-9a-fA-F]{4}-[0-9a-fA-F]{12}$"
+#: Points per stroke the server takes; the page thins longer strokes before sending.
+MAX_POINTS = 5000
+
+#: Wall-clock bounds of a point (ms since 1970): 2001-09-09 to 2286-11-20.
+WALL_CLOCK_MS = (1e12, 1e13)
+#: How far one point's video time may lie before the previous one's (frame-time jitter).
+TIME_SLACK_S = 0.1
+
+
 class StrokeIn(BaseModel):
-    uuid: str = Field(pattern=r"^[0-9a-fA-F-]{16,64}$")
+    """A stroke as the page sends it. Strict types: a number sent as a string, a float goal
+    or a boolean coordinate is refused, not coerced. Checks that need the clip (times within
+    its running time, a goal it has) are in flow.add_stroke."""
+
+    model_config = ConfigDict(strict=True, extra="forbid")
+
+    uuid: str = Field(pattern=UUID_PATTERN)
     #: [[x, y, video_time_s, wall_clock_ms], ...] in displayed pixels
-    points: list[list[float]] = Field(min_length=1, max_length=5000)
-    display: tuple[float, float]
+    points: list[list[float]] = Field(min_length=1, max_length=MAX_POINTS)
+    display: list[float] = Field(min_length=2, max_length=2)
     client_goal: int | None = Field(None, ge=0, le=50)
-    client_time: str | None = Field(None, max_length=40)
+    client_time: str | None = Field(None, pattern=r"^[0-9T:.+Z-]{1,40}$")
+
+    @field_validator("uuid")
+    @classmethod
+    def _lower(cls, uuid: str) -> str:
+        return uuid.lower()
 
     @field_validator("points")
     @classmethod
@@ -28,13 +52,18 @@ class StrokeIn(BaseModel):
         for p in points:
             if len(p) != 4 or not all(math.isfinite(v) for v in p):
                 raise ValueError("each point is [x, y, video_time, wall_clock_ms] with finite numbers")
-            if not (-1e4 < p[0] < 1e5 and -1e4 < p[1] < 1e5 and -1.0 <= p[2] < 1e4):
+            if not (-1e4 < p[0] < 1e5 and -1e4 < p[1] < 1e5):
                 raise ValueError("point outside the video")
+            if not WALL_CLOCK_MS[0] <= p[3] < WALL_CLOCK_MS[1]:
+                raise ValueError("wall clock must be milliseconds since 1970 (years 2001-2286)")
+        for a, b in zip(points, points[1:]):
+            if b[2] < a[2] - TIME_SLACK_S or b[3] < a[3]:
+                raise ValueError("a stroke's points go forward in time")
         return points
 
     @field_validator("display")
     @classmethod
-    def _display(cls, display: tuple[float, float]) -> tuple[float, float]:
+    def _display(cls, display: list[float]) -> list[float]:
         if not all(math.isfinite(v) and 1 <= v <= 10000 for v in display):
             raise ValueError("display size must be the shown video's width and height in pixels")
         return display
@@ -56,7 +85,10 @@ async def post_stroke(key: str, stroke: StrokeIn, request: Request) -> StrokeOut
         view = view_of_cookie(cookies, session, key)
         try:
             goal, created = flow.add_stroke(session, view, stroke.uuid, stroke.points,
-                                            stroke.display, stroke.client_goal, stroke.client_time)
+                                            (stroke.display[0], stroke.display[1]),
+                                            stroke.client_goal, stroke.client_time)
+        except flow.InvalidStroke as exc:
+            raise HTTPException(422, str(exc)) from exc
         except flow.FlowError as exc:
             raise HTTPException(409, str(exc)) from exc
         return StrokeOut(uuid=stroke.uuid, goal=goal, created=created)
@@ -71,8 +103,9 @@ class Done(BaseModel):
 @router.post("/views/{key}/complete", response_model=Done)
 def complete(key: str, request: Request, session: SessionDep) -> Done:
     participant, _ = participant_of_item(request, session, key)
+    config = StudyConfig.model_validate(session.get_one(Study, participant.study_id).config)
     try:
-        flow.complete_view(session, participant, key)
+        flow.complete_view(session, participant, key, config.fast_completion)
     except flow.FlowError as exc:
         raise HTTPException(409, str(exc)) from exc
     return Done()

@@ -1,34 +1,66 @@
-"""Clip videos under opaque per-view URLs, with HTTP Range support (206) for streaming."""
+"""Clip videos under opaque per-view URLs, streamed no faster than they play.
+
+A view's video is served only while that view is the participant's current one (410 once it
+is completed or interrupted), and only as far as real-time playback since the page was
+served could have reached plus a lead (`streaming.allowance`): a clip's last frame shows the
+tool at the true goal, so the whole file at t = 0 would be the answer. A request for bytes
+beyond the allowance waits until playback gets there; suffix ranges (`bytes=-N`, the end of
+the file first) are refused. No Last-Modified or ETag (file times follow render order, one
+ETag for everyone fingerprints a clip) and no caching, so a finished view cannot be replayed
+from the browser's cache either.
+"""
 
 from __future__ import annotations
 
-import os
+import asyncio
+import time
+from pathlib import Path
 
 from fastapi import APIRouter, HTTPException, Request
-from fastapi.responses import FileResponse
+from fastapi.responses import Response
+from starlette.concurrency import run_in_threadpool
 
-from app.deps import SessionDep, view_of_cookie
+from app.deps import UNKNOWN_VIEW, view_of_cookie
+from app.models import aware
+from app.services.flow import running_time
+from app.services.streaming import RangeRefused, StreamPolicy, byte_range
+from app.statuses import ItemStatus
 
 router = APIRouter(tags=["media"])
 
 
-class ClipResponse(FileResponse):
-    """A clip's bytes with no Last-Modified and no ETag: clip files' times follow their
-    render order (method, category), so sorting a block's clips by Last-Modified named
-    their category, and one ETag for every participant fingerprints a clip."""
-
-    def set_stat_headers(self, stat_result: os.stat_result) -> None:
-        self.headers.setdefault("content-length", str(stat_result.st_size))
+def _lookup(request: Request, key: str):
+    with request.app.state.sessions() as session:
+        return view_of_cookie(request.cookies, session, key)
 
 
-@router.get("/v/{key}", response_class=ClipResponse)
-def video(key: str, request: Request, session: SessionDep) -> ClipResponse:
-    view = view_of_cookie(request.cookies, session, key)
-    if view.file is None:
-        raise HTTPException(404, "no video for this step")
-    path = request.app.state.settings.clips_dir / view.clip_set / view.file
+@router.get("/v/{key}")
+async def video(key: str, request: Request) -> Response:
+    view = await run_in_threadpool(_lookup, request, key)
+    if view.status in (ItemStatus.COMPLETED, ItemStatus.INTERRUPTED):
+        raise HTTPException(410, "this video is over; it cannot be watched again")
+    if view.status != ItemStatus.STARTED or view.file is None:
+        raise HTTPException(404, UNKNOWN_VIEW)  # not (yet) the current view
+    path: Path = request.app.state.settings.clips_dir / view.clip_set / view.file
     if not path.is_file():
         raise HTTPException(404, "the video file is missing on the server")
+    size = path.stat().st_size
+    try:
+        start, end = byte_range(request.headers.get("range"), size)
+    except RangeRefused as exc:
+        raise HTTPException(416, str(exc), headers={"Content-Range": f"bytes */{size}"}) from exc
+    policy: StreamPolicy = request.app.state.settings.stream_policy
+    started = aware(view.started_at).timestamp() if view.started_at else time.time()
+    clip_s = running_time(view)
+    delay = policy.wait(start, size, clip_s, time.time() - started)
+    if delay > 0:  # the player asked ahead of playback: answer when playback gets there
+        await asyncio.sleep(delay)
+    allowed = policy.allowance(size, clip_s, time.time() - started)
+    end = min(end, allowed - 1)
+    with path.open("rb") as f:
+        f.seek(start)
+        body = f.read(end - start + 1)
     # No filename in the headers: the URL and the response reveal nothing about the clip.
-    return ClipResponse(path, media_type="video/mp4",
-                        headers={"Cache-Control": "private, max-age=3600"})
+    return Response(body, status_code=206, media_type="video/mp4", headers={
+        "Content-Range": f"bytes {start}-{end}/{size}", "Accept-Ranges": "bytes",
+        "Cache-Control": "no-store"})

@@ -3,6 +3,8 @@ sequence (practice, clips, Likert blocks) → end page with the completion code.
 
 from __future__ import annotations
 
+import datetime as dt
+from collections.abc import Mapping
 from typing import Annotated, Literal
 
 from fastapi import APIRouter, Form, HTTPException, Request
@@ -23,6 +25,13 @@ from app.deps import (
 from app.models import Decline, Participant, Study
 from app.services import flow
 from app.services.assignment import enrol
+from app.services.participants import (
+    client_key,
+    credentials_for,
+    enrolment_allowed,
+    new_credentials,
+    record_enrolment,
+)
 from app.statuses import StudyStatus
 from study.protocol import StudyConfig
 
@@ -41,10 +50,26 @@ def redirect(url: str) -> RedirectResponse:
     return RedirectResponse(url, status_code=303)
 
 
+#: Longest recruitment value kept (the database column's size); Prolific's IDs are 24.
+MAX_RECRUITMENT_VALUE = 128
+
+
+def recruitment_of(source: Mapping[str, str], config: StudyConfig) -> dict[str, str]:
+    """The configured recruitment parameters in a query or form; 400 for a value that
+    cannot be an ID (too long, control characters) rather than storing a cut one."""
+    params = {k: str(source[k]) for k in config.recruitment_params if source.get(k)}
+    for name, value in params.items():
+        if len(value) > MAX_RECRUITMENT_VALUE or not value.isprintable():
+            raise HTTPException(400, f"The link's {name} is not a valid ID (at most "
+                                     f"{MAX_RECRUITMENT_VALUE} printable characters). Please "
+                                     "use the link you were given.")
+    return params
+
+
 @router.get("", response_class=HTMLResponse)
 def welcome(request: Request, session: SessionDep, study: StudyDep,
             config: StudyConfigDep) -> Response:
-    params = {k: v[:200] for k, v in request.query_params.items() if k in config.recruitment_params}
+    params = recruitment_of(request.query_params, config)
     if participant_from_cookie(request, session, study) is not None:
         return redirect(f"/s/{study.name}/step")
     resumed = _resume_by_recruitment_id(request, session, study, config, params)
@@ -83,9 +108,22 @@ def _resume_by_recruitment_id(request: Request, session, study: Study, config: S
             "This study link was already used with your ID in another session, with other "
             "details. Please continue in the browser where you started, or use the link "
             "you were given; if that does not work, contact the researcher."))
+    credentials = None
+    if participant.token_salt is not None:
+        credentials = credentials_for(request.app.state.settings.secret_key,
+                                      participant.token_salt)
+    if credentials is None or credentials.token_hash != participant.token_hash:
+        # Enrolled before tokens were derived from the key, or under another secret key.
+        return render(request, "error.html", 409, message=(
+            "Please continue in the browser where you started the study; if that does not "
+            "work, contact the researcher."))
     response = redirect(f"/s/{study.name}/step")
-    _set_cookie(request, response, study.name, participant.token)
+    _set_cookie(request, response, study.name, credentials.token)
     return response
+
+
+def _client_address(request: Request) -> str:
+    return request.client.host if request.client else "unknown"
 
 
 @router.post("/consent")
@@ -101,13 +139,23 @@ def consent(request: Request, session: SessionDep, study: StudyDep, config: Stud
         return render(request, "closed.html", 503, study=study)
     if participant_from_cookie(request, session, study) is not None:
         return redirect(f"/s/{study.name}/step")
-    params = {k: form[k][:200] for k in config.recruitment_params if form.get(k)}
+    params = recruitment_of(form, config)
     resumed = _resume_by_recruitment_id(request, session, study, config, params)
     if resumed is not None:
         return resumed
-    participant = enrol(session, study.id, params, params.get(config.identity_param))
+    settings = request.app.state.settings
+    client = client_key(settings.secret_key, _client_address(request))
+    if not enrolment_allowed(session, client, settings.enrol_max_per_client,
+                             dt.timedelta(minutes=settings.enrol_window_minutes)):
+        session.rollback()
+        return render(request, "error.html", 429, message=(
+            "Many people have just started this study from your network. Please try again "
+            "in a few minutes."))
+    record_enrolment(session, client)
+    credentials = new_credentials(settings.secret_key)
+    enrol(session, study.id, params, params.get(config.identity_param), credentials)
     response = redirect(f"/s/{study.name}/demographics")
-    _set_cookie(request, response, study.name, participant.token)
+    _set_cookie(request, response, study.name, credentials.token)
     return response
 
 
@@ -174,6 +222,7 @@ def step(request: Request, session: SessionDep, current: ParticipantDep) -> Resp
                   label=config.labels.get(item.method or "", ""),
                   view={"key": item.key, "video": f"/v/{item.key}", "width": clip.width,
                         "height": clip.height, "goals": clip.goals_px,
+                        "min_stroke_px": config.min_stroke_px,
                         "next": f"/s/{study.name}/step"})
 
 

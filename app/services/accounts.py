@@ -3,7 +3,8 @@
 Passwords are hashed with argon2id (argon2-cffi's defaults, which follow RFC 9106's
 recommendation) and never logged. A session cookie holds a random token; the database keeps
 only its SHA-256, with the session's CSRF token and expiry. Failed logins are rows in the
-database, so the limit holds across workers.
+database, so the limit holds across workers; they are counted per (user name, client
+address) and slow further tries down rather than lock the account (`login_delay`).
 """
 
 from __future__ import annotations
@@ -15,10 +16,10 @@ import secrets
 
 from argon2 import PasswordHasher
 from argon2.exceptions import InvalidHashError, VerificationError
-from sqlalchemy import delete, func, or_, select
+from sqlalchemy import delete, func, select
 from sqlalchemy.orm import Session
 
-from app.models import AdminSession, AdminUser, LoginAttempt, now
+from app.models import AdminSession, AdminUser, LoginAttempt, aware, now
 
 _hasher = PasswordHasher()
 #: Verified against when the user name is unknown, so that a wrong name takes as long as a
@@ -50,13 +51,14 @@ def create_user(session: Session, username: str, password: str) -> AdminUser:
 
 
 def reset_password(session: Session, username: str, password: str) -> None:
-    """New password; every session of the user ends."""
+    """New password; every session of the user ends and their failed logins are forgotten."""
     user = session.scalar(select(AdminUser).where(AdminUser.username == username))
     if user is None:
         raise AccountError(f"no user {username!r}")
     _check_password(password)
     user.password_hash = _hasher.hash(password)
     session.execute(delete(AdminSession).where(AdminSession.user_id == user.id))
+    session.execute(delete(LoginAttempt).where(LoginAttempt.username == username))
     session.commit()
 
 
@@ -68,13 +70,29 @@ def hash_token(token: str) -> str:
     return hashlib.sha256(token.encode()).hexdigest()
 
 
-def too_many_failures(session: Session, username: str, client: str, max_failures: int,
-                      window: dt.timedelta) -> bool:
-    since = now() - window
-    count = session.scalars(select(func.count()).select_from(LoginAttempt).where(
-        LoginAttempt.at >= since,
-        or_(LoginAttempt.username == username, LoginAttempt.client == client))).one()
-    return count >= max_failures
+def login_delay(session: Session, username: str, client: str, max_failures: int,
+                window: dt.timedelta) -> float:
+    """Seconds this (user name, client address) must still wait before its next try.
+
+    `max_failures` failures within the window are free; each one after them doubles the
+    wait after the last failure (1 s, 2 s, 4 s, ... up to the window's length). Counting
+    per pair, not per user, means a guesser elsewhere never locks the researcher out, and
+    a wait instead of a lock means nobody can keep an account locked for good.
+    """
+    count, last = session.execute(select(func.count(), func.max(LoginAttempt.at)).where(
+        LoginAttempt.at >= now() - window, LoginAttempt.username == username[:64],
+        LoginAttempt.client == client[:64])).one()
+    if count < max_failures or last is None:
+        return 0.0
+    wait = min(2.0 ** (count - max_failures), window.total_seconds())
+    return max(0.0, wait - (now() - aware(last)).total_seconds())
+
+
+def unlock(session: Session, username: str) -> int:
+    """Forget the user's failed logins (every address); returns how many there were."""
+    result = session.execute(delete(LoginAttempt).where(LoginAttempt.username == username))
+    session.commit()
+    return int(result.rowcount or 0)  # type: ignore[attr-defined]
 
 
 def authenticate(session: Session, username: str, password: str, client: str) -> AdminUser | None:
@@ -107,8 +125,7 @@ def session_of(session: Session, raw: str | None) -> AdminSession | None:
     row = session.scalar(select(AdminSession).where(AdminSession.token_hash == hash_token(raw)))
     if row is None:
         return None
-    expires = row.expires_at if row.expires_at.tzinfo else row.expires_at.replace(tzinfo=dt.UTC)
-    return row if expires > now() else None
+    return row if aware(row.expires_at) > now() else None
 
 
 def close_session(session: Session, raw: str | None) -> None:

@@ -1,6 +1,10 @@
-"""Enrolment: a participant's slot in the balanced Latin square and their whole sequence,
-decided and stored at once, under a lock on the study row (PostgreSQL: SELECT ... FOR
-UPDATE; SQLite: the write lock taken at BEGIN), so concurrent arrivals cannot share a slot.
+"""Enrolment and a participant's sequence.
+
+A consent creates the participant with their practice items only. Their slot in the balanced
+Latin square and their blocks are decided when they reach their first study clip
+(`plan_session`, called by flow.current_step), under a lock on the study row (PostgreSQL:
+SELECT ... FOR UPDATE; SQLite: the write lock taken at BEGIN), so concurrent arrivals cannot
+share a slot, and a flood of consents that go no further takes no rows of the square.
 
 Only active participants count: consented or in progress and seen within the dropout
 window, or completed. A dropout's slot goes to the next arrival, as in psiTurk and Gorilla.
@@ -17,6 +21,8 @@ from sqlalchemy import func, or_, select
 from sqlalchemy.orm import Session
 
 from app.models import Participant, SessionItem, Study, StudyClip, now
+from app.services.participants import Credentials
+from app.services.studies import clips_by_method
 from app.statuses import ParticipantStatus
 from study.protocol import StudyConfig, balanced_latin_square, plan_blocks
 
@@ -44,40 +50,58 @@ def next_slot(session: Session, study: Study, config: StudyConfig) -> int:
 
 
 def shown_counts(session: Session, study: Study, config: StudyConfig) -> dict[str, int]:
+    """How often each clip (a (scene, method) pair) is in an active participant's blocks."""
     rows = session.execute(
         select(StudyClip.clip_id, func.count(SessionItem.id))
         .join(SessionItem, SessionItem.study_clip_id == StudyClip.id)
         .join(Participant, Participant.id == SessionItem.participant_id)
-        .where(StudyClip.study_id == study.id, active_filter(study, config))
+        .where(StudyClip.study_id == study.id, SessionItem.kind == "clip",
+               active_filter(study, config))
         .group_by(StudyClip.clip_id)).all()
     return dict(rows)
 
 
 def enrol(session: Session, study_id: int, recruitment: dict, external_id: str | None,
-          pilot: bool = False) -> Participant:
-    """Create a consented participant with slot and sequence (commits)."""
-    study = session.scalars(select(Study).where(Study.id == study_id).with_for_update()).one()
+          credentials: Credentials, pilot: bool = False) -> Participant:
+    """Create a consented participant with their practice items (commits)."""
+    study = session.get_one(Study, study_id)
     config = StudyConfig.model_validate(study.config)
-    slot = None if pilot else next_slot(session, study, config)
+    participant = Participant(study_id=study.id, external_id=external_id, recruitment=recruitment,
+                              status=ParticipantStatus.CONSENTED, pilot=pilot,
+                              token_hash=credentials.token_hash, token_salt=credentials.salt)
+    practice = session.scalars(select(StudyClip.id).where(StudyClip.study_id == study.id,
+                                                          StudyClip.practice.is_(True))).all()
+    rng = np.random.default_rng(secrets.randbits(64))
+    for position, k in enumerate(rng.permutation(len(practice))[:config.practice_clips]):
+        participant.items.append(SessionItem(position=position, kind="practice", block=0,
+                                             study_clip_id=practice[k]))
+    session.add(participant)
+    session.commit()
+    return participant
+
+
+def is_planned(participant: Participant) -> bool:
+    """Whether the blocks are in the sequence yet (every plan ends with a Likert block)."""
+    return any(item.kind == "likert" for item in participant.items)
+
+
+def plan_session(session: Session, participant: Participant) -> None:
+    """Give the participant a Latin-square slot and their blocks, after the practice items
+    (not committed; the caller's transaction holds the study row's lock)."""
+    study = session.scalars(select(Study).where(Study.id == participant.study_id)
+                            .with_for_update()).one()
+    config = StudyConfig.model_validate(study.config)
+    slot = None if participant.pilot else next_slot(session, study, config)
     square = balanced_latin_square(len(config.methods))
     order = [config.methods[i] for i in square[slot if slot is not None else 0]]
-    clips = session.scalars(select(StudyClip).where(StudyClip.study_id == study.id)).all()
-    by_method: dict[str, list[dict]] = {}
-    for c in clips:
-        if not c.practice:
-            by_method.setdefault(c.method, []).append({"id": c.clip_id, "category": c.category})
+    clips = session.scalars(select(StudyClip).where(StudyClip.study_id == study.id,
+                                                    StudyClip.practice.is_(False))).all()
     by_id = {c.clip_id: c for c in clips}
     rng = np.random.default_rng(secrets.randbits(64))
-    blocks = plan_blocks(by_method, order, config.clips_per_category, config.categories,
-                         shown_counts(session, study, config), rng)
-    participant = Participant(study_id=study.id, external_id=external_id, recruitment=recruitment,
-                              status=ParticipantStatus.CONSENTED, slot=slot, pilot=pilot)
-    position = 0
-    practice = [c for c in clips if c.practice]
-    for k in rng.permutation(len(practice))[:config.practice_clips]:
-        participant.items.append(SessionItem(position=position, kind="practice", block=0,
-                                             study_clip_id=practice[k].id))
-        position += 1
+    blocks = plan_blocks(clips_by_method(clips), order, config.clips_per_category,
+                         config.categories, shown_counts(session, study, config), rng)
+    participant.slot = slot
+    position = len(participant.items)
     for b, (method, ids) in enumerate(zip(order, blocks), start=1):
         for cid in ids:
             participant.items.append(SessionItem(position=position, kind="clip", block=b,
@@ -86,6 +110,4 @@ def enrol(session: Session, study_id: int, recruitment: dict, external_id: str |
         participant.items.append(SessionItem(position=position, kind="likert", block=b,
                                              method=method))
         position += 1
-    session.add(participant)
-    session.commit()
-    return participant
+    session.flush()

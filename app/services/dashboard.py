@@ -7,7 +7,6 @@ of its own.
 
 from __future__ import annotations
 
-import datetime as dt
 import io
 from collections import Counter
 from dataclasses import dataclass, field
@@ -25,6 +24,7 @@ from app.models import (
     Stroke,
     Study,
     StudyClip,
+    aware,
 )
 from app.services.assignment import dropout_cutoff
 from app.services.exports import Exporter, participant_code
@@ -32,11 +32,6 @@ from app.statuses import ItemStatus, ParticipantStatus, StudyStatus
 from study.protocol import StudyConfig
 
 STATUSES = tuple(StudyStatus)
-
-
-def _aware(t: dt.datetime) -> dt.datetime:
-    """SQLite hands back naive datetimes (stored as UTC); PostgreSQL aware ones."""
-    return t.replace(tzinfo=dt.UTC) if t.tzinfo is None else t
 
 
 def _count(session: Session, query) -> int:
@@ -50,18 +45,21 @@ class Progress:
     target: int
     #: (method, category) → completed views
     responses: dict[tuple[str, str], int]
-    #: (clip id, method, category, times assigned), per clip
-    exposure: list[tuple[str, str, str, int]]
+    #: (clip id, scene, method, category, times assigned), per clip: each (scene, method)
+    #: pair should be assigned about equally often
+    exposure: list[tuple[str, str, str, str, int]]
     slots: dict[int, int]
     flags: dict[str, int]
     fast_sessions: list[str] = field(default_factory=list)
+    #: Participants with views completed sooner than their clip runs (fast_completion "flag")
+    fast_views: list[str] = field(default_factory=list)
 
 
 def participant_state(p: Participant, config: StudyConfig) -> str:
     """completed / in_progress / dropped (dropped: idle past the dropout window)."""
     if p.status == ParticipantStatus.COMPLETED:
         return p.status
-    return "dropped" if _aware(p.last_seen_at) < dropout_cutoff(config) else "in_progress"
+    return "dropped" if aware(p.last_seen_at) < dropout_cutoff(config) else "in_progress"
 
 
 def progress(session: Session, study: Study) -> Progress:
@@ -83,13 +81,15 @@ def progress(session: Session, study: Study) -> Progress:
                     SessionItem.kind == "clip", SessionItem.status == ItemStatus.COMPLETED)
              .group_by(StudyClip.method, StudyClip.category))
     responses = {(m, c): n for m, c, n in session.execute(views)}
-    exposure_q = (select(StudyClip.clip_id, StudyClip.method, StudyClip.category,
-                         func.count(SessionItem.id))
+    exposure_q = (select(StudyClip.clip_id, StudyClip.scenario, StudyClip.method,
+                         StudyClip.category, func.count(SessionItem.id))
                   .outerjoin(SessionItem, SessionItem.study_clip_id == StudyClip.id)
                   .where(StudyClip.study_id == study.id, StudyClip.practice.is_(False))
-                  .group_by(StudyClip.clip_id, StudyClip.method, StudyClip.category)
-                  .order_by(StudyClip.method, StudyClip.category, StudyClip.clip_id))
-    exposure = [(str(c), str(m), str(k), int(n)) for c, m, k, n in session.execute(exposure_q)]
+                  .group_by(StudyClip.clip_id, StudyClip.scenario, StudyClip.method,
+                            StudyClip.category)
+                  .order_by(StudyClip.category, StudyClip.scenario, StudyClip.method))
+    exposure = [(str(c), str(sc), str(m), str(k), int(n))
+                for c, sc, m, k, n in session.execute(exposure_q)]
     slots = Counter(p.slot for p in real if p.slot is not None)
     interrupted = _count(
         session,
@@ -103,10 +103,18 @@ def progress(session: Session, study: Study) -> Progress:
                SessionItem.kind == "clip", SessionItem.status == ItemStatus.COMPLETED,
                ~select(Stroke.id).where(Stroke.item_id == SessionItem.id).exists()))
     fast = _fast_sessions(session, study, real)
+    fast_views = session.execute(
+        select(SessionItem.participant_id, func.count()).join(Participant)
+        .where(Participant.study_id == study.id, Participant.pilot.is_(False),
+               SessionItem.too_fast.is_(True)).group_by(SessionItem.participant_id)).all()
+    by_id = {p.id: p for p in real}
     return Progress(counts, len(people) - len(real), config.target_participants, responses,
                     exposure, dict(sorted(slots.items())),
                     {"interrupted views": interrupted, "views without a guess": no_guess,
-                     "very fast sessions": len(fast)}, fast)
+                     "views completed faster than their clip runs":
+                         sum(n for _, n in fast_views),
+                     "very fast sessions": len(fast)}, fast,
+                    [participant_code(by_id[pid]) for pid, _ in fast_views])
 
 
 def _fast_sessions(session: Session, study: Study, people: list[Participant]) -> list[str]:
@@ -118,12 +126,12 @@ def _fast_sessions(session: Session, study: Study, people: list[Participant]) ->
         return []
     watched = dict(session.execute(
         select(SessionItem.participant_id,
-               func.sum(StudyClip.duration_s + StudyClip.motion_start_s))
+               func.sum(StudyClip.video_s))
         .join(StudyClip, SessionItem.study_clip_id == StudyClip.id)
         .where(SessionItem.participant_id.in_(done)).group_by(SessionItem.participant_id)).all())
     return [participant_code(p) for pid, p in done.items()
             if p.completed_at is not None
-            and (_aware(p.completed_at) - _aware(p.created_at)).total_seconds()
+            and (aware(p.completed_at) - aware(p.created_at)).total_seconds()
             < (watched.get(pid) or 0.0)]
 
 
@@ -139,8 +147,8 @@ def timeline_png(session: Session, study: Study) -> bytes:
     people = session.scalars(select(Participant).where(Participant.study_id == study.id,
                                                        Participant.pilot.is_(False))).all()
     fig, ax = plt.subplots(figsize=(6, 2.6))
-    for label, times in (("consented", [_aware(p.created_at) for p in people]),
-                         ("completed", [_aware(p.completed_at) for p in people
+    for label, times in (("consented", [aware(p.created_at) for p in people]),
+                         ("completed", [aware(p.completed_at) for p in people
                                         if p.completed_at is not None])):
         times = sorted(times)
         if times:

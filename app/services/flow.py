@@ -19,11 +19,15 @@ from sqlalchemy.dialects.postgresql import insert as pg_insert
 from sqlalchemy.dialects.sqlite import insert as sqlite_insert
 from sqlalchemy.orm import Session
 
-from app.models import LikertAnswer, Participant, SessionItem, Stroke, now
+from app.models import LikertAnswer, Participant, SessionItem, Stroke, aware, now
+from app.services.assignment import is_planned, plan_session
 from app.statuses import ItemStatus, ParticipantStatus
 from study.protocol import resolve_guess
 
 VIEW_KINDS = ("practice", "clip")
+#: How much sooner than the clip's running time a completion may come (the server's two
+#: timestamps bracket the page's load and the video's last frame).
+COMPLETION_SLACK_S = 0.25
 
 #: The stroke path's statements, built once: building a Core statement per request cost more
 #: than running it (benchmarks/server_load.py); SQLAlchemy caches their compiled form.
@@ -42,6 +46,36 @@ class AlreadyAnswered(FlowError):
     """An answer to what is final already: a completed view, a submitted questionnaire."""
 
 
+class InvalidStroke(FlowError):
+    """A stroke that cannot have been drawn on this clip (a 422: sending it again is no use)."""
+
+
+def running_time(view) -> float:
+    """A clip's running time (s): the stored one, else the motion plus a second of holds."""
+    return view.video_s or (view.motion_start_s + view.duration_s + 1.0)
+
+
+#: Video times a point may carry beyond [0, running time] (the page's clock and the last
+#: frame's time differ by a frame or so; −1 is before the first frame is decoded).
+VIDEO_TIME_MARGIN_S = 1.0
+
+
+def check_stroke(view, points: list[list[float]], client_goal: int | None) -> None:
+    """What only the clip can tell: every point's video time within its running time, a
+    client goal the clip has."""
+    end = running_time(view) + VIDEO_TIME_MARGIN_S
+    if any(not -VIDEO_TIME_MARGIN_S <= p[2] <= end for p in points):
+        raise InvalidStroke(f"video times must lie within the clip (-1 to {end:.1f} s)")
+    if client_goal is not None and client_goal >= len(view.goals_px):
+        raise InvalidStroke(f"this clip has {len(view.goals_px)} goals (0-{len(view.goals_px) - 1})")
+
+
+def stroke_span(points: list[list[float]]) -> float:
+    """The larger side of the stroke's bounding box, in the pixels it was drawn in."""
+    xs, ys = [p[0] for p in points], [p[1] for p in points]
+    return max(max(xs) - min(xs), max(ys) - min(ys))
+
+
 @dataclass(frozen=True)
 class Step:
     item: SessionItem | None  # None: the study is finished
@@ -54,10 +88,15 @@ def touch(participant: Participant) -> None:
 
 
 def current_step(session: Session, participant: Participant) -> Step:
-    """The item to show now; flags an interrupted view and moves past it (commits)."""
+    """The item to show now; flags an interrupted view and moves past it, and plans the
+    blocks when the practice is done (commits)."""
     items = participant.items
     touch(participant)
-    while participant.position < len(items):
+    while True:
+        if participant.position >= len(items) and not is_planned(participant):
+            plan_session(session, participant)
+        if participant.position >= len(items):
+            break
         item = items[participant.position]
         if item.kind in VIEW_KINDS and item.status == ItemStatus.STARTED:
             item.status = ItemStatus.INTERRUPTED
@@ -70,10 +109,9 @@ def current_step(session: Session, participant: Participant) -> Step:
         if participant.status == ParticipantStatus.CONSENTED:
             participant.status = ParticipantStatus.IN_PROGRESS
         break
-    else:
-        if participant.status != ParticipantStatus.COMPLETED:
-            participant.status = ParticipantStatus.COMPLETED
-            participant.completed_at = now()
+    if participant.position >= len(items) and participant.status != ParticipantStatus.COMPLETED:
+        participant.status = ParticipantStatus.COMPLETED
+        participant.completed_at = now()
     session.commit()
     if participant.position >= len(items):
         return Step(None, 0, 0)
@@ -108,9 +146,12 @@ def add_stroke(session: Session, view: Row, uuid: str, points: list[list[float]]
         if stored is None or stored.item_id != view.id:
             raise AlreadyAnswered("this video is finished; its guess can no longer change")
         return stored.goal, False
+    check_stroke(view, points, client_goal)
     sx, sy = view.width / display[0], view.height / display[1]
     video_points = [[p[0] * sx, p[1] * sy, p[2], p[3]] for p in points]
-    goal = resolve_guess([p[:2] for p in video_points], view.goals_px)
+    goal = None  # a tap names no goal: idle time would measure reflexes
+    if stroke_span(points) >= view.config.get("min_stroke_px", 0.0):
+        goal = resolve_guess([p[:2] for p in video_points], view.goals_px)
     connection = session.connection()
     result = connection.execute(_INSERT_STROKE[connection.dialect.name], {
         "uuid": uuid, "item_id": view.id, "points": video_points, "start_s": float(points[0][2]),
@@ -120,8 +161,8 @@ def add_stroke(session: Session, view: Row, uuid: str, points: list[list[float]]
     if not created:
         existing = session.execute(select(Stroke.item_id, Stroke.goal)
                                    .where(Stroke.uuid == uuid)).one()
-        if existing.item_id != view.id:
-            raise FlowError("this stroke id belongs to another view")
+        if existing.item_id != view.id:  # the same words whoever's view it is
+            raise FlowError("this stroke id is taken; send the stroke under a new one")
         goal = existing.goal
     connection.execute(_TOUCH, {"pid": view.participant_id, "seen": now()})
     return goal, created
@@ -132,8 +173,13 @@ def has_guess(session: Session, item: SessionItem) -> bool:
                                .where(Stroke.item_id == item.id, Stroke.goal.is_not(None))))
 
 
-def complete_view(session: Session, participant: Participant, key: str) -> None:
-    """Finish the current view (idempotent) and move on."""
+def complete_view(session: Session, participant: Participant, key: str,
+                  fast_completion: str = "refuse") -> None:
+    """Finish the current view (idempotent) and move on.
+
+    A completion sooner after the page was served than the clip runs cannot follow a
+    watched clip: `fast_completion` "refuse" answers it with a FlowError, "flag" keeps the
+    view and marks it `too_fast` (the dashboard lists such views)."""
     item = item_of(participant, key)
     if item.status in (ItemStatus.COMPLETED, ItemStatus.INTERRUPTED):
         return
@@ -145,6 +191,12 @@ def complete_view(session: Session, participant: Participant, key: str) -> None:
         raise FlowError("this is not the current view")
     if not has_guess(session, item):
         raise FlowError("draw your guess on the video first")
+    assert item.clip is not None and item.started_at is not None, "a started view has its clip"
+    watched = (now() - aware(item.started_at)).total_seconds()
+    if watched < running_time(item.clip) - COMPLETION_SLACK_S:
+        if fast_completion == "refuse":
+            raise FlowError("please watch the video to its end first")
+        item.too_fast = True
     item.status = ItemStatus.COMPLETED
     item.completed_at = now()
     participant.position += 1

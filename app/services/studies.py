@@ -2,15 +2,17 @@
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from pathlib import Path
 
+import numpy as np
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from app.models import Study, StudyClip
 from app.statuses import StudyStatus
 from contracts.manifest import Manifest, ManifestError
-from study.protocol import StudyConfig
+from study.protocol import StudyConfig, plan_blocks
 
 
 class StudyError(ValueError):
@@ -22,6 +24,16 @@ def _manifest(clips_dir: Path, clip_set: str) -> Manifest:
         return Manifest.read(clips_dir / clip_set)
     except ManifestError as exc:
         raise StudyError(f"clip set {clip_set!r}: {exc}") from exc
+
+
+def clips_by_method(clips: Iterable[StudyClip]) -> dict[str, list[dict]]:
+    """The study's (non-practice) clips as `protocol.plan_blocks` takes them."""
+    by_method: dict[str, list[dict]] = {}
+    for c in clips:
+        if not c.practice:
+            by_method.setdefault(c.method, []).append(
+                {"id": c.clip_id, "category": c.category, "scenario": c.scenario})
+    return by_method
 
 
 def create_study(session: Session, config: StudyConfig, clips_dir: Path) -> Study:
@@ -46,7 +58,9 @@ def create_study(session: Session, config: StudyConfig, clips_dir: Path) -> Stud
                 category=clip.category, true_goal=clip.true_goal,
                 goals_px=[list(p) for p in clip.goals_px], width=manifest.clip_set.width,
                 height=manifest.clip_set.height, motion_start_s=clip.motion_start_s,
-                duration_s=clip.duration_s, practice=practice))
+                duration_s=clip.duration_s, practice=practice,
+                scenario=f"{clip.scenario_seed}:{clip.category}:{clip.scenario_index}",
+                video_s=clip.n_frames / manifest.clip_set.fps))
             if not practice:
                 key = (clip.method, clip.category)
                 counts[key] = counts.get(key, 0) + 1
@@ -56,6 +70,11 @@ def create_study(session: Session, config: StudyConfig, clips_dir: Path) -> Stud
             if have < config.clips_per_category:
                 raise StudyError(f"method {method!r} has {have} {category} clips; each block "
                                  f"needs {config.clips_per_category}")
+    try:  # a session of every block must be possible without showing a scene twice
+        plan_blocks(clips_by_method(study.clips), config.methods, config.clips_per_category,
+                    config.categories, {}, np.random.default_rng(0))
+    except ValueError as exc:
+        raise StudyError(str(exc)) from exc
     practice_have = sum(1 for c in study.clips if c.practice)
     if practice_have < config.practice_clips:
         raise StudyError(f"{config.practice_clips} practice clips wanted, {practice_have} found "

@@ -7,6 +7,7 @@ from sqlalchemy import delete, select
 from sqlalchemy.orm import Session
 
 from app.models import LikertAnswer, Participant, SessionItem, Stroke, Study
+from app.services.accounts import hash_token
 
 #: Database ids are 64-bit; a longer "P…" code cannot name anyone (and would overflow).
 _MAX_ID = 2**63 - 1
@@ -26,7 +27,7 @@ def find_participant(session: Session, study: Study, who: str) -> Participant | 
     who = who.strip()
     return participant_by_code(session, study, who) or session.scalar(select(Participant).where(
         Participant.study_id == study.id,
-        (Participant.token == who) | (Participant.external_id == who)))
+        (Participant.token_hash == hash_token(who)) | (Participant.external_id == who)))
 
 
 def withdraw(session: Session, participant: Participant) -> None:

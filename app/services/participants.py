@@ -1,0 +1,64 @@
+"""Participants' cookies and the enrolment rate limit, both keyed by the server's secret key.
+
+A participant's cookie holds a token the database does not: the token is HMAC(secret key,
+salt), and only its SHA-256 and the salt are stored. A leaked database therefore replays no
+session, while the server can still hand a returning participant (every recruitment
+parameter matching) their cookie in a new browser. Client addresses are counted for the
+enrolment limit under their HMAC too, so the table names no address.
+"""
+
+from __future__ import annotations
+
+import base64
+import datetime as dt
+import hashlib
+import hmac
+import secrets
+from dataclasses import dataclass
+
+from sqlalchemy import delete, func, select
+from sqlalchemy.orm import Session
+
+from app.models import EnrolmentAttempt, now
+from app.services.accounts import hash_token
+
+
+@dataclass(frozen=True)
+class Credentials:
+    token: str  # the cookie's value
+    salt: str
+    token_hash: str
+
+
+def _mac(secret: str, message: str) -> bytes:
+    return hmac.new(secret.encode(), message.encode(), hashlib.sha256).digest()
+
+
+def credentials_for(secret: str, salt: str) -> Credentials:
+    token = base64.urlsafe_b64encode(_mac(secret, f"participant:{salt}")).rstrip(b"=").decode()
+    return Credentials(token=token, salt=salt, token_hash=hash_token(token))
+
+
+def new_credentials(secret: str) -> Credentials:
+    return credentials_for(secret, secrets.token_urlsafe(16))
+
+
+def client_key(secret: str, address: str) -> str:
+    """The client address as the rate limit counts it: its HMAC, hex."""
+    return _mac(secret, f"client:{address}").hex()
+
+
+def enrolment_allowed(session: Session, key: str, limit: int, window: dt.timedelta) -> bool:
+    """Fewer than `limit` enrolments from this client within the window (0: no limit).
+    Rows older than the window are dropped here: they count for nothing any more."""
+    if limit <= 0:
+        return True
+    since = now() - window
+    session.execute(delete(EnrolmentAttempt).where(EnrolmentAttempt.at < since))
+    count = session.scalar(select(func.count()).select_from(EnrolmentAttempt).where(
+        EnrolmentAttempt.client == key, EnrolmentAttempt.at >= since))
+    return (count or 0) < limit
+
+
+def record_enrolment(session: Session, key: str) -> None:
+    session.add(EnrolmentAttempt(client=key))
