@@ -54,10 +54,15 @@ class Settings(BaseSettings):
 
     @model_validator(mode="after")
     def _secret(self) -> Settings:
-        if self.secret_key:
-            return self
-        if self.production:
+        if self.production and not self.secret_key:
             raise ValueError("LEGIBLE_SECRET_KEY is required when LEGIBLE_PRODUCTION is set")
+        return self
+
+    def ensure_secret_key(self) -> str:
+        """The secret key; in development, generated once into `<data_dir>/secret_key`. Only
+        the server asks for it, so a command such as `legible export` creates no file."""
+        if self.secret_key:
+            return self.secret_key
         path = self.data_dir / "secret_key"
         if path.exists():
             self.secret_key = path.read_text().strip()
@@ -66,7 +71,7 @@ class Settings(BaseSettings):
             self.secret_key = secrets.token_urlsafe(32)
             path.write_text(self.secret_key)
             path.chmod(0o600)
-        return self
+        return self.secret_key
 
     @property
     def stream_policy(self) -> StreamPolicy:

@@ -85,10 +85,31 @@ class NotMigrated(RuntimeError):
     pass
 
 
+class NoDatabase(NotMigrated):
+    pass
+
+
+def missing_sqlite_file(url: str) -> Path | None:
+    """The file of a SQLite URL when it does not exist (None otherwise, also for PostgreSQL)."""
+    url = normalise_url(url)
+    if not url.startswith("sqlite"):
+        return None
+    database = make_url(url).database
+    if not database or database == ":memory:" or database.startswith("file:"):
+        return None
+    return None if Path(database).exists() else Path(database)
+
+
 def check_migrated(url: str) -> None:
-    """Refuse a database whose schema is not at the latest migration."""
+    """Refuse a database whose schema is not at the latest migration, and a SQLite file
+    that does not exist (without creating it: opening it would)."""
     from alembic.runtime.migration import MigrationContext
     from alembic.script import ScriptDirectory
+
+    missing = missing_sqlite_file(url)
+    if missing is not None:
+        raise NoDatabase(f"no database at {missing.resolve()}: give its URL (--db or "
+                         "LEGIBLE_DATABASE_URL), or create one with `legible db upgrade`")
 
     head = ScriptDirectory.from_config(alembic_config(url)).get_current_head()
     with get_engine(url).connect() as conn:

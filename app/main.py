@@ -40,6 +40,7 @@ SECURITY_HEADERS = {
 
 def create_app(settings: Settings | None = None, check_schema: bool = True) -> FastAPI:
     settings = settings or get_settings()
+    settings.ensure_secret_key()
     if check_schema:
         check_migrated(settings.database_url)
     sessions = session_factory(settings.database_url)

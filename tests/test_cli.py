@@ -77,3 +77,12 @@ def test_demo_prepares_the_study_and_prints_the_admin_login(demo_run):
         labels = StudyConfig.model_validate(s.query(Study).one().config).labels
     assert sorted(labels) == ["effdist", "fastapp", "trajdist"]
     assert sorted(labels.values()) == ["Robot A", "Robot B", "Robot C"]
+
+
+def test_a_command_on_a_missing_database_says_so_and_creates_nothing(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.delenv("LEGIBLE_DATABASE_URL", raising=False)
+    for args in (["export", "--study", "demo", "--out", "x"], ["admin", "list"]):
+        r = CliRunner().invoke(main, args)
+        assert r.exit_code == 1 and f"no database at {tmp_path / 'legible.db'}" in r.output, r.output
+    assert list(tmp_path.iterdir()) == []  # no legible.db, no secret_key

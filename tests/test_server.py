@@ -299,3 +299,16 @@ def test_given_answers_are_final(settings, study_id):
         assert {a.value for a in s.scalars(select(LikertAnswer))} == {1}
         strokes = s.scalars(select(Stroke).join(SessionItem).where(SessionItem.key == view["key"]))
         assert [st.goal for st in strokes] == [0]
+
+
+def test_the_migrations_build_exactly_the_models_schema(settings):
+    """Alembic's autogenerate finds nothing to add or drop after `upgrade` (a model change
+    without its migration, or the reverse, would show here)."""
+    from alembic.autogenerate import compare_metadata
+    from alembic.migration import MigrationContext
+
+    from app.db import get_engine
+    from app.models import Base
+
+    with get_engine(settings.database_url).connect() as conn:
+        assert compare_metadata(MigrationContext.configure(conn), Base.metadata) == []

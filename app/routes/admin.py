@@ -210,7 +210,7 @@ def withdraw_participant(session: SessionDep, admin: CsrfDep, study: StudyDep,
 @router.post("/studies/{study_name}/preview")
 def preview(request: Request, session: SessionDep, admin: CsrfDep, study: StudyDep) -> Response:
     """A pilot session for the researcher: flagged, outside the Latin square and the exports."""
-    credentials = new_credentials(request.app.state.settings.secret_key)
+    credentials = new_credentials(request.app.state.settings.ensure_secret_key())
     p = enrol(session, study.id, {}, None, credentials, pilot=True)
     _audit(session, admin, "pilot", study, participant_code(p))
     session.commit()

@@ -110,7 +110,7 @@ def _resume_by_recruitment_id(request: Request, session, study: Study, config: S
             "you were given; if that does not work, contact the researcher."))
     credentials = None
     if participant.token_salt is not None:
-        credentials = credentials_for(request.app.state.settings.secret_key,
+        credentials = credentials_for(request.app.state.settings.ensure_secret_key(),
                                       participant.token_salt)
     if credentials is None or credentials.token_hash != participant.token_hash:
         # Enrolled before tokens were derived from the key, or under another secret key.
@@ -144,7 +144,7 @@ def consent(request: Request, session: SessionDep, study: StudyDep, config: Stud
     if resumed is not None:
         return resumed
     settings = request.app.state.settings
-    client = client_key(settings.secret_key, _client_address(request))
+    client = client_key(settings.ensure_secret_key(), _client_address(request))
     if not enrolment_allowed(session, client, settings.enrol_max_per_client,
                              dt.timedelta(minutes=settings.enrol_window_minutes)):
         session.rollback()
@@ -152,7 +152,7 @@ def consent(request: Request, session: SessionDep, study: StudyDep, config: Stud
             "Many people have just started this study from your network. Please try again "
             "in a few minutes."))
     record_enrolment(session, client)
-    credentials = new_credentials(settings.secret_key)
+    credentials = new_credentials(settings.ensure_secret_key())
     enrol(session, study.id, params, params.get(config.identity_param), credentials)
     response = redirect(f"/s/{study.name}/demographics")
     _set_cookie(request, response, study.name, credentials.token)
