@@ -69,7 +69,7 @@ def test_the_wheel_sets_up_and_serves_the_demo_from_an_empty_folder(installed, t
     assert setup.returncode == 0, setup.stderr[-2000:]
     assert "participant: http://127.0.0.1:8000/s/demo" in setup.stdout
     clips = empty / "demo" / "clips"
-    assert len(list((clips / "demo").glob("*.mp4"))) == 18  # the bundled policies' clips
+    assert len(list((clips / "demo").glob("*.mp4"))) == 27  # the bundled policies' clips
     assert {p.name: p.stat().st_mtime_ns for p in clips.rglob("*.mp4")} == before
 
     port = _free_port()
