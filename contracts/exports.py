@@ -10,6 +10,15 @@ RESPONSE_COLUMNS = [
 ]
 STROKE_COLUMNS = ["participant", "clip", "view", "stroke", "start_s", "end_s", "goal", "n_points"]
 LIKERT_COLUMNS = ["participant", "method", "item", "scale", "value"]
+#: One row per stroke point: a guess can be re-resolved by anyone from these.
+POINT_COLUMNS = ["participant", "clip", "view", "stroke", "point", "x_px", "y_px",
+                 "video_time_s", "motion_time_s", "wall_clock_ms"]
+#: One row per participant: their session and their demographics answers.
+PARTICIPANT_COLUMNS = [
+    "participant", "latin_square_row", "status", "started_at", "ended_at", "session_s",
+    "views_completed", "views_interrupted", "views_too_fast",
+    "age_band", "gender", "familiarity", "prior_studies",
+]
 
 #: Table I: item number → scale.
 LIKERT_SCALES = {1: "legibility", 2: "legibility", 3: "learnability", 4: "learnability",

@@ -202,9 +202,29 @@ def test_exports_equal_the_database_row_by_row(settings, study_id, tmp_path):
         index=False)] == [(f"P{p:05d}", m, q, v) for p, m, q, v in answers]
     assert len(responses) == views == 12  # practice views are not exported
     assert set(responses.exclusion_reason.dropna()) <= {"incorrect"}
+    # every stroke point, in video pixels and both time bases, re-resolves to its goal
+    points = exported(c, "points")
+    assert list(points.columns) == KINDS["points"]
+    assert len(points) == sum(len(db[6]) for db in rows)
+    first = points[(points.participant == strokes.participant[0]) & (points.view == strokes.view[0])
+                   & (points.stroke == 1)]
+    pid, clip, position, s0, s1, goal, stored, offset = rows[0]
+    assert first[["x_px", "y_px", "video_time_s", "wall_clock_ms"]].values.tolist() == stored
+    assert (first.video_time_s - first.motion_time_s).tolist() == pytest.approx([offset] * len(first))
+    from study.protocol import resolve_guess
+    with session_factory(settings.database_url)() as s:
+        goals_px = s.scalar(select(StudyClip.goals_px).where(StudyClip.clip_id == clip))
+    assert resolve_guess(first[["x_px", "y_px"]].values.tolist(), goals_px) == goal
+    # one row per participant: session and demographics
+    people = exported(c, "participants")
+    assert list(people.participant) == ["P00001", "P00002"]
+    assert set(people.status) == {"completed"} and set(people.latin_square_row) == {0, 1}
+    assert (people.views_completed == 6).all() and (people.session_s > 0).all()
+    assert people.age_band[0] == "25-34" and people.familiarity[0] == 3
     # The ZIP holds the same files and a codebook of every column
     z = zipfile.ZipFile(io.BytesIO(c.get("/admin/studies/t1/export.zip").content))
-    assert sorted(z.namelist()) == ["codebook.json", "likert.csv", "responses.csv", "strokes.csv"]
+    assert sorted(z.namelist()) == ["codebook.json", "likert.csv", "participants.csv",
+                                    "points.csv", "responses.csv", "strokes.csv"]
     assert z.read("strokes.csv").decode() == c.get("/admin/studies/t1/export/strokes.csv").text
     book = json.loads(z.read("codebook.json"))
     for kind, columns in KINDS.items():

@@ -135,7 +135,8 @@ def study_progress(request: Request, session: SessionDep, admin: AdminDep, study
     methods = sorted({m for m, _ in prog.responses} | set(config.labels))
     counts = [e[4] for e in prog.exposure]
     return _render(request, "study.html", admin=admin, study=study, config=config, p=prog,
-                   methods=methods, exposure_range=(min(counts), max(counts)) if counts else None)
+                   methods=methods, exposure_range=(min(counts), max(counts)) if counts else None,
+                   kinds=list(KINDS))
 
 
 @router.get("/studies/{study_name}/timeline.png")

@@ -26,15 +26,23 @@ from typing import TYPE_CHECKING
 from sqlalchemy import select
 from sqlalchemy.orm import Session, selectinload
 
-from app.models import LikertAnswer, Participant, SessionItem, Stroke, Study, StudyClip
+from app.models import LikertAnswer, Participant, SessionItem, Stroke, Study, StudyClip, aware
 from app.statuses import ItemStatus
-from contracts.exports import LIKERT_COLUMNS, LIKERT_SCALES, RESPONSE_COLUMNS, STROKE_COLUMNS
+from contracts.exports import (
+    LIKERT_COLUMNS,
+    LIKERT_SCALES,
+    PARTICIPANT_COLUMNS,
+    POINT_COLUMNS,
+    RESPONSE_COLUMNS,
+    STROKE_COLUMNS,
+)
 from study.manifest import ClipTrack, load_clips
 
 if TYPE_CHECKING:  # pandas is imported by the exports that use it, not by the server
     import pandas as pd
 
-KINDS = {"responses": RESPONSE_COLUMNS, "strokes": STROKE_COLUMNS, "likert": LIKERT_COLUMNS}
+KINDS = {"responses": RESPONSE_COLUMNS, "strokes": STROKE_COLUMNS, "likert": LIKERT_COLUMNS,
+         "points": POINT_COLUMNS, "participants": PARTICIPANT_COLUMNS}
 
 CODEBOOK = {
     "responses": {
@@ -73,8 +81,38 @@ CODEBOOK = {
         "scale": "legibility (1-2), learnability (3-4) or naturalness (5-6)",
         "value": "answer on the 1-5 scale",
     },
+    "points": {
+        "participant": "pseudonymous participant code",
+        "clip": "clip id",
+        "view": "position of the view in the participant's session",
+        "stroke": "stroke number within the view (as in strokes.csv)",
+        "point": "point number within the stroke (1 = first)",
+        "x_px": "x in video pixels (origin top-left, x right; the manifest's coordinates)",
+        "y_px": "y in video pixels (y down)",
+        "video_time_s": "video time of the point, seconds from the video's start",
+        "motion_time_s": "motion time of the point: video_time_s minus the clip's "
+                         "motion_start_s (the time base of strokes.csv and responses.csv)",
+        "wall_clock_ms": "the participant's clock, ms since 1970 (UTC)",
+    },
+    "participants": {
+        "participant": "pseudonymous participant code",
+        "latin_square_row": "row of the balanced Latin square (0-based; the method order); "
+                            "blank until the first study clip",
+        "status": "consented, in_progress or completed",
+        "started_at": "consent time, ISO 8601 UTC",
+        "ended_at": "completion time, ISO 8601 UTC (blank: not finished)",
+        "session_s": "ended_at minus started_at, seconds (blank: not finished)",
+        "views_completed": "study clips completed",
+        "views_interrupted": "study clips cut off by a reload",
+        "views_too_fast": "study clips completed sooner than they run (fast_completion = flag)",
+        "age_band": "demographics: age band",
+        "gender": "demographics: gender",
+        "familiarity": "demographics: familiarity with robots, 1-5",
+        "prior_studies": "demographics: took part in robotics studies before (true/false)",
+    },
     "notes": "UTF-8, header row; times in seconds of motion time (video time minus the "
-             "clip's motion_start_s). Practice views and pilot sessions are not included.",
+             "clip's motion_start_s) unless a column says video time. Practice views and "
+             "pilot sessions are not included.",
 }
 
 
@@ -88,6 +126,8 @@ class _Participant:
     views: list[dict]
     strokes: list[dict]
     likert: list[dict]
+    points: list[dict]
+    row: dict
 
 
 class Exporter:
@@ -116,6 +156,7 @@ class Exporter:
         views: list[dict] = []
         strokes: list[dict] = []
         likert: list[dict] = []
+        points: list[dict] = []
         item_ids = [i.id for i in participant.items]
         stroke_rows = self.session.scalars(select(Stroke).where(Stroke.item_id.in_(item_ids))
                                            .order_by(Stroke.end_s, Stroke.id)).all() if item_ids else []
@@ -147,7 +188,12 @@ class Exporter:
                                 "stroke": k, "start_s": s.start_s - offset,
                                 "end_s": s.end_s - offset, "goal": s.goal,
                                 "n_points": len(s.points)})
-        return _Participant(code, views, strokes, likert)
+                points.extend({"participant": code, "clip": clip.clip_id, "view": item.position,
+                               "stroke": k, "point": j, "x_px": x, "y_px": y,
+                               "video_time_s": t, "motion_time_s": t - offset,
+                               "wall_clock_ms": wall}
+                              for j, (x, y, t, wall) in enumerate(s.points, start=1))
+        return _Participant(code, views, strokes, likert, points, _summary(code, participant))
 
     def rows(self, kind: str) -> Iterator[dict]:
         if kind not in KINDS:
@@ -157,6 +203,10 @@ class Exporter:
                 yield from p.strokes
             elif kind == "likert":
                 yield from p.likert
+            elif kind == "points":
+                yield from p.points
+            elif kind == "participants":
+                yield p.row
             elif p.views:
                 import pandas as pd
 
@@ -176,7 +226,7 @@ class Exporter:
         yield from _csv_chunks(self.rows(kind), KINDS[kind])
 
     def write(self, out: Path) -> dict[str, Path]:
-        """The three CSV files and the codebook into a folder."""
+        """The CSV files (one per export kind) and the codebook into a folder."""
         out.mkdir(parents=True, exist_ok=True)
         paths = {}
         for kind in KINDS:
@@ -189,7 +239,7 @@ class Exporter:
         return paths
 
     def zip_chunks(self, chunk_size: int = 1 << 16) -> Iterator[bytes]:
-        """The three CSV files and the codebook as one ZIP, written to a temporary file
+        """The CSV files and the codebook as one ZIP, written to a temporary file
         (in memory up to 8 MB, on disk beyond) and read back in chunks, so a large study
         never sits in memory whole."""
         with tempfile.SpooledTemporaryFile(max_size=8 << 20) as spool:
@@ -202,6 +252,20 @@ class Exporter:
             spool.seek(0)
             while block := spool.read(chunk_size):
                 yield block
+
+
+def _summary(code: str, p: Participant) -> dict:
+    """The participants.csv row: the session and the demographics answers."""
+    clips = [i for i in p.items if i.kind == "clip"]
+    started, ended = aware(p.created_at), aware(p.completed_at) if p.completed_at else None
+    return {"participant": code, "latin_square_row": p.slot, "status": p.status,
+            "started_at": started.isoformat(), "ended_at": ended.isoformat() if ended else None,
+            "session_s": (ended - started).total_seconds() if ended else None,
+            "views_completed": sum(i.status == ItemStatus.COMPLETED for i in clips),
+            "views_interrupted": sum(i.status == ItemStatus.INTERRUPTED for i in clips),
+            "views_too_fast": sum(bool(i.too_fast) for i in clips),
+            **{k: (p.demographics or {}).get(k) for k in
+               ("age_band", "gender", "familiarity", "prior_studies")}}
 
 
 def _csv_chunks(rows: Iterable[dict], columns: list[str], every: int = 500) -> Iterator[str]:
