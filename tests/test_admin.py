@@ -93,7 +93,9 @@ def test_every_admin_route_refuses_anonymous_participants_and_missing_csrf(setti
                            follow_redirects=False)
             assert r.status_code == 403 and "security token" in r.text, path
     with session_factory(settings.database_url)() as s:  # nothing changed
-        assert count(s, AuditEntry) == 0 and count(s, AdminSession) == 1
+        # (the login is the one audit entry)
+        assert s.scalars(select(AuditEntry.action)).all() == ["login"]
+        assert count(s, AdminSession) == 1
     # An anonymous client learns nothing from a study name either: the login check comes
     # before the study look-up on every route.
     for method, path in routes:
@@ -273,7 +275,7 @@ def test_withdrawal_deletes_that_participant_and_nothing_else(settings, study_id
         assert count(s, Stroke) == kept_strokes
         assert count(s, LikertAnswer) == before[LikertAnswer] // 2
         assert sorted(i.id for i in s.scalars(select(SessionItem))) == sorted(kept_items)
-        entry = s.scalar(select(AuditEntry))
+        entry = s.scalar(select(AuditEntry).where(AuditEntry.action == "withdraw"))
         assert (entry.actor, entry.action, entry.participant_code) == ("alice", "withdraw",
                                                                         f"P{gone_id:05d}")
         assert "PID1" not in json.dumps([entry.detail, entry.participant_code])
@@ -373,3 +375,18 @@ def test_admin_pages_and_exports_are_never_cached_and_production_has_no_api_docs
     production = client(settings.model_copy(update={"production": True, "secret_key": "s" * 32}))
     for path in ("/docs", "/redoc", "/openapi.json"):
         assert production.get(path).status_code == 404, path
+
+
+def test_the_audit_log_records_logins_failed_logins_and_exports(settings, study_id):
+    make_admin(settings)
+    c = client(settings)
+    assert login(c, password="wrong password!").status_code == 401
+    assert login(c).status_code == 200
+    c.get("/admin/studies/t1/export/points.csv")
+    c.get("/admin/studies/t1/export.zip?include_pilot=true")
+    with session_factory(settings.database_url)() as s:
+        entries = [(e.actor, e.action, e.detail) for e in s.scalars(
+            select(AuditEntry).order_by(AuditEntry.id))]
+    assert entries == [("alice", "login_failed", None), ("alice", "login", None),
+                       ("alice", "export", "points.csv"), ("alice", "export", "ZIP with pilots")]
+    assert "login_failed" in c.get("/admin/audit").text

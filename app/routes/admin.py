@@ -52,9 +52,11 @@ def _secure(request: Request) -> bool:
     return request.app.state.settings.cookies_secure or request.url.scheme == "https"
 
 
-def _audit(session, admin: AdminSession, action: str, study: Study | None = None,
+def _audit(session, admin: AdminSession | str, action: str, study: Study | None = None,
            code: str | None = None, detail: str | None = None) -> None:
-    session.add(AuditEntry(actor=admin.user.username, action=action,
+    """An audit entry; `admin` is the signed-in admin, or the user name a login gave."""
+    actor = admin if isinstance(admin, str) else admin.user.username
+    session.add(AuditEntry(actor=actor[:64], action=action,
                            study_id=study.id if study else None, participant_code=code,
                            detail=detail))
 
@@ -88,7 +90,10 @@ def login(request: Request, session: SessionDep, form: FormDep) -> Response:
                                     f"{math.ceil(wait)} s.", 429)
     user = accounts.authenticate(session, username, password, client)
     if user is None:
+        _audit(session, username, "login_failed")
+        session.commit()
         return _login_page(request, "Wrong user name or password.", 401)
+    _audit(session, user.username, "login")
     raw, _ = accounts.open_session(session, user, settings.admin_session_hours)
     response = RedirectResponse("/admin", status_code=303)
     response.set_cookie(ADMIN_COOKIE, raw, httponly=True, samesite="strict",
@@ -237,6 +242,8 @@ def export_csv(kind: str, request: Request, session: SessionDep, admin: AdminDep
     """(StudyDep: a 404 now, not a broken download later.)"""
     if kind not in KINDS:
         raise HTTPException(404, f"exports are {', '.join(KINDS)}")
+    _audit(session, admin, "export", study, detail=f"{kind}.csv" + (" with pilots" if include_pilot else ""))
+    session.commit()
     session.close()  # end this transaction (SQLite: its lock) before the export's own begins
     chunks = _streamed(request, study.name, include_pilot, lambda e: e.csv_chunks(kind))
     return StreamingResponse(chunks, media_type="text/csv; charset=utf-8",
@@ -247,6 +254,8 @@ def export_csv(kind: str, request: Request, session: SessionDep, admin: AdminDep
 def export_zip(request: Request, session: SessionDep, admin: AdminDep, study: StudyDep,
                include_pilot: bool = False) -> Response:
     name = study.name
+    _audit(session, admin, "export", study, detail="ZIP" + (" with pilots" if include_pilot else ""))
+    session.commit()
     session.close()
     chunks = _streamed(request, name, include_pilot, lambda e: e.zip_chunks())
     return StreamingResponse(chunks, media_type="application/zip",
