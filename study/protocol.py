@@ -38,6 +38,23 @@ DEFAULT_CONSENT = (
 )
 
 
+DEFAULT_WITHDRAWAL = (
+    "You may stop at any time without giving a reason. To have your answers deleted "
+    "afterwards, write to the researcher with the ID you took part with."
+)
+
+#: What a session takes besides watching (the estimate of `estimated_minutes`): consent,
+#: demographics and instructions; per clip, drawing and pressing Next; per questionnaire.
+SETUP_S, PER_CLIP_S, PER_LIKERT_S = 180.0, 6.0, 60.0
+
+
+def estimated_minutes(clips: int, blocks: int, mean_clip_s: float) -> int:
+    """Minutes a session takes, rounded up to 5: `clips` videos of `mean_clip_s` seconds
+    (practice included), `blocks` questionnaires and the pages around them."""
+    seconds = SETUP_S + clips * (mean_clip_s + PER_CLIP_S) + blocks * PER_LIKERT_S
+    return int(-(-seconds // 300) * 5)
+
+
 class StudyConfig(BaseModel):
     """A study definition (`legible study create study.toml`)."""
 
@@ -53,6 +70,12 @@ class StudyConfig(BaseModel):
     clips_per_category: int = Field(5, ge=1, le=30)
     categories: list[str] = list(CATEGORIES)
     consent_text: str = DEFAULT_CONSENT
+    #: The time the welcome page announces; None: estimated from the clips' running time
+    #: (`estimated_minutes`).
+    duration_minutes: float | None = Field(None, gt=0, le=600)
+    #: Who participants can write to (shown on the welcome and end pages when given).
+    contact: str | None = Field(None, max_length=300)
+    withdrawal_text: str = DEFAULT_WITHDRAWAL
     likert_items: list[str] = list(TABLE_I)
     completion_code: str | None = None
     redirect_url: str | None = None
@@ -104,6 +127,12 @@ class StudyConfig(BaseModel):
     @property
     def methods(self) -> list[str]:
         return list(self.labels)
+
+    @property
+    def clips_per_session(self) -> int:
+        """Practice clips plus every block's clips."""
+        return self.practice_clips + len(self.methods) * len(self.categories) * \
+            self.clips_per_category
 
     @classmethod
     def from_toml(cls, path: str | Path) -> StudyConfig:

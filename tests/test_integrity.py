@@ -32,7 +32,15 @@ from sqlalchemy import func, select, text, update
 
 from app.config import Settings
 from app.db import session_factory, upgrade
-from app.models import EnrolmentAttempt, LoginAttempt, Participant, SessionItem, Stroke, Study
+from app.models import (
+    EnrolmentAttempt,
+    LoginAttempt,
+    Participant,
+    SessionItem,
+    Stroke,
+    Study,
+    StudyClip,
+)
 from app.services.accounts import create_user, hash_token
 from app.services.streaming import RangeRefused, StreamPolicy, byte_range
 from app.services.studies import StudyError, create_study
@@ -439,3 +447,25 @@ def test_tokens_of_views_after_completion_do_not_take_strokes(settings, study_id
     with session_factory(settings.database_url)() as s:
         item = s.scalar(select(SessionItem).where(SessionItem.key == view["key"]))
         assert item.status == ItemStatus.COMPLETED
+
+
+def test_the_welcome_page_takes_its_texts_and_duration_from_the_study(settings):
+    from study.protocol import estimated_minutes
+
+    # 3 min of pages + 46 clips of 6 s + 6 s each + 3 questionnaires: 15.2 min -> 20
+    assert estimated_minutes(46, 3, 6.0) == 20
+    assert estimated_minutes(1, 1, 5.0) == 5
+    with session_factory(settings.database_url)() as s:
+        create_study(s, study_config(name="t1"), settings.clips_dir)
+        create_study(s, study_config(name="t4", duration_minutes=25, contact="ada@example.org",
+                                     withdrawal_text="Stop whenever you like."),
+                     settings.clips_dir)
+        s.commit()
+        mean = s.scalar(select(func.avg(StudyClip.video_s)).where(~StudyClip.practice))
+    c = client(settings)
+    page = c.get("/s/t1").text
+    expected = estimated_minutes(1 + 2 * 3, 2, mean)
+    assert f"It takes about {expected} minutes" in page and "You may stop at any time" in page
+    page = c.get("/s/t4").text
+    assert "about 25 minutes" in page and "ada@example.org" in page
+    assert "Stop whenever you like." in page

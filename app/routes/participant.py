@@ -10,7 +10,7 @@ from typing import Annotated, Literal
 from fastapi import APIRouter, Form, HTTPException, Request
 from fastapi.responses import HTMLResponse, RedirectResponse, Response
 from pydantic import BaseModel, Field, ValidationError
-from sqlalchemy import select
+from sqlalchemy import func, select
 
 from app.deps import (
     EnrolledDep,
@@ -22,7 +22,7 @@ from app.deps import (
     cookie_name,
     participant_from_cookie,
 )
-from app.models import Decline, Participant, Study
+from app.models import Decline, Participant, Study, StudyClip
 from app.services import flow
 from app.services.assignment import enrol
 from app.services.participants import (
@@ -33,7 +33,7 @@ from app.services.participants import (
     record_enrolment,
 )
 from app.statuses import StudyStatus
-from study.protocol import StudyConfig
+from study.protocol import StudyConfig, estimated_minutes
 
 router = APIRouter(prefix="/s/{study_name}", tags=["participant"])
 
@@ -77,7 +77,13 @@ def welcome(request: Request, session: SessionDep, study: StudyDep,
         return resumed
     if study.status != StudyStatus.OPEN:
         return render(request, "closed.html", 503, study=study)
-    return render(request, "welcome.html", study=study, config=config, params=params)
+    minutes = config.duration_minutes
+    if minutes is None:
+        mean_clip_s = session.scalar(select(func.avg(StudyClip.video_s)).where(
+            StudyClip.study_id == study.id, StudyClip.practice.is_(False))) or 0.0
+        minutes = estimated_minutes(config.clips_per_session, len(config.methods), mean_clip_s)
+    return render(request, "welcome.html", study=study, config=config, params=params,
+                  minutes=f"{minutes:g}")
 
 
 def _set_cookie(request: Request, response: Response, study_name: str, token: str) -> None:
@@ -212,7 +218,7 @@ def step(request: Request, session: SessionDep, current: ParticipantDep) -> Resp
     item = now.item
     if item is None:
         return render(request, "end.html", study=study, code=config.completion_code,
-                      redirect=config.redirect_url)
+                      redirect=config.redirect_url, contact=config.contact)
     if item.kind == "likert":
         return _likert_page(request, study, config, item)
     clip = item.clip
