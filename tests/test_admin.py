@@ -157,6 +157,7 @@ def test_dashboard_pages_show_the_study(settings, study_id):
     one = c.get("/admin/studies/t1/participants/P00001").text
     assert one.count("<polyline") == 2 * 7 and "Block 2 questions" in one
     assert c.get("/admin/studies/t1/participants/P99999").status_code == 404
+    assert c.get("/admin/studies/t1/participants/P" + "9" * 20).status_code == 404  # no overflow
     r = c.post("/admin/studies/t1/status", data={"csrf": csrf_of(page), "status": "paused"})
     assert 'badge paused' in r.text
     assert client(settings).get("/s/t1").status_code == 503  # recruitment paused
