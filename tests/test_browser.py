@@ -351,7 +351,7 @@ def test_every_dashboard_page_renders_in_the_browser(live):
             broken = page.evaluate("[...document.images].filter(i => !i.naturalWidth).length")
             assert broken == 0, f"{name}: {broken} image(s) did not load"
             page.screenshot(path=str(artifact(f"admin-{name}.png")), full_page=True)
-        assert page.locator("text=Nothing recorded yet").count() == 1
+        assert page.locator("td:text-is('login')").count() == 1  # the audit page: this login
         phone = browser.new_context(viewport={"width": 390, "height": 844}, is_mobile=True,
                                     storage_state=ctx.storage_state())
         small = phone.new_page()
