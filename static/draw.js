@@ -10,7 +10,8 @@
   const status = document.getElementById("status");
   const tap = document.getElementById("tap");
   const ctx = canvas.getContext("2d");
-  stage.style.aspectRatio = data.width + " / " + data.height;
+  stage.style.setProperty("--arw", data.width);
+  stage.style.setProperty("--arh", data.height);
 
   let started = false, ended = false, lastTime = 0, frameTime = null;
   let stroke = null, lastStroke = null, guess = null, guessUuid = null;

@@ -360,3 +360,31 @@ def test_every_dashboard_page_renders_in_the_browser(live):
         assert small.evaluate("document.documentElement.scrollWidth") <= 400  # no sideways scroll
         browser.close()
     assert errors == [], errors
+
+
+@pytest.mark.parametrize("width, height", [(1366, 657), (1280, 720), (844, 390), (390, 844)])
+def test_the_clip_and_next_fit_the_screen(live, width, height):
+    """Laptop screens and a phone either way up: the whole video and Next are visible
+    without scrolling (screenshots kept)."""
+    from playwright.sync_api import sync_playwright
+
+    base, _ = live
+    with sync_playwright() as pw:
+        browser = launch(pw)
+        phone = max(width, height) < 900
+        page = browser.new_page(viewport={"width": width, "height": height}, bypass_csp=True,
+                                has_touch=phone, is_mobile=phone)
+        begin(page, base, f"FIT{width}")
+        page.wait_for_function("document.getElementById('clip').readyState >= 1")
+        stage, button = page.locator("#stage").bounding_box(), page.locator("#next").bounding_box()
+        page.screenshot(path=str(artifact(f"fit-{width}x{height}.png")))
+        scrolls = page.evaluate("document.documentElement.scrollHeight > window.innerHeight")
+        rotate = page.locator("#rotate").is_visible()
+        browser.close()
+    assert stage["y"] >= 0 and stage["y"] + stage["height"] <= height
+    assert stage["x"] >= 0 and stage["x"] + stage["width"] <= width
+    assert button["y"] + button["height"] <= height and not scrolls, (stage, button)
+    assert stage["width"] / stage["height"] == pytest.approx(160 / 120, rel=0.02)
+    # the video takes all the room there is: the page's width, or the height left over
+    assert stage["width"] >= min(width - 34, 960) or stage["height"] >= height - 15 * 16 - 2
+    assert rotate == (width == 844)  # a phone held sideways is asked to turn upright
