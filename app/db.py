@@ -37,13 +37,22 @@ def _sqlite_pragmas(dbapi_conn, _record) -> None:
     cur.close()
 
 
-def _create_private(database: str | None) -> None:
+def sqlite_file(url: str) -> Path | None:
+    """The file a SQLite URL names (None for PostgreSQL, an in-memory or a `file:` URI)."""
+    url = normalise_url(url)
+    if not url.startswith("sqlite"):
+        return None
+    database = make_url(url).database
+    if not database or database == ":memory:" or database.startswith("file:"):
+        return None
+    return Path(database)
+
+
+def _create_private(url: str) -> None:
     """Create a SQLite database file with mode 0600 (SQLite itself would use the umask's,
     0644 as a rule: every user on the machine could read the study's data)."""
-    if not database or database == ":memory:" or database.startswith("file:"):
-        return
-    path = Path(database)
-    if not path.exists():
+    path = sqlite_file(url)
+    if path is not None and not path.exists():
         path.parent.mkdir(parents=True, exist_ok=True)
         os.close(os.open(path, os.O_CREAT | os.O_WRONLY, 0o600))
 
@@ -52,7 +61,7 @@ def _create_private(database: str | None) -> None:
 def get_engine(url: str) -> Engine:
     url = normalise_url(url)
     if url.startswith("sqlite"):
-        _create_private(make_url(url).database)
+        _create_private(url)
         engine = create_engine(url, connect_args={"check_same_thread": False})
         event.listen(engine, "connect", _sqlite_pragmas)
         event.listen(engine, "begin", lambda conn: conn.exec_driver_sql("BEGIN IMMEDIATE"))
@@ -76,8 +85,7 @@ def alembic_config(url: str):
 def upgrade(url: str, revision: str = "head") -> None:
     from alembic import command
 
-    if normalise_url(url).startswith("sqlite"):  # alembic opens its own engine
-        _create_private(make_url(normalise_url(url)).database)
+    _create_private(url)  # alembic opens its own engine
     command.upgrade(alembic_config(url), revision)
 
 
@@ -89,26 +97,15 @@ class NoDatabase(NotMigrated):
     pass
 
 
-def missing_sqlite_file(url: str) -> Path | None:
-    """The file of a SQLite URL when it does not exist (None otherwise, also for PostgreSQL)."""
-    url = normalise_url(url)
-    if not url.startswith("sqlite"):
-        return None
-    database = make_url(url).database
-    if not database or database == ":memory:" or database.startswith("file:"):
-        return None
-    return None if Path(database).exists() else Path(database)
-
-
 def check_migrated(url: str) -> None:
     """Refuse a database whose schema is not at the latest migration, and a SQLite file
     that does not exist (without creating it: opening it would)."""
     from alembic.runtime.migration import MigrationContext
     from alembic.script import ScriptDirectory
 
-    missing = missing_sqlite_file(url)
-    if missing is not None:
-        raise NoDatabase(f"no database at {missing.resolve()}: give its URL (--db or "
+    path = sqlite_file(url)
+    if path is not None and not path.exists():
+        raise NoDatabase(f"no database at {path.resolve()}: give its URL (--db or "
                          "LEGIBLE_DATABASE_URL), or create one with `legible db upgrade`")
 
     head = ScriptDirectory.from_config(alembic_config(url)).get_current_head()

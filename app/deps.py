@@ -57,6 +57,12 @@ def participant_from_cookie(request: Request, session: Session, study: Study) ->
                                  Participant.study_id == study.id))
 
 
+def client_address(request: Request) -> str:
+    """The client's address as the rate limits count it (the connection's, or the
+    forwarded one where `legible serve` trusts the proxy)."""
+    return request.client.host if request.client else "unknown"
+
+
 class Redirect(Exception):
     """Go to `url` instead (303 See Other): raised where a dependency, not a route, knows."""
 
@@ -166,8 +172,7 @@ CsrfDep = Annotated[AdminSession, Depends(require_csrf)]
 _VIEW_OF_KEY = (
     select(SessionItem.id, SessionItem.kind, SessionItem.status, SessionItem.participant_id,
            SessionItem.started_at, StudyClip.clip_set, StudyClip.file, StudyClip.width,
-           StudyClip.height, StudyClip.goals_px, StudyClip.motion_start_s,
-           StudyClip.duration_s, StudyClip.video_s,
+           StudyClip.height, StudyClip.goals_px, StudyClip.video_s,
            Participant.token_hash, Study.name.label("study"), Study.config.label("config"))
     .join(Participant, Participant.id == SessionItem.participant_id)
     .join(Study, Study.id == Participant.study_id)
@@ -186,9 +191,9 @@ def _holds(cookies: Mapping[str, str], study: str, token_hash: str) -> bool:
 
 def view_of_cookie(cookies: Mapping[str, str], session: Session, key: str) -> Row:
     """A view key's item and clip (`id, kind, status, participant_id, started_at, clip_set,
-    file, width, height, goals_px, motion_start_s, duration_s, video_s, config`), checked
-    against the request's cookies in one query. It takes the cookies, not the request,
-    because the stroke path runs it on app.writer's thread."""
+    file, width, height, goals_px, video_s, config`), checked against the request's cookies
+    in one query. It takes the cookies, not the request, because the stroke path runs it on
+    app.writer's thread."""
     view = session.connection().execute(_VIEW_OF_KEY, {"key": key}).first()
     if view is None or not _holds(cookies, view.study, view.token_hash):
         raise HTTPException(404, UNKNOWN_VIEW)

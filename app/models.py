@@ -61,8 +61,8 @@ class StudyClip(Base):
     #: The scene the clip shows, the same for every method's clip of it
     #: ("seed:category:index"): no participant is shown one scene twice (protocol.plan_blocks).
     scenario: Mapped[str] = mapped_column(String(64), default="", server_default="")
-    #: The video's running time (s), holds included; 0 where unknown (studies created before
-    #: it was stored: the motion's start and duration plus a second stand in for it).
+    #: The video's running time (s), holds included (migration 0003 filled it in for clips
+    #: of older studies as the motion's start and duration plus a second).
     video_s: Mapped[float] = mapped_column(Float, default=0.0, server_default="0")
     study: Mapped[Study] = relationship(back_populates="clips")
 

@@ -183,6 +183,17 @@ def start(c: TestClient, pid: str | None = "PID1"):
     return c.get("/s/t1/step")
 
 
+#: The admin password the tests log in with.
+PASSWORD = "correct horse battery"
+
+
+def login(c: TestClient, name: str = "alice", password: str = PASSWORD):
+    """Log in through the real form (its CSRF token from the login page)."""
+    page = c.get("/admin/login")
+    token = re.search(r'name="csrf" value="([^"]+)"', page.text).group(1)
+    return c.post("/admin/login", data={"csrf": token, "username": name, "password": password})
+
+
 def past_practice(c: TestClient, r):
     """From the practice clip's page to the first study clip's (where the slot is given)."""
     view = view_of(r.text)

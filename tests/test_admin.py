@@ -11,7 +11,15 @@ import pandas as pd
 import pytest
 from click.testing import CliRunner
 from fastapi.routing import APIRoute
-from server_fixtures import client, complete_session, finish_session, past_practice, start
+from server_fixtures import (
+    PASSWORD,
+    client,
+    complete_session,
+    finish_session,
+    login,
+    past_practice,
+    start,
+)
 from sqlalchemy import func, select
 
 from app.db import session_factory
@@ -29,7 +37,6 @@ from app.services.accounts import create_user
 from app.services.exports import CODEBOOK, KINDS
 from legible.cli import main
 
-PASSWORD = "correct horse battery"
 PATH_VALUES = {"study_name": "t1", "kind": "responses", "code": "P00001", "measure": "idle_time_s"}
 
 
@@ -37,11 +44,6 @@ def make_admin(settings, name="alice"):
     with session_factory(settings.database_url)() as s:
         create_user(s, name, PASSWORD)
 
-
-def login(c, name="alice", password=PASSWORD):
-    page = c.get("/admin/login")
-    token = re.search(r'name="csrf" value="([^"]+)"', page.text).group(1)
-    return c.post("/admin/login", data={"csrf": token, "username": name, "password": password})
 
 
 def csrf_of(html: str) -> str:

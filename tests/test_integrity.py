@@ -6,7 +6,6 @@ from __future__ import annotations
 import datetime as dt
 import http.client
 import os
-import re
 import stat
 import subprocess
 import sys
@@ -18,11 +17,13 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 from server_fixtures import (
+    PASSWORD,
     await_server,
     circle,
     client,
     draw,
     free_port,
+    login,
     past_practice,
     start,
     study_config,
@@ -47,8 +48,6 @@ from app.services.studies import StudyError, create_study
 from app.statuses import ItemStatus
 from legible.cli import main
 from study.protocol import StudyConfig, plan_blocks
-
-PASSWORD = "correct horse battery"
 
 
 def with_settings(settings: Settings, **changes) -> Settings:
@@ -300,11 +299,6 @@ def test_enrolments_are_limited_per_address_and_rows_go_to_those_who_reach_a_cli
     with session_factory(settings.database_url)() as s:
         assert s.scalar(select(Participant.slot).where(Participant.external_id == "G1")) == 0
 
-
-def login(c, name="alice", password=PASSWORD):
-    page = c.get("/admin/login")
-    token = re.search(r'name="csrf" value="([^"]+)"', page.text).group(1)
-    return c.post("/admin/login", data={"csrf": token, "username": name, "password": password})
 
 
 def test_failed_logins_slow_one_address_down_without_locking_the_account(settings, study_id):

@@ -312,3 +312,30 @@ def test_the_migrations_build_exactly_the_models_schema(settings):
 
     with get_engine(settings.database_url).connect() as conn:
         assert compare_metadata(MigrationContext.configure(conn), Base.metadata) == []
+
+
+def test_migration_0003_carries_older_studies_over(database_url):
+    """Clips of a study created before 0003 get a running time and a scene each, and a
+    participant's clear token becomes its hash (so their cookie keeps working)."""
+    import hashlib
+
+    from sqlalchemy import text
+
+    from app.db import get_engine, upgrade
+
+    upgrade(database_url, "0002")
+    with get_engine(database_url).begin() as c:
+        c.execute(text("INSERT INTO studies (id, name, title, status, config, created_at) "
+                       "VALUES (1, 's', 't', 'open', '{}', '2026-01-01')"))
+        c.execute(text(
+            "INSERT INTO study_clips (study_id, clip_id, clip_set, file, method, category, "
+            "true_goal, goals_px, width, height, motion_start_s, duration_s, practice) VALUES "
+            "(1, 'c1', 'set', 'f', 'm', 'middle', 0, '[]', 1, 1, 0.5, 4.0, false)"))
+        c.execute(text("INSERT INTO participants (study_id, token, recruitment, status, "
+                       "position, pilot, created_at, last_seen_at) VALUES (1, 'tok', '{}', "
+                       "'consented', 0, false, '2026-01-01', '2026-01-01')"))
+    upgrade(database_url)
+    with get_engine(database_url).connect() as c:
+        assert c.execute(text("SELECT video_s, scenario FROM study_clips")).one() == (5.5, "legacy:c1")
+        assert c.execute(text("SELECT token_hash, token_salt FROM participants")).one() == (
+            hashlib.sha256(b"tok").hexdigest(), None)

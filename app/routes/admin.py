@@ -26,6 +26,7 @@ from app.deps import (
     SessionDep,
     StudyConfigDep,
     StudyDep,
+    client_address,
     cookie_name,
     get_study,
     tokens_match,
@@ -82,7 +83,7 @@ def login(request: Request, session: SessionDep, form: FormDep) -> Response:
         return _login_page(request, "Your login form expired; please try again.", 403)
     settings = request.app.state.settings
     username, password = form.get("username", "").strip(), form.get("password", "")
-    client = request.client.host if request.client else "unknown"
+    client = client_address(request)
     window = dt.timedelta(minutes=settings.login_window_minutes)
     wait = accounts.login_delay(session, username, client, settings.login_max_failures, window)
     if wait > 0:

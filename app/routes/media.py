@@ -22,7 +22,6 @@ from starlette.concurrency import run_in_threadpool
 
 from app.deps import UNKNOWN_VIEW, view_of_cookie
 from app.models import aware
-from app.services.flow import running_time
 from app.services.streaming import RangeRefused, StreamPolicy, byte_range
 from app.statuses import ItemStatus
 
@@ -51,7 +50,7 @@ async def video(key: str, request: Request) -> Response:
         raise HTTPException(416, str(exc), headers={"Content-Range": f"bytes */{size}"}) from exc
     policy: StreamPolicy = request.app.state.settings.stream_policy
     started = aware(view.started_at).timestamp() if view.started_at else time.time()
-    clip_s = running_time(view)
+    clip_s = view.video_s
     delay = policy.wait(start, size, clip_s, time.time() - started)
     if delay > 0:  # the player asked ahead of playback: answer when playback gets there
         await asyncio.sleep(delay)

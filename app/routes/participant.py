@@ -19,6 +19,7 @@ from app.deps import (
     SessionDep,
     StudyConfigDep,
     StudyDep,
+    client_address,
     cookie_name,
     participant_from_cookie,
 )
@@ -128,10 +129,6 @@ def _resume_by_recruitment_id(request: Request, session, study: Study, config: S
     return response
 
 
-def _client_address(request: Request) -> str:
-    return request.client.host if request.client else "unknown"
-
-
 @router.post("/consent")
 def consent(request: Request, session: SessionDep, study: StudyDep, config: StudyConfigDep,
             decision: Annotated[str, Form()], form: FormDep) -> Response:
@@ -150,7 +147,7 @@ def consent(request: Request, session: SessionDep, study: StudyDep, config: Stud
     if resumed is not None:
         return resumed
     settings = request.app.state.settings
-    client = client_key(settings.ensure_secret_key(), _client_address(request))
+    client = client_key(settings.ensure_secret_key(), client_address(request))
     if not enrolment_allowed(session, client, settings.enrol_max_per_client,
                              dt.timedelta(minutes=settings.enrol_window_minutes)):
         session.rollback()

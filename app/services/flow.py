@@ -22,9 +22,12 @@ from sqlalchemy.orm import Session
 from app.models import LikertAnswer, Participant, SessionItem, Stroke, aware, now
 from app.services.assignment import is_planned, plan_session
 from app.statuses import ItemStatus, ParticipantStatus
-from study.protocol import resolve_guess
+from study.protocol import StudyConfig, resolve_guess
 
 VIEW_KINDS = ("practice", "clip")
+#: The tap threshold of a stored study definition that predates the setting: the default
+#: its page is given too (StudyConfig), so page and server agree on what a tap is.
+MIN_STROKE_PX: float = StudyConfig.model_fields["min_stroke_px"].default
 #: How much sooner than the clip's running time a completion may come (the server's two
 #: timestamps bracket the page's load and the video's last frame).
 COMPLETION_SLACK_S = 0.25
@@ -50,11 +53,6 @@ class InvalidStroke(FlowError):
     """A stroke that cannot have been drawn on this clip (a 422: sending it again is no use)."""
 
 
-def running_time(view) -> float:
-    """A clip's running time (s): the stored one, else the motion plus a second of holds."""
-    return view.video_s or (view.motion_start_s + view.duration_s + 1.0)
-
-
 #: Video times a point may carry beyond [0, running time] (the page's clock and the last
 #: frame's time differ by a frame or so; −1 is before the first frame is decoded).
 VIDEO_TIME_MARGIN_S = 1.0
@@ -63,7 +61,7 @@ VIDEO_TIME_MARGIN_S = 1.0
 def check_stroke(view, points: list[list[float]], client_goal: int | None) -> None:
     """What only the clip can tell: every point's video time within its running time, a
     client goal the clip has."""
-    end = running_time(view) + VIDEO_TIME_MARGIN_S
+    end = view.video_s + VIDEO_TIME_MARGIN_S
     if any(not -VIDEO_TIME_MARGIN_S <= p[2] <= end for p in points):
         raise InvalidStroke(f"video times must lie within the clip (-1 to {end:.1f} s)")
     if client_goal is not None and client_goal >= len(view.goals_px):
@@ -150,7 +148,7 @@ def add_stroke(session: Session, view: Row, uuid: str, points: list[list[float]]
     sx, sy = view.width / display[0], view.height / display[1]
     video_points = [[p[0] * sx, p[1] * sy, p[2], p[3]] for p in points]
     goal = None  # a tap names no goal: idle time would measure reflexes
-    if stroke_span(points) >= view.config.get("min_stroke_px", 0.0):
+    if stroke_span(points) >= view.config.get("min_stroke_px", MIN_STROKE_PX):
         goal = resolve_guess([p[:2] for p in video_points], view.goals_px)
     connection = session.connection()
     result = connection.execute(_INSERT_STROKE[connection.dialect.name], {
@@ -193,7 +191,7 @@ def complete_view(session: Session, participant: Participant, key: str,
         raise FlowError("draw your guess on the video first")
     assert item.clip is not None and item.started_at is not None, "a started view has its clip"
     watched = (now() - aware(item.started_at)).total_seconds()
-    if watched < running_time(item.clip) - COMPLETION_SLACK_S:
+    if watched < item.clip.video_s - COMPLETION_SLACK_S:
         if fast_completion == "refuse":
             raise FlowError("please watch the video to its end first")
         item.too_fast = True

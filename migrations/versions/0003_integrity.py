@@ -20,6 +20,13 @@ def upgrade() -> None:
         batch_op.add_column(sa.Column('scenario', sa.String(length=64), server_default='',
                                       nullable=False))
         batch_op.add_column(sa.Column('video_s', sa.Float(), server_default='0', nullable=False))
+    # Clips of studies created before: their running time as the motion plus a second of
+    # holds (the renderer's default holds are 0.5 s before and after), so every reader
+    # takes `video_s` as it is.
+    op.execute("UPDATE study_clips SET video_s = motion_start_s + duration_s + 1.0")
+    # Their scenes were not recorded: each clip counts as a scene of its own, so their
+    # blocks are planned as before (a scene may then come back under another method).
+    op.execute("UPDATE study_clips SET scenario = 'legacy:' || clip_id")
     with op.batch_alter_table('session_items', schema=None) as batch_op:
         batch_op.add_column(sa.Column('too_fast', sa.Boolean(), server_default=sa.false(),
                                       nullable=False))
