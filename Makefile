@@ -38,14 +38,21 @@ lint: install
 
 # Retrain the three bundled policies (README "Bundled policies"): all three at once, one
 # per process (about 50 min on 2 cores), into policies.new/, then evaluate each and measure
-# their legibility. Move policies.new/* to policies/ to bundle them.
-POLICY_ARGS ?= --iterations 4 --updates-per-iteration 60 --envs 32 --seed 1
+# their legibility. Move policies.new/* to policies/ to bundle them. The options are
+# legible/policies.py's BUNDLED_RECIPE and METHOD_RECIPE (a test holds them together).
+POLICY_ARGS ?= --updates-per-iteration=60 --envs=32 --seed=1
+FASTAPP_ARGS ?= --iterations=4
+EFFDIST_ARGS ?= --iterations=4
+TRAJDIST_ARGS ?= --iterations=5 --shield-lookahead=1.2
 policies: install
 	rm -rf policies.new && mkdir -p policies.new
-	for r in fastapp effdist trajdist; do \
-	  $(BIN)/legible train --reward $$r $(POLICY_ARGS) --quiet --out policies.new/$$r \
-	    > policies.new/$$r.log 2>&1 & \
-	done; wait; tail -n 1 policies.new/*.log
+	$(BIN)/legible train --reward fastapp $(POLICY_ARGS) $(FASTAPP_ARGS) --quiet \
+	  --out policies.new/fastapp > policies.new/fastapp.log 2>&1 & \
+	$(BIN)/legible train --reward effdist $(POLICY_ARGS) $(EFFDIST_ARGS) --quiet \
+	  --out policies.new/effdist > policies.new/effdist.log 2>&1 & \
+	$(BIN)/legible train --reward trajdist $(POLICY_ARGS) $(TRAJDIST_ARGS) --quiet \
+	  --out policies.new/trajdist > policies.new/trajdist.log 2>&1 & \
+	wait; tail -n 1 policies.new/*.log
 	for r in fastapp effdist trajdist; do \
 	  $(BIN)/legible evaluate policies.new/$$r --episodes 1000 --seed 0 --json; done
 	$(BIN)/python benchmarks/legibility.py --run fastapp=policies.new/fastapp \

@@ -85,6 +85,24 @@ async def form_fields(request: Request) -> dict[str, str]:
 
 FormDep = Annotated[dict[str, str], Depends(form_fields)]
 
+#: The longest value a long form (the dashboard's study definition) may hold per field.
+LONG_FIELD_CHARS = 20_000
+
+
+async def long_form_fields(request: Request) -> dict[str, str]:
+    """A form whose texts may be long (consent text, a pasted TOML definition): refused
+    whole, with a message, where a value is too long, never cut."""
+    form = await request.form()
+    fields = {k: str(v) for k, v in form.items()}
+    if any("\x00" in k or "\x00" in v for k, v in fields.items()):
+        raise HTTPException(400, "The form holds a character that is not allowed (NUL).")
+    if any(len(v) > LONG_FIELD_CHARS for v in fields.values()):
+        raise HTTPException(413, f"A field is longer than {LONG_FIELD_CHARS} characters.")
+    return fields
+
+
+LongFormDep = Annotated[dict[str, str], Depends(long_form_fields)]
+
 
 def study_of_path(study_name: str, session: SessionDep) -> Study:
     """The study named in the path (/s/{study_name}, /admin/studies/{study_name}), or 404."""
@@ -116,6 +134,7 @@ def enrolled(request: Request, session: SessionDep, study: StudyDep,
     participant = participant_from_cookie(request, session, study)
     if participant is None:
         raise Redirect(f"/s/{study.name}")
+    request.state.pilot = participant.pilot  # every page of a pilot session says so
     return CurrentParticipant(study, config, participant)
 
 

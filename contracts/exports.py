@@ -17,7 +17,7 @@ POINT_COLUMNS = ["participant", "clip", "view", "stroke", "point", "x_px", "y_px
 PARTICIPANT_COLUMNS = [
     "participant", "latin_square_row", "status", "started_at", "ended_at", "session_s",
     "views_completed", "views_interrupted", "views_too_fast",
-    "age_band", "gender", "familiarity", "prior_studies",
+    "age_band", "gender", "familiarity", "prior_studies", "screen", "viewport", "pointer",
 ]
 
 #: Table I: item number → scale.

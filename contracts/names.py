@@ -16,3 +16,6 @@ Category = Literal["same_side", "different_side", "middle"]
 #: How tables and figures name a method.
 DISPLAY_NAMES: dict[str, str] = {"fastapp": "FastApp", "effdist": "EffDist",
                                  "trajdist": "TrajDist"}
+
+#: The machine observers (study/observers.py) that play a person watching a clip.
+OBSERVERS: tuple[str, ...] = ("nearest", "bayes", "seq2seq")

@@ -10,8 +10,11 @@ import dataclasses
 import json
 import os
 import sys
+from typing import NoReturn
 
 import click
+
+from contracts.names import OBSERVERS
 
 # Only dataclasses: cheap to import, and the defaults in --help come from the config itself.
 from training.config import BASES, REWARDS, CurriculumConfig, RenderConfig, TrainConfig
@@ -31,6 +34,12 @@ def _choose_gl_backend() -> None:
 @click.group(context_settings={"help_option_names": ["-h", "--help"]})
 def main() -> None:
     """Legible robot motion: train planners, render clips, run the human study, analyse it."""
+
+
+def _interrupted(hint: str) -> NoReturn:
+    """Ctrl-C in a long command: say what is kept and how to go on; exit 130 (SIGINT)."""
+    click.echo(f"\nstopped; {hint}", err=True)
+    sys.exit(130)
 
 
 def _get(config, path: str):
@@ -62,6 +71,9 @@ TRAIN_OPTIONS: dict[str, tuple[str, object, str]] = {
     "n-steps": ("ppo.n_steps", int, "Decisions per environment per PPO update."),
     "residual-scale": ("residual.scale", float,
                        "Largest tool-tip offset (m) the policy may bend the base's reach by."),
+    "shield-lookahead": ("residual.shield_lookahead_s", float,
+                         "Safety shield: seconds a bent command is checked ahead for contact "
+                         "(0: off)."),
 }
 
 
@@ -126,9 +138,8 @@ def train(out: str, resume: bool, quiet: bool, **options) -> None:
     except (RunError, ValueError) as exc:
         raise click.ClickException(str(exc)) from exc
     except KeyboardInterrupt:
-        click.echo(f"\nstopped; the last finished iteration is saved. Continue with: "
-                   f"legible train --resume --out {out}", err=True)
-        sys.exit(130)
+        _interrupted(f"the last finished iteration is saved. Continue with: "
+                     f"legible train --resume --out {out}")
     click.echo(f"done: {last} (metrics: {out_dir / 'metrics.csv'}, plots: "
                f"{out_dir / 'training.png'})")
 
@@ -407,49 +418,70 @@ def export(study_name: str, out: str, include_pilot: bool, clips_dir: str | None
     click.echo("wrote " + ", ".join(str(p) for p in paths.values()))
 
 
-@main.command()
-@click.option("--responses", type=click.Path(dir_okay=False), help="responses.csv (tidy export).")
-@click.option("--strokes", type=click.Path(dir_okay=False),
-              help="strokes.csv: measures are recomputed with the manifests of --clips.")
-@click.option("--views", type=click.Path(dir_okay=False),
-              help="Optional views table (participant, clip, view, block, view_status) for --strokes.")
-@click.option("--observer", type=click.Choice(["nearest", "bayes", "seq2seq"]),
-              help="Let a machine observer watch every clip of --clips instead of people.")
-@click.option("--clips", type=click.Path(file_okay=False), help="A clip set (or a folder of sets).")
-@click.option("--likert", type=click.Path(dir_okay=False), help="likert.csv (tidy export).")
-@click.option("--db", "db_url", help="Read from the study database (with --study).")
-@click.option("--study", "study_name", help="Study name in the database.")
-@click.option("--out", required=True, type=click.Path(file_okay=False), help="Output folder.")
-@click.option("--alpha", default=0.05, show_default=True, help="Significance level for H1/H2.")
-@click.option("--delay", default=0.3, show_default=True, help="Observer reaction delay (s).")
-@click.option("--beta", default=10.0, show_default=True, help="Bayes observer rationality (1/m).")
-@click.option("--threshold", default=0.6, show_default=True, help="Bayes observer confidence.")
-@click.option("--predictor", type=click.Path(exists=True),
-              help="seq2seq observer: a training run (its latest predictor) or a predictor.pt.")
-@click.option("--title", default="Legibility study", show_default=True)
-def analyze(responses, strokes, views, observer, clips, likert, db_url, study_name, out, alpha,
-            delay, beta, threshold, predictor, title) -> None:
-    """Tables II-III, normality, per-category tables, plots and report (md, html, tex).
+def _observer_list(ctx, param, value: str) -> tuple[str, ...]:
+    """--observer a,b: the observers named, each known."""
+    names = tuple(v.strip() for v in value.split(",") if v.strip())
+    unknown = [n for n in names if n not in OBSERVERS]
+    if unknown or not names:
+        raise click.BadParameter(f"{', '.join(unknown) or 'nothing'}: the observers are "
+                                 f"{', '.join(OBSERVERS)}", param_hint="--observer")
+    return names
 
-    Give exactly one source: --responses, --strokes with --clips, --observer with --clips,
-    or --db with --study.
-    """
+
+#: Where `analyze` and `power` take their responses from (exactly one source).
+RESPONSE_SOURCES = [
+    click.option("--responses", type=click.Path(dir_okay=False), help="responses.csv (tidy export)."),
+    click.option("--strokes", type=click.Path(dir_okay=False),
+                 help="strokes.csv: measures are recomputed with the manifests of --clips."),
+    click.option("--views", type=click.Path(dir_okay=False),
+                 help="Optional views table (participant, clip, view, block, view_status) for "
+                      "--strokes."),
+    click.option("--observer", type=click.Choice(OBSERVERS),
+                 help="Let a machine observer watch every clip of --clips instead of people."),
+    click.option("--clips", type=click.Path(file_okay=False),
+                 help="A clip set (or a folder of sets)."),
+    click.option("--likert", type=click.Path(dir_okay=False), help="likert.csv (tidy export)."),
+    click.option("--db", "db_url", help="Read from the study database (with --study)."),
+    click.option("--study", "study_name", help="Study name in the database."),
+    click.option("--delay", default=0.3, show_default=True, help="Observer reaction delay (s)."),
+    click.option("--beta", default=10.0, show_default=True,
+                 help="Bayes observer rationality (1/m)."),
+    click.option("--threshold", default=0.6, show_default=True, help="Bayes observer confidence."),
+    click.option("--predictor", type=click.Path(exists=True),
+                 help="seq2seq observer: a training run (its latest predictor) or a predictor.pt."),
+]
+
+
+LIKERT_UNIT = click.option(
+    "--likert-unit", type=click.Choice(["participant", "item"]), default="participant",
+    show_default=True, help="Likert observations: one score per participant and scale (the "
+    "mean of its items), or every answer (the item convention).")
+
+
+def _response_sources(command):
+    for option in reversed(RESPONSE_SOURCES):
+        command = option(command)
+    return command
+
+
+def _load_responses(responses, strokes, views, observer, clips, likert, db_url, study_name,
+                    delay, beta, threshold, predictor):
+    """(responses, likert or None) from the one source given (RESPONSE_SOURCES)."""
     from study import tidy
     from study.manifest import ManifestError, load_clips
     from study.observers import ObserverConfig, observe
-    from study.report import analyse, write_report
 
     sources = [responses is not None, strokes is not None, observer is not None,
                db_url is not None]
     if sum(sources) != 1:
         raise click.UsageError("give exactly one of --responses, --strokes, --observer, --db")
     try:
-        if responses:
-            table = tidy.read_responses(responses)
-        elif db_url:
+        if db_url:
             if not study_name:
                 raise click.UsageError("--db needs --study NAME")
-            table, answers = _from_database(db_url, study_name, clips)
+            return _from_database(db_url, study_name, clips)
+        if responses:
+            table = tidy.read_responses(responses)
         else:
             if not clips:
                 raise click.UsageError("--strokes and --observer need --clips DIR")
@@ -463,11 +495,27 @@ def analyze(responses, strokes, views, observer, clips, likert, db_url, study_na
                 view_table = tidy.read_csv(views, ["participant", "clip", "view", "block",
                                                    "view_status"]) if views else None
             table = tidy.responses_from_strokes(stroke_table, tracks, view_table)
-        if not db_url:
-            answers = tidy.read_likert(likert) if likert else None
+        return table, tidy.read_likert(likert) if likert else None
     except (tidy.TidyError, ManifestError, LookupError, ValueError) as exc:
         raise click.ClickException(str(exc)) from exc
-    result = analyse(table, answers, alpha)
+
+
+@main.command()
+@_response_sources
+@click.option("--out", required=True, type=click.Path(file_okay=False), help="Output folder.")
+@click.option("--alpha", default=0.05, show_default=True, help="Significance level for H1/H2.")
+@click.option("--title", default="Legibility study", show_default=True)
+@LIKERT_UNIT
+def analyze(out, alpha, title, likert_unit, **source) -> None:
+    """Tables II-III, normality, per-category tables, plots and report (md, html, tex).
+
+    Give exactly one source: --responses, --strokes with --clips, --observer with --clips,
+    or --db with --study.
+    """
+    from study.report import analyse, write_report
+
+    table, answers = _load_responses(**source)
+    result = analyse(table, answers, alpha, likert_unit)
     files = write_report(result, out, title)
     click.echo(f"analysed {len(table)} responses of {', '.join(result.methods)}: "
                f"{int(table['effective'].astype(bool).sum())} effective")
@@ -477,25 +525,82 @@ def analyze(responses, strokes, views, observer, clips, likert, db_url, study_na
 
 
 @main.command()
+@_response_sources
+@click.option("--alpha", default=0.05, show_default=True, help="Two-sided level of the test.")
+@click.option("--power", "target", default=0.8, show_default=True, help="Power wanted.")
+@click.option("--simulations", default=200, show_default=True,
+              help="Resampled studies per participant count tried.")
+@click.option("--clips-per-method", default=15, show_default=True,
+              help="Clips a participant sees per method (the protocol's 3 × 5), for responses "
+                   "without participants (a machine observer).")
+@click.option("--seed", default=0, show_default=True)
+@click.option("--out", type=click.Path(dir_okay=False), help="Also write the table as CSV.")
+@LIKERT_UNIT
+def power(alpha, target, simulations, clips_per_method, seed, out, likert_unit, **source) -> None:
+    """Participants a study needs: per measure and pair of methods, the effect size and
+    the participants for the wanted power with the rank-sum test, by the normal
+    approximation and by resampling participants (both shown).
+
+    Takes its responses as `legible analyze` does: machine observers, a pilot's export,
+    or the study's own database so far.
+    """
+    from study.power import PowerConfig, power_table, shown
+    from study.tables import display_name, method_order, observations
+
+    table, answers = _load_responses(**source)
+    methods = method_order(table["method"].astype(str))
+    try:
+        config = PowerConfig(alpha, target, simulations, seed, clips_per_method)
+    except ValueError as exc:
+        raise click.BadParameter(str(exc)) from exc
+    result = power_table(observations(table, answers, likert_unit), methods, config)
+    if out:
+        result.to_csv(out, index=False)
+    people = table["participant"].nunique()
+    click.echo(f"{people} participant(s) in the data"
+               + (f" (read as pseudo-participants of {clips_per_method} responses per method)"
+                  if people < 2 else "") + f"; for {target:.0%} power at α = {alpha}:")
+    click.echo(f"{'measure':<18}{'pair':<22}{'d':>7}{'P(A>B)':>8}{'power now':>11}"
+               f"{'normal':>9}{'simulated':>11}")
+    for t in result.itertuples():
+        pair = f"{display_name(t.method_a)}–{display_name(t.method_b)}"
+        click.echo(f"{t.measure:<18}{pair:<22}{t.d:>7.2f}{t.p_superiority:>8.2f}"
+                   f"{t.power_now:>11.2f}{shown(t.needed_normal):>9}"
+                   f"{shown(t.needed_simulated):>11}")
+
+
+@main.command()
 @click.option("--url", required=True, help="The study server, e.g. http://127.0.0.1:8000.")
 @click.option("--study", "study_name", required=True, help="Study name (its /s/NAME page).")
 @click.option("--participants", default=10, show_default=True, help="Number of bots.")
 @click.option("--clips", required=True, type=click.Path(exists=True, file_okay=False),
               help="The clips folder the server plays from (bots recognise videos in it).")
-@click.option("--observer", type=click.Choice(["nearest", "bayes", "seq2seq"]), default="bayes",
-              show_default=True, help="How a bot guesses.")
+@click.option("--observer", "observers", default="bayes", show_default=True,
+              callback=_observer_list,
+              help="How a bot guesses: nearest, bayes or seq2seq; a comma-separated mix is "
+                   "dealt out to the bots in turn.")
 @click.option("--noise", default=0.0, show_default=True,
               help="Probability that a guess goes to a random other goal.")
+@click.option("--motor-noise", default=0.0, show_default=True,
+              help="SD (px) of a stroke's aim and of its points: a stroke may miss its ball.")
+@click.option("--careless", default=0.0, show_default=True,
+              help="Share of bots that guess a random goal at a random time on every clip.")
+@click.option("--dropout", default=0.0, show_default=True,
+              help="Share of bots that leave in the middle of a random block.")
 @click.option("--delay", default=0.6, show_default=True, help="Reaction delay (s).")
 @click.option("--predictor", type=click.Path(exists=True), help="seq2seq: a run or predictor.pt.")
 @click.option("--realtime", is_flag=True, help="Wait out each clip as a person would.")
 @click.option("--concurrency", default=20, show_default=True, help="Bots at the same time.")
 @click.option("--seed", default=0, show_default=True)
 @click.option("--prefix", default="bot", show_default=True,
-              help="Recruitment IDs are PREFIX-0000, PREFIX-0001, ...")
-def simulate(url, study_name, participants, clips, observer, noise, delay, predictor, realtime,
-             concurrency, seed, prefix) -> None:
-    """Simulated participants: bots that play whole sessions through the HTTP API."""
+              help="Recruitment IDs are PREFIX-0000, PREFIX-0001, ... (a rerun with the same "
+                   "IDs resumes the bots' sessions).")
+def simulate(url, study_name, participants, clips, observers, noise, motor_noise, careless,
+             dropout, delay, predictor, realtime, concurrency, seed, prefix) -> None:
+    """Simulated participants: bots that play whole sessions through the HTTP API.
+
+    Each bot answers the Likert items by a stated rule from its own accuracy and timing on
+    the block (README, "Simulated participants")."""
     import asyncio
     from pathlib import Path
 
@@ -506,9 +611,9 @@ def simulate(url, study_name, participants, clips, observer, noise, delay, predi
     from study.simulate import BotConfig, SimulationError
     from study.simulate import simulate as run
 
-    config = BotConfig(observer, ObserverConfig(reaction_delay_s=delay, predictor=predictor),
-                       noise, realtime, seed)
     try:
+        config = BotConfig(observers, ObserverConfig(reaction_delay_s=delay, predictor=predictor),
+                           noise, motor_noise, careless, dropout, realtime, seed)
         with tqdm(total=participants, unit="bot", desc="simulate") as bar:
             results = asyncio.run(run(url, study_name, participants, Path(clips), config,
                                       concurrency, prefix, bar))
@@ -519,7 +624,62 @@ def simulate(url, study_name, participants, clips, observer, noise, delay, predi
     views = sum(r.views for r in results)
     strokes = sum(r.strokes for r in results)
     click.echo(json.dumps({"participants": len(results), "views": views, "strokes": strokes,
+                           "finished": sum(r.finished for r in results),
                            "mean_session_s": round(sum(r.seconds for r in results) / len(results), 2)}))
+
+
+@main.command()
+@click.option("--out", required=True, type=click.Path(file_okay=False),
+              help="Output folder: every stage's results, and report.md / report.html.")
+@click.option("--train", is_flag=True,
+              help="Retrain the three policies (the bundled recipe) into OUT/runs/ first.")
+@click.option("--per-category", default=30, show_default=True,
+              help="Study clips per category and method (the paper: 30).")
+@click.option("--participants", default=15, show_default=True,
+              help="Bots per observer (the paper: 15 people).")
+@click.option("--observers", default="bayes,nearest,seq2seq", show_default=True,
+              callback=_observer_list, help="Observers the bots play, one study each.")
+@click.option("--episodes", default=8000, show_default=True,
+              help="Random motions per method for the Section V figures (the paper: 8000).")
+@click.option("--db", "db_url", help="Database URL, e.g. postgresql+psycopg://... (default: "
+              "SQLite OUT/study.db; never LEGIBLE_DATABASE_URL, so a study's own database is "
+              "not filled with bots).")
+@click.option("--seed", type=int, help="Clip-set seed (default: drawn once and recorded).")
+@click.option("--delay", default=0.6, show_default=True, help="Bots' reaction delay (s).")
+@click.option("--noise", default=0.0, show_default=True, help="As `legible simulate --noise`.")
+@click.option("--motor-noise", default=0.0, show_default=True,
+              help="As `legible simulate --motor-noise`.")
+@click.option("--careless", default=0.0, show_default=True, help="As `legible simulate --careless`.")
+@click.option("--dropout", default=0.0, show_default=True, help="As `legible simulate --dropout`.")
+@click.option("--power-simulations", default=200, show_default=True,
+              help="Resampled studies per participant count in the power section.")
+@click.option("--workers", default=max(1, (os.cpu_count() or 1)), show_default=True,
+              help="Processes for evaluation and rendering.")
+@click.option("--quiet", is_flag=True, help="No progress bars.")
+def reproduce(out, train, per_category, participants, observers, episodes, db_url, seed, delay,
+              noise, motor_noise, careless, dropout, power_simulations, workers, quiet) -> None:
+    """The paper's Section V end to end: evaluate, render, run a bot study on the real
+    server, analyse, and report our figures beside the paper's (OUT/report.html).
+
+    Every stage resumes from what OUT holds: after Ctrl-C, run the same command again.
+    """
+    from pathlib import Path
+
+    _choose_gl_backend()
+    from legible.reproduce import ReproduceConfig, ReproduceError, Reproduction
+
+    try:
+        config = ReproduceConfig(Path(out), train, per_category, participants, observers,
+                                 episodes, db_url, seed, workers, delay, noise, motor_noise,
+                                 careless, dropout, power_simulations, progress=not quiet)
+        files = Reproduction(config).run_all()
+    except (ReproduceError, ValueError) as exc:
+        raise click.ClickException(str(exc)) from exc
+    except KeyboardInterrupt:
+        _interrupted(f"what is done is kept. Continue with the same command (legible "
+                     f"reproduce --out {out} ...)")
+    click.echo(f"report: {files['report.html']} ({files['report.md']}); "
+               f"comparison: {files['comparison.csv']}")
 
 
 def _from_database(db_url: str, study_name: str, clips: str | None):

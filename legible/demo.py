@@ -21,13 +21,10 @@ from app.db import session_factory, upgrade
 from app.models import AdminUser, Study
 from app.services.accounts import create_user, reset_password
 from app.services.studies import create_study
-from contracts.names import METHODS
-from contracts.resources import shipped_folder
+from legible.policies import BUNDLED, complete, policy_sources
 from study.protocol import StudyConfig
 
 ADMIN_USER = "admin"
-#: The bundled policies (README "Bundled policies"), in the checkout or the installed wheel.
-BUNDLED = shipped_folder("legible", "policies")
 
 DEMO = {
     "name": "demo", "title": "Legible robot motion (demo)", "clip_sets": ["demo"],
@@ -41,16 +38,8 @@ def demo_sources() -> list:
     from training.clips import Source
     from training.controllers import ScriptedController
 
-    runs = [BUNDLED / m for m in METHODS]
-    if all((r / "config.json").exists() for r in runs):
-        from functools import partial
-
-        from training.joint import latest_checkpoint, run_digest
-        from training.policy import TrainedPolicy
-
-        return [Source(m, f"run:bundled:{m}:{latest_checkpoint(r).iteration}:"
-                          f"{run_digest(r)}", partial(TrainedPolicy, r))
-                for m, r in zip(METHODS, runs)]
+    if complete(BUNDLED):
+        return policy_sources(BUNDLED, "bundled")
     return [Source("scripted", "controller:scripted", ScriptedController)]
 
 

@@ -78,6 +78,12 @@
       ctx.lineWidth = 4; ctx.strokeStyle = "#ffd400";
       ctx.beginPath(); ctx.arc(g[0] * sx, g[1] * sy, Math.max(12, 0.035 * canvas.clientHeight), 0, 2 * Math.PI); ctx.stroke();
     }
+    if (revealed()) {  // practice only: the ball the robot was reaching for
+      const g = data.goals[data.answer];
+      ctx.lineWidth = 4; ctx.strokeStyle = "#18c964"; ctx.setLineDash([8, 5]);
+      ctx.beginPath(); ctx.arc(g[0] * sx, g[1] * sy, Math.max(18, 0.05 * canvas.clientHeight), 0, 2 * Math.PI); ctx.stroke();
+      ctx.setLineDash([]);
+    }
     const s = stroke || lastStroke;
     if (s && s.length) {
       ctx.lineWidth = 3; ctx.strokeStyle = "rgba(255, 212, 0, 0.8)"; ctx.lineJoin = "round";
@@ -86,11 +92,17 @@
     }
   }
 
+  // The practice clip's answer, once the participant has guessed and the video has ended.
+  const revealed = () => data.answer !== undefined && guess !== null && ended;
+
   function update() {
     next.disabled = !(guess !== null && ended);
     if (guess === null) hint.textContent = "Draw a circle around the ball you think the robot is reaching for.";
     else if (!ended) hint.textContent = "You can change your guess by drawing again. Next unlocks when the video ends.";
+    else if (revealed()) hint.textContent = "The robot was reaching for the ball in the green dashed ring"
+      + (guess === data.answer ? ": you got it. " : ", not the one you chose. ") + "Press Next to begin the study.";
     else hint.textContent = "Happy with your guess? Press Next (or draw again to change it).";
+    draw();
   }
 
   const point = (e) => {

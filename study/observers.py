@@ -28,10 +28,9 @@ import numpy as np
 import pandas as pd
 from numpy.typing import NDArray
 
+from contracts.names import OBSERVERS
 from study.manifest import ClipTrack
 from study.measures import COMPLETED
-
-OBSERVERS = ("nearest", "bayes", "seq2seq")
 
 
 @dataclass(frozen=True)

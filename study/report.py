@@ -43,18 +43,28 @@ class Analysis:
     hypotheses: list[Hypothesis]
     observations: pd.DataFrame
     responses: pd.DataFrame
+    likert_unit: str = "participant"
+
+    @property
+    def method_note(self) -> str:
+        """How the tables were computed, as the report states it."""
+        return METHOD_NOTE.format(
+            participants=self.responses["participant"].nunique(),
+            responses=int(self.responses["effective"].astype(bool).sum()),
+            likert=LIKERT_NOTES[self.likert_unit])
 
 
 def analyse(responses: pd.DataFrame, likert: pd.DataFrame | None = None,
-            alpha: float = 0.05) -> Analysis:
+            alpha: float = 0.05, likert_unit: str = "participant") -> Analysis:
     methods = method_order(responses["method"].astype(str))
-    obs = observations(responses, likert)
+    obs = observations(responses, likert, likert_unit)
     t2, t3 = table2(obs, methods), table3(obs, methods)
     return Analysis(methods, t2, t3, normality_table(obs, methods), by_category(obs, methods),
-                    accuracy(responses, methods), hypotheses(t2, t3, alpha), obs, responses)
+                    accuracy(responses, methods), hypotheses(t2, t3, alpha), obs, responses,
+                    likert_unit)
 
 
-def _fmt(value, digits: int = 3) -> str:
+def fmt_value(value, digits: int = 3) -> str:
     if isinstance(value, str):
         return value
     if value is None or (isinstance(value, float) and math.isnan(value)):
@@ -64,16 +74,16 @@ def _fmt(value, digits: int = 3) -> str:
     return str(value)
 
 
-def _fmt_p(p: float) -> str:
+def fmt_p(p: float) -> str:
     if p is None or math.isnan(p):
         return "–"
     return "< .001" if p < 0.001 else f"{p:.3f}".lstrip("0")
 
 
-def _markdown(frame: pd.DataFrame) -> str:
+def markdown_table(frame: pd.DataFrame) -> str:
     head = "| " + " | ".join(map(str, frame.columns)) + " |"
     rule = "|" + "---|" * len(frame.columns)
-    body = ["| " + " | ".join(_fmt(v) for v in row) + " |" for row in frame.itertuples(index=False)]
+    body = ["| " + " | ".join(fmt_value(v) for v in row) + " |" for row in frame.itertuples(index=False)]
     return "\n".join([head, rule, *body])
 
 
@@ -96,14 +106,14 @@ def _table3_wide(a: Analysis) -> pd.DataFrame:
     for measure in [m for m in LABELS if m in set(a.table3.measure)]:
         row = {"Measure": LABELS[measure]}
         for t in a.table3[a.table3.measure == measure].itertuples():
-            row[f"{display_name(t.method_a)} vs. {display_name(t.method_b)}"] = _fmt_p(t.p_holm)
+            row[f"{display_name(t.method_a)} vs. {display_name(t.method_b)}"] = fmt_p(t.p_holm)
         rows.append(row)
     return pd.DataFrame(rows)
 
 
 def _latex(frame: pd.DataFrame, caption: str) -> str:
     """A LaTeX table (pandas' writer escapes every special character: & % $ # _ { } ~ ^ \\)."""
-    shown = frame.map(_fmt)
+    shown = frame.map(fmt_value)
     return shown.to_latex(index=False, caption=caption, position="t", escape=True,
                           column_format="l" + "r" * (len(frame.columns) - 1))
 
@@ -111,11 +121,17 @@ def _latex(frame: pd.DataFrame, caption: str) -> str:
 _TEMPLATES = Environment(loader=PackageLoader("study", "templates"),
                          autoescape=select_autoescape(["html", "j2"]))
 
-METHOD_NOTE = ("Objective measures over effective responses (completed views with a correct final "
-               "guess); each Likert answer is one observation of its scale. Tests: two-sided "
-               "Wilcoxon rank-sum (normal approximation, tie and continuity corrections), "
-               "effect size r = z/√N, Holm adjustment within each measure. Shapiro–Wilk p is "
-               "approximate for n > 5000.")
+METHOD_NOTE = ("Based on {participants} participant(s) and {responses} effective responses. "
+               "Objective measures over effective responses (completed views with a correct "
+               "final guess); {likert} Tests: two-sided Wilcoxon rank-sum (normal "
+               "approximation, tie and continuity corrections), effect size r = z/√N, Holm "
+               "adjustment within each measure. Shapiro–Wilk p is approximate for n > 5000.")
+LIKERT_NOTES = {
+    "participant": "each Likert scale counts one score per participant and method (the mean "
+                   "of the scale's two items), so n is people.",
+    "item": "each Likert answer counts as one observation of its scale (two per participant "
+            "and method), so n is answers, not people.",
+}
 
 
 def write_report(a: Analysis, out: str | Path, title: str = "Legibility study") -> dict[str, Path]:
@@ -150,15 +166,15 @@ def write_report(a: Analysis, out: str | Path, title: str = "Legibility study") 
         ("Objective measures by category", a.by_category),
     ]
     hyp_md = [f"- **{h.name}** ({h.verdict}): {h.claim} {h.reason}." for h in a.hypotheses]
-    md = [f"# {title}", "", METHOD_NOTE, "", "## Hypotheses", "", *hyp_md, ""]
+    md = [f"# {title}", "", a.method_note, "", "## Hypotheses", "", *hyp_md, ""]
     for heading, frame in sections:
-        md += [f"## {heading}", "", _markdown(frame), ""]
+        md += [f"## {heading}", "", markdown_table(frame), ""]
     md += ["## Figures", ""] + [f"![{p.stem}]({p.name})" for p in pngs] + [""]
     files["report.md"] = out / "report.md"
     files["report.md"].write_text("\n".join(md), encoding="utf-8")
 
     page = _TEMPLATES.get_template("report.html.j2").render(
-        title=title, method_note=METHOD_NOTE, hypotheses=a.hypotheses,
+        title=title, method_note=a.method_note, hypotheses=a.hypotheses,
         sections=[(heading, frame.to_html(index=False, na_rep="–",
                                           float_format=lambda v: f"{v:.3f}"))
                   for heading, frame in sections],

@@ -28,11 +28,14 @@ import numpy as np
 
 from contracts.manifest import manifests_under
 from study.manifest import ClipTrack, track
+from study.measures import Stroke, correct_time, time_ratio
 from study.observers import ObserverConfig, guess_strokes, load_predictor
+from study.protocol import resolve_guess
 
 VIEW_DATA = re.compile(r'<script type="application/json" id="view-data">(.*?)</script>', re.S)
 LIKERT_KEY = re.compile(r'name="key" value="([^"]+)"')
 END_MARK = 'id="end"'
+CLIP_NUMBER = re.compile(r"clip (\d+) of (\d+)")
 
 
 class SimulationError(RuntimeError):
@@ -41,20 +44,73 @@ class SimulationError(RuntimeError):
 
 @dataclass(frozen=True)
 class BotConfig:
-    observer: str = "bayes"
+    #: Observers the bots play, dealt out in turn (bot k plays observers[k % len]).
+    observers: tuple[str, ...] = ("bayes",)
     observer_config: ObserverConfig = ObserverConfig()
     #: Probability that a guess is replaced by a random other goal (a distracted person).
     noise: float = 0.0
+    #: SD (px) of where a stroke's circle lands around the goal, and of each point around
+    #: the circle: a hand's tremor and aim, so a stroke may miss its ball.
+    motor_noise_px: float = 0.0
+    #: Share of bots that guess one random goal at a random time on every clip.
+    careless: float = 0.0
+    #: Share of bots that leave in the middle of a random block and never come back.
+    dropout: float = 0.0
     realtime: bool = False
     seed: int = 0
+
+    def __post_init__(self) -> None:
+        if not self.observers:
+            raise ValueError("give at least one observer")
+        for share in (self.noise, self.careless, self.dropout):
+            if not 0.0 <= share <= 1.0:
+                raise ValueError(f"shares and probabilities lie in [0, 1], got {share}")
+        if self.motor_noise_px < 0:
+            raise ValueError("motor noise is an SD in pixels (≥ 0)")
 
 
 @dataclass
 class BotResult:
     bot: str
+    observer: str
     views: int
     strokes: int
     seconds: float
+    finished: bool
+
+
+@dataclass
+class Seen:
+    """What a bot took from one clip: its own accuracy and timing, scored against the
+    clip's true goal (which a person learns too, from where the arm ends up)."""
+
+    correct: bool
+    time_ratio: float  # 1 when wrong
+    straightness: float  # start–goal distance / tool path length
+
+
+def likert_answers(block: list[Seen], rng: np.random.Generator) -> dict[str, int]:
+    """The six Table I answers of a bot after a block: a stated rule, the same for every
+    method, from what the bot itself saw (README, "Simulated participants").
+
+    clarity = (accuracy + 1 − mean time ratio) / 2 over the block's clips;
+    legibility (items 1–2) = 1 + 4 · clarity; learnability (3–4) = the same over the block's
+    second half (how readable the motion became after several trials); naturalness (5–6) =
+    1 + 4 · mean straightness. Each answer then moves by −1, 0 or +1 (probabilities ¼, ½, ¼:
+    people differ) and is rounded into 1–5."""
+    def clarity(seen: list[Seen]) -> float:
+        if not seen:
+            return 0.5
+        accuracy = float(np.mean([s.correct for s in seen]))
+        return (accuracy + 1 - float(np.mean([s.time_ratio for s in seen]))) / 2
+
+    late = block[len(block) // 2:]
+    base = {1: clarity(block), 2: clarity(block), 3: clarity(late), 4: clarity(late),
+            5: float(np.mean([s.straightness for s in block])) if block else 0.5}
+    base[6] = base[5]
+    return {f"q{item}": int(np.clip(round(1 + 4 * score + rng.choice([-1, 0, 1], p=[.25, .5, .25])),
+                                    1, 5))
+            for item, score in base.items()}
 
 
 #: Bytes of a video a bot recognises it by: its head, which the server serves at once (the
@@ -98,24 +154,56 @@ def circle_points(cx: float, cy: float, t0: float, t1: float, r: float = 14.0, n
              t0 + (t1 - t0) * k / n, wall + k] for k in range(n + 1)]
 
 
-async def run_bot(client: httpx.AsyncClient, study: str, name: str, library: ClipLibrary,
-                  config: BotConfig, predictor=None) -> BotResult:
+@dataclass
+class _Bot:
+    """One simulated participant: its name, how it behaves, and its own random numbers."""
+
+    name: str
+    observer: str
+    careless: bool
+    leaves_at: float | None  # share of the session's clips after which it walks away
+    rng: np.random.Generator
+
+
+def make_bot(name: str, k: int, config: BotConfig) -> _Bot:
     rng = np.random.default_rng([config.seed, int(hashlib.sha256(name.encode()).hexdigest()[:8], 16)])
+    careless = bool(rng.random() < config.careless)
+    leaves = rng.random() < config.dropout
+    leaves_at = float(rng.uniform(0.2, 0.9)) if leaves else None
+    return _Bot(name, config.observers[k % len(config.observers)], careless, leaves_at, rng)
+
+
+async def run_bot(client: httpx.AsyncClient, study: str, bot: _Bot, library: ClipLibrary,
+                  config: BotConfig, predictor=None) -> BotResult:
+    """A whole session; a bot whose recruitment ID the study knows resumes it (as a person
+    coming back does), so a rerun of the same bots finishes what an interrupted run left."""
     began = time.perf_counter()
+    name = bot.name
     r = await client.get(f"/s/{study}", params={"PROLIFIC_PID": name})
-    _expect(r, "I agree", name, "welcome")
-    r = await client.post(f"/s/{study}/consent", data={"decision": "agree", "PROLIFIC_PID": name})
-    _expect(r, "About you", name, "consent")
-    r = await client.post(f"/s/{study}/demographics", data={
-        "age_band": "25-34", "gender": "prefer not to say",
-        "familiarity": str(int(rng.integers(1, 6))), "prior_studies": "no"})
-    r = await client.get(f"/s/{study}/step")
+    if "I agree" in r.text:
+        r = await client.post(f"/s/{study}/consent",
+                              data={"decision": "agree", "PROLIFIC_PID": name})
+        _expect(r, "About you", name, "consent")
+        r = await client.post(f"/s/{study}/demographics", data={
+            "age_band": "25-34", "gender": "prefer not to say",
+            "familiarity": str(int(bot.rng.integers(1, 6))), "prior_studies": "no"})
+        r = await client.get(f"/s/{study}/step")
+    elif r.status_code != 200 or not (VIEW_DATA.search(r.text) or LIKERT_KEY.search(r.text)
+                                      or END_MARK in r.text):
+        _expect(r, "I agree", name, "welcome")
     views = strokes = 0
+    block: list[Seen] = []
     while END_MARK not in r.text:
         match = VIEW_DATA.search(r.text)
         if match:
+            at = CLIP_NUMBER.search(r.text)  # "clip 4 of 30", as a person reads it
+            if bot.leaves_at is not None and at is not None and \
+                    int(at.group(1)) >= max(2, math.ceil(bot.leaves_at * int(at.group(2)))):
+                return BotResult(name, bot.observer, views, strokes,
+                                 time.perf_counter() - began, finished=False)
             view = json.loads(match.group(1))
-            strokes += await _watch(client, view, library, config, rng, predictor)
+            n, seen = await _watch(client, view, library, bot, config, predictor)
+            strokes += n
             done = await client.post(f"/api/views/{view['key']}/complete")
             if done.status_code != 200:
                 hint = ("; the study refuses views completed faster than their clip runs "
@@ -124,40 +212,77 @@ async def run_bot(client: httpx.AsyncClient, study: str, name: str, library: Cli
                         if "watch the video" in done.text else "")
                 raise SimulationError(f"{name}: completing a view failed: {done.text}{hint}")
             views += 1
+            if not view.get("practice"):
+                block.append(seen)
             r = await client.get(view["next"])
         elif (key := LIKERT_KEY.search(r.text)) is not None:
-            answers = {f"q{i}": str(int(rng.integers(1, 6))) for i in range(1, 7)}
+            answers = likert_answers(block, bot.rng)
             r = await client.post(f"/s/{study}/likert", data={"key": key.group(1), **answers})
+            block = []
         else:
             raise SimulationError(f"{name}: unexpected page ({r.status_code}): {r.text[:200]}")
-    return BotResult(name, views, strokes, time.perf_counter() - began)
+    return BotResult(name, bot.observer, views, strokes, time.perf_counter() - began,
+                     finished=True)
 
 
-async def _watch(client, view: dict, library: ClipLibrary, config: BotConfig,
-                 rng: np.random.Generator, predictor) -> int:
-    """Fetch and recognise the video, then draw the observer's guesses on it."""
-    video = await client.get(view["video"], headers={"Range": f"bytes=0-{HEAD_BYTES - 1}"})
-    if video.status_code not in (200, 206):
-        raise SimulationError(f"the video did not come ({video.status_code}): {video.text[:200]}")
-    track = library.identify(video.content)
-    guesses = guess_strokes(track, config.observer, config.observer_config, predictor)
+def _straightness(track: ClipTrack) -> float:
+    moving = track.times <= track.duration_s
+    path = float(track.path_length[moving][-1] - track.path_length[moving][0])
+    span = float(np.linalg.norm(track.ee_world[moving][-1] - track.ee_world[moving][0]))
+    return min(1.0, span / path) if path > 0 else 1.0
+
+
+def _guesses(track: ClipTrack, bot: _Bot, config: BotConfig, predictor) -> list[dict]:
+    """The observer's guesses in motion time (a careless bot: one random goal, any time)."""
+    n_goals = len(track.goals_world)
+    if bot.careless:
+        at = float(bot.rng.uniform(0.0, track.duration_s))
+        return [{"start_s": at, "end_s": at, "goal": int(bot.rng.integers(n_goals))}]
+    guesses = guess_strokes(track, bot.observer, config.observer_config, predictor)
     if not guesses:  # never sure enough: like a person, guess once the motion is over
         at = track.duration_s + config.observer_config.reaction_delay_s
         last = track.ee_world[track.times <= track.duration_s][-1]
         goal = int(np.linalg.norm(track.goals_world - last, axis=1).argmin())
         guesses = [{"start_s": at, "end_s": at, "goal": goal}]
-    n_goals = len(view["goals"])
-    clock = time.perf_counter()
     for g in guesses:
-        goal = g["goal"]
-        if config.noise and rng.random() < config.noise:
-            goal = int(rng.choice([k for k in range(n_goals) if k != goal]))
+        if config.noise and bot.rng.random() < config.noise:
+            g["goal"] = int(bot.rng.choice([k for k in range(n_goals) if k != g["goal"]]))
+    return guesses
+
+
+def _stroke(view: dict, goal: int, t: float, bot: _Bot, config: BotConfig) -> list[list[float]]:
+    """A circle around the goal's ball, as drawn by a hand with the configured aim."""
+    cx, cy = view["goals"][goal]
+    sd = config.motor_noise_px
+    if not sd:
+        return circle_points(cx, cy, max(0.0, t - 0.3), t)
+    dx, dy = bot.rng.normal(0.0, sd, 2)
+    radius = 14.0 * float(bot.rng.uniform(0.7, 1.3))
+    points = circle_points(cx + dx, cy + dy, max(0.0, t - 0.3), t, r=radius)
+    for p in points:
+        p[0] += float(bot.rng.normal(0.0, sd / 3))
+        p[1] += float(bot.rng.normal(0.0, sd / 3))
+    return points
+
+
+async def _watch(client, view: dict, library: ClipLibrary, bot: _Bot, config: BotConfig,
+                 predictor) -> tuple[int, Seen]:
+    """Fetch and recognise the video, then draw the observer's guesses on it."""
+    video = await client.get(view["video"], headers={"Range": f"bytes=0-{HEAD_BYTES - 1}"})
+    if video.status_code not in (200, 206):
+        raise SimulationError(f"the video did not come ({video.status_code}): {video.text[:200]}")
+    track = library.identify(video.content)
+    guesses = _guesses(track, bot, config, predictor)
+    clock = time.perf_counter()
+    resolved: list[Stroke] = []
+    for g in guesses:
         t = g["end_s"] + track.motion_start_s  # video time
         if config.realtime:
             await asyncio.sleep(max(0.0, t - (time.perf_counter() - clock)))
-        cx, cy = view["goals"][goal]
+        points = _stroke(view, g["goal"], t, bot, config)
+        goal = resolve_guess([p[:2] for p in points], view["goals"])  # as the page does
         body = {"uuid": str(uuid.uuid4()), "display": [view["width"], view["height"]],
-                "points": circle_points(cx, cy, max(0.0, t - 0.3), t), "client_goal": goal}
+                "points": points, "client_goal": goal}
         for attempt in range(5):  # as the browser's outbox does: retry until acknowledged
             r = await client.post(f"/api/views/{view['key']}/strokes", json=body)
             if r.status_code < 500:
@@ -165,7 +290,12 @@ async def _watch(client, view: dict, library: ClipLibrary, config: BotConfig,
             await asyncio.sleep(0.2 * 2 ** attempt)
         if r.status_code >= 300:
             raise SimulationError(f"a stroke was refused ({r.status_code}): {r.text[:200]}")
-    return len(guesses)
+        resolved.append(Stroke(g["start_s"], g["end_s"], goal))
+    t_c = correct_time(resolved, track.true_goal)
+    seen = Seen(correct=t_c is not None,
+                 time_ratio=1.0 if t_c is None else time_ratio(t_c, track.duration_s),
+                 straightness=_straightness(track))
+    return len(guesses), seen
 
 
 def _expect(r: httpx.Response, text: str, bot: str, page: str) -> None:
@@ -179,15 +309,16 @@ async def simulate(url: str, study: str, participants: int, clips: Path, config:
     """Run `participants` bots against a live server; each has its own cookie jar."""
     library = ClipLibrary(clips)
     predictor = (load_predictor(config.observer_config.predictor)
-                 if config.observer == "seq2seq" else None)
+                 if "seq2seq" in config.observers else None)
     gate = asyncio.Semaphore(concurrency)
 
     async def one(k: int) -> BotResult:
         async with gate:
             async with httpx.AsyncClient(base_url=url, follow_redirects=True,
                                          timeout=60.0) as client:
-                result = await run_bot(client, study, f"{prefix}-{k:04d}", library, config,
-                                       predictor)
+                name = f"{prefix}-{k:04d}"
+                result = await run_bot(client, study, make_bot(name, k, config), library,
+                                       config, predictor)
             if progress is not None:
                 progress.update(1)
             return result

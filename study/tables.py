@@ -1,7 +1,8 @@
 """Tables II–III of the paper from tidy responses and Likert answers.
 
 Objective measures use the effective responses only (paper §V: "we collected 197, 168 and
-208 effective responses"); each Likert answer is one observation of its scale. Pairwise
+208 effective responses"); Likert answers count one score per participant and scale (the
+mean of its items) unless the item convention is asked for (LIKERT_UNITS). Pairwise
 tests run over every pair of methods in `method_order`, Holm-adjusted within each measure.
 """
 
@@ -30,18 +31,41 @@ def display_name(method: str) -> str:
     return DISPLAY_NAMES.get(method, method)
 
 
-def observations(responses: pd.DataFrame, likert: pd.DataFrame | None) -> pd.DataFrame:
-    """Long form: (measure, method, category, value) for every observation that counts."""
+#: How Likert answers enter Table II–III: "participant" (default) gives one score per
+#: participant, method and scale, the mean of the scale's items (observations are then
+#: independent people, as the rank-sum test assumes); "item" counts every answer (each
+#: participant gives two per scale), the convention of earlier versions.
+LIKERT_UNITS = ("participant", "item")
+
+
+def likert_scores(likert: pd.DataFrame, unit: str = "participant") -> pd.DataFrame:
+    """(participant, method, scale, value) per the Likert unit (LIKERT_UNITS)."""
+    if unit not in LIKERT_UNITS:
+        raise ValueError(f"Likert unit {unit!r}: choose {' or '.join(LIKERT_UNITS)}")
+    frame = likert.assign(participant=likert["participant"].astype(str),
+                          method=likert["method"].astype(str),
+                          scale=likert["scale"].astype(str),
+                          value=pd.to_numeric(likert["value"], errors="coerce"))
+    if unit == "item":
+        return frame[["participant", "method", "scale", "value"]]
+    return frame.groupby(["participant", "method", "scale"], as_index=False, sort=True)["value"].mean()
+
+
+def observations(responses: pd.DataFrame, likert: pd.DataFrame | None,
+                 likert_unit: str = "participant") -> pd.DataFrame:
+    """Long form: (measure, method, category, participant, value) for every observation that
+    counts (the participant for the power analysis, which resamples people)."""
     eff = responses[responses["effective"].astype(bool)]
     parts = [pd.DataFrame({"measure": m, "method": eff["method"].astype(str),
                            "category": eff["category"].astype(str),
+                           "participant": eff["participant"].astype(str),
                            "value": pd.to_numeric(eff[m], errors="coerce")})
              for m in OBJECTIVE]
     if likert is not None and len(likert):
-        parts.append(pd.DataFrame({"measure": likert["scale"].astype(str),
-                                   "method": likert["method"].astype(str),
-                                   "category": "",
-                                   "value": pd.to_numeric(likert["value"], errors="coerce")}))
+        scores = likert_scores(likert, likert_unit)
+        parts.append(pd.DataFrame({"measure": scores["scale"], "method": scores["method"],
+                                   "category": "", "participant": scores["participant"],
+                                   "value": scores["value"]}))
     out = pd.concat(parts, ignore_index=True)
     return out.dropna(subset=["value"])
 

@@ -178,7 +178,9 @@ def start(c: TestClient, pid: str | None = "PID1"):
     r = c.post("/s/t1/consent", data=form)
     assert r.status_code == 200 and "About you" in r.text
     r = c.post("/s/t1/demographics", data={"age_band": "25-34", "gender": "female",
-                                          "familiarity": "3", "prior_studies": "no"})
+                                          "familiarity": "3", "prior_studies": "no",
+                                          "screen": "1440x900", "viewport": "1280x720",
+                                          "pointer": "fine"})
     assert r.status_code == 200 and "How it works" in r.text
     return c.get("/s/t1/step")
 

@@ -31,11 +31,15 @@ from app.models import (
     Participant,
     SessionItem,
     Stroke,
+    Study,
     StudyClip,
 )
 from app.services.accounts import create_user
-from app.services.exports import CODEBOOK, KINDS
+from app.services.exports import CODEBOOK, KINDS, Exporter
 from legible.cli import main
+from study.power import PowerConfig, power_table
+from study.protocol import StudyConfig
+from study.report import analyse
 
 PATH_VALUES = {"study_name": "t1", "kind": "responses", "code": "P00001", "measure": "idle_time_s"}
 
@@ -145,6 +149,17 @@ def test_dashboard_pages_show_the_study(settings, study_id):
     assert c.get("/admin/studies/t1/timeline.png").content[:4] == b"\x89PNG"
     results = c.get("/admin/studies/t1/results").text
     assert "Table II so far" in results and "User idle time" in results
+    # "at this rate you need N more participants", as study.power computes it on the export
+    with session_factory(settings.database_url)() as s:
+        exporter = Exporter(s, s.get(Study, study_id), settings.clips_dir)
+        analysis = analyse(exporter.frame("responses"), exporter.frame("likert"))
+    table = power_table(analysis.observations[analysis.observations.measure == "legibility"],
+                        analysis.methods, PowerConfig(simulations=0, clips_per_method=3))
+    needed = table.needed_normal.iloc[0]
+    expected = ("no realistic number" if needed > 2002 else "enough participants" if needed <= 2
+                else f"you need {int(needed) - 2} more participants")
+    section = results[results.index('id="power"'):]
+    assert "Participants needed" in section and expected in section
     assert c.get("/admin/studies/t1/results/idle_time_s.png").content[:4] == b"\x89PNG"
     # The page and its plots share one analysis until the data change (results cache).
     cache = c.app.state.results
@@ -156,6 +171,18 @@ def test_dashboard_pages_show_the_study(settings, study_id):
     assert cache.computed == 2 and "Table II so far" in again
     people = c.get("/admin/studies/t1/participants").text
     assert "P00001" in people and "PID1" in people
+    # the per-person summary, sortable: accuracy and median time ratio as the export has them
+    with session_factory(settings.database_url)() as s:
+        r = Exporter(s, s.get(Study, study_id), settings.clips_dir).frame("responses")
+    answered = r[r.effective | (r.exclusion_reason == "incorrect")]
+    accuracy = (answered.groupby("participant").effective.mean() * 100).round().astype(int)
+    by_accuracy = c.get("/admin/studies/t1/participants?sort=accuracy&desc=1").text
+    shown = re.findall(r'participants/(P\d+)">P\d+</a></td>\s*<td>[^<]*</td><td>[^<]*</td>\s*'
+                       r'<td>(\d+) / 6</td>\s*<td>(\d+) %</td>', by_accuracy)
+    assert [(code, int(pct)) for code, _, pct in shown] == sorted(
+        accuracy.items(), key=lambda kv: -kv[1])
+    assert all(int(done) == 6 for _, done, _ in shown)
+    assert 'aria-sort="descending"' in by_accuracy and "median time ratio" in by_accuracy
     one = c.get("/admin/studies/t1/participants/P00001").text
     assert one.count("<polyline") == 2 * 7 and "Block 2 questions" in one
     assert c.get("/admin/studies/t1/participants/P99999").status_code == 404
@@ -226,6 +253,8 @@ def test_exports_equal_the_database_row_by_row(settings, study_id, tmp_path):
     assert set(people.status) == {"completed"} and set(people.latin_square_row) == {0, 1}
     assert (people.views_completed == 6).all() and (people.session_s > 0).all()
     assert people.age_band[0] == "25-34" and people.familiarity[0] == 3
+    assert (people.screen[0], people.viewport[0], people.pointer[0]) == ("1440x900", "1280x720",
+                                                                         "fine")
     # The ZIP holds the same files and a codebook of every column
     z = zipfile.ZipFile(io.BytesIO(c.get("/admin/studies/t1/export.zip").content))
     assert sorted(z.namelist()) == ["codebook.json", "likert.csv", "participants.csv",
@@ -298,9 +327,13 @@ def test_pilot_sessions_are_flagged_and_left_out_of_exports(settings, study_id):
     login(c)
     r = c.post("/admin/studies/t1/preview", data={"csrf": csrf_of(c.get("/admin").text)})
     assert "About you" in r.text  # the researcher walks through the real pages
+    assert 'class="pilot-banner"' in r.text  # each of which says it is a pilot
     r = c.post("/s/t1/demographics", data={"age_band": "25-34", "gender": "female",
                                           "familiarity": "3", "prior_studies": "no"})
-    assert "Thank you!" in finish_session(c, c.get("/s/t1/step"))
+    step = c.get("/s/t1/step")
+    assert "Pilot run-through" in step.text
+    assert "Thank you!" in finish_session(c, step)
+    assert "pilot-banner" not in start(client(settings), "REAL").text  # a participant: none
     with session_factory(settings.database_url)() as s:
         pilot = s.scalar(select(Participant))
         assert pilot.pilot and pilot.slot is None and pilot.status == "completed"
@@ -393,3 +426,60 @@ def test_the_audit_log_records_logins_failed_logins_and_exports(settings, study_
     assert entries == [("alice", "login_failed", None), ("alice", "login", None),
                        ("alice", "export", "points.csv"), ("alice", "export", "ZIP with pilots")]
     assert "login_failed" in c.get("/admin/audit").text
+
+
+def test_a_study_is_set_up_edited_and_downloaded_on_the_dashboard(settings):
+    """Create from the form (the same checks as StudyConfig), keep every typed value on an
+    error, edit the draft (its pilots discarded), download the TOML, paste one."""
+    import tomllib
+
+    make_admin(settings)
+    c = client(settings)
+    login(c)
+    page = c.get("/admin/studies/new").text
+    assert 'name="clip_set:main"' in page and 'name="clip_set:practice"' in page
+    consent = "Please read this. " * 200  # longer than a plain form field may be
+    fields = {"csrf": csrf_of(page), "name": "t2", "title": "Second study",
+              "practice_set": "practice", "practice_clips": "1", "clips_per_category": "1",
+              "consent_text": consent, "target_participants": "20", "labels": "",
+              "completion_code": "T2-OK", "fast_completion": "flag"}
+    bad = c.post("/admin/studies/new", data={**fields, "clips_per_category": "40"})
+    assert bad.status_code == 422 and "Not saved" in bad.text
+    assert "clip_sets" in bad.text or "clips_per_category" in bad.text
+    assert "Second study" in bad.text and consent.strip() in bad.text  # nothing typed is lost
+    r = c.post("/admin/studies/new", data={**fields, "clip_set:main": "on"},
+               follow_redirects=False)
+    assert r.status_code == 303 and r.headers["location"] == "/admin/studies/t2/edit?saved=1"
+    with session_factory(settings.database_url)() as s:
+        study = s.scalar(select(Study).where(Study.name == "t2"))
+        assert study.status == "draft" and study.config["consent_text"] == consent.strip()
+        assert sorted(study.config["labels"].values()) == ["Robot A", "Robot B"]
+        assert len(study.clips) == 2 * 3 * 2 + 3  # the set's clips and its practice
+    # a pilot, then an edit: the pilot ran the old definition and goes
+    c.post("/admin/studies/t2/preview", data={"csrf": csrf_of(c.get("/admin").text)})
+    edit = c.get("/admin/studies/t2/edit").text
+    assert 'value="Second study"' in edit and "fastapp = Robot" in edit
+    form = {**fields, "csrf": csrf_of(edit), "title": "Second study, v2",
+            "labels": "fastapp = Robot X\neffdist = Robot Y", "clip_set:main": "on"}
+    assert c.post("/admin/studies/t2/edit", data=form, follow_redirects=False).status_code == 303
+    with session_factory(settings.database_url)() as s:
+        study = s.scalar(select(Study).where(Study.name == "t2"))
+        assert study.title == "Second study, v2"
+        assert study.config["labels"] == {"fastapp": "Robot X", "effdist": "Robot Y"}
+        assert s.scalar(select(func.count()).select_from(Participant)) == 0
+        entry = s.scalar(select(AuditEntry).where(AuditEntry.action == "study_edited"))
+        assert "1 pilot session(s) discarded" in entry.detail
+    # the record, as `legible study create` reads it; and pasted back as a new study
+    text = c.get("/admin/studies/t2/study.toml").text
+    stored = StudyConfig.model_validate(tomllib.loads(text))
+    assert stored.title == "Second study, v2" and stored.consent_text == consent.strip()
+    pasted = text.replace('name = "t2"', 'name = "t3"')
+    r = c.post("/admin/studies/new", data={"csrf": csrf_of(page), "toml": pasted},
+               follow_redirects=False)
+    assert r.status_code == 303
+    # an open study's definition is final
+    c.post("/admin/studies/t2/status", data={"csrf": csrf_of(page), "status": "open"})
+    final = c.post("/admin/studies/t2/edit", data=form)
+    assert final.status_code == 422 and "only a draft can be edited" in final.text
+    broken = c.post("/admin/studies/new", data={"csrf": csrf_of(page), "toml": "name = ["})
+    assert broken.status_code == 422 and "does not parse" in broken.text

@@ -65,13 +65,24 @@ def test_table2_and_table3_match_direct_computation(study):
         row = a.table2[(a.table2.measure == "time_ratio") & (a.table2.method == method)].iloc[0]
         assert row.n == len(x) and pytest.approx(x.mean()) == row.M
         assert pytest.approx(x.std(ddof=1)) == row.SD and row.Mdn == pytest.approx(x.median())
+    # Likert: by default one score per participant and scale, the mean of its two items
     leg = likert[likert.scale == "legibility"]
-    ref = sps.mannwhitneyu(leg.loc[leg.method == "fastapp", "value"],
-                           leg.loc[leg.method == "trajdist", "value"], method="asymptotic")
-    row = a.table3[(a.table3.measure == "legibility") & (a.table3.method_a == "fastapp")
-                   & (a.table3.method_b == "trajdist")].iloc[0]
-    assert row.p == pytest.approx(ref.pvalue) and ref.statistic == row.U
-    assert row.p_holm >= row.p
+    people = leg.groupby(["participant", "method"], as_index=False)["value"].mean()
+    for unit, sample in (("participant", people), ("item", leg)):
+        b = a if unit == "participant" else analyse(responses, likert, likert_unit="item")
+        ref = sps.mannwhitneyu(sample.loc[sample.method == "fastapp", "value"],
+                               sample.loc[sample.method == "trajdist", "value"],
+                               method="asymptotic")
+        row = b.table3[(b.table3.measure == "legibility") & (b.table3.method_a == "fastapp")
+                       & (b.table3.method_b == "trajdist")].iloc[0]
+        assert row.p == pytest.approx(ref.pvalue) and ref.statistic == row.U
+        assert row.p_holm >= row.p
+        n = b.table2[(b.table2.measure == "legibility") & (b.table2.method == "fastapp")].n
+        assert int(n.iloc[0]) == (sample.method == "fastapp").sum()
+    assert people.participant.nunique() == (people.method == "fastapp").sum()  # n is people
+    assert "one score per participant" in a.method_note
+    assert f"Based on {responses.participant.nunique()} participant(s)" in a.method_note
+    assert "two per participant" in analyse(responses, likert, likert_unit="item").method_note
 
 
 def test_planted_effects_are_found(study):

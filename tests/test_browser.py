@@ -95,10 +95,21 @@ def run_participant(page, base: str, pid: str, draw, tap_to_start: bool, shot: P
             if clips == 1 and not shot.exists():
                 page.screenshot(path=str(shot))
             page.wait_for_function("!document.getElementById('next').disabled", timeout=30000)
+            hint = page.locator("#hint").inner_text()
+            if clips == 0:  # the practice shows its answer once guessed and played
+                assert "The robot was reaching for the ball in the green dashed ring" in hint
+                page.screenshot(path=str(shot.with_name(shot.stem + "-practice-answer.png")))
+            else:  # a study clip never does
+                assert "reaching for the ball in" not in hint and "Happy with your guess" in hint
             with page.expect_navigation():
                 page.click("#next")
             clips += 1
         elif page.locator("text=How did Robot").count():
+            boxes = [page.locator(f"input[name=q1][value='{v}']").locator("xpath=..").bounding_box()
+                     for v in range(1, 6)]
+            assert all(b["width"] >= 44 and b["height"] >= 44 for b in boxes), boxes  # targets
+            assert len({round(b["y"]) for b in boxes}) == 1  # one row: no option wraps
+            page.screenshot(path=str(shot.with_name(shot.stem + "-likert.png")), full_page=True)
             for q in range(1, 7):
                 page.check(f"input[name=q{q}][value='{(q % 5) + 1}']")
             with page.expect_navigation():
@@ -145,6 +156,9 @@ def test_participant_on_a_laptop(live):
         browser.close()
     assert len(drawn) == 8 and shot.stat().st_size > 0
     check_database(settings, "LAPTOP", drawn)
+    with session_factory(settings.database_url)() as s:  # the device, as the page saw it
+        device = s.scalar(select(Participant).where(Participant.external_id == "LAPTOP")).demographics
+    assert device["viewport"] == "1280x900" and device["pointer"] == "fine"
 
 
 def test_participant_on_a_phone_with_touch(live):
@@ -254,11 +268,11 @@ def test_server_killed_mid_session_loses_nothing(settings, study_id):
     finally:
         proc.kill()
         proc.wait(10)
-    assert resumed != key  # the interrupted practice view is not shown again
+    assert resumed == key  # the practice starts again where a study clip would move on
     with session_factory(settings.database_url)() as s:
         item = s.scalar(select(SessionItem).where(SessionItem.key == key))
         goals = s.scalars(select(Stroke.goal).where(Stroke.item_id == item.id).order_by(Stroke.id)).all()
-        assert goals == [0, 2] and item.status == "interrupted"
+        assert goals == [0, 2] and item.status == "started"
 
 
 def test_two_workers_share_assignment_and_idempotency(settings, study_id):
@@ -330,7 +344,8 @@ def test_every_dashboard_page_renders_in_the_browser(live):
     pages = {"studies": "/admin", "progress": "/admin/studies/t1",
              "results": "/admin/studies/t1/results",
              "participants": "/admin/studies/t1/participants",
-             "participant": "/admin/studies/t1/participants/P00001", "audit": "/admin/audit"}
+             "participant": "/admin/studies/t1/participants/P00001", "audit": "/admin/audit",
+             "new-study": "/admin/studies/new"}
     with sync_playwright() as pw:
         browser = launch(pw)
         ctx = browser.new_context(viewport={"width": 1280, "height": 900})
@@ -351,6 +366,25 @@ def test_every_dashboard_page_renders_in_the_browser(live):
             broken = page.evaluate("[...document.images].filter(i => !i.naturalWidth).length")
             assert broken == 0, f"{name}: {broken} image(s) did not load"
             page.screenshot(path=str(artifact(f"admin-{name}.png")), full_page=True)
+        # a study set up in the form, then piloted with its banner
+        page.goto(f"{base}/admin/studies/new")
+        page.fill("input[name=name]", "t2")
+        page.fill("input[name=title]", "Set up in the browser")
+        page.check("input[name='clip_set:main']")
+        page.select_option("select[name=practice_set]", "practice")
+        page.fill("input[name=clips_per_category]", "1")
+        with page.expect_navigation():
+            page.click("text=Create as a draft")
+        assert page.url.endswith("/admin/studies/t2/edit?saved=1")
+        assert page.locator("text=Saved as a draft").count() == 1
+        page.screenshot(path=str(artifact("admin-study-draft.png")), full_page=True)
+        page.goto(f"{base}/admin")
+        with page.expect_navigation():
+            page.locator("section", has_text="Set up in the browser").locator(
+                "text=Run through it (pilot)").click()
+        assert page.locator(".pilot-banner").is_visible()
+        page.screenshot(path=str(artifact("pilot-banner.png")), full_page=True)
+        page.goto(f"{base}/admin/audit")
         assert page.locator("td:text-is('login')").count() == 1  # the audit page: this login
         phone = browser.new_context(viewport={"width": 390, "height": 844}, is_mobile=True,
                                     storage_state=ctx.storage_state())

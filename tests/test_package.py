@@ -63,6 +63,10 @@ def test_the_wheel_sets_up_and_serves_the_demo_from_an_empty_folder(installed, t
                             "print(legible.__file__, app.__file__, training.__file__)"],
                            cwd=empty, env=env, capture_output=True, text=True, check=True)
     assert all(str(installed.parent) in p for p in where.stdout.split()), where.stdout
+    paper = subprocess.run([installed / "python", "-c", "from study.paper import paper_results; "
+                            "print(paper_results().participants)"],
+                           cwd=empty, env=env, capture_output=True, text=True)
+    assert paper.stdout.strip() == "15", paper.stderr  # the paper's figures ship in the wheel
 
     setup = subprocess.run([installed / "legible", "demo", "--no-serve", "--data", "demo"],
                            cwd=empty, env=env, capture_output=True, text=True, timeout=900)

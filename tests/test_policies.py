@@ -4,7 +4,9 @@ renders, and reach the goal on scenarios they were not trained on. The README's 
 
 import pytest
 
-from legible.demo import BUNDLED, METHODS, demo_sources
+from contracts.names import METHODS
+from legible.demo import demo_sources
+from legible.policies import BUNDLED
 from training.evaluate import evaluate
 from training.policy import TrainedPolicy
 

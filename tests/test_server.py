@@ -7,7 +7,7 @@ import uuid
 from concurrent.futures import ThreadPoolExecutor
 
 import pytest
-from server_fixtures import METHODS, client, draw, start, view_of
+from server_fixtures import METHODS, client, draw, past_practice, start, view_of
 from sqlalchemy import func, select
 
 from app.db import NotMigrated, session_factory
@@ -63,7 +63,8 @@ def test_a_whole_session(settings, study_id):
         assert p.status == "completed" and p.external_id == "PID1"
         assert p.recruitment == {"PROLIFIC_PID": "PID1", "STUDY_ID": "S1"}
         assert p.demographics == {"age_band": "25-34", "gender": "female", "familiarity": 3,
-                                  "prior_studies": False}
+                                  "prior_studies": False, "screen": "1440x900",
+                                  "viewport": "1280x720", "pointer": "fine"}
         strokes = s.scalars(select(Stroke).order_by(Stroke.id)).all()
         assert len(strokes) == 2 * views
         assert [st.goal for st in strokes] == [0, 2] * views  # re-resolved by the server
@@ -128,11 +129,17 @@ def test_the_same_prolific_id_returns_to_the_same_session(settings, study_id):
         assert s.scalar(select(func.count(Participant.id))) == 1
 
 
-def test_reload_flags_the_view_interrupted_and_moves_on(settings, study_id):
+def test_a_reloaded_practice_starts_again_and_a_reloaded_clip_is_interrupted(settings, study_id):
     c = client(settings)
-    first = view_of(start(c).text)
+    practice = view_of(start(c).text)
+    assert practice["practice"] and practice["answer"] == practice_goal(settings, practice)
+    draw(c, practice, 0)
+    again = view_of(c.get("/s/t1/step").text)  # a reload of the practice page
+    assert again["key"] == practice["key"]  # shown again, not skipped
+    first = view_of(past_practice(c, c.get("/s/t1/step")).text)
+    assert not first["practice"] and "answer" not in first  # never for a study clip
     draw(c, first, 0)
-    second = view_of(c.get("/s/t1/step").text)  # a reload of the practice page
+    second = view_of(c.get("/s/t1/step").text)  # a reload of a study clip
     assert second["key"] != first["key"]
     late = draw(c, first, 1)  # a queued stroke of the interrupted view still arrives
     assert late.status_code == 200
@@ -140,7 +147,15 @@ def test_reload_flags_the_view_interrupted_and_moves_on(settings, study_id):
         item = s.scalar(select(SessionItem).where(SessionItem.key == first["key"]))
         assert item.status == "interrupted"
         assert s.scalar(select(func.count(Stroke.id)).where(Stroke.item_id == item.id)) == 2
+        done = s.scalar(select(SessionItem).where(SessionItem.key == practice["key"]))
+        assert done.status == "completed"
     assert c.post(f"/api/views/{first['key']}/complete").status_code == 200  # idempotent no-op
+
+
+def practice_goal(settings, view: dict) -> int:
+    with session_factory(settings.database_url)() as s:
+        item = s.scalar(select(SessionItem).where(SessionItem.key == view["key"]))
+        return item.clip.true_goal
 
 
 def test_one_participant_cannot_touch_anothers_data(settings, study_id):
@@ -339,3 +354,16 @@ def test_migration_0003_carries_older_studies_over(database_url):
         assert c.execute(text("SELECT video_s, scenario FROM study_clips")).one() == (5.5, "legacy:c1")
         assert c.execute(text("SELECT token_hash, token_salt FROM participants")).one() == (
             hashlib.sha256(b"tok").hexdigest(), None)
+
+
+def test_device_details_are_kept_when_well_formed_and_never_stop_anyone(settings, study_id):
+    c = client(settings)
+    c.get("/s/t1")
+    c.post("/s/t1/consent", data={"decision": "agree"})
+    r = c.post("/s/t1/demographics", data={
+        "age_band": "25-34", "gender": "female", "familiarity": "3", "prior_studies": "no",
+        "screen": "390x844", "viewport": "<script>", "pointer": "laser"})
+    assert r.status_code == 200 and "How it works" in r.text  # on to the instructions
+    with session_factory(settings.database_url)() as s:
+        answers = s.scalar(select(Participant)).demographics
+    assert (answers["screen"], answers["viewport"], answers["pointer"]) == ("390x844", None, None)

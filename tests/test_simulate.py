@@ -1,13 +1,15 @@
 """Simulated participants through the real HTTP API of a live server, then the analysis."""
 
 import json
+import math
 
+import numpy as np
 import pandas as pd
 from click.testing import CliRunner
 from sqlalchemy import func, select
 
 from app.db import session_factory
-from app.models import LikertAnswer, Participant, Stroke
+from app.models import LikertAnswer, Participant, SessionItem, Stroke
 from legible.cli import main
 
 
@@ -46,3 +48,48 @@ def test_simulate_says_when_the_server_is_unreachable(tmp_path, clips_root):
     r = CliRunner().invoke(main, ["simulate", "--url", "http://127.0.0.1:9", "--study", "t1",
                                   "--participants", "1", "--clips", str(clips_root)])
     assert r.exit_code == 1 and "cannot talk to http://127.0.0.1:9" in r.output
+
+
+def test_careless_dropping_out_and_shaky_bots_exercise_the_exclusions(live):
+    """A mix of observers, shaky hands, careless bots and dropouts, through the real API."""
+    import asyncio
+
+    from study.simulate import BotConfig, simulate
+
+    base, settings = live
+    config = BotConfig(observers=("bayes", "nearest"), motor_noise_px=12.0, careless=0.5,
+                       dropout=0.5, seed=3)
+    results = asyncio.run(simulate(base, "t1", 12, settings.clips_dir, config, concurrency=4))
+    assert [r.observer for r in results] == ["bayes", "nearest"] * 6
+    left = [r for r in results if not r.finished]
+    assert 2 <= len(left) <= 10 and all(r.views < 7 for r in left)
+    with session_factory(settings.database_url)() as s:
+        people = {p.external_id: p for p in s.scalars(select(Participant))}
+        assert {people[r.bot].status for r in left} == {"in_progress"}
+        assert {people[r.bot].status for r in results if r.finished} == {"completed"}
+        strokes = s.scalars(select(Stroke)).all()
+        assert all(st.goal == st.client_goal for st in strokes)  # the page's resolution
+        # a shaky hand: circles land off their ball, and some nearer another one
+        off = [min(math.dist(np.mean(st.points, axis=0)[:2], g) for g in item.clip.goals_px)
+               for st in strokes for item in [s.get(SessionItem, st.item_id)]]
+        assert np.median(off) > 3.0
+    # a rerun of the same bots resumes their sessions: the finished ones have nothing to do
+    again = asyncio.run(simulate(base, "t1", 12, settings.clips_dir,
+                                 BotConfig(observers=("bayes",), seed=3), concurrency=4))
+    assert all(r.finished for r in again)
+    done_before = {r.bot for r in results if r.finished}
+    assert all(r.views == 0 for r in again if r.bot in done_before)
+    with session_factory(settings.database_url)() as s:
+        assert {p.status for p in s.scalars(select(Participant))} == {"completed"}
+
+
+def test_bot_options_are_checked():
+    import pytest
+
+    from study.simulate import BotConfig
+
+    with pytest.raises(ValueError, match="in \\[0, 1\\]"):
+        BotConfig(careless=1.5)
+    r = CliRunner().invoke(main, ["simulate", "--url", "http://127.0.0.1:9", "--study", "t1",
+                                  "--clips", ".", "--observer", "bayes,psychic"])
+    assert r.exit_code == 2 and "psychic: the observers are nearest, bayes, seq2seq" in r.output

@@ -51,9 +51,13 @@ def random_scenarios(n: int, seed: int, config: EnvConfig) -> list[Scenario]:
 
 
 def run_episodes(controller: Controller, scenarios: Sequence[Scenario], config: EnvConfig,
-                 progress: bool = False) -> list[Episode]:
+                 progress: bool = False, label: str = "evaluate", position: int = 0
+                 ) -> list[Episode]:
+    """Every scenario's episode; the progress bar is named `label`, on line `position`
+    (several evaluations in parallel processes each keep a line of their own)."""
     out: list[Episode] = []
-    with tqdm(total=len(scenarios), unit="episode", desc="evaluate", disable=not progress) as bar:
+    with tqdm(total=len(scenarios), unit="episode", desc=label, position=position,
+              disable=not progress) as bar:
         for start in range(0, len(scenarios), CHUNK):
             chunk = scenarios[start:start + CHUNK]
             out.extend(record(chunk, controller, config))
@@ -82,8 +86,10 @@ def metrics(rows: Sequence[EpisodeSummary], control_period: float) -> dict:
 
 
 def evaluate(controller: Controller, config: EnvConfig, episodes: int, seed: int,
-             progress: bool = False) -> tuple[dict, list[EpisodeSummary]]:
+             progress: bool = False, label: str = "evaluate", position: int = 0
+             ) -> tuple[dict, list[EpisodeSummary]]:
     """Run `episodes` random scenarios; returns the summary and one row per episode."""
     scenarios = random_scenarios(episodes, seed, config)
-    rows = [summarize_episode(ep) for ep in run_episodes(controller, scenarios, config, progress)]
+    rows = [summarize_episode(ep) for ep in run_episodes(controller, scenarios, config, progress,
+                                                         label, position)]
     return metrics(rows, config.physics.control_period), rows

@@ -16,6 +16,7 @@ from collections.abc import Iterator
 
 from fastapi import APIRouter, HTTPException, Request
 from fastapi.responses import HTMLResponse, RedirectResponse, Response, StreamingResponse
+from pydantic import ValidationError
 from sqlalchemy import select
 
 from app.deps import (
@@ -23,6 +24,7 @@ from app.deps import (
     AdminDep,
     CsrfDep,
     FormDep,
+    LongFormDep,
     SessionDep,
     StudyConfigDep,
     StudyDep,
@@ -31,13 +33,24 @@ from app.deps import (
     get_study,
     tokens_match,
 )
-from app.models import AdminSession, AuditEntry, LikertAnswer, Participant, Stroke, Study
+from app.models import AdminSession, AuditEntry, LikertAnswer, Stroke, Study
 from app.services import accounts, dashboard
 from app.services.assignment import enrol
 from app.services.exports import KINDS, Exporter, participant_code
 from app.services.participants import new_credentials
+from app.services.studies import (
+    FORM_FIELDS,
+    StudyError,
+    clip_set_methods,
+    create_study,
+    definition_from_form,
+    definition_toml,
+    update_draft,
+)
 from app.services.withdrawal import find_participant, participant_by_code, withdraw
+from app.statuses import StudyStatus
 from contracts.exports import MEASURE_LABELS as LABELS
+from study.protocol import StudyConfig
 
 router = APIRouter(prefix="/admin", tags=["admin"], include_in_schema=False)
 
@@ -134,6 +147,89 @@ def set_status(session: SessionDep, admin: CsrfDep, study: StudyDep, form: FormD
     return RedirectResponse("/admin", status_code=303)
 
 
+# -- a study's definition: create, edit a draft, download ---------------------------------------
+def _definition_page(request: Request, admin: AdminSession, values: dict[str, str],
+                     errors: list[str], study: Study | None = None,
+                     status_code: int = 200) -> HTMLResponse:
+    sets = clip_set_methods(request.app.state.settings.clips_dir)
+    return _render(request, "definition.html", status_code, admin=admin, values=values,
+                   errors=errors, sets=sets, study=study, defaults=StudyConfig.model_fields)
+
+
+def _values_of(config: StudyConfig) -> dict[str, str]:
+    """A stored definition as the form shows it."""
+    data = config.model_dump(mode="json")
+    values = {k: "" if data.get(k) is None else str(data[k]) for k in FORM_FIELDS}
+    values.update({f"clip_set:{name}": "on" for name in config.clip_sets})
+    values["labels"] = "\n".join(f"{m} = {label}" for m, label in config.labels.items())
+    return values
+
+
+def _definition(request: Request, form: dict[str, str]) -> StudyConfig:
+    """The posted definition, validated as `legible study create` validates a file."""
+    methods_of = clip_set_methods(request.app.state.settings.clips_dir)
+    try:
+        return StudyConfig.model_validate(definition_from_form(form, methods_of))
+    except ValidationError as exc:
+        raise StudyError("; ".join(
+            f"{'.'.join(map(str, e['loc'])) or 'definition'}: {e['msg']}"
+            for e in exc.errors())) from exc
+
+
+@router.get("/studies/new", response_class=HTMLResponse)
+def new_study_form(request: Request, admin: AdminDep) -> Response:
+    defaults = {k: "" if f.default is None or f.is_required() else str(f.default)
+                for k, f in StudyConfig.model_fields.items() if k in FORM_FIELDS}
+    return _definition_page(request, admin, defaults, [])
+
+
+@router.post("/studies/new", response_class=HTMLResponse)
+def new_study(request: Request, session: SessionDep, admin: AdminDep,
+              form: LongFormDep) -> Response:
+    if not tokens_match(form.get("csrf", ""), admin.csrf_token):
+        raise HTTPException(403, "the form is missing its security token; reload the page")
+    try:
+        config = _definition(request, form)
+        study = create_study(session, config, request.app.state.settings.clips_dir,
+                             status=StudyStatus.DRAFT)
+    except StudyError as exc:  # shown with everything typed kept
+        session.rollback()
+        return _definition_page(request, admin, form, [str(exc)], status_code=422)
+    _audit(session, admin, "study_created", study, detail=f"{len(study.clips)} clips")
+    session.commit()
+    return RedirectResponse(f"/admin/studies/{study.name}/edit?saved=1", status_code=303)
+
+
+@router.get("/studies/{study_name}/edit", response_class=HTMLResponse)
+def edit_study_form(request: Request, admin: AdminDep, study: StudyDep,
+                    config: StudyConfigDep) -> Response:
+    return _definition_page(request, admin, _values_of(config), [], study)
+
+
+@router.post("/studies/{study_name}/edit", response_class=HTMLResponse)
+def edit_study(request: Request, session: SessionDep, admin: AdminDep, study: StudyDep,
+               form: LongFormDep) -> Response:
+    if not tokens_match(form.get("csrf", ""), admin.csrf_token):
+        raise HTTPException(403, "the form is missing its security token; reload the page")
+    try:
+        config = _definition(request, {**form, "name": study.name})
+        pilots = update_draft(session, study, config, request.app.state.settings.clips_dir)
+    except StudyError as exc:
+        session.rollback()
+        return _definition_page(request, admin, form, [str(exc)], study, status_code=422)
+    _audit(session, admin, "study_edited", study,
+           detail=f"{len(study.clips)} clips; {pilots} pilot session(s) discarded")
+    session.commit()
+    return RedirectResponse(f"/admin/studies/{study.name}/edit?saved=1", status_code=303)
+
+
+@router.get("/studies/{study_name}/study.toml")
+def study_toml(admin: AdminDep, study: StudyDep, config: StudyConfigDep) -> Response:
+    """The definition for the record, as `legible study create` reads it."""
+    return Response(definition_toml(config), media_type="application/toml",
+                    headers={"Content-Disposition": f'attachment; filename="{study.name}.toml"'})
+
+
 @router.get("/studies/{study_name}", response_class=HTMLResponse)
 def study_progress(request: Request, session: SessionDep, admin: AdminDep, study: StudyDep,
                    config: StudyConfigDep) -> Response:
@@ -155,8 +251,9 @@ def results(request: Request, session: SessionDep, admin: AdminDep, study: Study
             config: StudyConfigDep) -> Response:
     analysis = request.app.state.results.get(session, study,
                                              request.app.state.settings.clips_dir)
+    power = None if analysis is None else dashboard.power_now(analysis, config)
     return _render(request, "results.html", admin=admin, study=study, config=config,
-                   a=analysis, labels=LABELS)
+                   a=analysis, labels=LABELS, power=power)
 
 
 @router.get("/studies/{study_name}/results/{measure}.png")
@@ -175,10 +272,14 @@ def result_plot(measure: str, request: Request, session: SessionDep, admin: Admi
 @router.get("/studies/{study_name}/participants", response_class=HTMLResponse)
 def participants(request: Request, session: SessionDep, admin: AdminDep, study: StudyDep,
                  config: StudyConfigDep) -> Response:
-    people = session.scalars(select(Participant).where(Participant.study_id == study.id)
-                             .order_by(Participant.id)).all()
-    rows = [(participant_code(p), p, dashboard.participant_state(p, config)) for p in people]
-    return _render(request, "participants.html", admin=admin, study=study, rows=rows)
+    sort = request.query_params.get("sort", "code")
+    sort = sort if sort in dashboard.PERSON_SORTS else "code"
+    descending = request.query_params.get("desc") == "1"
+    analysis = request.app.state.results.get(session, study,
+                                             request.app.state.settings.clips_dir)
+    rows = dashboard.people_summary(session, study, config, analysis, sort, descending)
+    return _render(request, "participants.html", admin=admin, study=study, rows=rows,
+                   sort=sort, descending=descending, sorts=dashboard.PERSON_SORTS)
 
 
 @router.get("/studies/{study_name}/participants/{code}", response_class=HTMLResponse)

@@ -4,6 +4,7 @@ sequence (practice, clips, Likert blocks) → end page with the completion code.
 from __future__ import annotations
 
 import datetime as dt
+import re
 from collections.abc import Mapping
 from typing import Annotated, Literal
 
@@ -43,6 +44,7 @@ GENDERS = ("female", "male", "non-binary", "another", "prefer not to say")
 
 
 def render(request: Request, template: str, status_code: int = 200, **context) -> HTMLResponse:
+    context.setdefault("pilot", getattr(request.state, "pilot", False))
     return request.app.state.templates.TemplateResponse(request, template, context,
                                                         status_code=status_code)
 
@@ -169,6 +171,22 @@ class Demographics(BaseModel):
     prior_studies: Literal["yes", "no"]
 
 
+DEVICE_FIELDS = {"screen": re.compile(r"\d{2,5}x\d{2,5}"),
+                 "viewport": re.compile(r"\d{2,5}x\d{2,5}"),
+                 "pointer": re.compile(r"fine|coarse|none")}
+
+
+def device_of(form) -> dict[str, str | None]:
+    """What the demographics page's script tells of the device (screen and window size in
+    CSS px, the primary pointer): kept where well-formed, else blank. It never stops a
+    participant: it describes the setting, it is not an answer."""
+    out: dict[str, str | None] = {}
+    for name, pattern in DEVICE_FIELDS.items():
+        value = form.get(name)
+        out[name] = value if isinstance(value, str) and pattern.fullmatch(value) else None
+    return out
+
+
 def _demographics_page(request: Request, study: Study, error: str | None = None,
                        status_code: int = 200) -> HTMLResponse:
     return render(request, "demographics.html", status_code, study=study, ages=AGE_BANDS,
@@ -197,7 +215,8 @@ def demographics(request: Request, session: SessionDep, current: EnrolledDep,
     except ValidationError:
         return _demographics_page(request, current.study, "Please answer every question.", 422)
     participant = current.participant
-    participant.demographics = {**data.model_dump(), "prior_studies": data.prior_studies == "yes"}
+    participant.demographics = {**data.model_dump(), "prior_studies": data.prior_studies == "yes",
+                                **device_of(form)}
     flow.touch(participant)
     session.commit()
     return redirect(f"/s/{current.study.name}/instructions")
@@ -226,6 +245,9 @@ def step(request: Request, session: SessionDep, current: ParticipantDep) -> Resp
                   view={"key": item.key, "video": f"/v/{item.key}", "width": clip.width,
                         "height": clip.height, "goals": clip.goals_px,
                         "min_stroke_px": config.min_stroke_px,
+                        "practice": item.kind == "practice",
+                        # the answer only ever for a practice clip, shown after the guess
+                        **({"answer": clip.true_goal} if item.kind == "practice" else {}),
                         "next": f"/s/{study.name}/step"})
 
 

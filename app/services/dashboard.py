@@ -29,6 +29,7 @@ from app.models import (
 from app.services.assignment import dropout_cutoff
 from app.services.exports import Exporter, participant_code
 from app.statuses import ItemStatus, ParticipantStatus, StudyStatus
+from contracts.names import CATEGORIES
 from study.protocol import StudyConfig
 
 STATUSES = tuple(StudyStatus)
@@ -60,6 +61,68 @@ def participant_state(p: Participant, config: StudyConfig) -> str:
     if p.status == ParticipantStatus.COMPLETED:
         return p.status
     return "dropped" if aware(p.last_seen_at) < dropout_cutoff(config) else "in_progress"
+
+
+@dataclass(frozen=True)
+class PersonSummary:
+    """One line of the participants list."""
+
+    code: str
+    participant: Participant
+    state: str
+    views_done: int
+    views_total: int
+    accuracy: float | None  # effective / guessed completed views (pilots: not analysed)
+    median_time_ratio: float | None
+    session_s: float  # to completion, else to the last request
+    interrupted: int
+    too_fast: int
+
+    @property
+    def flags(self) -> list[str]:
+        return ([f"{self.interrupted} interrupted"] if self.interrupted else []) + \
+               ([f"{self.too_fast} too fast"] if self.too_fast else []) + \
+               (["pilot"] if self.participant.pilot else [])
+
+
+#: The participants list's sort keys (?sort=NAME); blanks sort last either way.
+PERSON_SORTS = ("code", "state", "views", "accuracy", "time_ratio", "session", "flags")
+
+
+def people_summary(session: Session, study: Study, config: StudyConfig, analysis,
+                   sort: str = "code", descending: bool = False) -> list[PersonSummary]:
+    """Per participant: views done, accuracy and median time ratio (from the live analysis,
+    which leaves pilots out), session length and flags; sorted by `sort`."""
+    people = session.scalars(select(Participant).where(Participant.study_id == study.id)
+                             .order_by(Participant.id)).all()
+    measures: dict[str, tuple[float | None, float | None]] = {}
+    if analysis is not None:
+        r = analysis.responses
+        for code, mine in r.groupby(r["participant"].astype(str)):
+            answered = mine[mine["effective"].astype(bool)
+                            | (mine["exclusion_reason"] == "incorrect")]
+            effective = mine[mine["effective"].astype(bool)]
+            measures[code] = (len(effective) / len(answered) if len(answered) else None,
+                              float(effective["time_ratio"].median()) if len(effective) else None)
+    rows = []
+    for p in people:
+        code = participant_code(p)
+        clips = [i for i in p.items if i.kind == "clip"]
+        end = aware(p.completed_at or p.last_seen_at)
+        accuracy, ratio = measures.get(code, (None, None))
+        rows.append(PersonSummary(
+            code, p, participant_state(p, config),
+            sum(i.status == ItemStatus.COMPLETED for i in clips), len(clips), accuracy, ratio,
+            (end - aware(p.created_at)).total_seconds(),
+            sum(i.status == ItemStatus.INTERRUPTED for i in clips),
+            sum(bool(i.too_fast) for i in clips)))
+    keys = {"code": lambda x: x.code, "state": lambda x: x.state,
+            "views": lambda x: x.views_done, "accuracy": lambda x: x.accuracy,
+            "time_ratio": lambda x: x.median_time_ratio, "session": lambda x: x.session_s,
+            "flags": lambda x: len(x.flags)}
+    key = keys.get(sort, keys["code"])
+    present = sorted((x for x in rows if key(x) is not None), key=key, reverse=descending)
+    return present + [x for x in rows if key(x) is None]
 
 
 def progress(session: Session, study: Study) -> Progress:
@@ -227,6 +290,22 @@ def live_results(session: Session, study: Study, clips_dir: Path):
         return None
     likert = exporter.frame("likert")
     return analyse(responses, likert if len(likert) else None)
+
+
+#: The measures whose power the results page shows (the paper's headline ones).
+POWER_MEASURES = ("trajectory_ratio", "legibility")
+
+
+def power_now(analysis, config: StudyConfig):
+    """Participants still needed for 80 % power per headline measure and pair of methods,
+    at the effect and the responses per participant seen so far (normal approximation:
+    cheap enough for every page view; `legible power` also simulates)."""
+    from study.power import PowerConfig, more_needed, power_table
+
+    obs = analysis.observations[analysis.observations.measure.isin(POWER_MEASURES)]
+    table = power_table(obs, analysis.methods, PowerConfig(
+        simulations=0, clips_per_method=config.clips_per_category * len(CATEGORIES)))
+    return more_needed(table, int(analysis.responses["participant"].nunique()))
 
 
 def box_png(analysis, measure: str) -> bytes:

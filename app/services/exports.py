@@ -109,6 +109,9 @@ CODEBOOK = {
         "gender": "demographics: gender",
         "familiarity": "demographics: familiarity with robots, 1-5",
         "prior_studies": "demographics: took part in robotics studies before (true/false)",
+        "screen": "device: screen size, CSS px (WIDTHxHEIGHT), as the browser reported it",
+        "viewport": "device: browser window size at the demographics page, CSS px",
+        "pointer": "device: primary pointer, fine (mouse, pen) or coarse (touch)",
     },
     "notes": "UTF-8, header row; times in seconds of motion time (video time minus the "
              "clip's motion_start_s) unless a column says video time. Practice views and "
@@ -265,7 +268,8 @@ def _summary(code: str, p: Participant) -> dict:
             "views_interrupted": sum(i.status == ItemStatus.INTERRUPTED for i in clips),
             "views_too_fast": sum(bool(i.too_fast) for i in clips),
             **{k: (p.demographics or {}).get(k) for k in
-               ("age_band", "gender", "familiarity", "prior_studies")}}
+               ("age_band", "gender", "familiarity", "prior_studies", "screen", "viewport",
+                "pointer")}}
 
 
 def _csv_chunks(rows: Iterable[dict], columns: list[str], every: int = 500) -> Iterator[str]:

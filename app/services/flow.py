@@ -86,8 +86,8 @@ def touch(participant: Participant) -> None:
 
 
 def current_step(session: Session, participant: Participant) -> Step:
-    """The item to show now; flags an interrupted view and moves past it, and plans the
-    blocks when the practice is done (commits)."""
+    """The item to show now; flags an interrupted study view and moves past it (a practice
+    view is shown again), and plans the blocks when the practice is done (commits)."""
     items = participant.items
     touch(participant)
     while True:
@@ -96,6 +96,11 @@ def current_step(session: Session, participant: Participant) -> Step:
         if participant.position >= len(items):
             break
         item = items[participant.position]
+        if item.kind == "practice" and item.status == ItemStatus.STARTED:
+            # a reload during the practice shows it again from the start: it measures
+            # nothing, and skipping it would leave the participant unpractised
+            item.started_at = now()
+            break
         if item.kind in VIEW_KINDS and item.status == ItemStatus.STARTED:
             item.status = ItemStatus.INTERRUPTED
             item.completed_at = now()

@@ -1,7 +1,9 @@
-"""Creating a study from its TOML definition and the clip sets' manifests."""
+"""Creating a study from its definition (TOML or the dashboard's form) and the clip sets'
+manifests, and editing a draft."""
 
 from __future__ import annotations
 
+import tomllib
 from collections.abc import Iterable
 from pathlib import Path
 
@@ -9,7 +11,8 @@ import numpy as np
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
-from app.models import Study, StudyClip
+from app.models import Participant, Study, StudyClip
+from app.services.withdrawal import withdraw
 from app.statuses import StudyStatus
 from contracts.manifest import Manifest, ManifestError
 from study.protocol import StudyConfig, plan_blocks
@@ -36,16 +39,49 @@ def clips_by_method(clips: Iterable[StudyClip]) -> dict[str, list[dict]]:
     return by_method
 
 
-def create_study(session: Session, config: StudyConfig, clips_dir: Path) -> Study:
+def create_study(session: Session, config: StudyConfig, clips_dir: Path,
+                 status: StudyStatus = StudyStatus.OPEN) -> Study:
+    """A study and its clips, checked to be runnable (the CLI opens it at once; the
+    dashboard creates a draft, to be edited and piloted first)."""
     if session.scalar(select(Study).where(Study.name == config.name)):
         raise StudyError(f"a study named {config.name!r} exists already")
-    study = Study(name=config.name, title=config.title, status=StudyStatus.OPEN,
+    study = Study(name=config.name, title=config.title, status=status,
                   config=config.model_dump(mode="json"))
     session.add(study)
+    _add_clips(study, config, clips_dir)
+    session.flush()
+    return study
+
+
+def update_draft(session: Session, study: Study, config: StudyConfig, clips_dir: Path) -> int:
+    """A draft's new definition, its clips read again; returns how many pilot sessions were
+    discarded (they ran the old definition; a draft has served nobody else)."""
+    if study.status != StudyStatus.DRAFT:
+        raise StudyError(f"{study.name!r} is {study.status}: only a draft can be edited")
+    if config.name != study.name:
+        raise StudyError("a study's name cannot change (it is in its participant link)")
+    people = session.scalars(select(Participant).where(Participant.study_id == study.id)).all()
+    if any(not p.pilot for p in people):
+        raise StudyError(f"{sum(not p.pilot for p in people)} participant(s) have started: "
+                         "the definition is final")
+    for pilot in people:
+        withdraw(session, pilot)
+    for clip in list(study.clips):
+        session.delete(clip)
+    study.clips.clear()
+    session.flush()
+    study.title, study.config = config.title, config.model_dump(mode="json")
+    _add_clips(study, config, clips_dir)
+    session.flush()
+    return len(people)
+
+
+def _add_clips(study: Study, config: StudyConfig, clips_dir: Path) -> None:
     counts: dict[tuple[str, str], int] = {}
     sets = [(s, False) for s in config.clip_sets]
     if config.practice_set:
         sets.append((config.practice_set, True))
+    new: list[StudyClip] = []
     for clip_set, practice in sets:
         manifest = _manifest(clips_dir, clip_set)
         for clip in manifest.clips:
@@ -53,7 +89,7 @@ def create_study(session: Session, config: StudyConfig, clips_dir: Path) -> Stud
                 continue
             if not (clips_dir / clip_set / clip.file).is_file():
                 raise StudyError(f"clip set {clip_set!r}: {clip.file} is missing")
-            study.clips.append(StudyClip(
+            new.append(StudyClip(
                 clip_id=clip.id, clip_set=clip_set, file=clip.file, method=clip.method,
                 category=clip.category, true_goal=clip.true_goal,
                 goals_px=[list(p) for p in clip.goals_px], width=manifest.clip_set.width,
@@ -71,13 +107,64 @@ def create_study(session: Session, config: StudyConfig, clips_dir: Path) -> Stud
                 raise StudyError(f"method {method!r} has {have} {category} clips; each block "
                                  f"needs {config.clips_per_category}")
     try:  # a session of every block must be possible without showing a scene twice
-        plan_blocks(clips_by_method(study.clips), config.methods, config.clips_per_category,
+        plan_blocks(clips_by_method(new), config.methods, config.clips_per_category,
                     config.categories, {}, np.random.default_rng(0))
     except ValueError as exc:
         raise StudyError(str(exc)) from exc
-    practice_have = sum(1 for c in study.clips if c.practice)
+    practice_have = sum(1 for c in new if c.practice)
     if practice_have < config.practice_clips:
         raise StudyError(f"{config.practice_clips} practice clips wanted, {practice_have} found "
                          "(set practice_set)")
-    session.flush()
-    return study
+    study.clips.extend(new)
+
+
+def clip_set_methods(clips_dir: Path) -> dict[str, list[str]]:
+    """Every clip set under the clips folder and the methods it holds (the dashboard's
+    choice of sets, and the methods whose labels it draws)."""
+    from contracts.manifest import manifests_under
+
+    return {folder.name: sorted({c.method for c in m.clips})
+            for folder, m in manifests_under(clips_dir)}
+
+
+def definition_from_form(fields: dict[str, str], methods_of: dict[str, list[str]]) -> dict:
+    """The dashboard form as a study definition (what StudyConfig then validates, as it
+    validates a TOML file): blank fields take their defaults, ticked sets are the clip
+    sets, and without labels each method of the chosen sets gets a random one."""
+    if fields.get("toml", "").strip():
+        try:
+            return tomllib.loads(fields["toml"])
+        except tomllib.TOMLDecodeError as exc:
+            raise StudyError(f"the TOML text does not parse: {exc}") from exc
+    out: dict = {k: v.strip() for k, v in fields.items()
+                 if k in FORM_FIELDS and v.strip() != ""}
+    out["clip_sets"] = [name for name in methods_of if fields.get(f"clip_set:{name}") == "on"]
+    labels = {}
+    for line in fields.get("labels", "").splitlines():
+        if line.strip():
+            method, sep, label = line.partition("=")
+            if not sep:
+                raise StudyError(f"labels: write each as method = label ({line.strip()!r})")
+            labels[method.strip()] = label.strip()
+    if labels:
+        out["labels"] = labels
+    else:
+        practice = out.get("practice_set")
+        out["methods"] = sorted({m for s in out["clip_sets"] if s != practice
+                                 for m in methods_of[s]})
+    return out
+
+
+#: The dashboard form's plain fields (StudyConfig's names; clip sets and labels apart).
+FORM_FIELDS = ("name", "title", "practice_set", "practice_clips", "clips_per_category",
+               "consent_text", "duration_minutes", "contact", "withdrawal_text",
+               "completion_code", "redirect_url", "target_participants", "dropout_minutes",
+               "min_stroke_px", "fast_completion")
+
+
+def definition_toml(config: StudyConfig) -> str:
+    """The definition as `legible study create` reads it (None fields left out)."""
+    import tomli_w
+
+    return tomli_w.dumps({k: v for k, v in config.model_dump(mode="json").items()
+                          if v is not None})

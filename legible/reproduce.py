@@ -1,0 +1,433 @@
+"""`legible reproduce`: the paper's Section V in one command, our figures beside its own.
+
+Stages, each resuming from what is on disk in the output folder (so Ctrl-C is safe and a
+rerun continues):
+
+1. policies: the bundled ones, or (--train) the three retrained into DIR/runs/ by the
+   bundled recipe, in parallel processes;
+2. evaluate: `legible evaluate` on --episodes random motions per method (DIR/evaluation/);
+3. clips: the study set and a practice set, rendered as `legible render` does (DIR/clips/);
+4. study: a fresh database (SQLite DIR/study.db unless --db), one study per observer with
+   the paper's protocol (5 clips per category per block when the set allows);
+5. bots: the real server (`legible serve`, a subprocess on a free loopback port) and
+   --participants bots per observer through HTTP; a bot rerun resumes its session;
+6. analysis: the export and `legible analyze` per observer (DIR/analysis/OBSERVER/), the
+   power table, Fig. 6 (one scenario per category) and Fig. 7 (each policy's curves);
+7. report: DIR/report.md, report.html, comparison.csv (always rewritten, from disk only).
+
+It orchestrates training/, app/ and study/, so it lives in the command-line layer.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import secrets
+import shutil
+import socket
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from contextlib import ExitStack, contextmanager
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import pandas as pd
+from tqdm import tqdm
+
+from contracts.names import CATEGORIES, METHODS
+from legible.policies import (
+    BUNDLED,
+    BUNDLED_RECIPE,
+    METHOD_RECIPE,
+    complete,
+    policy_sources,
+    recipe_args,
+)
+
+#: Scenario seed of the Section V evaluation (`legible evaluate`'s default): the clip set
+#: has its own seed, which stays secret in a real study.
+EVALUATION_SEED = 0
+PRACTICE_SEED_OFFSET = 1000
+#: Fig. 6 draws the first scenario of each category (evaluation seed) on which all three
+#: methods succeed, looking this far.
+FIG6_TRIES = 10
+#: The stages in the order they run (the report lists their times so).
+STAGES = ("policies", "evaluate", "clips", "study", "bots", "analysis")
+
+
+def _evaluate(run: Path, episodes: int, position: int, progress: bool) -> dict:
+    """`legible evaluate RUN` without writing into RUN (a worker process's job)."""
+    from training.evaluate import evaluate
+    from training.policy import TrainedPolicy
+
+    agent = TrainedPolicy(run)
+    summary, _ = evaluate(agent, agent.config, episodes, EVALUATION_SEED, progress,
+                          label=f"evaluate {run.name}", position=position)
+    return summary
+
+
+def _stop(proc: subprocess.Popen) -> None:
+    """End a child process (training, the server) that is still running."""
+    if proc.poll() is None:
+        proc.terminate()
+        proc.wait()
+
+
+class ReproduceError(RuntimeError):
+    """A stage cannot go on; the message says what to change."""
+
+
+@dataclass(frozen=True)
+class ReproduceConfig:
+    out: Path
+    train: bool = False
+    per_category: int = 30
+    participants: int = 15
+    observers: tuple[str, ...] = ("bayes", "nearest", "seq2seq")
+    episodes: int = 8000
+    db_url: str | None = None
+    seed: int | None = None
+    workers: int = field(default_factory=lambda: max(1, os.cpu_count() or 1))
+    #: Bots' behaviour (`legible simulate`'s options).
+    delay_s: float = 0.6
+    noise: float = 0.0
+    motor_noise_px: float = 0.0
+    careless: float = 0.0
+    dropout: float = 0.0
+    power_simulations: int = 200
+    progress: bool = True
+
+    def __post_init__(self) -> None:
+        if self.per_category < len(METHODS):
+            raise ReproduceError(f"--per-category must be at least {len(METHODS)}: a session "
+                                 "shows no scene twice, so each block needs scenes of its own")
+        if self.participants < 1 or self.episodes < 1:
+            raise ReproduceError("--participants and --episodes must be positive")
+
+    @property
+    def clips_per_category(self) -> int:
+        """Clips per category in a block: the paper's 5, fewer where the set is smaller."""
+        return min(5, self.per_category // len(METHODS))
+
+
+class Reproduction:
+    """One output folder and its stages."""
+
+    def __init__(self, config: ReproduceConfig):
+        self.config = config
+        self.out = Path(config.out)
+        self.out.mkdir(parents=True, exist_ok=True)
+        self.state_path = self.out / "reproduce.json"
+        self.state = json.loads(self.state_path.read_text()) if self.state_path.exists() else {}
+
+    # -- bookkeeping ---------------------------------------------------------------------
+    def _save(self) -> None:
+        tmp = self.state_path.with_suffix(".tmp")
+        tmp.write_text(json.dumps(self.state, indent=1, sort_keys=True))
+        tmp.replace(self.state_path)
+
+    @contextmanager
+    def _stage(self, name: str) -> Iterator[None]:
+        began = time.perf_counter()
+        if self.config.progress:
+            tqdm.write(f"== {name}")
+        yield
+        # the time of the run that completed the stage; a rerun that finds it done keeps it
+        # (so the report, which shows it, regenerates byte for byte)
+        self.state.setdefault("stage_seconds", {}).setdefault(
+            name, round(time.perf_counter() - began, 1))
+        self._save()
+
+    @property
+    def runs(self) -> Path:
+        return self.out / "runs" if self.config.train else BUNDLED
+
+    @property
+    def clips(self) -> Path:
+        return self.out / "clips"
+
+    @property
+    def db_url(self) -> str:
+        return self.config.db_url or f"sqlite:///{(self.out / 'study.db').resolve()}"
+
+    def seed(self) -> int:
+        """The clip set's seed: given, else the one recorded, else drawn and recorded."""
+        if self.config.seed is not None:
+            seed = self.config.seed
+        else:
+            seed = self.state.get("seed", secrets.randbelow(2**31))
+        if self.state.get("seed", seed) != seed:
+            raise ReproduceError(f"{self.out} holds a run with --seed {self.state['seed']}; "
+                                 "give that seed or another --out")
+        self.state["seed"] = seed
+        self._save()
+        return seed
+
+    # -- stages ----------------------------------------------------------------------------
+    def run_all(self) -> dict[str, Path]:
+        seed = self.seed()
+        steps = {"policies": self.policies, "evaluate": self.evaluate,
+                 "clips": lambda: self.render(seed), "study": self.create_studies,
+                 "bots": self.bots, "analysis": self.analysis}
+        for name in STAGES:
+            with self._stage(name):
+                steps[name]()
+            if name == "policies":
+                self.check_policies()
+        return self.report()
+
+    def check_policies(self) -> None:
+        """Every later stage rests on the policies: a folder made with others is refused
+        (its evaluations, clips and bots would silently mix two sets)."""
+        from training.joint import latest_checkpoint, run_digest
+
+        runs = {m: f"{latest_checkpoint(self.runs / m).iteration}:{run_digest(self.runs / m)}"
+                for m in METHODS}
+        if self.state.setdefault("policies", runs) != runs:
+            raise ReproduceError(f"{self.out} was made with other policies than "
+                                 f"{self.runs}; reproduce into another --out")
+        self._save()
+
+    def policies(self) -> None:
+        if not self.config.train:
+            if not complete(BUNDLED):
+                raise ReproduceError(f"the bundled policies are missing from {BUNDLED}; "
+                                     "retrain them with --train")
+            return
+        with ExitStack() as stack:
+            procs = []
+            for method in METHODS:
+                run = self.runs / method
+                if (run / "done").exists():
+                    continue
+                args = [sys.executable, "-m", "legible.cli", "train", "--reward", method,
+                        "--quiet", "--out", str(run)]
+                recipe = {**BUNDLED_RECIPE, **METHOD_RECIPE[method]}
+                if (run / "config.json").exists():  # resumes exactly where it stopped
+                    args += ["--resume", f"--iterations={recipe['iterations']}"]
+                else:
+                    args += recipe_args(recipe)
+                run.parent.mkdir(parents=True, exist_ok=True)
+                log = stack.enter_context(open(self.runs / f"{method}.log", "a"))
+                proc = subprocess.Popen(args, stdout=log, stderr=log)
+                stack.callback(_stop, proc)
+                procs.append((method, run, proc, log))
+            for method, run, proc, log in tqdm(procs, desc="training", unit="policy",
+                                               disable=not self.config.progress):
+                if proc.wait() != 0:
+                    raise ReproduceError(f"training {method} failed: see {log.name}")
+                (run / "done").touch()
+
+    def evaluate(self) -> None:
+        """The three methods at once, one process each (as many as --workers allow)."""
+        import multiprocessing
+        from concurrent.futures import ProcessPoolExecutor
+
+        folder = self.out / "evaluation"
+        folder.mkdir(exist_ok=True)
+        want = {"episodes": self.config.episodes, "seed": EVALUATION_SEED}
+        todo = [m for m in METHODS if not (folder / f"{m}.json").exists()
+                or {k: json.loads((folder / f"{m}.json").read_text()).get(k) for k in want} != want]
+        if not todo:
+            return
+        with ProcessPoolExecutor(min(len(todo), self.config.workers),
+                                 mp_context=multiprocessing.get_context("spawn")) as pool:
+            jobs = {m: pool.submit(_evaluate, self.runs / m, self.config.episodes, k,
+                                   self.config.progress) for k, m in enumerate(todo)}
+            for method, job in jobs.items():
+                (folder / f"{method}.json").write_text(
+                    json.dumps({**want, "method": method, **job.result()}, indent=1))
+
+    def render(self, seed: int) -> None:
+        from training.clips import Source, build_clip_set
+        from training.controllers import ScriptedController
+
+        bar = tqdm if self.config.progress else None
+        build_clip_set(policy_sources(self.runs, "retrained" if self.config.train else "bundled"),
+                       "study", self.clips, per_category=self.config.per_category, seed=seed,
+                       workers=self.config.workers, progress=bar)
+        practice = Source("practice", "controller:scripted", ScriptedController)
+        build_clip_set([practice], "practice", self.clips, per_category=1,
+                       seed=seed + PRACTICE_SEED_OFFSET, workers=1, progress=bar)
+
+    def study_name(self, observer: str) -> str:
+        return f"reproduce-{observer}"
+
+    def create_studies(self) -> None:
+        from sqlalchemy import select
+
+        from app.db import session_factory, upgrade
+        from app.models import Study
+        from app.services.studies import StudyError, create_study
+        from study.protocol import StudyConfig
+
+        upgrade(self.db_url)
+        with session_factory(self.db_url)() as session:
+            for observer in self.config.observers:
+                name = self.study_name(observer)
+                if session.scalar(select(Study).where(Study.name == name)) is not None:
+                    continue
+                config = StudyConfig.model_validate({
+                    "name": name, "title": f"Reproduction ({observer} bots)",
+                    "clip_sets": ["study"], "practice_set": "practice", "practice_clips": 1,
+                    "clips_per_category": self.config.clips_per_category,
+                    "methods": list(METHODS), "target_participants": self.config.participants,
+                    # bots do not wait out the clips; their views are kept and flagged
+                    "fast_completion": "flag"})
+                try:
+                    create_study(session, config, self.clips)
+                except StudyError as exc:
+                    raise ReproduceError(str(exc)) from exc
+            session.commit()
+
+    def bots(self) -> None:
+        import asyncio
+
+        from study.observers import ObserverConfig
+        from study.simulate import BotConfig, SimulationError, simulate
+
+        todo = [o for o in self.config.observers
+                if not (self.out / "bots" / f"{o}.json").exists()]
+        if not todo:
+            return
+        (self.out / "bots").mkdir(exist_ok=True)
+        with self.server() as url:
+            for observer in todo:
+                cfg = BotConfig(
+                    (observer,), ObserverConfig(reaction_delay_s=self.config.delay_s,
+                                                predictor=str(self.runs / "trajdist")),
+                    self.config.noise, self.config.motor_noise_px, self.config.careless,
+                    self.config.dropout, seed=self.state["seed"])
+                with tqdm(total=self.config.participants, unit="bot", desc=f"{observer} bots",
+                          disable=not self.config.progress) as bar:
+                    try:
+                        # one bot at a time: the sessions are planned in the same order on
+                        # every run, whatever the machine's speed
+                        results = asyncio.run(simulate(url, self.study_name(observer),
+                                                       self.config.participants, self.clips,
+                                                       cfg, concurrency=1, prefix=observer,
+                                                       progress=bar))
+                    except SimulationError as exc:
+                        raise ReproduceError(str(exc)) from exc
+                (self.out / "bots" / f"{observer}.json").write_text(
+                    json.dumps([asdict(r) | {"seconds": round(r.seconds, 2)} for r in results],
+                               indent=1))
+
+    @contextmanager
+    def server(self) -> Iterator[str]:
+        """`legible serve` on a free loopback port for the length of the block."""
+        import httpx
+
+        with socket.socket() as s:
+            s.bind(("127.0.0.1", 0))
+            port = s.getsockname()[1]
+        env = {**os.environ, "LEGIBLE_DATABASE_URL": self.db_url,
+               "LEGIBLE_CLIPS_DIR": str(self.clips), "LEGIBLE_DATA_DIR": str(self.out / "server"),
+               # every bot comes from this machine's address
+               "LEGIBLE_ENROL_MAX_PER_CLIENT": "0"}
+        url = f"http://127.0.0.1:{port}"
+        with open(self.out / "server.log", "a") as log:
+            proc = subprocess.Popen([sys.executable, "-m", "legible.cli", "serve", "--port",
+                                     str(port)], env=env, stdout=log, stderr=log)
+            try:
+                for _ in range(300):
+                    if proc.poll() is not None:
+                        raise ReproduceError(f"the server did not start: see {log.name}")
+                    try:
+                        if httpx.get(f"{url}/api/health", timeout=1).status_code == 200:
+                            break
+                    except httpx.HTTPError:
+                        time.sleep(0.1)
+                else:
+                    raise ReproduceError(f"the server did not answer: see {log.name}")
+                yield url
+            finally:
+                _stop(proc)
+
+    def analysis(self) -> None:
+        from app.db import session_factory
+        from app.services.exports import Exporter, find_study
+        from study.power import PowerConfig, power_table
+        from study.report import write_report
+
+        for observer in self.config.observers:
+            folder = self.out / "analysis" / observer
+            if (folder / "power.csv").exists():
+                continue
+            with session_factory(self.db_url)() as session:
+                exporter = Exporter(session, find_study(session, self.study_name(observer)),
+                                    self.clips)
+                exporter.write(folder / "export")
+            result = self._analysed(folder / "export")
+            write_report(result, folder, f"Reproduction: {observer} bots")
+            power_table(result.observations, result.methods,
+                        PowerConfig(simulations=self.config.power_simulations,
+                                    clips_per_method=3 * self.config.clips_per_category)
+                        ).to_csv(folder / "power.csv", index=False)
+        self.figures()
+
+    @staticmethod
+    def _analysed(export: Path):
+        """The analysis of one exported study, read back as `legible analyze` reads it."""
+        from study import tidy
+        from study.report import analyse
+
+        likert = tidy.read_likert(export / "likert.csv")
+        return analyse(tidy.read_responses(export / "responses.csv"),
+                       likert if len(likert) else None)
+
+    def figures(self) -> None:
+        """Fig. 6 (the three policies on one evaluation scenario per category) and Fig. 7
+        (each policy's training curves, as `legible train` drew them)."""
+        from training.plots import plot_paths
+        from training.policy import TrainedPolicy
+        from training.recording import record
+        from training.scenarios import scenario
+
+        folder = self.out / "figures"
+        folder.mkdir(exist_ok=True)
+        agents = [TrainedPolicy(self.runs / m) for m in METHODS]
+        for category in CATEGORIES:
+            path = folder / f"fig6_{category}.png"
+            if path.exists():
+                continue
+            for index in range(FIG6_TRIES):  # an example, as the paper's: all three succeed
+                sc = scenario(EVALUATION_SEED, category, index, agents[0].config)
+                episodes = {a.method: record([sc], a, a.config)[0] for a in agents}
+                if all(e.outcome == "success" for e in episodes.values()):
+                    break
+            plot_paths(episodes, path)
+        for method in METHODS:
+            curves = self.runs / method / "training.png"
+            if curves.exists():
+                shutil.copyfile(curves, folder / f"fig7_{method}.png")
+
+    def report(self) -> dict[str, Path]:
+        """The report from what is on disk (nothing is recomputed)."""
+        from study.reproduction import Run, write
+
+        analyses, power = {}, {}
+        for observer in self.config.observers:
+            folder = self.out / "analysis" / observer
+            analyses[observer] = self._analysed(folder / "export")
+            power[observer] = pd.read_csv(folder / "power.csv")
+        evaluations = {m: json.loads((self.out / "evaluation" / f"{m}.json").read_text())
+                       for m in METHODS}
+        stage = self.state.get("stage_seconds", {})
+        facts = {"policies": "retrained (--train)" if self.config.train else "bundled",
+                 "clip seed": self.state["seed"], "per category": self.config.per_category,
+                 "clips per category per block": self.config.clips_per_category,
+                 "bots per observer": self.config.participants,
+                 "observers": ", ".join(self.config.observers),
+                 "evaluation episodes per method": self.config.episodes,
+                 **{f"stage {k} (s)": stage[k] for k in STAGES if k in stage}}
+        figures = {
+            "Fig. 6: one scenario per category": [f"figures/fig6_{c}.png" for c in CATEGORIES],
+            "Fig. 7: training curves": [f"figures/fig7_{m}.png" for m in METHODS
+                                        if (self.out / "figures" / f"fig7_{m}.png").exists()],
+            "Box plots": [f"analysis/{o}/box_{m}.png" for o in self.config.observers
+                          for m in ("trajectory_ratio", "time_ratio", "legibility")
+                          if (self.out / "analysis" / o / f"box_{m}.png").exists()]}
+        return write(Run(facts, evaluations, analyses, power, figures), self.out)

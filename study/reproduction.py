@@ -1,0 +1,209 @@
+"""The report of `legible reproduce`: our figures beside the paper's, and what holds.
+
+Pure on what the run left on disk (the analyses per observer, the evaluations, the power
+tables), so the report regenerates byte for byte from the same folder.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import pandas as pd
+from jinja2 import Environment, PackageLoader, select_autoescape
+
+from contracts.exports import MEASURE_LABELS, OBJECTIVE
+from contracts.names import METHODS
+from study.paper import comparison, length_ratios, paper_results
+from study.power import shown
+from study.report import Analysis, fmt_p, fmt_value, markdown_table
+from study.tables import display_name
+
+ALPHA = 0.05
+#: The paper's own verdicts on its hypotheses (Section V-B).
+PAPER_VERDICTS = {"H1": "supported", "H2": "partially supported"}
+
+
+@dataclass
+class Run:
+    """What one `legible reproduce` folder holds, as the report reads it."""
+
+    facts: dict[str, object]  # what was run: seed, sizes, policies, stage times
+    evaluations: dict[str, dict]  # method → `legible evaluate` summary
+    analyses: dict[str, Analysis]  # observer → its bots' analysis
+    power: dict[str, pd.DataFrame]  # observer → study.power.power_table
+    figures: dict[str, list[str]] = field(default_factory=dict)  # section → image paths
+
+
+def comparison_table(run: Run) -> pd.DataFrame:
+    """comparison.csv: every Table II cell of the paper beside each observer's."""
+    return pd.concat([comparison(a.table2, observer) for observer, a in run.analyses.items()],
+                     ignore_index=True)
+
+
+def _table2_side_by_side(run: Run) -> pd.DataFrame:
+    paper = paper_results()
+    rows = []
+    for measure in MEASURE_LABELS:
+        for method in METHODS:
+            digits = 3 if measure.endswith("_ratio") else 2  # as the paper prints them
+            pm, psd, _ = paper.table2[measure][method]
+            row = {"Measure": MEASURE_LABELS[measure], "Method": display_name(method),
+                   "paper": f"{pm:.{digits}f} ({psd:.{digits}f})"}
+            for observer, a in run.analyses.items():
+                d = a.table2[(a.table2.measure == measure) & (a.table2.method == method)]
+                row[observer] = ("–" if d.empty or math.isnan(d.M.iloc[0]) else
+                                 f"{d.M.iloc[0]:.{digits}f} ({fmt_value(d.SD.iloc[0], digits)}) "
+                                 f"n={int(d.n.iloc[0])}")
+            rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def _p_holm(a: Analysis, measure: str, x: str, y: str) -> float:
+    t = a.table3
+    row = t[(t.measure == measure) & (((t.method_a == x) & (t.method_b == y))
+                                      | ((t.method_a == y) & (t.method_b == x)))]
+    return float(row.p_holm.iloc[0]) if len(row) else math.nan
+
+
+PAIRS = [("fastapp", "effdist"), ("fastapp", "trajdist"), ("effdist", "trajdist")]
+
+
+def _table3_side_by_side(run: Run) -> pd.DataFrame:
+    paper = paper_results()
+    rows = []
+    for measure in MEASURE_LABELS:
+        for x, y in PAIRS:
+            row = {"Measure": MEASURE_LABELS[measure],
+                   "Pair": f"{display_name(x)} vs. {display_name(y)}",
+                   "paper": paper.p(measure, x, y)}
+            for observer, a in run.analyses.items():
+                row[observer] = fmt_p(_p_holm(a, measure, x, y))
+            rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def _paper_significant(text: str) -> bool:
+    return text.startswith("<") or float(text) < ALPHA
+
+
+def findings(run: Run) -> list[str]:
+    """'What holds and what does not', one sentence per claim, from the numbers."""
+    paper = paper_results()
+    out = []
+    ratios = length_ratios(run.evaluations)
+    if ratios["ours_M"].notna().all():
+        ours = {r.method: r.ours_vs_fastapp for r in ratios.itertuples()}
+        theirs = {r.method: r.paper_vs_fastapp for r in ratios.itertuples()}
+        order_ours = sorted(METHODS, key=lambda m: -ours[m])
+        order_paper = sorted(METHODS, key=lambda m: -theirs[m])
+        out.append(
+            f"Path length / start–goal distance: EffDist ×{ours['effdist']:.2f} and TrajDist "
+            f"×{ours['trajdist']:.2f} FastApp's (paper ×{theirs['effdist']:.2f} and "
+            f"×{theirs['trajdist']:.2f}); the paper's ordering "
+            f"({' > '.join(map(display_name, order_paper))}) "
+            + ("holds." if order_ours == order_paper else
+               f"does not hold (ours: {' > '.join(map(display_name, order_ours))})."))
+    comp = comparison_table(run) if run.analyses else pd.DataFrame()
+    for observer, a in run.analyses.items():
+        mine = comp[comp.observer == observer]
+        holds_for = {m for m in MEASURE_LABELS
+                     if mine.loc[mine.measure == m, "ordering_holds"].eq(True).any()}
+        held = [label for m, label in MEASURE_LABELS.items() if m in holds_for]
+        missed = [label for m, label in MEASURE_LABELS.items() if m not in holds_for]
+        out.append(f"{observer} bots: the paper's ordering of the methods holds for "
+                   f"{', '.join(held) or 'no measure'}"
+                   + (f"; not for {', '.join(missed)}." if missed else "."))
+        agree: list[str] = []
+        disagree: list[str] = []
+        for measure in OBJECTIVE:
+            for x, y in PAIRS:
+                significant = _paper_significant(paper.p(measure, x, y))
+                p = _p_holm(a, measure, x, y)
+                name = f"{MEASURE_LABELS[measure]} {display_name(x)}–{display_name(y)}"
+                if math.isnan(p):
+                    continue
+                (agree if (p < ALPHA) == significant else disagree).append(
+                    f"{name} ({'' if significant else 'not '}significant in the paper, p_holm "
+                    f"{fmt_p(p)} here)")
+        out.append(f"{observer} bots, Table III's objective measures: {len(agree)} of "
+                   f"{len(agree) + len(disagree)} comparisons agree with the paper on "
+                   f"significance at α = {ALPHA}"
+                   + (f"; they differ on {'; '.join(disagree)}." if disagree else "."))
+        for h in a.hypotheses:
+            out.append(f"{observer} bots, {h.name}: {h.verdict} (the paper: "
+                       f"{PAPER_VERDICTS.get(h.name, '–')}). The bots' Likert answers follow a "
+                       "stated rule from their own accuracy and timing: this checks the "
+                       "pipeline, not people.")
+    return out
+
+
+def _power_rows(run: Run) -> pd.DataFrame:
+    rows = []
+    for observer, table in run.power.items():
+        for t in table.itertuples():
+            if t.measure not in ("trajectory_ratio", "time_ratio", "legibility"):
+                continue
+            rows.append({"Observer": observer, "Measure": MEASURE_LABELS.get(t.measure, t.measure),
+                         "Pair": f"{display_name(t.method_a)} vs. {display_name(t.method_b)}",
+                         "d": t.d, "P(A>B)": t.p_superiority,
+                         "power now": t.power_now, "participants (normal)": shown(t.needed_normal),
+                         "participants (simulated)": shown(t.needed_simulated)})
+    return pd.DataFrame(rows)
+
+
+_TEMPLATES = Environment(loader=PackageLoader("study", "templates"),
+                         autoescape=select_autoescape(["html", "j2"]))
+
+
+def write(run: Run, out: Path) -> dict[str, Path]:
+    """report.md, report.html, comparison.csv, length_ratios.csv and power.csv in `out`."""
+    paper = paper_results()
+    files = {"comparison.csv": out / "comparison.csv",
+             "length_ratios.csv": out / "length_ratios.csv", "power.csv": out / "power.csv"}
+    comparison_table(run).to_csv(files["comparison.csv"], index=False)
+    ratios = length_ratios(run.evaluations)
+    ratios.to_csv(files["length_ratios.csv"], index=False)
+    power = pd.concat([t.assign(observer=o) for o, t in run.power.items()], ignore_index=True) \
+        if run.power else pd.DataFrame()
+    power.to_csv(files["power.csv"], index=False)
+
+    facts = pd.DataFrame({"": list(run.facts), "value": [str(v) for v in run.facts.values()]})
+    shown_ratios = ratios.assign(method=ratios.method.map(display_name))
+    sections = [
+        ("What was run", facts, ""),
+        ("Section V: path length / start–goal distance", shown_ratios,
+         f"{int(ratios.episodes.max())} random motions per method (the paper: 8000)."),
+        ("Table II beside the paper's: M (SD)", _table2_side_by_side(run),
+         f"Columns: the paper ({paper.participants} people; "
+         + ", ".join(f"{display_name(m)} {n} effective responses"
+                     for m, n in paper.effective_responses.items())
+         + ") and each observer's bots ("
+         + ", ".join(f"{o}: {a.responses.participant.nunique()} bots, "
+                     f"{int(a.responses.effective.astype(bool).sum())} effective responses"
+                     for o, a in run.analyses.items()) + ")."),
+        ("Table III beside the paper's: Holm-adjusted p (Wilcoxon rank-sum)",
+         _table3_side_by_side(run), "The paper prints its p without saying whether adjusted."),
+        ("Power: participants needed for 80 % power at α = 0.05", _power_rows(run),
+         "Rank-sum test, by the normal approximation (Noether) and by resampling the bots; "
+         "at the protocol's clips per participant and the exclusion rate seen (study.power)."),
+    ]
+    holds = findings(run)
+    md = ["# Reproduction of Zhao, Fan et al., Section V", "", f"Paper: {paper.citation}", "",
+          "## What holds and what does not", "", *[f"- {line}" for line in holds], ""]
+    for heading, frame, note in sections:
+        md += [f"## {heading}", ""] + ([note, ""] if note else []) + [markdown_table(frame), ""]
+    for heading, images in run.figures.items():
+        md += [f"## {heading}", ""] + [f"![{Path(i).stem}]({i})" for i in images] + [""]
+    files["report.md"] = out / "report.md"
+    files["report.md"].write_text("\n".join(md), encoding="utf-8")
+    page = _TEMPLATES.get_template("reproduce.html.j2").render(
+        citation=paper.citation, findings=holds,
+        sections=[(h, note, frame.to_html(index=False, na_rep="–",
+                                          float_format=lambda v: f"{v:.3f}"))
+                  for h, frame, note in sections],
+        figures=run.figures)
+    files["report.html"] = out / "report.html"
+    files["report.html"].write_text(page, encoding="utf-8")
+    return files
