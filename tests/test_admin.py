@@ -455,6 +455,10 @@ def test_a_study_is_set_up_edited_and_downloaded_on_the_dashboard(settings):
         assert study.status == "draft" and study.config["consent_text"] == consent.strip()
         assert sorted(study.config["labels"].values()) == ["Robot A", "Robot B"]
         assert len(study.clips) == 2 * 3 * 2 + 3  # the set's clips and its practice
+    with session_factory(settings.database_url)() as s:  # a field the form does not show
+        study = s.scalar(select(Study).where(Study.name == "t2"))
+        study.config = {**study.config, "recruitment_params": ["PROLIFIC_PID"]}
+        s.commit()
     # a pilot, then an edit: the pilot ran the old definition and goes
     c.post("/admin/studies/t2/preview", data={"csrf": csrf_of(c.get("/admin").text)})
     edit = c.get("/admin/studies/t2/edit").text
@@ -466,6 +470,7 @@ def test_a_study_is_set_up_edited_and_downloaded_on_the_dashboard(settings):
         study = s.scalar(select(Study).where(Study.name == "t2"))
         assert study.title == "Second study, v2"
         assert study.config["labels"] == {"fastapp": "Robot X", "effdist": "Robot Y"}
+        assert study.config["recruitment_params"] == ["PROLIFIC_PID"]  # kept by the edit
         assert s.scalar(select(func.count()).select_from(Participant)) == 0
         entry = s.scalar(select(AuditEntry).where(AuditEntry.action == "study_edited"))
         assert "1 pilot session(s) discarded" in entry.detail

@@ -165,11 +165,17 @@ def _values_of(config: StudyConfig) -> dict[str, str]:
     return values
 
 
-def _definition(request: Request, form: dict[str, str]) -> StudyConfig:
-    """The posted definition, validated as `legible study create` validates a file."""
+def _definition(request: Request, form: dict[str, str], kept: dict | None = None) -> StudyConfig:
+    """The posted definition, validated as `legible study create` validates a file;
+    `kept`: a stored definition whose fields the form does not show (recruitment
+    parameters, categories, Likert items) stay as they were."""
     methods_of = clip_set_methods(request.app.state.settings.clips_dir)
+    posted = definition_from_form(form, methods_of)
+    if kept is not None and not form.get("toml", "").strip():
+        shown = {*FORM_FIELDS, "clip_sets", "labels", "methods"}
+        posted = {**{k: v for k, v in kept.items() if k not in shown}, **posted}
     try:
-        return StudyConfig.model_validate(definition_from_form(form, methods_of))
+        return StudyConfig.model_validate(posted)
     except ValidationError as exc:
         raise StudyError("; ".join(
             f"{'.'.join(map(str, e['loc'])) or 'definition'}: {e['msg']}"
@@ -212,7 +218,7 @@ def edit_study(request: Request, session: SessionDep, admin: AdminDep, study: St
     if not tokens_match(form.get("csrf", ""), admin.csrf_token):
         raise HTTPException(403, "the form is missing its security token; reload the page")
     try:
-        config = _definition(request, {**form, "name": study.name})
+        config = _definition(request, {**form, "name": study.name}, kept=study.config)
         pilots = update_draft(session, study, config, request.app.state.settings.clips_dir)
     except StudyError as exc:
         session.rollback()
