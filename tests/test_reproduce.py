@@ -238,3 +238,26 @@ def test_legible_power_reads_responses_and_writes_its_table(tmp_path):
     assert "trajectory_ratio  FastApp–EffDist" in r.output
     bad = CliRunner().invoke(main, ["power", "--simulations", "10"])
     assert bad.exit_code == 2 and "give exactly one of" in bad.output
+
+
+def test_train_retrains_the_three_policies_by_the_recipe_and_resumes(tmp_path, monkeypatch):
+    """--train: one `legible train` process per method with the recipe's options (here a
+    tiny recipe, the full one takes 45 min), marked done; a rerun trains nothing again."""
+    import legible.reproduce as reproduce
+
+    monkeypatch.setattr(reproduce, "BUNDLED_RECIPE",
+                        {"updates_per_iteration": 1, "envs": 2, "seed": 3, "n_steps": 8})
+    monkeypatch.setattr(reproduce, "METHOD_RECIPE", {m: {"iterations": 1} for m in METHODS})
+    run = reproduce.Reproduction(reproduce.ReproduceConfig(tmp_path, train=True, progress=False))
+    run.policies()
+    for method in METHODS:
+        config = read_config(tmp_path / "runs" / method)
+        assert (config.reward, config.envs, config.seed, config.ppo.n_steps) == (method, 2, 3, 8)
+        assert latest_checkpoint(tmp_path / "runs" / method).iteration == 1
+        assert (tmp_path / "runs" / method / "done").exists()
+    before = {m: (tmp_path / "runs" / m / "metrics.csv").stat().st_mtime_ns for m in METHODS}
+    run.policies()
+    assert {m: (tmp_path / "runs" / m / "metrics.csv").stat().st_mtime_ns
+            for m in METHODS} == before
+    run.check_policies()  # their digests, recorded for every later stage
+    assert set(run.state["policies"]) == set(METHODS)
