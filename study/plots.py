@@ -36,8 +36,9 @@ def _panel(ax, obs: pd.DataFrame, methods: list[str], rng: np.random.Generator) 
     ax.boxplot([d if len(d) else [np.nan] for d in data], widths=0.55, showfliers=False,
                medianprops={"color": "black"})
     for k, d in enumerate(data, start=1):
-        ax.scatter(k + rng.uniform(-0.18, 0.18, len(d)), d, s=8, alpha=0.45,
-                   color=COLORS[(k - 1) % len(COLORS)], linewidths=0)
+        # every observation visible over its box: larger, more opaque, outlined, on top
+        ax.scatter(k + rng.uniform(-0.18, 0.18, len(d)), d, s=18, alpha=0.7, zorder=3,
+                   color=COLORS[(k - 1) % len(COLORS)], edgecolors="white", linewidths=0.4)
     ax.set_xticks(range(1, len(methods) + 1), [display_name(m) for m in methods])
     ax.grid(axis="y", alpha=0.3)
 

@@ -160,6 +160,9 @@ def test_dashboard_pages_show_the_study(settings, study_id):
                 else f"you need {int(needed) - 2} more participants")
     section = results[results.index('id="power"'):]
     assert "Participants needed" in section and expected in section
+    # H1/H2 explained where they are shown, and what the tables rest on
+    assert "Legibility is rated higher for both EffDist and TrajDist" in results
+    assert "Based on 2 participant(s)" in results
     assert c.get("/admin/studies/t1/results/idle_time_s.png").content[:4] == b"\x89PNG"
     # The page and its plots share one analysis until the data change (results cache).
     cache = c.app.state.results
