@@ -228,8 +228,11 @@ class Reproduction:
         folder = self.out / "evaluation"
         folder.mkdir(exist_ok=True)
         want = {"episodes": self.config.episodes, "seed": EVALUATION_SEED}
-        todo = [m for m in METHODS if not (folder / f"{m}.json").exists()
-                or {k: json.loads((folder / f"{m}.json").read_text()).get(k) for k in want} != want]
+        def done(path: Path) -> bool:
+            stored = json.loads(path.read_text()) if path.exists() else {}
+            return all(stored.get(k) == v for k, v in want.items())
+
+        todo = [m for m in METHODS if not done(folder / f"{m}.json")]
         if not todo:
             return
         with ProcessPoolExecutor(min(len(todo), self.config.workers),
@@ -364,7 +367,7 @@ class Reproduction:
             write_report(result, folder, f"Reproduction: {observer} bots")
             power_table(result.observations, result.methods,
                         PowerConfig(simulations=self.config.power_simulations,
-                                    clips_per_method=3 * self.config.clips_per_category)
+                                    clips_per_method=len(CATEGORIES) * self.config.clips_per_category)
                         ).to_csv(folder / "power.csv", index=False)
         self.figures()
 

@@ -18,7 +18,7 @@ from contracts.names import METHODS
 from study.paper import comparison, length_ratios, paper_results
 from study.power import shown
 from study.report import Analysis, fmt_p, fmt_value, markdown_table
-from study.tables import display_name
+from study.tables import display_name, pair_p
 
 ALPHA = 0.05
 #: The paper's own verdicts on its hypotheses (Section V-B).
@@ -60,13 +60,6 @@ def _table2_side_by_side(run: Run) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-def _p_holm(a: Analysis, measure: str, x: str, y: str) -> float:
-    t = a.table3
-    row = t[(t.measure == measure) & (((t.method_a == x) & (t.method_b == y))
-                                      | ((t.method_a == y) & (t.method_b == x)))]
-    return float(row.p_holm.iloc[0]) if len(row) else math.nan
-
-
 PAIRS = [("fastapp", "effdist"), ("fastapp", "trajdist"), ("effdist", "trajdist")]
 
 
@@ -79,7 +72,7 @@ def _table3_side_by_side(run: Run) -> pd.DataFrame:
                    "Pair": f"{display_name(x)} vs. {display_name(y)}",
                    "paper": paper.p(measure, x, y)}
             for observer, a in run.analyses.items():
-                row[observer] = fmt_p(_p_holm(a, measure, x, y))
+                row[observer] = fmt_p(pair_p(a.table3, measure, x, y))
             rows.append(row)
     return pd.DataFrame(rows)
 
@@ -120,7 +113,7 @@ def findings(run: Run) -> list[str]:
         for measure in OBJECTIVE:
             for x, y in PAIRS:
                 significant = _paper_significant(paper.p(measure, x, y))
-                p = _p_holm(a, measure, x, y)
+                p = pair_p(a.table3, measure, x, y)
                 name = f"{MEASURE_LABELS[measure]} {display_name(x)}–{display_name(y)}"
                 if math.isnan(p):
                     continue

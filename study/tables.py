@@ -119,18 +119,23 @@ def by_category(obs: pd.DataFrame, methods: list[str]) -> pd.DataFrame:
     return pd.concat(frames, ignore_index=True)[cols] if frames else pd.DataFrame(columns=cols)
 
 
+def accuracy_of(responses: pd.DataFrame) -> float:
+    """Correct final guesses among the completed views with a guess (NaN without any)."""
+    effective = responses["effective"].astype(bool)
+    answered = int((effective | (responses["exclusion_reason"] == "incorrect")).sum())
+    return float(effective.sum() / answered) if answered else np.nan
+
+
 def accuracy(responses: pd.DataFrame, methods: list[str]) -> pd.DataFrame:
     """Per method: views, effective responses, accuracy among completed guessed views, and
     the count of each exclusion reason (reported beside the tables)."""
     rows = []
     for method in methods:
         r = responses[responses["method"].astype(str) == method]
-        answered = r[r["exclusion_reason"].isin(["incorrect"]) | r["effective"].astype(bool)]
         reasons = r["exclusion_reason"].dropna().value_counts()
         rows.append({"method": method, "views": len(r),
                      "effective": int(r["effective"].astype(bool).sum()),
-                     "accuracy": float(r["effective"].astype(bool).sum() / len(answered))
-                     if len(answered) else np.nan,
+                     "accuracy": accuracy_of(r),
                      **{f"excluded_{k}": int(reasons.get(k, 0))
                         for k in ("practice", "interrupted", "no_guess", "incorrect")}})
     return pd.DataFrame(rows)
@@ -149,7 +154,8 @@ def _mean(t2: pd.DataFrame, measure: str, method: str) -> float:
     return float(row["M"].iloc[0]) if len(row) else np.nan
 
 
-def _p(t3: pd.DataFrame, measure: str, a: str, b: str) -> float:
+def pair_p(t3: pd.DataFrame, measure: str, a: str, b: str) -> float:
+    """The Holm-adjusted p of Table III for the pair, in either order (NaN: not tested)."""
     row = t3[(t3.measure == measure) & (((t3.method_a == a) & (t3.method_b == b))
                                        | ((t3.method_a == b) & (t3.method_b == a)))]
     return float(row["p_holm"].iloc[0]) if len(row) else np.nan
@@ -168,18 +174,18 @@ def hypotheses(t2: pd.DataFrame, t3: pd.DataFrame, alpha: float = 0.05) -> list[
     wins = []
     for m in ("effdist", "trajdist"):
         higher = _mean(t2, "legibility", m) > _mean(t2, "legibility", "fastapp")
-        p = _p(t3, "legibility", m, "fastapp")
+        p = pair_p(t3, "legibility", m, "fastapp")
         wins.append(higher and p < alpha)
     detail = "; ".join(f"{display_name(m)} M = {_mean(t2, 'legibility', m):.2f} vs FastApp "
                        f"{_mean(t2, 'legibility', 'fastapp'):.2f}, p_holm = "
-                       f"{_p(t3, 'legibility', m, 'fastapp'):.3g}" for m in ("effdist", "trajdist"))
+                       f"{pair_p(t3, 'legibility', m, 'fastapp'):.3g}" for m in ("effdist", "trajdist"))
     verdict = "supported" if all(wins) else "partially supported" if any(wins) else "not supported"
     out.append(Hypothesis(*h1, verdict, detail))
 
     means = [_mean(t2, "learnability", m) for m in ("trajdist", "effdist", "fastapp")]
     ordered = means[0] > means[1] > means[2]
     pairs = [("trajdist", "effdist"), ("effdist", "fastapp"), ("trajdist", "fastapp")]
-    significant = [_p(t3, "learnability", a, b) < alpha for a, b in pairs]
+    significant = [pair_p(t3, "learnability", a, b) < alpha for a, b in pairs]
     if ordered and all(significant):
         verdict = "supported"
     elif ordered or (means[0] > means[2] and significant[2]):
@@ -188,7 +194,7 @@ def hypotheses(t2: pd.DataFrame, t3: pd.DataFrame, alpha: float = 0.05) -> list[
         verdict = "not supported"
     detail = (f"M = {means[0]:.2f} (TrajDist), {means[1]:.2f} (EffDist), {means[2]:.2f} "
               f"(FastApp); p_holm = " + ", ".join(
-                  f"{display_name(a)}–{display_name(b)} {_p(t3, 'learnability', a, b):.3g}"
+                  f"{display_name(a)}–{display_name(b)} {pair_p(t3, 'learnability', a, b):.3g}"
                   for a, b in pairs))
     out.append(Hypothesis(*h2, verdict, detail))
     return out

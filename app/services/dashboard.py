@@ -8,6 +8,7 @@ of its own.
 from __future__ import annotations
 
 import io
+import math
 from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -27,9 +28,8 @@ from app.models import (
     aware,
 )
 from app.services.assignment import dropout_cutoff
-from app.services.exports import Exporter, participant_code
+from app.services.exports import Exporter, participant_code, view_counts
 from app.statuses import ItemStatus, ParticipantStatus, StudyStatus
-from contracts.names import CATEGORIES
 from study.protocol import StudyConfig
 
 STATUSES = tuple(StudyStatus)
@@ -97,25 +97,25 @@ def people_summary(session: Session, study: Study, config: StudyConfig, analysis
                              .order_by(Participant.id)).all()
     measures: dict[str, tuple[float | None, float | None]] = {}
     if analysis is not None:
+        from study.tables import accuracy_of
+
         r = analysis.responses
         for code, mine in r.groupby(r["participant"].astype(str)):
-            answered = mine[mine["effective"].astype(bool)
-                            | (mine["exclusion_reason"] == "incorrect")]
             effective = mine[mine["effective"].astype(bool)]
-            measures[code] = (len(effective) / len(answered) if len(answered) else None,
+            share = accuracy_of(mine)
+            measures[code] = (None if math.isnan(share) else share,
                               float(effective["time_ratio"].median()) if len(effective) else None)
     rows = []
     for p in people:
         code = participant_code(p)
-        clips = [i for i in p.items if i.kind == "clip"]
+        counts = view_counts(p)
         end = aware(p.completed_at or p.last_seen_at)
         accuracy, ratio = measures.get(code, (None, None))
         rows.append(PersonSummary(
-            code, p, participant_state(p, config),
-            sum(i.status == ItemStatus.COMPLETED for i in clips), len(clips), accuracy, ratio,
-            (end - aware(p.created_at)).total_seconds(),
-            sum(i.status == ItemStatus.INTERRUPTED for i in clips),
-            sum(bool(i.too_fast) for i in clips)))
+            code, p, participant_state(p, config), counts["views_completed"],
+            sum(i.kind == "clip" for i in p.items), accuracy, ratio,
+            (end - aware(p.created_at)).total_seconds(), counts["views_interrupted"],
+            counts["views_too_fast"]))
     keys = {"code": lambda x: x.code, "state": lambda x: x.state,
             "views": lambda x: x.views_done, "accuracy": lambda x: x.accuracy,
             "time_ratio": lambda x: x.median_time_ratio, "session": lambda x: x.session_s,
@@ -304,7 +304,7 @@ def power_now(analysis, config: StudyConfig):
 
     obs = analysis.observations[analysis.observations.measure.isin(POWER_MEASURES)]
     table = power_table(obs, analysis.methods, PowerConfig(
-        simulations=0, clips_per_method=config.clips_per_category * len(CATEGORIES)))
+        simulations=0, clips_per_method=config.clips_per_category * len(config.categories)))
     return more_needed(table, int(analysis.responses["participant"].nunique()))
 
 

@@ -257,16 +257,22 @@ class Exporter:
                 yield block
 
 
+def view_counts(p: Participant) -> dict[str, int]:
+    """A participant's study clips: completed, interrupted and too fast (participants.csv
+    and the dashboard's participants list count them alike)."""
+    clips = [i for i in p.items if i.kind == "clip"]
+    return {"views_completed": sum(i.status == ItemStatus.COMPLETED for i in clips),
+            "views_interrupted": sum(i.status == ItemStatus.INTERRUPTED for i in clips),
+            "views_too_fast": sum(bool(i.too_fast) for i in clips)}
+
+
 def _summary(code: str, p: Participant) -> dict:
     """The participants.csv row: the session and the demographics answers."""
-    clips = [i for i in p.items if i.kind == "clip"]
     started, ended = aware(p.created_at), aware(p.completed_at) if p.completed_at else None
     return {"participant": code, "latin_square_row": p.slot, "status": p.status,
             "started_at": started.isoformat(), "ended_at": ended.isoformat() if ended else None,
             "session_s": (ended - started).total_seconds() if ended else None,
-            "views_completed": sum(i.status == ItemStatus.COMPLETED for i in clips),
-            "views_interrupted": sum(i.status == ItemStatus.INTERRUPTED for i in clips),
-            "views_too_fast": sum(bool(i.too_fast) for i in clips),
+            **view_counts(p),
             **{k: (p.demographics or {}).get(k) for k in
                ("age_band", "gender", "familiarity", "prior_studies", "screen", "viewport",
                 "pointer")}}
