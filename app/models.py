@@ -128,6 +128,10 @@ class Stroke(Base):
     points: Mapped[list] = mapped_column(JSON)
     start_s: Mapped[float] = mapped_column(Float)  # video time of the first point
     end_s: Mapped[float] = mapped_column(Float)  # video time of the last point
+    #: The video's size on the participant's screen when they drew (CSS px): how big the
+    #: balls looked. Blank for strokes stored before it was recorded.
+    display_w: Mapped[float | None] = mapped_column(Float, nullable=True)
+    display_h: Mapped[float | None] = mapped_column(Float, nullable=True)
     goal: Mapped[int | None] = mapped_column(Integer, nullable=True)  # resolved by the server
     client_goal: Mapped[int | None] = mapped_column(Integer, nullable=True)
     client_time: Mapped[str | None] = mapped_column(String(40), nullable=True)

@@ -5,7 +5,9 @@ Target (issue): the pipeline at >= 0.8x the bare renderer per worker. With `--fu
 renders a full-size set (3 method labels x 3 categories x 30 scripted clips = 270 clips at
 640x480) with the given workers and reports the wall time (target <= 15 min on 2 cores).
 
-    python benchmarks/render.py [--clips 3] [--workers 2] [--full]
+    python benchmarks/render.py [--clips 3] [--workers 2] [--full] [--crop]
+
+`--crop` renders the workspace crop (`legible render --crop workspace`) in both loops.
 """
 
 from __future__ import annotations
@@ -28,12 +30,14 @@ from training.clips import (  # noqa: E402
     build_clip_set,
     clip_frames,
     make_job,
+    participant_model,
     render_clip,
     select,
+    workspace_crop,
 )
 from training.config import EnvConfig, RenderConfig  # noqa: E402
 from training.controllers import ScriptedController  # noqa: E402
-from training.scene import SceneIndex, build_model  # noqa: E402
+from training.scene import SceneIndex  # noqa: E402
 
 
 class BareLoop:
@@ -41,7 +45,7 @@ class BareLoop:
 
     def __init__(self, env: EnvConfig, render: RenderConfig):
         self.env, self.render = env, render
-        self.model = build_model(env)
+        self.model = participant_model(env, render)
         self.data = mujoco.MjData(self.model)
         self.idx = SceneIndex(self.model)
         self.renderer = mujoco.Renderer(self.model, height=render.height, width=render.width)
@@ -67,13 +71,16 @@ def main() -> None:
     parser.add_argument("--clips", type=int, default=3)
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--full", action="store_true")
+    parser.add_argument("--crop", action="store_true", help="render the workspace crop")
     args = parser.parse_args()
     env, render = EnvConfig(), RenderConfig()
+    if args.crop:
+        render = RenderConfig(crop=workspace_crop(env, render))
     source = Source("scripted", "controller:scripted", ScriptedController)
     episodes, _ = select(source, env, seed=0, per_category=max(1, args.clips // 3 + 1))
     episodes = episodes[:args.clips]
     result = {"benchmark": "render", "width": render.width, "height": render.height,
-              "shadows": render.shadows}
+              "shadows": render.shadows, "crop": render.crop}
     with tempfile.TemporaryDirectory() as tmp:
         next(clip_frames(make_job(source, episodes[0], env, render, Path(tmp)))[-1])  # warm up
         bare = BareLoop(env, render)
@@ -85,7 +92,7 @@ def main() -> None:
             seconds, n = bare.seconds(ep)
             t_bare += seconds
             start = time.perf_counter()
-            frames += render_clip(make_job(source, ep, env, render, Path(tmp)))["n_frames"]
+            frames += render_clip(make_job(source, ep, env, render, Path(tmp))).n_frames
             t_pipe += time.perf_counter() - start
         pipeline, bare_rate = frames / t_pipe, frames / t_bare
         result.update(pipeline_fps=round(pipeline, 1), bare_renderer_fps=round(bare_rate, 1),

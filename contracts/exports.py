@@ -8,7 +8,10 @@ RESPONSE_COLUMNS = [
     "first_stroke_s", "correct_s", "final_goal", "true_goal", "idle_time_s", "time_ratio",
     "trajectory_ratio", "effective", "exclusion_reason",
 ]
-STROKE_COLUMNS = ["participant", "clip", "view", "stroke", "start_s", "end_s", "goal", "n_points"]
+#: The video's size on screen at each stroke; exports before it was recorded lack them.
+STROKE_DISPLAY_COLUMNS = ["display_w_px", "display_h_px"]
+STROKE_COLUMNS = ["participant", "clip", "view", "stroke", "start_s", "end_s", "goal", "n_points",
+                  *STROKE_DISPLAY_COLUMNS]
 LIKERT_COLUMNS = ["participant", "method", "item", "scale", "value"]
 #: One row per stroke point: a guess can be re-resolved by anyone from these.
 POINT_COLUMNS = ["participant", "clip", "view", "stroke", "point", "x_px", "y_px",
@@ -18,6 +21,7 @@ PARTICIPANT_COLUMNS = [
     "participant", "latin_square_row", "status", "started_at", "ended_at", "session_s",
     "views_completed", "views_interrupted", "views_too_fast",
     "age_band", "gender", "familiarity", "prior_studies", "screen", "viewport", "pointer",
+    "video_display",
 ]
 
 #: Table I: item number → scale.
@@ -30,3 +34,9 @@ OBJECTIVE = {"trajectory_ratio": "Trajectory ratio", "time_ratio": "Time ratio",
 SUBJECTIVE = {"legibility": "Legibility", "learnability": "Learnability",
               "naturalness": "Naturalness"}
 MEASURE_LABELS = {**OBJECTIVE, **SUBJECTIVE}
+#: What each measure counts in, with its time base where it has one: the participant page
+#: shows video time, the exports and tables motion time (video time − motion_start_s).
+MEASURE_UNITS = {"trajectory_ratio": "share of the path, 0-1",
+                 "time_ratio": "share of the motion time, 0-1",
+                 "idle_time_s": "s of motion time",
+                 **{scale: "mean of its items, 1-5" for scale in SUBJECTIVE}}

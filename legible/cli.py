@@ -742,6 +742,25 @@ def _sources(controllers: tuple[str, ...], runs: tuple[str, ...]):
     return sources
 
 
+def _render_config(width: int, height: int, fps: int, crop: str) -> RenderConfig:
+    """--crop as RenderConfig.crop: none, the workspace box, or four fractions."""
+    plain = RenderConfig(width=width, height=height, fps=fps)
+    if crop == "none":
+        return plain
+    if crop == "workspace":
+        from training.clips import workspace_crop
+        from training.config import EnvConfig
+
+        return dataclasses.replace(plain, crop=workspace_crop(EnvConfig(), plain))
+    try:
+        box = tuple(float(v) for v in crop.split(","))
+        if len(box) != 4:
+            raise ValueError("four numbers, L,T,R,B")
+        return dataclasses.replace(plain, crop=box)  # type: ignore[arg-type]
+    except ValueError as exc:
+        raise click.BadParameter(f"{crop!r}: {exc}", param_hint="--crop") from exc
+
+
 @main.command()
 @click.option("--run", "runs", multiple=True, metavar="[NAME=]RUN",
               help="A trained run directory (repeat for several methods in one set).")
@@ -757,10 +776,15 @@ def _sources(controllers: tuple[str, ...], runs: tuple[str, ...]):
 @click.option("--width", default=RenderConfig.width, show_default=True)
 @click.option("--height", default=RenderConfig.height, show_default=True)
 @click.option("--fps", default=RenderConfig.fps, show_default=True)
+@click.option("--crop", default="none", show_default=True, metavar="none|workspace|L,T,R,B",
+              help="Render only part of the camera's frame, zoomed to fill the video: "
+                   "'workspace' is the box around the goals and the tool's start area (the "
+                   "balls about 1.3x bigger, for studies on phones); L,T,R,B are fractions "
+                   "of the whole frame with R - L = B - T.")
 @click.option("--workers", default=max(1, (os.cpu_count() or 1)), show_default=True,
               help="Rendering processes.")
 @click.option("--out", default="clips", show_default=True, type=click.Path(file_okay=False))
-def render(runs, controllers, set_name, per_category, seed, width, height, fps, workers,
+def render(runs, controllers, set_name, per_category, seed, width, height, fps, crop, workers,
            out) -> None:
     """Render a clip set: H.264 clips of the seeded test set and their manifest.
 
@@ -778,12 +802,12 @@ def render(runs, controllers, set_name, per_category, seed, width, height, fps, 
     from training.clips import SelectionError, build_clip_set
 
     sources = _sources(controllers, runs)
+    settings = _render_config(width, height, fps, crop)
     if seed is None:
         previous = Manifest.read_if_present(os.path.join(out, set_name))
         seed = previous.clip_set.seed if previous else secrets.randbelow(2**31)
     try:
-        manifest = build_clip_set(sources, set_name, out, per_category, seed,
-                                  render=RenderConfig(width=width, height=height, fps=fps),
+        manifest = build_clip_set(sources, set_name, out, per_category, seed, render=settings,
                                   workers=workers, progress=tqdm)
     except SelectionError as exc:  # a method that cannot fill its categories
         raise click.ClickException(str(exc)) from exc

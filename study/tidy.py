@@ -7,13 +7,19 @@ everything downstream (tables, plots, report) takes only these.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
-from contracts.exports import LIKERT_COLUMNS, LIKERT_SCALES, RESPONSE_COLUMNS, STROKE_COLUMNS
+from contracts.exports import (
+    LIKERT_COLUMNS,
+    LIKERT_SCALES,
+    RESPONSE_COLUMNS,
+    STROKE_COLUMNS,
+    STROKE_DISPLAY_COLUMNS,
+)
 from study.manifest import ClipTrack
 from study.measures import COMPLETED, Stroke, response_measures
 
@@ -25,15 +31,19 @@ class TidyError(ValueError):
     """An export file is missing columns or holds values that cannot be read."""
 
 
-def read_csv(path: str | Path, columns: list[str]) -> pd.DataFrame:
+def read_csv(path: str | Path, columns: list[str],
+             optional: Iterable[str] = ()) -> pd.DataFrame:
+    """The export's `columns`, in that order; an `optional` one an older export lacks is
+    blank, any other missing column is an error that names it."""
     path = Path(path)
     if not path.is_file():
         raise TidyError(f"{path}: no such file")
     frame = pd.read_csv(path, encoding="utf-8")
-    missing = [c for c in columns if c not in frame.columns]
+    optional = set(optional)
+    missing = [c for c in columns if c not in frame.columns and c not in optional]
     if missing:
         raise TidyError(f"{path}: missing column(s) {', '.join(missing)}")
-    return frame[columns]
+    return frame.reindex(columns=columns)
 
 
 def read_responses(path: str | Path) -> pd.DataFrame:
@@ -43,7 +53,7 @@ def read_responses(path: str | Path) -> pd.DataFrame:
 
 
 def read_strokes(path: str | Path) -> pd.DataFrame:
-    return read_csv(path, STROKE_COLUMNS)
+    return read_csv(path, STROKE_COLUMNS, optional=STROKE_DISPLAY_COLUMNS)
 
 
 def read_likert(path: str | Path) -> pd.DataFrame:

@@ -3,6 +3,7 @@ one is reachable — required when CI is set), a migrated schema and a study."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import re
@@ -24,8 +25,8 @@ from app.main import create_app
 from app.services.studies import create_study
 from study.protocol import StudyConfig
 from study.simulate import VIEW_DATA, circle_points
-from training.clips import Source, build_clip_set
-from training.config import RenderConfig
+from training.clips import Source, build_clip_set, workspace_crop
+from training.config import EnvConfig, RenderConfig
 from training.controllers import ScriptedController
 
 PG_ADMIN = os.environ.get("LEGIBLE_TEST_POSTGRES", "postgresql://postgres@127.0.0.1:5432/test")
@@ -35,10 +36,13 @@ METHODS = ("fastapp", "effdist")
 
 def render_test_clips(root: Path) -> Path:
     """Two methods x 3 categories x 2 scenes, plus 2 practice clips, at 160x120 (a session
-    of two blocks of one clip per category needs two scenes per category)."""
+    of two blocks of one clip per category needs two scenes per category). The study clips
+    are cropped to the workspace (`legible render --crop workspace`), the practice clips are
+    not, so the pages and the server are tested with both kinds of camera."""
     small = RenderConfig(width=160, height=120, fps=15)
     sources = [Source(m, f"controller:scripted:{m}", ScriptedController) for m in METHODS]
-    build_clip_set(sources, "main", root, per_category=2, seed=0, render=small, workers=2)
+    cropped = dataclasses.replace(small, crop=workspace_crop(EnvConfig(), small))
+    build_clip_set(sources, "main", root, per_category=2, seed=0, render=cropped, workers=2)
     build_clip_set([Source("practice", "controller:scripted:practice", ScriptedController)],
                    "practice", root, per_category=1, seed=1000, render=small, workers=1)
     return root

@@ -149,6 +149,7 @@ def test_dashboard_pages_show_the_study(settings, study_id):
     assert c.get("/admin/studies/t1/timeline.png").content[:4] == b"\x89PNG"
     results = c.get("/admin/studies/t1/results").text
     assert "Table II so far" in results and "User idle time" in results
+    assert "User idle time <span class=\"hint\">(s of motion time)</span>" in results
     # "at this rate you need N more participants", as study.power computes it on the export
     with session_factory(settings.database_url)() as s:
         exporter = Exporter(s, s.get(Study, study_id), settings.clips_dir)
@@ -195,6 +196,18 @@ def test_dashboard_pages_show_the_study(settings, study_id):
     assert client(settings).get("/s/t1").status_code == 503  # recruitment paused
 
 
+def test_every_time_in_the_codebook_names_its_time_base():
+    """Two clocks tick in a view (the video's and the motion's, motion_start_s apart) and two
+    more outside it (the participant's and the server's): each time column says which."""
+    bases = ("motion time", "video time", "participant's clock", "server clock")
+    times = [(kind, column) for kind, columns in KINDS.items() for column in columns
+             if re.search(r"_(s|ms|at)$", column)]
+    assert len(times) >= 12
+    unlabelled = [(k, c) for k, c in times if not any(b in CODEBOOK[k][c] for b in bases)]
+    assert unlabelled == []
+    assert "motion time" in CODEBOOK["notes"] and "video time" in CODEBOOK["notes"]
+
+
 def exported(c, kind: str) -> pd.DataFrame:
     r = c.get(f"/admin/studies/t1/export/{kind}.csv")
     assert r.status_code == 200 and r.headers["content-type"].startswith("text/csv")
@@ -233,6 +246,8 @@ def test_exports_equal_the_database_row_by_row(settings, study_id, tmp_path):
         assert row.start_s == pytest.approx(s0 - offset, abs=1e-12)
         assert row.end_s == pytest.approx(s1 - offset, abs=1e-12)
         assert (row.goal, row.n_points) == (goal, len(points))
+    # the fixture draws on a video shown at twice its size
+    assert (strokes.display_w_px == 2 * 160).all() and (strokes.display_h_px == 2 * 120).all()
     assert [tuple(r) for r in likert[["participant", "method", "item", "value"]].itertuples(
         index=False)] == [(f"P{p:05d}", m, q, v) for p, m, q, v in answers]
     assert len(responses) == views == 12  # practice views are not exported
@@ -258,6 +273,7 @@ def test_exports_equal_the_database_row_by_row(settings, study_id, tmp_path):
     assert people.age_band[0] == "25-34" and people.familiarity[0] == 3
     assert (people.screen[0], people.viewport[0], people.pointer[0]) == ("1440x900", "1280x720",
                                                                          "fine")
+    assert set(people.video_display) == {"320x240"}
     # The ZIP holds the same files and a codebook of every column
     z = zipfile.ZipFile(io.BytesIO(c.get("/admin/studies/t1/export.zip").content))
     assert sorted(z.namelist()) == ["codebook.json", "likert.csv", "participants.csv",

@@ -120,7 +120,7 @@ def run_participant(page, base: str, pid: str, draw, tap_to_start: bool, shot: P
             return drawn
 
 
-def check_database(settings, pid: str, drawn: list[tuple[str, int]]) -> None:
+def check_database(settings, pid: str, drawn: list[tuple[str, int]], viewport_width: int) -> None:
     with session_factory(settings.database_url)() as s:
         p = s.scalar(select(Participant).where(Participant.external_id == pid))
         assert p.status == "completed"
@@ -129,6 +129,9 @@ def check_database(settings, pid: str, drawn: list[tuple[str, int]]) -> None:
         assert [tuple(r) for r in rows] == drawn  # exactly the strokes drawn, resolved alike
         strokes = s.scalars(select(Stroke).join(SessionItem).where(SessionItem.participant_id == p.id)).all()
         assert all(st.client_goal == st.goal and st.end_s >= st.start_s > 0 for st in strokes)
+        # each stroke keeps the video's size on screen: the clips' 4:3, within the viewport
+        assert all(0 < st.display_w <= viewport_width and st.display_h == pytest.approx(
+            st.display_w * 3 / 4, rel=0.02) for st in strokes)
         answers = s.scalars(select(LikertAnswer).join(SessionItem)
                             .where(SessionItem.participant_id == p.id)).all()
         assert sorted((a.question, a.value) for a in answers) == sorted(
@@ -155,7 +158,7 @@ def test_participant_on_a_laptop(live):
         drawn = run_participant(page, base, "LAPTOP", draw_mouse, False, shot)
         browser.close()
     assert len(drawn) == 8 and shot.stat().st_size > 0
-    check_database(settings, "LAPTOP", drawn)
+    check_database(settings, "LAPTOP", drawn, 1280)
     with session_factory(settings.database_url)() as s:  # the device, as the page saw it
         device = s.scalar(select(Participant).where(Participant.external_id == "LAPTOP")).demographics
     assert device["viewport"] == "1280x900" and device["pointer"] == "fine"
@@ -183,7 +186,7 @@ def test_participant_on_a_phone_with_touch(live):
         cdp = context.new_cdp_session(page)
         drawn = run_participant(page, base, "PHONE", lambda p, g: draw_touch(p, cdp, g), True, shot)
         browser.close()
-    check_database(settings, "PHONE", drawn)
+    check_database(settings, "PHONE", drawn, 390)
 
 
 def test_taps_refused_strokes_and_streamed_playback(settings, study_id):

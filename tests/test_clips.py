@@ -13,7 +13,14 @@ from click.testing import CliRunner
 
 from legible.cli import main
 from training import video
-from training.clips import Source, build_clip_set, clip_frames, make_job, select
+from training.clips import (
+    Source,
+    build_clip_set,
+    clip_frames,
+    make_job,
+    select,
+    workspace_crop,
+)
 from training.config import EnvConfig, RenderConfig
 from training.controllers import ScriptedController
 from training.video import RenderError, probe
@@ -85,11 +92,15 @@ def test_file_names_are_opaque(clip_set):
             assert word not in clip["file"]
 
 
-def test_projection_matches_the_rendered_pixels():
+@pytest.mark.parametrize("crop", [None, "workspace"])
+def test_projection_matches_the_rendered_pixels(crop):
     """In rendered frames (before encoding: chroma subsampling blurs colour edges by a
     pixel or two), green ball centroids lie within 3 px of goals_px and the red tool's tip
-    within 3 px of ee_px. Pixel (i, j) covers [i, i+1) x [j, j+1), so its centre is +0.5."""
+    within 3 px of ee_px. Pixel (i, j) covers [i, i+1) x [j, j+1), so its centre is +0.5.
+    Also for a cropped frame, whose camera MuJoCo renders from its intrinsics."""
     env, render = EnvConfig(), RenderConfig()
+    if crop:
+        render = RenderConfig(crop=workspace_crop(env, render))
     source = Source("scripted", "controller:scripted", ScriptedController)
     episodes, _ = select(source, env, seed=0, per_category=3)
     checked_goals = checked_tips = 0
@@ -123,6 +134,39 @@ def test_projection_matches_the_rendered_pixels():
             assert ((pts - far) @ axis - np.linalg.norm(tip - far)).max() <= 3.0  # ... at its end
             checked_tips += 1
     assert checked_goals >= 15 and checked_tips >= 20
+
+
+def test_a_workspace_crop_renders_the_balls_bigger():
+    """The crop zooms the camera: every pixel distance grows by 1 / (R - L), and the balls
+    cover that factor squared more pixels, in the frames as rendered."""
+    env, full = EnvConfig(), RenderConfig()
+    box = workspace_crop(env, full)
+    cropped = RenderConfig(crop=box)
+    zoom = 1 / (box[2] - box[0])
+    assert 1.25 < zoom < 1.5 and box[2] - box[0] == pytest.approx(box[3] - box[1], abs=1e-5)
+    source = Source("scripted", "controller:scripted", ScriptedController)
+    (ep, *_), _ = select(source, env, seed=3, per_category=1)
+    seen = {}
+    for name, render in (("full", full), ("cropped", cropped)):
+        _, _, camera, _, frames = clip_frames(make_job(source, ep, env, render, "."), every=10**6)
+        f = next(frames).astype(int)
+        green = (f[..., 1] > f[..., 0] + 40) & (f[..., 1] > f[..., 2] + 40)
+        goals = camera.project(ep.scenario.goals)
+        assert ((goals >= 0) & (goals < [render.width, render.height])).all()  # all in view
+        seen[name] = (goals, green.sum())
+    (g_full, a_full), (g_crop, a_crop) = seen["full"], seen["cropped"]
+    spread = lambda g: np.linalg.norm(g[:, None] - g[None], axis=-1)  # noqa: E731
+    np.testing.assert_allclose(spread(g_crop), zoom * spread(g_full), rtol=1e-9)
+    assert a_crop / a_full == pytest.approx(zoom**2, rel=0.12)
+
+
+def test_a_crop_keeps_the_video_shape():
+    with pytest.raises(ValueError, match="aspect ratio"):
+        RenderConfig(crop=(0.0, 0.0, 1.0, 0.5))
+    with pytest.raises(ValueError, match="right must exceed left"):
+        RenderConfig(crop=(0.5, 0.0, 0.5, 0.0))
+    # clips rendered before the option existed keep their ids
+    assert "crop" not in RenderConfig().identity()
 
 
 def test_manifest_pixels_are_the_camera_projection(clip_set):
@@ -190,6 +234,22 @@ def test_render_command(tmp_path):
     manifest = json.loads((tmp_path / "p" / "manifest.json").read_text())
     assert len(manifest["clips"]) == 3 and manifest["set"]["width"] == 160
     assert manifest["set"]["seed"] == 5
+    # --crop workspace: the camera zooms in (narrower view, principal point moved)
+    cropped = CliRunner().invoke(main, ["render", "--controller", "scripted", "--set", "c",
+                                        "--per-category", "1", "--seed", "5", "--width", "160",
+                                        "--height", "120", "--workers", "1", "--crop",
+                                        "workspace", "--out", str(tmp_path)])
+    assert cropped.exit_code == 0, cropped.output
+    zoomed = json.loads((tmp_path / "c" / "manifest.json").read_text())
+    assert zoomed["set"]["camera"]["fovy_deg"] < 40 < manifest["set"]["camera"]["fovy_deg"]
+    assert zoomed["set"]["camera"]["intrinsics"]["cy"] != 60
+    assert [c["scenario_index"] for c in zoomed["clips"]] == [
+        c["scenario_index"] for c in manifest["clips"]]  # the same scenes, framed closer
+    for bad, says in (("0.1,0.1,0.5", "four numbers"), ("0,0,1,0.5", "aspect ratio"),
+                      ("wide", "could not convert")):
+        refused = CliRunner().invoke(main, ["render", "--controller", "scripted", "--set", "x",
+                                            "--crop", bad, "--out", str(tmp_path)])
+        assert refused.exit_code == 2 and says in refused.output, refused.output
     # Without --seed a secret one is drawn, kept in the manifest only, and reused on resume.
     small = ["--per-category", "1", "--width", "160", "--height", "120", "--workers", "1"]
     secret = CliRunner().invoke(main, ["render", "--controller", "scripted", "--set", "s",

@@ -51,7 +51,7 @@ class Source:
 
 
 def clip_id(source: Source, sc_key: str, env: EnvConfig, render: RenderConfig) -> str:
-    text = json.dumps([source.identity, sc_key, env.config_hash(), dataclasses.asdict(render)])
+    text = json.dumps([source.identity, sc_key, env.config_hash(), render.identity()])
     return hashlib.sha256(text.encode()).hexdigest()[:20]
 
 
@@ -118,14 +118,14 @@ def clip_frames(job: dict, every: int = 1):
     """
     import mujoco
 
-    from training.scene import SceneIndex, build_model
+    from training.scene import SceneIndex
     from training.video import camera_from
 
     env = EnvConfig.from_dict(job["env"])
     render = RenderConfig(**job["render"])
-    key = (env.config_hash(), render.width, render.height, render.shadows)
+    key = (env.config_hash(), render.width, render.height, render.shadows, render.crop)
     if _worker.get("key") != key:
-        model = build_model(env)
+        model = participant_model(env, render)
         renderer = mujoco.Renderer(model, height=render.height, width=render.width)
         renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = render.shadows
         _worker.update(key=key, model=model, data=mujoco.MjData(model), index=SceneIndex(model),
@@ -140,7 +140,7 @@ def clip_frames(job: dict, every: int = 1):
         ee[i] = data.site_xpos[idx.tool_tip]
     data.qpos[idx.qpos_adr] = q[0]
     mujoco.mj_forward(model, data)
-    camera = camera_from(model, data, idx.camera, render.width, render.height)
+    camera = camera_from(model, data, idx.camera, render.width, render.height, render.crop)
 
     def frames():
         for i in range(0, len(q), every):
@@ -178,8 +178,20 @@ def render_clip(job: dict) -> Clip:
                 for ti, e, p, L in zip(t, ee, ee_px, path_length)])
 
 
-def scene_camera(env: EnvConfig, render: RenderConfig) -> Camera:
-    """The participant camera's pose and intrinsics (it is fixed in the world)."""
+def participant_model(env: EnvConfig, render: RenderConfig):
+    """The compiled scene whose camera renders the participant's view (its crop, if any)."""
+    from training.scene import SceneIndex, build_model
+    from training.video import cropped_model
+
+    model = build_model(env)
+    if render.crop is None:
+        return model
+    return cropped_model(model, SceneIndex(model).camera, participant_camera(env, render))
+
+
+def participant_camera(env: EnvConfig, render: RenderConfig):
+    """The participant camera (training.video.Camera) at the render settings: fixed in the
+    world, so one forward pass finds it."""
     import mujoco
 
     from training.scene import SceneIndex, build_model
@@ -188,8 +200,39 @@ def scene_camera(env: EnvConfig, render: RenderConfig) -> Camera:
     model = build_model(env)
     data = mujoco.MjData(model)
     mujoco.mj_forward(model, data)
-    return Camera(**camera_from(model, data, SceneIndex(model).camera, render.width,
-                                render.height).to_json())
+    return camera_from(model, data, SceneIndex(model).camera, render.width, render.height,
+                       render.crop)
+
+
+def scene_camera(env: EnvConfig, render: RenderConfig) -> Camera:
+    """The participant camera's pose and intrinsics, as the manifest records them."""
+    return Camera(**participant_camera(env, render).to_json())
+
+
+def workspace_crop(env: EnvConfig, render: RenderConfig,
+                   margin: float = 0.06) -> tuple[float, float, float, float]:
+    """The crop (RenderConfig.crop) around where the motion happens: the goal area on the
+    table top and the box the tool starts in, each side padded by `margin` of the box,
+    widened to the video's aspect ratio about its centre. The rest of the frame (the
+    table's front face, the floor, the arm's shoulder) tells a watcher nothing, and leaving
+    it out makes the balls bigger on a small screen."""
+    import itertools
+
+    s = env.scene
+    corners = [(x, y, s.table_top) for x, y in itertools.product(s.goal_x, s.goal_y)]
+    corners += [(x, y, s.table_top + h) for x, y, h in
+                itertools.product(s.start_x, s.start_y, s.start_height)]
+    full = participant_camera(env, dataclasses.replace(render, crop=None))
+    px = full.project(np.array(corners, float))
+    (x0, y0), (x1, y1) = px.min(axis=0), px.max(axis=0)
+    pad = margin * max(x1 - x0, y1 - y0)
+    w, h = x1 - x0 + 2 * pad, y1 - y0 + 2 * pad
+    aspect = render.width / render.height
+    w, h = max(w, h * aspect), max(h, w / aspect)
+    cx, cy = (x0 + x1) / 2, (y0 + y1) / 2
+    box = ((cx - w / 2) / render.width, (cy - h / 2) / render.height,
+           (cx + w / 2) / render.width, (cy + h / 2) / render.height)
+    return tuple(round(float(v), 6) for v in box)  # type: ignore[return-value]
 
 
 # -- driver -----------------------------------------------------------------------------------
@@ -201,7 +244,7 @@ def make_job(source: Source, episode: Episode, env: EnvConfig, render: RenderCon
     return {"id": cid, "path": str(Path(folder) / f"{cid}.mp4"), "method": source.method,
             "category": sc.category, "scenario_seed": sc.seed, "scenario_index": sc.index,
             "true_goal": sc.true_goal, "goals": sc.goals.tolist(), "qpos": episode.qpos.tolist(),
-            "env": env.to_dict(), "render": dataclasses.asdict(render)}
+            "env": env.to_dict(), "render": render.identity()}
 
 
 def build_clip_set(sources: list[Source], name: str, out: str | Path, per_category: int,

@@ -226,6 +226,30 @@ class RenderConfig:
     shadows: bool = False
     #: x264 constant rate factor (lower is better quality, larger files).
     crf: int = 20
+    #: The part of the camera's frame that fills the video: (left, top, right, bottom) as
+    #: fractions of the whole frame, of the video's aspect ratio. Rendered (the camera zooms
+    #: and shifts its principal point), so the balls get bigger in pixels, not blurrier;
+    #: `training.clips.workspace_crop` finds the box around the goals and the tool's reach.
+    #: None: the whole frame.
+    crop: tuple[float, float, float, float] | None = None
+
+    def __post_init__(self) -> None:
+        if self.crop is None:
+            return
+        left, top, right, bottom = self.crop
+        if not (right > left and bottom > top):
+            raise ValueError(f"crop {self.crop}: right must exceed left and bottom top")
+        if abs((right - left) / (bottom - top) - 1) > 1e-3:  # fractions of a frame of that shape
+            raise ValueError(f"crop {self.crop} does not keep the video's aspect ratio: "
+                             "right - left must equal bottom - top")
+
+    def identity(self) -> dict:
+        """The settings that make a clip what it is (its id hashes them). A crop left unset
+        is left out, so clips rendered before the option existed keep their ids."""
+        settings = dataclasses.asdict(self)
+        if settings["crop"] is None:
+            del settings["crop"]
+        return settings
 
 
 @dataclass(frozen=True)

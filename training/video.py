@@ -60,40 +60,78 @@ def select_gl_backend() -> str:
 
 @dataclass(frozen=True)
 class Camera:
-    """A MuJoCo camera's pose and intrinsics at one image size."""
+    """A MuJoCo camera's pose and intrinsics at one image size, optionally cropped to a part
+    of its frame (RenderConfig.crop): a zoom and a shifted principal point."""
 
     position: NDArray[np.float64]  # (3,)
     rotation: NDArray[np.float64]  # (3, 3): columns are the camera's x (right), y (up), z (back)
-    fovy_deg: float
+    fovy_deg: float  # the uncropped frame's vertical field of view
     width: int
     height: int
+    crop: tuple[float, float, float, float] | None = None
+
+    @property
+    def zoom(self) -> float:
+        return 1.0 if self.crop is None else 1.0 / (self.crop[2] - self.crop[0])
 
     @property
     def focal_px(self) -> float:
-        return 0.5 * self.height / np.tan(np.deg2rad(self.fovy_deg) / 2)
+        return 0.5 * self.height / np.tan(np.deg2rad(self.fovy_deg) / 2) * self.zoom
+
+    @property
+    def principal_px(self) -> tuple[float, float]:
+        """Where the optical axis meets the image: the centre, unless a crop moved it."""
+        if self.crop is None:
+            return 0.5 * self.width, 0.5 * self.height
+        left, top, right, bottom = self.crop
+        dx, dy = ((left + right) / 2 - 0.5) * self.width, ((top + bottom) / 2 - 0.5) * self.height
+        return 0.5 * self.width - dx * self.zoom, 0.5 * self.height - dy * self.zoom
 
     def project(self, points: NDArray[np.float64]) -> NDArray[np.float64]:
         """World points (..., 3) → pixel coordinates (..., 2), origin top-left, x right."""
         local = (np.asarray(points, float) - self.position) @ self.rotation
         depth = -local[..., 2]
-        f = self.focal_px
-        u = 0.5 * self.width + f * local[..., 0] / depth
-        v = 0.5 * self.height - f * local[..., 1] / depth
+        f, (cx, cy) = self.focal_px, self.principal_px
+        u = cx + f * local[..., 0] / depth
+        v = cy - f * local[..., 1] / depth
         return np.stack([u, v], axis=-1)
 
     def look_at(self, distance: float = 1.0) -> NDArray[np.float64]:
         return self.position - distance * self.rotation[:, 2]
 
     def to_json(self) -> dict:
+        """The manifest's camera: its field of view as rendered (narrower when cropped)."""
+        f, (cx, cy) = self.focal_px, self.principal_px
         return {"position": self.position.tolist(), "look_at": self.look_at().tolist(),
-                "fovy_deg": self.fovy_deg,
-                "intrinsics": {"fx": self.focal_px, "fy": self.focal_px,
-                               "cx": 0.5 * self.width, "cy": 0.5 * self.height}}
+                "fovy_deg": float(np.rad2deg(2 * np.arctan(0.5 * self.height / f))),
+                "intrinsics": {"fx": f, "fy": f, "cx": cx, "cy": cy}}
 
 
-def camera_from(model, data, camera_id: int, width: int, height: int) -> Camera:
+def camera_from(model, data, camera_id: int, width: int, height: int,
+                crop: tuple[float, float, float, float] | None = None) -> Camera:
     return Camera(data.cam_xpos[camera_id].copy(), data.cam_xmat[camera_id].reshape(3, 3).copy(),
-                  float(model.cam_fovy[camera_id]), width, height)
+                  float(model.cam_fovy[camera_id]), width, height, crop)
+
+
+#: Metres per pixel of the virtual sensor MuJoCo's intrinsic camera is given (any scale
+#: works: focal length and principal point are set in the same unit).
+_SENSOR_PX = 1e-3
+
+
+def cropped_model(model, camera_id: int, camera: Camera):
+    """A copy of `model` whose camera renders `camera`'s crop: MuJoCo's intrinsic camera
+    (sensor size, focal length and principal offset), which replaces the field of view. A
+    copy, because compiled models are cached and shared (training.scene.build_model)."""
+    import copy
+
+    model = copy.deepcopy(model)
+    f, (cx, cy) = camera.focal_px, camera.principal_px
+    s = _SENSOR_PX
+    model.cam_sensorsize[camera_id] = [camera.width * s, camera.height * s]
+    model.cam_resolution[camera_id] = [camera.width, camera.height]
+    model.cam_intrinsic[camera_id] = [f * s, f * s, (0.5 * camera.width - cx) * s,
+                                      (0.5 * camera.height - cy) * s]
+    return model
 
 
 def encode(frames: Iterable[NDArray[np.uint8]], path: str | Path, width: int, height: int,

@@ -50,6 +50,7 @@ from app.services.studies import (
 from app.services.withdrawal import find_participant, participant_by_code, withdraw
 from app.statuses import StudyStatus
 from contracts.exports import MEASURE_LABELS as LABELS
+from contracts.exports import MEASURE_UNITS as UNITS
 from study.protocol import StudyConfig
 
 router = APIRouter(prefix="/admin", tags=["admin"], include_in_schema=False)
@@ -259,7 +260,7 @@ def results(request: Request, session: SessionDep, admin: AdminDep, study: Study
                                              request.app.state.settings.clips_dir)
     power = None if analysis is None else dashboard.power_now(analysis, config)
     return _render(request, "results.html", admin=admin, study=study, config=config,
-                   a=analysis, labels=LABELS, power=power)
+                   a=analysis, labels=LABELS, units=UNITS, power=power)
 
 
 @router.get("/studies/{study_name}/results/{measure}.png")

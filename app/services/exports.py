@@ -18,6 +18,7 @@ import io
 import json
 import tempfile
 import zipfile
+from collections import Counter
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -52,14 +53,15 @@ CODEBOOK = {
         "category": "same_side, different_side or middle (scenario category)",
         "clip": "clip id in the clip set's manifest",
         "view_status": "completed or interrupted (a reload cut the view off)",
-        "duration_s": "D: motion start to arrival, seconds",
+        "duration_s": "D: seconds from motion start to arrival (motion time: 0 = the robot "
+                      "starts moving)",
         "first_stroke_s": "start of the first stroke, seconds of motion time",
-        "correct_s": "t_c: end of the stroke after which every guess names the true goal "
-                     "(blank when the final guess is wrong or missing)",
+        "correct_s": "t_c: end of the stroke after which every guess names the true goal, "
+                     "seconds of motion time (blank when the final guess is wrong or missing)",
         "final_goal": "goal index of the last stroke (blank: no guess)",
         "true_goal": "goal index the robot reached (goals are numbered left to right)",
-        "idle_time_s": "idle time = first_stroke_s",
-        "time_ratio": "min(t_c, D) / D",
+        "idle_time_s": "idle time = first_stroke_s, seconds of motion time",
+        "time_ratio": "min(t_c, D) / D (both in motion time)",
         "trajectory_ratio": "1 - L(min(t_c, D)) / L(D), L the cumulative path length",
         "effective": "true for a completed view with a correct final guess",
         "exclusion_reason": "why a response is not effective: interrupted, no_guess, incorrect",
@@ -69,10 +71,15 @@ CODEBOOK = {
         "clip": "clip id",
         "view": "position of the view in the participant's session",
         "stroke": "stroke number within the view (1 = first, in order of its end time)",
-        "start_s": "video time of the stroke's first point minus motion_start_s",
-        "end_s": "video time of the stroke's last point minus motion_start_s (its guess time)",
+        "start_s": "motion time of the stroke's first point: its video time minus the "
+                   "clip's motion_start_s",
+        "end_s": "motion time of the stroke's last point (its guess time); the participant "
+                 "page and timeline show video time = end_s + motion_start_s",
         "goal": "goal the server resolved the stroke to (enclosed, else nearest centroid)",
         "n_points": "number of recorded points",
+        "display_w_px": "width of the video on the participant's screen as they drew, CSS px "
+                        "(blank for strokes stored before it was recorded)",
+        "display_h_px": "height of the video on the participant's screen as they drew, CSS px",
     },
     "likert": {
         "participant": "pseudonymous participant code",
@@ -99,9 +106,9 @@ CODEBOOK = {
         "latin_square_row": "row of the balanced Latin square (0-based; the method order); "
                             "blank until the first study clip",
         "status": "consented, in_progress or completed",
-        "started_at": "consent time, ISO 8601 UTC",
-        "ended_at": "completion time, ISO 8601 UTC (blank: not finished)",
-        "session_s": "ended_at minus started_at, seconds (blank: not finished)",
+        "started_at": "consent time, ISO 8601 UTC (server clock)",
+        "ended_at": "completion time, ISO 8601 UTC (server clock; blank: not finished)",
+        "session_s": "ended_at minus started_at, seconds (server clock; blank: not finished)",
         "views_completed": "study clips completed",
         "views_interrupted": "study clips cut off by a reload",
         "views_too_fast": "study clips completed sooner than they run (fast_completion = flag)",
@@ -112,6 +119,8 @@ CODEBOOK = {
         "screen": "device: screen size, CSS px (WIDTHxHEIGHT), as the browser reported it",
         "viewport": "device: browser window size at the demographics page, CSS px",
         "pointer": "device: primary pointer, fine (mouse, pen) or coarse (touch)",
+        "video_display": "device: the video's size on screen (CSS px, WIDTHxHEIGHT) that most "
+                         "of their strokes were drawn at (blank: no stroke recorded it)",
     },
     "notes": "UTF-8, header row; times in seconds of motion time (video time minus the "
              "clip's motion_start_s) unless a column says video time. Practice views and "
@@ -190,13 +199,16 @@ class Exporter:
                 strokes.append({"participant": code, "clip": clip.clip_id, "view": item.position,
                                 "stroke": k, "start_s": s.start_s - offset,
                                 "end_s": s.end_s - offset, "goal": s.goal,
-                                "n_points": len(s.points)})
+                                "n_points": len(s.points), "display_w_px": s.display_w,
+                                "display_h_px": s.display_h})
                 points.extend({"participant": code, "clip": clip.clip_id, "view": item.position,
                                "stroke": k, "point": j, "x_px": x, "y_px": y,
                                "video_time_s": t, "motion_time_s": t - offset,
                                "wall_clock_ms": wall}
                               for j, (x, y, t, wall) in enumerate(s.points, start=1))
-        return _Participant(code, views, strokes, likert, points, _summary(code, participant))
+        summary = _summary(code, participant)
+        summary["video_display"] = _usual_display(stroke_rows)
+        return _Participant(code, views, strokes, likert, points, summary)
 
     def rows(self, kind: str) -> Iterator[dict]:
         if kind not in KINDS:
@@ -276,6 +288,14 @@ def _summary(code: str, p: Participant) -> dict:
             **{k: (p.demographics or {}).get(k) for k in
                ("age_band", "gender", "familiarity", "prior_studies", "screen", "viewport",
                 "pointer")}}
+
+
+def _usual_display(strokes: Iterable[Stroke]) -> str | None:
+    """The video size (CSS px, "WxH") most of a participant's strokes were drawn at: one
+    figure per person for how big the balls looked (a phone turned mid-session has two)."""
+    sizes = Counter(f"{round(s.display_w)}x{round(s.display_h)}" for s in strokes
+                    if s.display_w is not None and s.display_h is not None)
+    return sizes.most_common(1)[0][0] if sizes else None
 
 
 def _csv_chunks(rows: Iterable[dict], columns: list[str], every: int = 500) -> Iterator[str]:

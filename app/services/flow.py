@@ -158,7 +158,8 @@ def add_stroke(session: Session, view: Row, uuid: str, points: list[list[float]]
     connection = session.connection()
     result = connection.execute(_INSERT_STROKE[connection.dialect.name], {
         "uuid": uuid, "item_id": view.id, "points": video_points, "start_s": float(points[0][2]),
-        "end_s": float(points[-1][2]), "goal": goal, "client_goal": client_goal,
+        "end_s": float(points[-1][2]), "display_w": display[0], "display_h": display[1],
+        "goal": goal, "client_goal": client_goal,
         "client_time": client_time, "server_time": now()})
     created = result.first() is not None  # no row back: the UUID was stored already
     if not created:
