@@ -28,8 +28,10 @@ browser:
 	  (apt-get update -q && DEBIAN_FRONTEND=noninteractive apt-get install -y -q chromium) \
 	  || echo "chromium not installed (apt-get install chromium): browser tests will skip"; }
 
+# One pytest-xdist worker per core (the tests of one rendered clip set share a worker); the
+# 15 slowest tests are listed at the end, to see where the suite's time goes.
 test: install browser
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n auto --dist loadgroup --durations=15
 
 # ruff (style, imports, common bugs) over the tree and mypy over app/, study/, contracts/.
 lint: install

@@ -8,6 +8,22 @@ import pytest  # noqa: E402
 from server_fixtures import clips_root, database_url, live, settings, study_id  # noqa: E402,F401
 
 
+#: Fixtures that render clips, and the worker group of the tests that use them.
+RENDERING_FIXTURES = {"demo_run": "demo", "clip_set": "clip_set"}
+
+
+def pytest_collection_modifyitems(items):
+    """`make test` runs two pytest-xdist workers (--dist loadgroup): the tests on one
+    rendered clip set share a worker, so the rendering (two minutes for the demo's) happens
+    once, not once per worker."""
+    for item in items:
+        names = getattr(item, "fixturenames", ())
+        for fixture, group in RENDERING_FIXTURES.items():
+            if fixture in names:
+                item.add_marker(pytest.mark.xdist_group(group))
+                break
+
+
 @pytest.fixture(scope="session")
 def demo_run(tmp_path_factory):
     """`legible demo --no-serve` run once for the session: (data folder, its output). The

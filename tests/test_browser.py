@@ -23,6 +23,15 @@ pytestmark = pytest.mark.skipif(not Path(CHROMIUM).exists(),
                                 reason="Debian's chromium is not installed (apt-get install chromium)")
 
 
+def on(database: str):
+    """Run a browser test on one database only. The pages do not depend on it: the HTTP
+    tests cover every route on both, and the browser tests that are about the data (taps
+    and refusals, a server killed mid-session, two workers) still run on both. Of the two
+    whole sessions, the laptop runs on SQLite and the phone on PostgreSQL, so each database
+    still serves one real browser from consent to completion."""
+    return pytest.mark.parametrize("database_url", [database], indirect=True)
+
+
 def launch(playwright):
     args = ["--no-sandbox", "--disable-gpu", "--disable-background-networking",
             "--disable-component-update", "--no-first-run",
@@ -146,6 +155,7 @@ def artifact(name: str) -> Path:
     return path
 
 
+@on("sqlite")
 def test_participant_on_a_laptop(live):
     from playwright.sync_api import sync_playwright
 
@@ -164,6 +174,7 @@ def test_participant_on_a_laptop(live):
     assert device["viewport"] == "1280x900" and device["pointer"] == "fine"
 
 
+@on("postgresql")
 def test_participant_on_a_phone_with_touch(live):
     from playwright.sync_api import sync_playwright
 
@@ -330,6 +341,7 @@ def test_two_workers_share_assignment_and_idempotency(settings, study_id):
         assert len(s.scalars(select(Stroke).where(Stroke.uuid == uid)).all()) == 1
 
 
+@on("sqlite")
 def test_every_dashboard_page_renders_in_the_browser(live):
     """A researcher logs in through the real form and opens every dashboard page of a study
     with two finished sessions; each page loads with its charts and no console error (a CSP
@@ -399,6 +411,7 @@ def test_every_dashboard_page_renders_in_the_browser(live):
     assert errors == [], errors
 
 
+@on("sqlite")
 @pytest.mark.parametrize("width, height", [(1366, 657), (1280, 720), (844, 390), (390, 844)])
 def test_the_clip_and_next_fit_the_screen(live, width, height):
     """Laptop screens and a phone either way up: the whole video and Next are visible
