@@ -7,7 +7,6 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import pytest  # noqa: E402
 from server_fixtures import clips_root, database_url, live, settings, study_id  # noqa: E402,F401
 
-
 #: Fixtures that render clips, and the worker group of the tests that use them.
 RENDERING_FIXTURES = {"demo_run": "demo", "clip_set": "clip_set"}
 
