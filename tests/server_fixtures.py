@@ -18,6 +18,7 @@ import httpx
 import psycopg
 import pytest
 from fastapi.testclient import TestClient
+from filelock import FileLock
 
 from app.config import Settings
 from app.db import get_engine, session_factory, upgrade
@@ -81,7 +82,17 @@ def drop_postgres(url: str) -> None:
 
 @pytest.fixture(scope="session")
 def clips_root(tmp_path_factory) -> Path:
-    return render_test_clips(tmp_path_factory.mktemp("server-clips"))
+    """The test clips, rendered once per run. Under pytest-xdist each worker has a session
+    of its own, so the first to get here renders into a folder they share while the others
+    wait on its lock (the tests only read it)."""
+    if not os.environ.get("PYTEST_XDIST_WORKER"):
+        return render_test_clips(tmp_path_factory.mktemp("server-clips"))
+    shared = tmp_path_factory.getbasetemp().parent / "server-clips"
+    with FileLock(f"{shared}.lock"):
+        if not (shared / "rendered").exists():
+            render_test_clips(shared)
+            (shared / "rendered").touch()
+    return shared
 
 
 @pytest.fixture(params=["sqlite", "postgresql"])

@@ -70,6 +70,12 @@ def test_demo_prepares_the_study_and_prints_the_admin_login(demo_run):
     clips = Manifest.read(data / "clips" / "demo").clips
     from collections import Counter
     assert set(Counter((k.method, k.category) for k in clips).values()) == {3}
+    # at the default size, browser-ready (test_clips checks the rest on smaller clips)
+    from training.video import probe
+
+    info = probe(data / "clips" / "demo" / clips[0].file)
+    assert (info.codec, info.pix_fmt, info.width, info.height) == ("h264", "yuv420p", 640, 480)
+    assert info.profile.startswith("High") and info.moov_before_mdat
     from app.db import session_factory
     from app.models import Study
 

@@ -29,13 +29,19 @@ CLIP_FIELDS = {"id", "file", "method", "category", "scenario_seed", "scenario_in
                "true_goal", "goals_world", "goals_px", "motion_start_s", "duration_s",
                "n_frames", "path_length_total", "frames"}
 
+#: The module's clip set: smaller than the default frames, which the demo renders.
+SET_RENDER = RenderConfig(width=320, height=240)
+
 
 @pytest.fixture(scope="module")
 def clip_set(tmp_path_factory):
-    """A scripted-controller set of 3 categories x 3 clips at 640x480, two workers."""
+    """A scripted-controller set of 3 categories x 3 clips at 320x240, two workers (the
+    default 640x480 frames are checked against the projection below, and the demo renders
+    at that size)."""
     out = tmp_path_factory.mktemp("clips")
     source = Source("scripted", "controller:scripted", ScriptedController)
-    manifest = build_clip_set([source], "ci", out, per_category=3, seed=0, workers=2)
+    manifest = build_clip_set([source], "ci", out, per_category=3, seed=0, workers=2,
+                              render=SET_RENDER)
     return out / "ci", manifest.model_dump(mode="json", by_alias=True)
 
 
@@ -79,7 +85,7 @@ def test_videos_are_browser_ready(clip_set):
         assert (info.codec, info.pix_fmt) == ("h264", "yuv420p")
         assert info.profile.startswith("High")
         assert info.fps == manifest["set"]["fps"]
-        assert (info.width, info.height) == (640, 480)
+        assert (info.width, info.height) == (SET_RENDER.width, SET_RENDER.height)
         assert info.frames == clip["n_frames"]
         assert info.moov_before_mdat  # +faststart
 
@@ -87,9 +93,9 @@ def test_videos_are_browser_ready(clip_set):
 def test_file_names_are_opaque(clip_set):
     folder, manifest = clip_set
     for clip in manifest["clips"]:
-        assert re.fullmatch(r"[0-9a-f]{20}\.mp4", clip["file"])
-        for word in ("scripted", "side", "middle", str(clip["true_goal"]) + ".mp4"):
-            assert word not in clip["file"]
+        # the name is the hash of the clip's inputs (training.clips.clip_id) and nothing else:
+        # hex digits only, so no method, category or goal can be spelled in it
+        assert clip["file"] == f"{clip['id']}.mp4" and re.fullmatch(r"[0-9a-f]{20}", clip["id"])
 
 
 @pytest.mark.parametrize("crop", [None, "workspace"])
@@ -196,7 +202,8 @@ def test_resume_renders_nothing_when_inputs_are_unchanged(clip_set, tmp_path):
     folder, manifest = clip_set
     mtimes = {c["file"]: (folder / c["file"]).stat().st_mtime_ns for c in manifest["clips"]}
     source = Source("scripted", "controller:scripted", ScriptedController)
-    again = build_clip_set([source], "ci", folder.parent, per_category=3, seed=0, workers=1)
+    again = build_clip_set([source], "ci", folder.parent, per_category=3, seed=0, workers=1,
+                           render=SET_RENDER)
     assert [c.id for c in again.clips] == [c["id"] for c in manifest["clips"]]
     assert {c.file: (folder / c.file).stat().st_mtime_ns for c in again.clips} == mtimes
 
