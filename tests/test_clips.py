@@ -45,6 +45,11 @@ def clip_set(tmp_path_factory):
     return out / "ci", manifest.model_dump(mode="json", by_alias=True)
 
 
+def green_pixels(frame):
+    """The goal balls' pixels in an RGB frame (ints): clearly more green than red and blue."""
+    return (frame[..., 1] > frame[..., 0] + 40) & (frame[..., 1] > frame[..., 2] + 40)
+
+
 def decode(path, width, height):
     gen = imageio_ffmpeg.read_frames(str(path))
     next(gen)
@@ -121,7 +126,7 @@ def test_projection_matches_the_rendered_pixels(crop):
         for k, f in zip(range(0, len(t), 15), frames):
             f = f.astype(int)
             if k == 0:
-                green = (f[..., 1] > f[..., 0] + 40) & (f[..., 1] > f[..., 2] + 40)
+                green = green_pixels(f)
                 pts = np.argwhere(green)[:, ::-1] + 0.5
                 for g in goals_px:
                     near = pts[np.linalg.norm(pts - g, axis=1) < 20]
@@ -156,7 +161,7 @@ def test_a_workspace_crop_renders_the_balls_bigger():
     for name, render in (("full", full), ("cropped", cropped)):
         _, _, camera, _, frames = clip_frames(make_job(source, ep, env, render, "."), every=10**6)
         f = next(frames).astype(int)
-        green = (f[..., 1] > f[..., 0] + 40) & (f[..., 1] > f[..., 2] + 40)
+        green = green_pixels(f)
         goals = camera.project(ep.scenario.goals)
         assert ((goals >= 0) & (goals < [render.width, render.height])).all()  # all in view
         seen[name] = (goals, green.sum())

@@ -206,9 +206,8 @@ class Exporter:
                                "video_time_s": t, "motion_time_s": t - offset,
                                "wall_clock_ms": wall}
                               for j, (x, y, t, wall) in enumerate(s.points, start=1))
-        summary = _summary(code, participant)
-        summary["video_display"] = _usual_display(stroke_rows)
-        return _Participant(code, views, strokes, likert, points, summary)
+        return _Participant(code, views, strokes, likert, points,
+                            _summary(code, participant, stroke_rows))
 
     def rows(self, kind: str) -> Iterator[dict]:
         if kind not in KINDS:
@@ -278,8 +277,9 @@ def view_counts(p: Participant) -> dict[str, int]:
             "views_too_fast": sum(bool(i.too_fast) for i in clips)}
 
 
-def _summary(code: str, p: Participant) -> dict:
-    """The participants.csv row: the session and the demographics answers."""
+def _summary(code: str, p: Participant, strokes: Iterable[Stroke]) -> dict:
+    """The participants.csv row: the session, the demographics answers and the video's
+    usual size on their screen (from their strokes)."""
     started, ended = aware(p.created_at), aware(p.completed_at) if p.completed_at else None
     return {"participant": code, "latin_square_row": p.slot, "status": p.status,
             "started_at": started.isoformat(), "ended_at": ended.isoformat() if ended else None,
@@ -287,7 +287,8 @@ def _summary(code: str, p: Participant) -> dict:
             **view_counts(p),
             **{k: (p.demographics or {}).get(k) for k in
                ("age_band", "gender", "familiarity", "prior_studies", "screen", "viewport",
-                "pointer")}}
+                "pointer")},
+            "video_display": _usual_display(strokes)}
 
 
 def _usual_display(strokes: Iterable[Stroke]) -> str | None:
