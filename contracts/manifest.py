@@ -141,7 +141,11 @@ class Manifest(_Strict):
 
     def write(self, folder: str | Path) -> Path:
         """Write `<folder>/manifest.json` atomically (temporary file, then rename)."""
-        path = self.path(folder)
+        return self.write_file(self.path(folder))
+
+    def write_file(self, path: str | Path) -> Path:
+        """Write the manifest to `path` atomically (a tracks-only set is one file)."""
+        path = Path(path)
         tmp = path.with_name(path.name + ".tmp")
         tmp.write_text(self.model_dump_json(by_alias=True))
         os.replace(tmp, path)

@@ -17,7 +17,16 @@ import click
 from contracts.names import OBSERVERS
 
 # Only dataclasses: cheap to import, and the defaults in --help come from the config itself.
-from training.config import BASES, REWARDS, CurriculumConfig, RenderConfig, TrainConfig
+from training.config import (
+    BASES,
+    REWARDS,
+    TRAIN_FIELDS,
+    CurriculumConfig,
+    RenderConfig,
+    TrainConfig,
+    get_field,
+    with_field,
+)
 
 
 def _choose_gl_backend() -> None:
@@ -42,39 +51,25 @@ def _interrupted(hint: str) -> NoReturn:
     sys.exit(130)
 
 
-def _get(config, path: str):
-    for name in path.split("."):
-        config = getattr(config, name)
-    return config
-
-
-def _with(config, path: str, value):
-    """`config` with the (dotted) field `path` set to `value`, nested dataclasses rebuilt."""
-    head, _, rest = path.partition(".")
-    if rest:
-        value = _with(getattr(config, head), rest, value)
-    return dataclasses.replace(config, **{head: value})
-
-
 #: `legible train`'s options, each setting one TrainConfig field (a dotted path): the only
 #: place that ties the command line to the config; --help shows the config's defaults.
 TRAIN_OPTIONS: dict[str, tuple[str, object, str]] = {
-    "reward": ("env.reward", click.Choice(list(REWARDS)),
-               "Legibility reward of iterations 2+ (iteration 1 is always FastApp)."),
-    "omega": ("env.omega", float, "Legibility weight ω (default: the paper's for the reward)."),
-    "iterations": ("iterations", int, "Iterations of Algorithm 1."),
-    "updates-per-iteration": ("updates_per_iteration", int, "PPO updates per iteration."),
-    "envs": ("envs", int, "Parallel environments."),
-    "seed": ("seed", int, "Seed of everything random in the run."),
-    "learning-rate": ("ppo.learning_rate", float, "PPO's learning rate."),
-    "action-repeat": ("ppo.action_repeat", int, "Control steps each policy decision is held."),
-    "n-steps": ("ppo.n_steps", int, "Decisions per environment per PPO update."),
-    "residual-scale": ("residual.scale", float,
-                       "Largest tool-tip offset (m) the policy may bend the base's reach by."),
-    "shield-lookahead": ("residual.shield_lookahead_s", float,
-                         "Safety shield: seconds a bent command is checked ahead for contact "
-                         "(0: off)."),
-}
+    flag: (TRAIN_FIELDS[flag.replace("-", "_")], kind, text) for flag, kind, text in (
+    ("reward", click.Choice(list(REWARDS)),
+     "Legibility reward of iterations 2+ (iteration 1 is always FastApp)."),
+    ("omega", float, "Legibility weight ω (default: the paper's for the reward)."),
+    ("iterations", int, "Iterations of Algorithm 1."),
+    ("updates-per-iteration", int, "PPO updates per iteration."),
+    ("envs", int, "Parallel environments."),
+    ("seed", int, "Seed of everything random in the run."),
+    ("learning-rate", float, "PPO's learning rate."),
+    ("action-repeat", int, "Control steps each policy decision is held."),
+    ("n-steps", int, "Decisions per environment per PPO update."),
+    ("residual-scale", float,
+     "Largest tool-tip offset (m) the policy may bend the base's reach by."),
+    ("shield-lookahead", float,
+     "Safety shield: seconds a bent command is checked ahead for contact (0: off)."),
+)}
 
 
 def _with_default(text: str, default) -> str:
@@ -84,7 +79,7 @@ def _with_default(text: str, default) -> str:
 def _train_options(command):
     for flag, (path, kind, text) in reversed(TRAIN_OPTIONS.items()):
         command = click.option(f"--{flag}", path.replace(".", "__"), type=kind, default=None,
-                               help=_with_default(text, _get(TrainConfig(), path)))(command)
+                               help=_with_default(text, get_field(TrainConfig(), path)))(command)
     return command
 
 
@@ -123,16 +118,16 @@ def train(out: str, resume: bool, quiet: bool, **options) -> None:
     try:
         if resume:
             stored = read_config(out_dir)
-            clash = {k: v for k, v in given.items() if _get(stored, k) != v}
+            clash = {k: v for k, v in given.items() if get_field(stored, k) != v}
             if clash:
                 raise RunError(f"{out} was made with " + ", ".join(
-                    f"{k}={_get(stored, k)!r}" for k in clash) + "; drop those options to "
+                    f"{k}={get_field(stored, k)!r}" for k in clash) + "; drop those options to "
                     "resume it, or train a new run into another --out")
         else:
             config = TrainConfig()
             for path, value in {**given, **({"iterations": iterations} if iterations else {})
                                 }.items():
-                config = _with(config, path, value)
+                config = with_field(config, path, value)
             start_run(config, out_dir)
         last = run_training(out_dir, iterations=iterations, progress=not quiet)
     except (RunError, ValueError) as exc:
@@ -156,11 +151,20 @@ def train(out: str, resume: bool, quiet: bool, **options) -> None:
 @click.option("--figure", type=click.Path(dir_okay=False), help="Where --compare draws.")
 @click.option("--scenario", "scenario_key", default="0/different_side/0", show_default=True,
               help="SEED/CATEGORY/INDEX of the scenario that --compare draws.")
-def evaluate(run, controller, episodes, seed, as_json, compare, figure, scenario_key) -> None:
+@click.option("--tracks", "tracks_file", type=click.Path(dir_okay=False),
+              help="Instead: write the study test set (the first --per-category successes per "
+                   "category of --set-seed, as `legible render` selects them) as a tracks-only "
+                   "clip manifest (every frame's tool tip, goals and times; no video).")
+@click.option("--per-category", default=30, show_default=True, help="With --tracks.")
+@click.option("--set-seed", default=0, show_default=True,
+              help="With --tracks: the clip set's scenario seed.")
+def evaluate(run, controller, episodes, seed, as_json, compare, figure, scenario_key,
+             tracks_file, per_category, set_seed) -> None:
     """Success, collision rate, duration and path length / start–goal distance of a run.
 
     The summary is printed as a table and as one JSON line, and saved as
-    RUN/evaluation.json. With --compare, draws three runs' paths instead (the paper's Fig. 6).
+    RUN/evaluation.json. With --compare, draws three runs' paths instead (the paper's Fig. 6);
+    with --tracks, writes the study test set's motions without rendering them.
     """
     from pathlib import Path
 
@@ -172,6 +176,9 @@ def evaluate(run, controller, episodes, seed, as_json, compare, figure, scenario
             return
         if bool(run) == bool(controller):
             raise click.UsageError("give a RUN directory or --controller scripted")
+        if tracks_file:
+            _tracks(run, tracks_file, per_category, set_seed)
+            return
         from training.evaluate import evaluate as run_eval
 
         if controller:
@@ -195,6 +202,21 @@ def evaluate(run, controller, episodes, seed, as_json, compare, figure, scenario
             shown = f"{value:.4g}" if isinstance(value, float) else value
             click.echo(f"{key:<18} {shown}")
     click.echo(json.dumps(summary))
+
+
+def _tracks(run: str | None, out: str, per_category: int, seed: int) -> None:
+    """`legible evaluate --tracks`: one method's study test set as a tracks-only manifest,
+    with the clip ids `legible render` would give the same source (its --run / --controller
+    identity)."""
+    from training.clips import SelectionError, build_track_set
+
+    [source] = _sources(() if run else ("scripted",), (run,) if run else ())
+    try:
+        manifest = build_track_set([source], out, per_category, seed)
+    except SelectionError as exc:
+        raise click.ClickException(str(exc)) from exc
+    click.echo(f"{out}: {len(manifest.clips)} tracks of {source.method} "
+               f"({len(manifest.skipped)} scenarios skipped)")
 
 
 def _compare(runs: tuple[str, str, str], figure: str | None, scenario_key: str) -> None:
@@ -813,6 +835,107 @@ def render(runs, controllers, set_name, per_category, seed, width, height, fps, 
         raise click.ClickException(str(exc)) from exc
     click.echo(f"{len(manifest.clips)} clips, {len(manifest.skipped)} skipped scenarios "
                f"-> {Manifest.path(os.path.join(out, set_name))}")
+
+
+def _int_list(text: str) -> tuple[int, ...]:
+    """"1-5" or "1,2,7" as a tuple of ints."""
+    try:
+        if "-" in text and "," not in text:
+            a, b = (int(v) for v in text.split("-", 1))
+            return tuple(range(a, b + 1))
+        return tuple(int(v) for v in text.split(","))
+    except ValueError as exc:
+        raise click.BadParameter(f"{text!r}: give seeds as 1-5 or 1,2,7") from exc
+
+
+def _option_value(text: str):
+    """A --set value as JSON where it parses (numbers, true/false), else the string."""
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError:
+        return text
+
+
+@main.command()
+@click.option("--out", required=True, type=click.Path(file_okay=False),
+              help="Sweep folder: runs/, sweep.json, report.md / report.html, summary.json.")
+@click.option("--methods", default=",".join(REWARDS), show_default=True,
+              help="Methods to train, comma-separated (FastApp is the reference).")
+@click.option("--seeds", default="1-5", show_default=True, help="Training seeds: 1-5 or 1,2,7.")
+@click.option("--recipe", "recipe_file", type=click.Path(exists=True, dir_okay=False),
+              help="JSON file {\"recipe\": {...}, \"method_recipe\": {METHOD: {...}}} of "
+                   "training options (default: the bundled recipe, legible/policies.py).")
+@click.option("--set", "overrides", multiple=True, metavar="NAME=VALUE",
+              help="A training option for every method, e.g. --set iterations=2 (repeat).")
+@click.option("--episodes", default=1000, show_default=True,
+              help="Random scenarios per evaluation seed.")
+@click.option("--eval-seeds", default="101,102", show_default=True,
+              help="Evaluation seeds of the random scenarios.")
+@click.option("--test-seed", default=None, type=int,
+              help="Seed of the study test set (default: one no choice was made on).")
+@click.option("--per-category", default=30, show_default=True,
+              help="Study test set: successes per category and method.")
+@click.option("--address", help="A running Ray cluster (the address `ray start --head` prints); "
+                                "default: a local Ray started by this command.")
+@click.option("--cpus-per-trial", default=1, show_default=True,
+              help="CPUs of each trial (torch's threads are set to them).")
+@click.option("--max-cpus", type=int, help="CPUs of the local Ray (default: all; leave one "
+                                           "free to keep working beside the sweep).")
+@click.option("--report-only", is_flag=True, help="Rewrite the report from the folder; train nothing.")
+def sweep(out, methods, seeds, recipe_file, overrides, episodes, eval_seeds, test_seed,
+          per_category, address, cpus_per_trial, max_cpus, report_only) -> None:
+    """Train methods × seeds on Ray, evaluate and measure every run, report across seeds.
+
+    A rerun (after Ctrl-C or a killed driver) finishes what is missing and retrains nothing
+    that is done; each trial's training resumes from its last finished iteration.
+    """
+    from pathlib import Path
+
+    from legible.sweep import TEST_SEED, SweepError, SweepSpec, run_sweep
+    from legible.sweep_report import write_report
+    from training.joint import RunError
+
+    folder = Path(out)
+    if report_only:
+        if not (folder / "sweep.json").exists():
+            raise click.ClickException(f"{out} is not a sweep folder (no sweep.json)")
+        write_report(folder)
+        click.echo(f"report: {folder / 'report.md'}")
+        return
+    spec = SweepSpec(methods=tuple(m.strip() for m in methods.split(",")),
+                     seeds=_int_list(seeds), episodes=episodes, eval_seeds=_int_list(eval_seeds),
+                     test_seed=TEST_SEED if test_seed is None else test_seed,
+                     per_category=per_category)
+    unknown = set(spec.methods) - set(REWARDS)
+    if unknown or "fastapp" not in spec.methods:
+        raise click.BadParameter(f"methods must include fastapp and come from "
+                                 f"{', '.join(REWARDS)}", param_hint="--methods")
+    if recipe_file:
+        data = json.loads(Path(recipe_file).read_text())
+        spec = dataclasses.replace(spec, recipe=data.get("recipe", spec.recipe),
+                                   method_recipe=data.get("method_recipe", spec.method_recipe))
+    extra = dict(o.split("=", 1) for o in overrides if "=" in o)
+    if len(extra) != len(overrides):
+        raise click.BadParameter("give NAME=VALUE", param_hint="--set")
+    if extra:
+        spec = dataclasses.replace(spec, recipe={**spec.recipe, **{
+            k.replace("-", "_"): _option_value(v) for k, v in extra.items()}},
+            method_recipe={m: {k: v for k, v in o.items() if k.replace("_", "-") not in extra
+                               and k not in extra} for m, o in spec.method_recipe.items()})
+    _choose_gl_backend()
+    try:
+        errors = run_sweep(folder, spec, address=address, cpus_per_trial=cpus_per_trial,
+                           max_cpus=max_cpus, echo=lambda t: click.echo(t, err=True))
+    except (SweepError, RunError, ValueError) as exc:
+        raise click.ClickException(str(exc)) from exc
+    except KeyboardInterrupt:
+        _interrupted(f"finished iterations and stages are kept. Continue with the same "
+                     f"command: legible sweep --out {out} ...")
+    summary = write_report(folder)
+    click.echo(f"{summary['trials_done']} trials done; report: {folder / 'report.md'}")
+    if errors:
+        raise click.ClickException(f"{len(errors)} trial(s) failed: " + "; ".join(
+            f"{k}: {v}" for k, v in errors.items()))
 
 
 if __name__ == "__main__":

@@ -37,14 +37,17 @@ def complete(root: Path) -> bool:
     return all((root / m / "config.json").exists() for m in METHODS)
 
 
-def policy_sources(root: Path, tag: str) -> list:
-    """One clip source per method, from the runs root/<method>; `tag` names the folder in
-    the clip identity (not its path, so a moved folder renders nothing again)."""
+def run_source(run: Path, tag: str, method: str):
+    """A run directory as a clip source; `tag` names it in the clip identity (not its
+    path, so a moved folder renders nothing again), with its last checkpoint and digest."""
     from training.clips import Source
     from training.joint import latest_checkpoint, run_digest
     from training.policy import TrainedPolicy
 
-    runs = [root / m for m in METHODS]
-    return [Source(m, f"run:{tag}:{m}:{latest_checkpoint(r).iteration}:{run_digest(r)}",
-                   partial(TrainedPolicy, r))
-            for m, r in zip(METHODS, runs)]
+    return Source(method, f"run:{tag}:{method}:{latest_checkpoint(run).iteration}:"
+                          f"{run_digest(run)}", partial(TrainedPolicy, run))
+
+
+def policy_sources(root: Path, tag: str) -> list:
+    """One clip source per method, from the runs root/<method>."""
+    return [run_source(root / m, tag, m) for m in METHODS]

@@ -16,7 +16,7 @@ import pandas as pd
 
 from study.manifest import ClipTrack
 from study.measures import Stroke, response_measures
-from study.observers import ObserverConfig, guess_strokes, load_predictor
+from study.observers import ObserverConfig, goal_posterior, guess_strokes, load_predictor
 
 
 def episode_track(episode, method: str, control_period: float, clip_id: str = "") -> ClipTrack:
@@ -30,6 +30,23 @@ def episode_track(episode, method: str, control_period: float, clip_id: str = ""
                      motion_start_s=0.0, goals_world=np.asarray(sc.goals, float),
                      times=np.arange(steps + 1, dtype=np.float64) * control_period, ee_world=ee,
                      path_length=path)
+
+
+def motion_legibility(track: ClipTrack, beta: float = ObserverConfig.beta) -> float:
+    """Dragan & Srinivasa's legibility score of a motion (RSS 2013, eq. 6):
+
+        L[ξ] = ∫ P(G* | ξ_S→ξ(t)) f(t) dt / ∫ f(t) dt,   f(t) = T − t,
+
+    the true goal's posterior under the same goal inference as the `bayes` observer
+    (path-length cost, rationality β), weighted so that early confidence counts most. A
+    property of the motion alone (no commitment threshold, no reaction delay), in [0, 1];
+    1/N for a motion that never tells the N goals apart. Trapezoidal rule over the frames."""
+    motion = (track.times >= 0) & (track.times <= track.duration_s)
+    t = track.times[motion]
+    p = goal_posterior(track, beta)[:, track.true_goal]
+    f = t[-1] - t
+    den = np.trapezoid(f, t)
+    return float(np.trapezoid(p * f, t) / den) if den > 0 else float(p[0])
 
 
 def observer_measures(tracks: Iterable[ClipTrack], observer: str,
@@ -49,5 +66,6 @@ def observer_measures(tracks: Iterable[ClipTrack], observer: str,
                      "observer": observer, "correct": m.effective,
                      "trajectory_ratio": m.trajectory_ratio, "time_ratio": m.time_ratio,
                      "path_ratio": float(track.path_length[-1]) / straight,
+                     "motion_legibility": motion_legibility(track, config.beta),
                      "duration_s": track.duration_s})
     return pd.DataFrame(rows)

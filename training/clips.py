@@ -108,29 +108,44 @@ def _frame_qpos(episode_qpos: np.ndarray, control_period: float, render: RenderC
     return t, q, duration
 
 
-def clip_frames(job: dict, every: int = 1):
-    """Render a clip's frames (RGB arrays), lazily, in order; every `every`-th frame only
-    when asked (previews, checks).
-
-    Returns (frame times in video seconds, motion duration, camera, ee, frame iterator);
-    `ee` (F, 3) is every frame's tool-tip position, complete before any frame is rendered
-    (kinematics only, so it costs nothing beside the rendering).
-    """
+def _scene(env: EnvConfig, render: RenderConfig) -> dict:
+    """The worker's participant scene for these settings (model, data, index), built once."""
     import mujoco
 
     from training.scene import SceneIndex
+
+    key = (env.config_hash(), render.width, render.height, render.crop)
+    if _worker.get("key") != key:
+        model = participant_model(env, render)
+        _worker.clear()
+        _worker.update(key=key, model=model, data=mujoco.MjData(model), index=SceneIndex(model))
+    return _worker
+
+
+def _renderer(scene: dict, render: RenderConfig):
+    """The worker's off-screen renderer on `scene`'s model (made at the first clip)."""
+    import mujoco
+
+    if scene.get("renderer") is None or scene.get("shadows") != render.shadows:
+        renderer = mujoco.Renderer(scene["model"], height=render.height, width=render.width)
+        renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = render.shadows
+        scene.update(renderer=renderer, shadows=render.shadows)
+    return scene["renderer"]
+
+
+def clip_motion(job: dict):
+    """A clip's motion at the video's frame rate, by kinematics alone (no rendering).
+
+    Returns (frame times in video seconds, motion duration, camera, ee (F, 3) every
+    frame's tool tip, qpos (F, 7) every frame's joints)."""
+    import mujoco
+
     from training.video import camera_from
 
     env = EnvConfig.from_dict(job["env"])
     render = RenderConfig(**job["render"])
-    key = (env.config_hash(), render.width, render.height, render.shadows, render.crop)
-    if _worker.get("key") != key:
-        model = participant_model(env, render)
-        renderer = mujoco.Renderer(model, height=render.height, width=render.width)
-        renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = render.shadows
-        _worker.update(key=key, model=model, data=mujoco.MjData(model), index=SceneIndex(model),
-                       renderer=renderer)
-    model, data, idx, renderer = (_worker[k] for k in ("model", "data", "index", "renderer"))
+    scene = _scene(env, render)
+    model, data, idx = scene["model"], scene["data"], scene["index"]
     data.mocap_pos[idx.goal_mocap] = np.asarray(job["goals"], float)
     t, q, duration = _frame_qpos(np.asarray(job["qpos"], float), env.physics.control_period, render)
     ee = np.zeros((len(t), 3))
@@ -141,6 +156,24 @@ def clip_frames(job: dict, every: int = 1):
     data.qpos[idx.qpos_adr] = q[0]
     mujoco.mj_forward(model, data)
     camera = camera_from(model, data, idx.camera, render.width, render.height, render.crop)
+    return t, duration, camera, ee, q
+
+
+def clip_frames(job: dict, every: int = 1):
+    """Render a clip's frames (RGB arrays), lazily, in order; every `every`-th frame only
+    when asked (previews, checks).
+
+    Returns (frame times in video seconds, motion duration, camera, ee, frame iterator);
+    `ee` (F, 3) is every frame's tool-tip position, complete before any frame is rendered
+    (kinematics only, so it costs nothing beside the rendering).
+    """
+    import mujoco
+
+    t, duration, camera, ee, q = clip_motion(job)
+    render = RenderConfig(**job["render"])
+    scene = _scene(EnvConfig.from_dict(job["env"]), render)
+    renderer = _renderer(scene, render)
+    model, data, idx = scene["model"], scene["data"], scene["index"]
 
     def frames():
         for i in range(0, len(q), every):
@@ -152,30 +185,43 @@ def clip_frames(job: dict, every: int = 1):
     return t, duration, camera, ee, frames()
 
 
+def clip_record(job: dict, t, duration: float, camera, ee, file: str, n_frames: int) -> Clip:
+    """The manifest record of one clip from its motion (a rendered clip's and a track's)."""
+    goals = np.asarray(job["goals"], float)
+    step = np.r_[0.0, np.linalg.norm(np.diff(ee, axis=0), axis=1)]
+    path_length = np.cumsum(step)
+    ee_px = camera.project(ee)
+    return Clip(
+        id=job["id"], file=file, method=job["method"], category=job["category"],
+        scenario_seed=job["scenario_seed"], scenario_index=job["scenario_index"],
+        true_goal=job["true_goal"], goals_world=goals.tolist(),
+        goals_px=camera.project(goals).round(2).tolist(),
+        motion_start_s=RenderConfig(**job["render"]).hold_start_s,
+        duration_s=round(duration, 6), n_frames=n_frames,
+        path_length_total=round(float(path_length[-1]), 6),
+        frames=[{"t": round(float(ti), 6), "ee_world": e.round(6).tolist(),
+                 "ee_px": p.round(2).tolist(), "path_length": round(float(L), 6)}
+                for ti, e, p, L in zip(t, ee, ee_px, path_length)])
+
+
 def render_clip(job: dict) -> Clip:
     """Render and encode one clip; returns its manifest record (runs in a worker)."""
     from training.video import encode
 
     render = RenderConfig(**job["render"])
-    goals = np.asarray(job["goals"], float)
     t, duration, camera, ee, frames = clip_frames(job)
     path = Path(job["path"])
     tmp = path.with_name(path.stem + ".partial.mp4")
     count = encode(frames, tmp, render.width, render.height, render.fps, render.crf)
     os.replace(tmp, path)
-    step = np.r_[0.0, np.linalg.norm(np.diff(ee, axis=0), axis=1)]
-    path_length = np.cumsum(step)
-    ee_px = camera.project(ee)
-    return Clip(
-        id=job["id"], file=path.name, method=job["method"], category=job["category"],
-        scenario_seed=job["scenario_seed"], scenario_index=job["scenario_index"],
-        true_goal=job["true_goal"], goals_world=goals.tolist(),
-        goals_px=camera.project(goals).round(2).tolist(), motion_start_s=render.hold_start_s,
-        duration_s=round(duration, 6), n_frames=count,
-        path_length_total=round(float(path_length[-1]), 6),
-        frames=[{"t": round(float(ti), 6), "ee_world": e.round(6).tolist(),
-                 "ee_px": p.round(2).tolist(), "path_length": round(float(L), 6)}
-                for ti, e, p, L in zip(t, ee, ee_px, path_length)])
+    return clip_record(job, t, duration, camera, ee, path.name, count)
+
+
+def track_clip(job: dict) -> Clip:
+    """A clip's manifest record with no video (`file` empty): what `legible evaluate
+    --tracks` writes, for measuring legibility without rendering."""
+    t, duration, camera, ee, _ = clip_motion(job)
+    return clip_record(job, t, duration, camera, ee, "", len(t))
 
 
 def participant_model(env: EnvConfig, render: RenderConfig):
@@ -289,10 +335,22 @@ def build_clip_set(sources: list[Source], name: str, out: str | Path, per_catego
     if bar is not None:
         bar.close()
 
-    order = {(s.method): k for k, s in enumerate(sources)}
-    records.sort(key=lambda c: (order.get(c.method, 99), CATEGORIES.index(c.category),
-                                c.scenario_index))
-    manifest = Manifest(
+    manifest = _manifest(sources, name, records, skipped, per_category, seed, env, render)
+    manifest.write(folder)
+    live = {c.file for c in records}
+    for stale in folder.glob("*.mp4"):  # clips of an earlier selection that no longer belong
+        if stale.name not in live:
+            stale.unlink()
+    return manifest
+
+
+def _manifest(sources: list[Source], name: str, records: list[Clip], skipped: list[Skipped],
+              per_category: int, seed: int, env: EnvConfig, render: RenderConfig) -> Manifest:
+    """The manifest of a clip set (rendered or tracks only), its clips in a stable order."""
+    order = {s.method: k for k, s in enumerate(sources)}
+    records = sorted(records, key=lambda c: (order.get(c.method, 99),
+                                             CATEGORIES.index(c.category), c.scenario_index))
+    return Manifest(
         clip_set=ClipSet(name=name, created=dt.datetime.now(dt.UTC).isoformat(),
                          fps=render.fps, width=render.width, height=render.height,
                          camera=scene_camera(env, render), env_config_hash=env.config_hash(),
@@ -300,9 +358,23 @@ def build_clip_set(sources: list[Source], name: str, out: str | Path, per_catego
                          seed=seed, per_category=per_category,
                          methods=[s.method for s in sources]),
         clips=records, skipped=skipped)
-    manifest.write(folder)
-    live = {c.file for c in records}
-    for stale in folder.glob("*.mp4"):  # clips of an earlier selection that no longer belong
-        if stale.name not in live:
-            stale.unlink()
+
+
+def build_track_set(sources: list[Source], out_file: str | Path, per_category: int,
+                    seed: int, env: EnvConfig | None = None,
+                    render: RenderConfig | None = None) -> Manifest:
+    """The study test set exactly as `build_clip_set` selects it (the same scenarios, clip
+    ids and per-frame records), written as one tracks-only manifest file: every frame's
+    tool tip, goals and times, no video (each clip's `file` is empty). Legibility can be
+    measured from it at the cost of the simulation alone (`legible evaluate --tracks`)."""
+    env = env or EnvConfig()
+    render = render or RenderConfig()
+    records, skipped = [], []
+    for source in sources:
+        episodes, skips = select(source, env, seed, per_category)
+        skipped += skips
+        records += [track_clip(make_job(source, ep, env, render, Path("."))) for ep in episodes]
+    manifest = _manifest(sources, Path(out_file).stem, records, skipped, per_category, seed,
+                         env, render)
+    manifest.write_file(out_file)
     return manifest

@@ -18,7 +18,8 @@ from pydantic import ConfigDict, TypeAdapter
 
 from contracts.names import CATEGORIES, METHODS
 
-__all__ = ["ARM_JOINTS", "BASES", "CATEGORIES", "REWARDS", "CurriculumConfig", "EnvConfig",
+__all__ = ["ARM_JOINTS", "BASES", "CATEGORIES", "REWARDS", "TRAIN_FIELDS", "get_field",
+           "train_config", "with_field", "CurriculumConfig", "EnvConfig",
            "LimitsConfig", "PPOConfig", "PhysicsConfig", "PredictorConfig",
            "PredictorTrainingConfig", "RenderConfig", "ResidualConfig", "RewardConfig",
            "SceneConfig", "TrainConfig"]
@@ -407,3 +408,49 @@ for _kind in (SceneConfig, PhysicsConfig, LimitsConfig, RewardConfig, PredictorC
               RenderConfig, PredictorTrainingConfig, PPOConfig, CurriculumConfig, ResidualConfig,
               TrainConfig):
     _kind.__pydantic_config__ = ConfigDict(extra="forbid", strict=False)  # type: ignore[attr-defined]
+
+
+def get_field(config: Any, path: str) -> Any:
+    """The (dotted) field `path` of a config, e.g. "residual.shield_lookahead_s"."""
+    for name in path.split("."):
+        config = getattr(config, name)
+    return config
+
+
+def with_field(config: Any, path: str, value: Any) -> Any:
+    """`config` with the (dotted) field `path` set to `value`, nested dataclasses rebuilt."""
+    head, _, rest = path.partition(".")
+    if rest:
+        value = with_field(getattr(config, head), rest, value)
+    return dataclasses.replace(config, **{head: value})
+
+
+#: A training option's name (as `legible train --NAME` and a recipe spell it, with
+#: underscores) → the TrainConfig field it sets: the one table that ties options, recipes
+#: (legible/policies.py) and sweeps to the config.
+TRAIN_FIELDS: dict[str, str] = {
+    "reward": "env.reward",
+    "omega": "env.omega",
+    "iterations": "iterations",
+    "updates_per_iteration": "updates_per_iteration",
+    "envs": "envs",
+    "seed": "seed",
+    "learning_rate": "ppo.learning_rate",
+    "action_repeat": "ppo.action_repeat",
+    "n_steps": "ppo.n_steps",
+    "residual_scale": "residual.scale",
+    "shield_lookahead": "residual.shield_lookahead_s",
+    "predictor_steps": "predictor_training.steps",
+}
+
+
+def train_config(options: dict[str, Any], base: TrainConfig | None = None) -> TrainConfig:
+    """A TrainConfig from training options by name (TRAIN_FIELDS); a clear error for an
+    unknown one."""
+    config = base or TrainConfig()
+    for name, value in options.items():
+        if name not in TRAIN_FIELDS:
+            raise ValueError(f"unknown training option {name!r}; known: "
+                             + ", ".join(TRAIN_FIELDS))
+        config = with_field(config, TRAIN_FIELDS[name], value)
+    return config

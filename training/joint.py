@@ -275,12 +275,14 @@ def start_run(config: TrainConfig, out: Path) -> None:
     (out / "config.json").write_text(json.dumps(config.to_dict(), indent=1))
 
 
-def train(out: Path, iterations: int | None = None, progress: bool = True) -> Path:
+def train(out: Path, iterations: int | None = None, progress: bool = True,
+          threads: int = 1) -> Path:
     """Run (or continue) the loop of the run in `out` until `iterations` (default: the
-    config's) are done; returns the last checkpoint's folder."""
+    config's) are done; returns the last checkpoint's folder. `threads`: torch's (small
+    networks: one is fastest and deterministic; a sweep trial given more CPUs uses them)."""
     config = read_config(out)
     iterations = iterations or config.iterations
-    torch.set_num_threads(1)  # small networks: one thread is fastest and deterministic
+    torch.set_num_threads(threads)
     found = checkpoints(out)
     if found:
         ckpt = found[-1]

@@ -1,0 +1,332 @@
+"""`legible sweep`: methods × training seeds on Ray, each run evaluated and measured.
+
+A sweep folder::
+
+    sweep.json                 the SweepSpec (methods, seeds, recipe, measurement settings);
+                               a rerun with another spec is refused
+    runs/<method>-s<seed>/     one trial: a run directory written by `legible train`'s own
+                               code (training.joint.train), plus
+        sweep-evaluation.json  success / collisions / timeouts on `episodes` random
+                               scenarios of each evaluation seed, and pooled
+        tracks.json            the study test set as a tracks-only clip manifest
+        legibility.csv         per clip: Bayes trajectory / time ratio, path ratio, Dragan's L
+        trial.json             written last: the trial is done
+    baseline/                  the scripted reach's tracks and legibility (no training)
+    summary.json, trials.csv, report.md, report.html, figures/   (legible/sweep_report.py)
+
+A trial is one Ray task with `cpus_per_trial` CPUs (torch's threads set to them inside it).
+Every stage of a trial resumes from its files, and training resumes per iteration, so a
+rerun after Ctrl-C or a killed driver finishes what is missing and retrains nothing that
+is done. A file lock per trial keeps a worker left over from a killed driver and a new one
+from writing the same run.
+
+It joins training/, study/ and Ray, so it lives in the command-line layer.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import json
+import os
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from functools import partial
+from pathlib import Path
+from typing import Any
+
+from legible.policies import BUNDLED_RECIPE, METHOD_RECIPE
+
+SPEC_FILE = "sweep.json"
+#: The study test set's seed: no choice of this project was made on it (the README's
+#: figures used 2027 and 4242; design checks 11 and 777).
+TEST_SEED = 5150
+#: Evaluation seeds of the random scenarios (two, so a rate rests on two samples).
+EVAL_SEEDS = (101, 102)
+BASELINE = "scripted"
+
+
+class SweepError(ValueError):
+    """A sweep folder or spec that cannot be used as asked (the message says why)."""
+
+
+@dataclass(frozen=True)
+class SweepSpec:
+    """What a sweep trains and how it measures; stored as sweep.json."""
+
+    methods: tuple[str, ...] = ("fastapp", "effdist", "trajdist")
+    seeds: tuple[int, ...] = (1, 2, 3, 4, 5)
+    #: Training options shared by every method and each method's own (TRAIN_FIELDS names).
+    recipe: dict[str, Any] = field(default_factory=lambda: dict(BUNDLED_RECIPE))
+    method_recipe: dict[str, dict[str, Any]] = field(
+        default_factory=lambda: {m: dict(o) for m, o in METHOD_RECIPE.items()})
+    episodes: int = 1000
+    eval_seeds: tuple[int, ...] = EVAL_SEEDS
+    test_seed: int = TEST_SEED
+    per_category: int = 30
+
+    def options(self, method: str, seed: int) -> dict[str, Any]:
+        """The `legible train` options of one trial."""
+        return {**self.recipe, **self.method_recipe.get(method, {}), "reward": method,
+                "seed": seed}
+
+    def trials(self) -> list[tuple[str, int]]:
+        """Every (method, seed), seed by seed: a sweep stopped early has every method of
+        its first seeds rather than every seed of its first method."""
+        return [(m, s) for s in self.seeds for m in self.methods]
+
+    def to_json(self) -> dict:
+        return asdict(self)
+
+    @classmethod
+    def from_json(cls, data: dict) -> SweepSpec:
+        known = {f.name for f in dataclasses.fields(cls)}
+        data = {k: v for k, v in data.items() if k in known}  # a field added since: default
+        for key in ("methods", "seeds", "eval_seeds"):
+            data[key] = tuple(data[key])
+        return cls(**data)
+
+
+def trial_name(method: str, seed: int) -> str:
+    return f"{method}-s{seed}"
+
+
+def open_sweep(folder: Path, spec: SweepSpec) -> SweepSpec:
+    """Create the sweep folder with its spec, or check that it holds the same spec."""
+    from training.config import train_config
+
+    for method, seed in spec.trials():  # a typo in a recipe fails here, before Ray starts
+        train_config(spec.options(method, seed))
+    path = folder / SPEC_FILE
+    if path.exists():
+        stored = SweepSpec.from_json(json.loads(path.read_text()))
+        if stored != spec:
+            differ = [k for k in spec.to_json() if spec.to_json()[k] != stored.to_json()[k]]
+            raise SweepError(f"{folder} holds a sweep with other settings ({', '.join(differ)});"
+                             " rerun it with the same options or choose another --out")
+        return stored
+    folder.mkdir(parents=True, exist_ok=True)
+    _write_json(path, spec.to_json())
+    return spec
+
+
+def _write_json(path: Path, data: Any) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(data, indent=1))
+    os.replace(tmp, path)
+
+
+# -- one trial (runs in a Ray worker) ----------------------------------------------------------
+def _measure(sources: list, out: Path, spec: SweepSpec) -> None:
+    """tracks.json and legibility.csv of `sources` on the study test set."""
+    from study.legibility import observer_measures
+    from study.manifest import track
+    from study.observers import ObserverConfig
+    from training.clips import build_track_set
+
+    tracks_file = out / "tracks.json"
+    if not tracks_file.exists():
+        build_track_set(sources, tracks_file, spec.per_category, spec.test_seed)
+    legibility = out / "legibility.csv"
+    if not legibility.exists():
+        from contracts.manifest import Manifest
+
+        manifest = Manifest.read(tracks_file)
+        df = observer_measures([track(c) for c in manifest.clips], "bayes",
+                               ObserverConfig(reaction_delay_s=0.0))
+        tmp = legibility.with_name(legibility.name + ".tmp")
+        df.to_csv(tmp, index=False)
+        os.replace(tmp, legibility)
+
+
+def run_trial(folder: str, method: str, seed: int, threads: int = 1) -> dict:
+    """Train (or finish training) one run, evaluate it and measure its legibility; every
+    stage resumes from its files. Returns trial.json's content."""
+    import torch
+    from filelock import FileLock
+
+    from legible.policies import run_source
+    from training.config import train_config
+    from training.evaluate import evaluate
+    from training.joint import read_config, start_run, train
+    from training.policy import TrainedPolicy
+
+    torch.set_num_threads(threads)
+    root = Path(folder)
+    spec = SweepSpec.from_json(json.loads((root / SPEC_FILE).read_text()))
+    run = root / "runs" / trial_name(method, seed)
+    run.mkdir(parents=True, exist_ok=True)
+    with FileLock(str(run / ".lock")):
+        done = run / "trial.json"
+        if done.exists():
+            return json.loads(done.read_text())
+        started = time.time()
+        if not (run / "config.json").exists():
+            start_run(train_config(spec.options(method, seed)), run)
+        train(run, progress=False, threads=threads)
+        trained = time.time()
+        evaluation = run / "sweep-evaluation.json"
+        if not evaluation.exists():
+            policy = TrainedPolicy(run)
+            per_seed = {str(s): evaluate(policy, policy.config, spec.episodes, s)[0]
+                        for s in spec.eval_seeds}
+            _write_json(evaluation, {"per_seed": per_seed, "pooled": _pooled(per_seed)})
+        _measure([run_source(run, f"sweep:{trial_name(method, seed)}", method)], run, spec)
+        config = read_config(run)
+        state = json.loads(sorted((run / "checkpoints").glob("iter-*/state.json"))[-1].read_text())
+        result = {"method": method, "seed": seed, "iterations": config.iterations,
+                  "env_steps": state["env_steps"], "train_wall_s": round(trained - started, 1),
+                  "wall_s": round(time.time() - started, 1), "threads": threads}
+        _write_json(done, result)
+        return result
+
+
+def _pooled(per_seed: dict[str, dict]) -> dict:
+    """Rates over all evaluation seeds together (their episodes added up)."""
+    n = sum(s["episodes"] for s in per_seed.values())
+    out: dict[str, float | int] = {"episodes": n}
+    for key in ("success_rate", "collision_rate", "timeout_rate"):
+        out[key] = sum(s[key] * s["episodes"] for s in per_seed.values()) / n
+    return out
+
+
+def run_baseline(folder: str) -> None:
+    """The scripted reach on the study test set (what FastApp is held against)."""
+    from training.clips import Source
+    from training.controllers import ScriptedController
+
+    root = Path(folder)
+    spec = SweepSpec.from_json(json.loads((root / SPEC_FILE).read_text()))
+    out = root / "baseline"
+    out.mkdir(exist_ok=True)
+    _measure([Source(BASELINE, "controller:scripted", partial(ScriptedController, seed=1))],
+             out, spec)
+
+
+# -- progress, read from the trials' folders -----------------------------------------------------
+@dataclass
+class TrialStatus:
+    name: str
+    stage: str
+    iteration: int
+    iterations: int
+    updates: int
+    total_updates: int
+
+
+def trial_status(folder: Path, spec: SweepSpec, method: str, seed: int) -> TrialStatus:
+    """Where a trial stands, from its files alone (so any process can show it)."""
+    from training.config import train_config
+
+    run = folder / "runs" / trial_name(method, seed)
+    config = train_config(spec.options(method, seed))
+    total = config.iterations * config.updates_per_iteration
+    done_iters = [int(p.parent.name.split("-")[1])
+                  for p in (run / "checkpoints").glob("iter-*/state.json")]
+    iteration = max(done_iters, default=0)
+    updates = 0
+    metrics = run / "metrics.csv"
+    if metrics.exists():
+        with open(metrics, newline="") as f:
+            updates = sum(1 for r in csv.DictReader(f) if r.get("kind") == "ppo")
+    if (run / "trial.json").exists():
+        stage = "done"
+    elif (run / "sweep-evaluation.json").exists():
+        stage = "measuring"
+    elif iteration >= config.iterations:
+        stage = "evaluating"
+    elif (run / "config.json").exists():
+        stage = "training"
+    else:
+        stage = "pending"
+    return TrialStatus(trial_name(method, seed), stage, iteration, config.iterations,
+                       min(updates, total), total)
+
+
+def status_rows(statuses: list[TrialStatus], errors: dict[str, str]) -> list[str]:
+    """One line per trial: name, status, iteration and PPO updates done."""
+    rows = []
+    for s in statuses:
+        stage = "failed" if s.name in errors else s.stage
+        rows.append(f"{s.name:<16}{stage:<12}{f'{s.iteration}/{s.iterations}':>10}"
+                    f"{f'{s.updates}/{s.total_updates}':>14}")
+    return rows
+
+
+STATUS_HEADER = f"{'trial':<16}{'status':<12}{'iteration':>10}{'updates':>14}"
+
+
+class LiveTable:
+    """The trials' table: redrawn in place on a terminal; elsewhere (a log file) the
+    header once and then only the rows that changed."""
+
+    def __init__(self, echo: Callable[[str], None], tty: bool):
+        self.echo, self.tty = echo, tty
+        self.shown: list[str] = []
+
+    def show(self, rows: list[str]) -> None:
+        if rows == self.shown:
+            return
+        if self.tty:
+            up = f"\x1b[{len(self.shown) + 1}F" if self.shown else ""
+            self.echo(up + "\n".join([STATUS_HEADER, *rows]) + "\x1b[J")
+        else:
+            if not self.shown:
+                self.echo(STATUS_HEADER)
+            changed = [r for i, r in enumerate(rows) if i >= len(self.shown) or self.shown[i] != r]
+            for row in changed:
+                self.echo(row)
+        self.shown = rows
+
+
+# -- the driver -------------------------------------------------------------------------------
+def run_sweep(folder: Path, spec: SweepSpec, address: str | None = None,
+              cpus_per_trial: int = 1, max_cpus: int | None = None, poll_s: float = 5.0,
+              echo: Callable[[str], None] | None = None) -> dict[str, str]:
+    """Run every trial not yet done on Ray and the baseline; returns {trial: error} of the
+    failed ones. A local Ray (with `max_cpus` CPUs, default all) is started unless
+    `address` names a running cluster (`ray start --head` prints it)."""
+    import ray
+
+    echo = echo or (lambda text: print(text, file=sys.stderr, flush=True))
+    spec = open_sweep(folder, spec)
+    root = str(folder.resolve())
+    started_here = not ray.is_initialized()
+    if started_here:
+        ray.init(address=address or "local", num_cpus=None if address else max_cpus,
+                 include_dashboard=False, log_to_driver=False,
+                 runtime_env={"env_vars": {"MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}})
+    trial = ray.remote(run_trial)
+    baseline = ray.remote(run_baseline)
+    pending = {}
+    for method, seed in spec.trials():
+        if trial_status(folder, spec, method, seed).stage != "done":
+            ref = trial.options(num_cpus=cpus_per_trial, max_retries=0).remote(
+                root, method, seed, cpus_per_trial)
+            pending[ref] = trial_name(method, seed)
+    if not (folder / "baseline" / "legibility.csv").exists():
+        pending[baseline.options(num_cpus=1).remote(root)] = BASELINE
+    errors: dict[str, str] = {}
+    table = LiveTable(echo, sys.stderr.isatty())
+    try:
+        while pending:
+            ready, _ = ray.wait(list(pending), timeout=poll_s)
+            for ref in ready:
+                name = pending.pop(ref)
+                try:
+                    ray.get(ref)
+                except Exception as exc:  # a failed trial must not stop the others
+                    errors[name] = f"{type(exc).__name__}: {exc}"
+                    echo(f"{name} failed: {errors[name]}")
+            table.show(status_rows([trial_status(folder, spec, m, s)
+                                    for m, s in spec.trials()], errors))
+    except KeyboardInterrupt:
+        for ref in pending:
+            ray.cancel(ref, force=True)
+        raise
+    finally:
+        if started_here:
+            ray.shutdown()
+    return errors

@@ -1,0 +1,150 @@
+"""`legible sweep` on a real local Ray: a tiny sweep (2 methods × 2 seeds, one PPO update per
+iteration), a driver killed mid-sweep that resumes, a rerun that trains nothing, and the
+report's across-seed figures against an independent computation from the trials' files."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pandas as pd
+import pytest
+from scipy import stats
+
+from contracts.manifest import Manifest
+
+TINY = ["--methods", "fastapp,effdist", "--seeds", "1-2", "--set", "iterations=2",
+        "--set", "updates_per_iteration=1", "--set", "envs=4", "--set", "n_steps=8",
+        "--set", "predictor_steps=5", "--episodes", "10", "--per-category", "1",
+        "--test-seed", "77", "--max-cpus", "1"]
+TRIALS = ["fastapp-s1", "effdist-s1", "fastapp-s2", "effdist-s2"]
+
+
+def _sweep(out, *extra):
+    return [sys.executable, "-m", "legible.cli", "sweep", "--out", str(out), *TINY, *extra]
+
+
+def _mtimes(folder):
+    return {p: p.stat().st_mtime_ns for p in folder.rglob("*") if p.is_file()
+            and p.name != ".lock"}
+
+
+@pytest.fixture(scope="module")
+def sweep(tmp_path_factory):
+    """The tiny sweep, its driver SIGKILLed once the first trial is done, then rerun to the
+    end; returns (folder, the done trial's file times before the rerun, rerun output)."""
+    out = tmp_path_factory.mktemp("sweep") / "tiny"
+    env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
+    first = subprocess.Popen(_sweep(out), env=env, stdout=subprocess.DEVNULL,
+                             stderr=subprocess.DEVNULL, start_new_session=True)
+    deadline = time.monotonic() + 300
+    while not (out / "runs" / TRIALS[0] / "trial.json").exists():
+        assert first.poll() is None, "the sweep ended before its first trial was done"
+        assert time.monotonic() < deadline, "the first trial took over 5 minutes"
+        time.sleep(0.5)
+    os.killpg(first.pid, signal.SIGKILL)
+    first.wait()
+    done_before = {p: t for p, t in _mtimes(out / "runs" / TRIALS[0]).items()}
+    left = [t for t in TRIALS if not (out / "runs" / t / "trial.json").exists()]
+    assert left, "the driver was killed after every trial was done: nothing to resume"
+    rerun = subprocess.run(_sweep(out), env=env, capture_output=True, text=True, timeout=600)
+    assert rerun.returncode == 0, rerun.stderr[-3000:]
+    return out, done_before, rerun.stdout + rerun.stderr
+
+
+def test_a_killed_sweep_resumes_and_keeps_what_was_done(sweep):
+    out, done_before, output = sweep
+    for trial in TRIALS:
+        run = out / "runs" / trial
+        for name in ("config.json", "sweep-evaluation.json", "tracks.json", "legibility.csv",
+                     "trial.json", "metrics.csv"):
+            assert (run / name).exists(), f"{trial} lacks {name}"
+        assert (run / "checkpoints" / "iter-0002" / "state.json").exists()
+    # The trial finished before the kill was not touched again.
+    assert {p: t for p, t in _mtimes(out / "runs" / TRIALS[0]).items()} == done_before
+    assert "trials done" in output and "report" in output
+
+
+def test_a_rerun_of_a_finished_sweep_trains_nothing(sweep):
+    out, _, _ = sweep
+    before = _mtimes(out / "runs")
+    again = subprocess.run(_sweep(out), capture_output=True, text=True, timeout=300)
+    assert again.returncode == 0, again.stderr[-3000:]
+    assert _mtimes(out / "runs") == before
+    assert "4 trials done" in again.stdout
+
+
+def test_a_sweep_folder_refuses_other_settings(sweep):
+    out, _, _ = sweep
+    other = subprocess.run(_sweep(out, "--episodes", "11"), capture_output=True, text=True,
+                           timeout=120)
+    assert other.returncode != 0
+    assert "other settings (episodes)" in other.stderr
+
+
+def test_trials_are_run_directories_of_legible_train(sweep):
+    """Each trial is what `legible train` writes with the recipe's options."""
+    out, _, _ = sweep
+    config = json.loads((out / "runs" / "effdist-s2" / "config.json").read_text())
+    assert config["seed"] == 2 and config["env"]["reward"] == "effdist"
+    assert config["iterations"] == 2 and config["envs"] == 4
+    assert config["predictor_training"]["steps"] == 5
+    tracks = Manifest.read(out / "runs" / "effdist-s2" / "tracks.json")
+    assert len(tracks.clips) == 3 and all(c.file == "" for c in tracks.clips)
+    assert tracks.clip_set.seed == 77
+
+
+def test_report_figures_match_an_independent_computation(sweep):
+    out, _, _ = sweep
+    summary = json.loads((out / "summary.json").read_text())
+    per_seed = {r["trial"]: r for r in summary["per_seed"]}
+    clips = {t: pd.read_csv(out / "runs" / t / "legibility.csv") for t in TRIALS}
+    fastapp = pd.concat([clips["fastapp-s1"], clips["fastapp-s2"]])
+    for trial in ("effdist-s1", "effdist-s2"):
+        mine = clips[trial]
+        expected = mine.trajectory_ratio.mean() - fastapp.trajectory_ratio.mean()
+        assert per_seed[trial]["trajectory_diff"] == pytest.approx(expected)
+        a, b = mine.trajectory_ratio.dropna(), fastapp.trajectory_ratio.dropna()
+        p = stats.mannwhitneyu(a, b, alternative="greater", method="asymptotic").pvalue
+        assert per_seed[trial]["p"] == pytest.approx(p)
+        ev = json.loads((out / "runs" / trial / "sweep-evaluation.json").read_text())
+        rates = [s["collision_rate"] for s in ev["per_seed"].values()]
+        assert per_seed[trial]["collision_rate"] == pytest.approx(np.mean(rates))
+    across = {r["measure"]: r for r in summary["across_seeds"] if r["method"] == "effdist"}
+    tr = across["trajectory_ratio"]
+    x = np.array([clips[t].trajectory_ratio.mean() for t in ("effdist-s1", "effdist-s2")])
+    y = np.array([clips[t].trajectory_ratio.mean() for t in ("fastapp-s1", "fastapp-s2")])
+    assert tr["mean_diff"] == pytest.approx(x.mean() - y.mean())
+    assert tr["iqm_diff"] == pytest.approx(x.mean() - y.mean())  # 2 seeds: nothing trimmed
+    wins = np.mean([(xi > yi) + 0.5 * (xi == yi) for xi in x for yi in y])
+    assert tr["p_improvement"] == pytest.approx(wins)
+    assert tr["mean_low"] <= tr["mean_diff"] <= tr["mean_high"]
+    report = (out / "report.md").read_text()
+    assert "## Per seed" in report and "## Across seeds" in report
+    for figure in ("profile.png", "fig7_seeds.png"):
+        assert (out / "figures" / figure).stat().st_size > 5000
+
+
+def test_evaluate_tracks_matches_the_rendered_clip_ids(tmp_path):
+    """`legible evaluate --tracks` selects and names clips as `legible render` does."""
+    from click.testing import CliRunner
+
+    from legible.cli import main
+    from training.clips import Source, build_clip_set
+    from training.config import RenderConfig
+    from training.controllers import ScriptedController
+
+    tracks = tmp_path / "tracks.json"
+    result = CliRunner().invoke(main, ["evaluate", "--controller", "scripted", "--tracks",
+                                       str(tracks), "--per-category", "1", "--set-seed", "5"])
+    assert result.exit_code == 0, result.output
+    got = Manifest.read(tracks)
+    rendered = build_clip_set([Source("scripted", "controller:scripted", ScriptedController)],
+                              "r", tmp_path, per_category=1, seed=5,
+                              render=RenderConfig(width=640, height=480))
+    assert [c.id for c in got.clips] == [c.id for c in rendered.clips]
+    for a, b in zip(got.clips, rendered.clips):
+        assert a.frames == b.frames and a.goals_px == b.goals_px and a.n_frames == b.n_frames
