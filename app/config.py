@@ -35,6 +35,10 @@ class Settings(BaseSettings):
     #: try waits: 1 s after the first one over, doubling up to the window's length.
     login_max_failures: int = 5
     login_window_minutes: float = 15.0
+    #: Failed logins of one user name from all addresses together within the window before
+    #: every further try waits, doubling up to `login_account_max_wait_s` (0: off).
+    login_account_max_failures: int = 20
+    login_account_max_wait_s: float = 60.0
     #: New participants per client address within the window (0: no limit). A campus or a
     #: household behind one address still fits; a script creating sessions does not.
     enrol_max_per_client: int = 30
@@ -51,11 +55,28 @@ class Settings(BaseSettings):
     #: (bytes) at once, then up to this many seconds ahead of real-time playback.
     video_head_bytes: int = 65_536
     video_lead_s: float = 1.5
+    #: Requests in flight (app/limits.py ConcurrencyLimit): per client address at once and
+    #: waiting beyond that (then 429), videos apart; per process, the database's requests at
+    #: once (fewer than the connection pool's connections and the thread pool's threads).
+    client_max_requests: int = 8
+    client_max_queued: int = 32
+    client_max_videos: int = 8
+    max_requests_in_flight: int = 16
+    #: Seconds an interrupted view (left by a reload or the back button) still takes the
+    #: strokes its page had queued; after that they are refused (409).
+    interrupted_grace_s: float = 60.0
 
     @model_validator(mode="after")
     def _secret(self) -> Settings:
         if self.production and not self.secret_key:
             raise ValueError("LEGIBLE_SECRET_KEY is required when LEGIBLE_PRODUCTION is set")
+        from app.db import POOL_SIZE, RESERVED_CONNECTIONS
+
+        if not 1 <= self.max_requests_in_flight <= POOL_SIZE - RESERVED_CONNECTIONS:
+            raise ValueError(f"LEGIBLE_MAX_REQUESTS_IN_FLIGHT must be 1 to "
+                             f"{POOL_SIZE - RESERVED_CONNECTIONS} (the connection pool holds "
+                             f"{POOL_SIZE}, {RESERVED_CONNECTIONS} kept for the stroke writer "
+                             "and video look-ups)")
         return self
 
     def ensure_secret_key(self) -> str:

@@ -20,6 +20,15 @@ from contracts.resources import shipped_folder
 
 MIGRATIONS = shipped_folder("app", "migrations")
 
+#: Connections per engine (per process). The server lets at most
+#: Settings.max_requests_in_flight requests use the database at once, and keeps the rest for
+#: the stroke writer's thread and the video look-ups, so no request waits for a connection
+#: (SQLAlchemy's default of 5 + 10 overflow against 40 threads gave 500s under a burst). Four
+#: PostgreSQL workers hold at most 4 × (24 + 4) connections, under its default 100.
+POOL_SIZE = 24
+RESERVED_CONNECTIONS = 8
+POOL_OVERFLOW = 4
+
 
 def normalise_url(url: str) -> str:
     if url.startswith("postgresql://") or url.startswith("postgres://"):
@@ -62,11 +71,13 @@ def get_engine(url: str) -> Engine:
     url = normalise_url(url)
     if url.startswith("sqlite"):
         _create_private(url)
-        engine = create_engine(url, connect_args={"check_same_thread": False})
+        engine = create_engine(url, connect_args={"check_same_thread": False},
+                               pool_size=POOL_SIZE, max_overflow=POOL_OVERFLOW)
         event.listen(engine, "connect", _sqlite_pragmas)
         event.listen(engine, "begin", lambda conn: conn.exec_driver_sql("BEGIN IMMEDIATE"))
         return engine
-    return create_engine(url, pool_pre_ping=True, pool_size=10, max_overflow=20)
+    return create_engine(url, pool_pre_ping=True, pool_size=POOL_SIZE,
+                         max_overflow=POOL_OVERFLOW)
 
 
 def session_factory(url: str) -> sessionmaker[Session]:

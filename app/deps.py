@@ -104,9 +104,20 @@ async def long_form_fields(request: Request) -> dict[str, str]:
 LongFormDep = Annotated[dict[str, str], Depends(long_form_fields)]
 
 
+def end_read(session: Session) -> None:
+    """End a dependency's (read-only) transaction before the request moves to another
+    thread: FastAPI runs each sync dependency and the handler in a thread of their own, and
+    a transaction left open across that hop held SQLite's write lock (BEGIN IMMEDIATE, see
+    app/db.py) while the request waited for a thread, so a burst that took every thread
+    stalled every writer behind it. Loaded objects stay usable (expire_on_commit=False)."""
+    session.commit()
+
+
 def study_of_path(study_name: str, session: SessionDep) -> Study:
     """The study named in the path (/s/{study_name}, /admin/studies/{study_name}), or 404."""
-    return get_study(session, study_name)
+    study = get_study(session, study_name)
+    end_read(session)
+    return study
 
 
 StudyDep = Annotated[Study, Depends(study_of_path)]
@@ -132,6 +143,7 @@ def enrolled(request: Request, session: SessionDep, study: StudyDep,
              config: StudyConfigDep) -> CurrentParticipant:
     """The participant whose cookie the request carries; without one, back to the welcome."""
     participant = participant_from_cookie(request, session, study)
+    end_read(session)
     if participant is None:
         raise Redirect(f"/s/{study.name}")
     request.state.pilot = participant.pilot  # every page of a pilot session says so
@@ -161,6 +173,7 @@ class LoginRequired(Exception):
 
 def require_admin(request: Request, session: SessionDep) -> AdminSession:
     row = accounts.session_of(session, request.cookies.get(ADMIN_COOKIE))
+    end_read(session)
     if row is None:
         raise LoginRequired()
     request.state.admin = row
@@ -190,8 +203,8 @@ CsrfDep = Annotated[AdminSession, Depends(require_csrf)]
 #: statement per request cost more than running it, and plain rows cost less than entities.
 _VIEW_OF_KEY = (
     select(SessionItem.id, SessionItem.kind, SessionItem.status, SessionItem.participant_id,
-           SessionItem.started_at, StudyClip.clip_set, StudyClip.file, StudyClip.width,
-           StudyClip.height, StudyClip.goals_px, StudyClip.video_s,
+           SessionItem.started_at, SessionItem.completed_at, StudyClip.clip_set, StudyClip.file,
+           StudyClip.width, StudyClip.height, StudyClip.goals_px, StudyClip.video_s,
            Participant.token_hash, Study.name.label("study"), Study.config.label("config"))
     .join(Participant, Participant.id == SessionItem.participant_id)
     .join(Study, Study.id == Participant.study_id)
@@ -209,7 +222,8 @@ def _holds(cookies: Mapping[str, str], study: str, token_hash: str) -> bool:
 
 
 def view_of_cookie(cookies: Mapping[str, str], session: Session, key: str) -> Row:
-    """A view key's item and clip (`id, kind, status, participant_id, started_at, clip_set,
+    """A view key's item and clip (`id, kind, status, participant_id, started_at,
+    completed_at, clip_set,
     file, width, height, goals_px, video_s, config`), checked against the request's cookies
     in one query. It takes the cookies, not the request, because the stroke path runs it on
     app.writer's thread."""

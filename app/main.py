@@ -7,6 +7,7 @@ PostgreSQL. It refuses to start on a database that is not migrated to the latest
 
 from __future__ import annotations
 
+import asyncio
 import gc
 import logging
 from contextlib import asynccontextmanager
@@ -22,7 +23,7 @@ from starlette.exceptions import HTTPException
 from app.config import Settings, get_settings
 from app.db import check_migrated, session_factory
 from app.deps import LoginRequired, Redirect
-from app.limits import BodyLimit
+from app.limits import BodyLimit, ConcurrencyLimit
 from app.routes import admin, api, media, participant
 from app.services.dashboard import ResultsCache
 from app.writer import BatchWriter
@@ -104,7 +105,9 @@ def create_app(settings: Settings | None = None, check_schema: bool = True) -> F
                                       "internal error; please retry")
         for name, value in SECURITY_HEADERS.items():
             response.headers.setdefault(name, value)
-        if request.url.path.startswith("/admin"):  # dashboard pages and exports: never cached
+        # Dashboard pages, exports and every participant page (the end page carries the
+        # completion code, the practice page its answer): never kept in a cache.
+        if request.url.path.startswith(("/admin", "/s/")):
             response.headers["Cache-Control"] = "no-store"
         return response
 
@@ -131,4 +134,12 @@ def create_app(settings: Settings | None = None, check_schema: bool = True) -> F
                              for e in exc.errors())
         return error_page(request, 422, f"Please check your answer ({problems}).", problems)
 
+    # Outermost (added last): a request over its client's limit is answered before any
+    # other middleware spends time on it, so a burst costs the event loop little.
+    app.state.db_slots = asyncio.Semaphore(settings.max_requests_in_flight)
+    app.add_middleware(ConcurrencyLimit, slots=app.state.db_slots,
+                       per_client=settings.client_max_requests,
+                       queue=settings.client_max_queued,
+                       videos_per_client=settings.client_max_videos,
+                       headers=SECURITY_HEADERS)
     return app

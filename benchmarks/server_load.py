@@ -84,6 +84,17 @@ def prepare(bench_url: str, data: Path) -> Path:
     return data / "clips"
 
 
+def wait_healthy(base: str, tries: int = 200) -> None:
+    """Until the server at `base` answers its health check (0.1 s between tries)."""
+    for _ in range(tries):
+        try:
+            if httpx.get(f"{base}/api/health", timeout=1).status_code == 200:
+                return
+        except httpx.HTTPError:
+            time.sleep(0.1)
+    raise RuntimeError(f"the server at {base} did not start")
+
+
 def stroke_body() -> dict:
     t0 = random.uniform(0.2, 3.0)
     pts = [[50 + 10 * np.cos(a), 60 + 10 * np.sin(a), t0 + 0.02 * k, 1.7e12 + 16 * k]
@@ -108,16 +119,12 @@ async def run_load(args, tmp: Path, db_url: str) -> dict:
     env = {**os.environ, "LEGIBLE_DATABASE_URL": db_url, "LEGIBLE_CLIPS_DIR": str(clips),
            "LEGIBLE_DATA_DIR": str(tmp), "LEGIBLE_SECRET_KEY": "bench",
            # every simulated participant comes from this machine's address
-           "LEGIBLE_ENROL_MAX_PER_CLIENT": "0"}
+           "LEGIBLE_ENROL_MAX_PER_CLIENT": "0", "LEGIBLE_CLIENT_MAX_REQUESTS": "10000",
+           "LEGIBLE_CLIENT_MAX_QUEUED": "10000"}
     server = subprocess.Popen([sys.executable, "-m", "uvicorn", "app.asgi:app", "--port", str(port),
                                "--workers", str(args.workers), "--log-level", "warning"], env=env)
     try:
-        for _ in range(100):
-            try:
-                httpx.get(f"{base}/api/health", timeout=1)
-                break
-            except httpx.HTTPError:
-                time.sleep(0.1)
+        wait_healthy(base)
         sem = asyncio.Semaphore(20)
 
         async def guarded(k):

@@ -11,7 +11,7 @@ RESPONSE_COLUMNS = [
 #: The video's size on screen at each stroke; exports before it was recorded lack them.
 STROKE_DISPLAY_COLUMNS = ["display_w_px", "display_h_px"]
 STROKE_COLUMNS = ["participant", "clip", "view", "stroke", "start_s", "end_s", "goal", "n_points",
-                  *STROKE_DISPLAY_COLUMNS]
+                  *STROKE_DISPLAY_COLUMNS, "server_lag_s"]
 LIKERT_COLUMNS = ["participant", "method", "item", "scale", "value"]
 #: One row per stroke point: a guess can be re-resolved by anyone from these.
 POINT_COLUMNS = ["participant", "clip", "view", "stroke", "point", "x_px", "y_px",

@@ -147,7 +147,11 @@ class Manifest(_Strict):
         """Write the manifest to `path` atomically (a tracks-only set is one file)."""
         path = Path(path)
         tmp = path.with_name(path.name + ".tmp")
-        tmp.write_text(self.model_dump_json(by_alias=True))
+        # Readable by its owner only (0600): it holds every clip's true goal and the seed.
+        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+        os.fchmod(fd, 0o600)  # also when an older .tmp with looser bits was there
+        with os.fdopen(fd, "w") as f:
+            f.write(self.model_dump_json(by_alias=True))
         os.replace(tmp, path)
         return path
 

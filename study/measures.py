@@ -95,8 +95,11 @@ def trajectory_ratio(t_c: float, times: ArrayLike, path_length: ArrayLike,
 
 def response_measures(strokes: Sequence[Stroke], true_goal: int, duration: float,
                       times: ArrayLike, path_length: ArrayLike,
-                      view_status: str = COMPLETED, practice: bool = False) -> ResponseMeasures:
-    """Every measure of one response, from its strokes and its clip's manifest entries."""
+                      view_status: str = COMPLETED, practice: bool = False,
+                      backdated: bool = False) -> ResponseMeasures:
+    """Every measure of one response, from its strokes and its clip's manifest entries.
+    `backdated`: a stroke claimed a video time the server's clock rules out (protocol's
+    clock_tolerance_s), so the view's times cannot be trusted."""
     guesses = ordered_guesses(strokes)
     final = guesses[-1].goal if guesses else None
     t_c = correct_time(strokes, true_goal)
@@ -104,6 +107,8 @@ def response_measures(strokes: Sequence[Stroke], true_goal: int, duration: float
         reason = "practice"
     elif view_status != COMPLETED:
         reason = "interrupted"
+    elif backdated:
+        reason = "backdated"
     elif final is None:
         reason = "no_guess"
     elif t_c is None:

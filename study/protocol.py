@@ -91,6 +91,13 @@ class StudyConfig(BaseModel):
     #: A view completed sooner after its page was served than the clip runs: "refuse" (the
     #: participant is asked to watch it to the end) or "flag" (kept, marked `too_fast`).
     fast_completion: Literal["refuse", "flag"] = "refuse"
+    #: The server's clock against the page's: a stroke whose claimed video time (its last
+    #: point's) is more than this many seconds behind the time since the view's page was
+    #: served marks its view `backdated` (page load, the video's start and the stroke's
+    #: trip all fit well inside it); such views are exported with exclusion reason
+    #: "backdated" and so left out of the analysis. The client's clock cannot date a
+    #: guess earlier than the server saw it arrive.
+    clock_tolerance_s: float = Field(5.0, ge=0)
 
     @model_validator(mode="before")
     @classmethod

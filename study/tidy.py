@@ -53,7 +53,7 @@ def read_responses(path: str | Path) -> pd.DataFrame:
 
 
 def read_strokes(path: str | Path) -> pd.DataFrame:
-    return read_csv(path, STROKE_COLUMNS, optional=STROKE_DISPLAY_COLUMNS)
+    return read_csv(path, STROKE_COLUMNS, optional=[*STROKE_DISPLAY_COLUMNS, "server_lag_s"])
 
 
 def read_likert(path: str | Path) -> pd.DataFrame:
@@ -74,7 +74,8 @@ def responses_from_strokes(strokes: pd.DataFrame, clips: Mapping[str, ClipTrack]
                            views: pd.DataFrame | None = None) -> pd.DataFrame:
     """One row per view (participant × clip × view) with every measure recomputed.
 
-    `views` (columns participant, clip, view, block, view_status, and optionally practice)
+    `views` (columns participant, clip, view, block, view_status, and optionally practice
+    and backdated)
     adds what strokes alone cannot say: views without any stroke, interrupted views and
     blocks. Without it every view that has strokes counts as completed.
     """
@@ -96,7 +97,8 @@ def responses_from_strokes(strokes: pd.DataFrame, clips: Mapping[str, ClipTrack]
                        for i in at]
         m = response_measures(stroke_list, clip.true_goal, clip.duration_s, clip.times,
                               clip.path_length, view_status=v.view_status,
-                              practice=bool(getattr(v, "practice", False)))
+                              practice=bool(getattr(v, "practice", False)),
+                              backdated=bool(getattr(v, "backdated", False)))
         rows.append({
             "participant": v.participant, "block": v.block, "method": clip.method,
             "category": clip.category, "clip": clip.id, "view_status": v.view_status,

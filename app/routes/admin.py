@@ -37,7 +37,7 @@ from app.models import AdminSession, AuditEntry, LikertAnswer, Stroke, Study
 from app.services import accounts, dashboard
 from app.services.assignment import enrol
 from app.services.exports import KINDS, Exporter, participant_code
-from app.services.participants import new_credentials
+from app.services.participants import client_key, new_credentials
 from app.services.studies import (
     FORM_FIELDS,
     StudyError,
@@ -97,12 +97,15 @@ def login(request: Request, session: SessionDep, form: FormDep) -> Response:
         return _login_page(request, "Your login form expired; please try again.", 403)
     settings = request.app.state.settings
     username, password = form.get("username", "").strip(), form.get("password", "")
-    client = client_address(request)
+    client = client_key(settings.ensure_secret_key(), client_address(request))
     window = dt.timedelta(minutes=settings.login_window_minutes)
-    wait = accounts.login_delay(session, username, client, settings.login_max_failures, window)
-    if wait > 0:
-        return _login_page(request, f"Too many failed logins from here; try again in "
-                                    f"{math.ceil(wait)} s.", 429)
+    wait = accounts.login_delay(session, username, client, settings.login_max_failures, window,
+                                settings.login_account_max_failures,
+                                settings.login_account_max_wait_s)
+    if wait.seconds > 0:
+        where = "from here" if wait.why == "address" else "for this account"
+        return _login_page(request, f"Too many failed logins {where}; try again in "
+                                    f"{math.ceil(wait.seconds)} s.", 429)
     user = accounts.authenticate(session, username, password, client)
     if user is None:
         _audit(session, username, "login_failed")

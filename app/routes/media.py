@@ -35,7 +35,8 @@ def _lookup(request: Request, key: str):
 
 @router.get("/v/{key}")
 async def video(key: str, request: Request) -> Response:
-    view = await run_in_threadpool(_lookup, request, key)
+    async with request.app.state.db_slots:  # not held while waiting for playback below
+        view = await run_in_threadpool(_lookup, request, key)
     if view.status in (ItemStatus.COMPLETED, ItemStatus.INTERRUPTED):
         raise HTTPException(410, "this video is over; it cannot be watched again")
     if view.status != ItemStatus.STARTED or view.file is None:

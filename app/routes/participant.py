@@ -134,8 +134,15 @@ def _resume_by_recruitment_id(request: Request, session, study: Study, config: S
 @router.post("/consent")
 def consent(request: Request, session: SessionDep, study: StudyDep, config: StudyConfigDep,
             decision: Annotated[str, Form()], form: FormDep) -> Response:
+    settings = request.app.state.settings
+    client = client_key(settings.ensure_secret_key(), client_address(request))
+    window = dt.timedelta(minutes=settings.enrol_window_minutes)
     if decision == "decline":
-        session.add(Decline(study_id=study.id))
+        # Counted under the same per-address limit as enrolments: a script cannot inflate
+        # the dashboard's declines. Over it, the page is the same and nothing is counted.
+        if enrolment_allowed(session, client, settings.enrol_max_per_client, window):
+            record_enrolment(session, client)
+            session.add(Decline(study_id=study.id))
         session.commit()
         return render(request, "declined.html", study=study)
     if decision != "agree":
@@ -148,10 +155,7 @@ def consent(request: Request, session: SessionDep, study: StudyDep, config: Stud
     resumed = _resume_by_recruitment_id(request, session, study, config, params)
     if resumed is not None:
         return resumed
-    settings = request.app.state.settings
-    client = client_key(settings.ensure_secret_key(), client_address(request))
-    if not enrolment_allowed(session, client, settings.enrol_max_per_client,
-                             dt.timedelta(minutes=settings.enrol_window_minutes)):
+    if not enrolment_allowed(session, client, settings.enrol_max_per_client, window):
         session.rollback()
         return render(request, "error.html", 429, message=(
             "Many people have just started this study from your network. Please try again "

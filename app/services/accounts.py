@@ -13,6 +13,7 @@ import datetime as dt
 import hashlib
 import re
 import secrets
+from dataclasses import dataclass
 
 from argon2 import PasswordHasher
 from argon2.exceptions import InvalidHashError, VerificationError
@@ -39,10 +40,15 @@ def _check_password(password: str) -> None:
 
 
 def create_user(session: Session, username: str, password: str) -> AdminUser:
-    if not USERNAME.match(username):
+    # fullmatch: `$` also matches before a trailing newline, which let "bob\n" (a name that
+    # can never log in) in beside "bob".
+    if not USERNAME.fullmatch(username):
         raise AccountError("a user name is 1-64 letters, digits or _ . @ -")
-    if session.scalar(select(AdminUser).where(AdminUser.username == username)):
-        raise AccountError(f"user {username!r} exists; use `legible admin reset-password`")
+    # Unique regardless of case: "ADMIN" beside "admin" is one person's typo or an impostor.
+    if session.scalar(select(AdminUser).where(func.lower(AdminUser.username)
+                                              == username.lower())):
+        raise AccountError(f"user {username!r} exists (user names are case-insensitive); use "
+                           "`legible admin reset-password`")
     _check_password(password)
     user = AdminUser(username=username, password_hash=_hasher.hash(password))
     session.add(user)
@@ -70,22 +76,47 @@ def hash_token(token: str) -> str:
     return hashlib.sha256(token.encode()).hexdigest()
 
 
-def login_delay(session: Session, username: str, client: str, max_failures: int,
-                window: dt.timedelta) -> float:
-    """Seconds this (user name, client address) must still wait before its next try.
-
-    `max_failures` failures within the window are free; each one after them doubles the
-    wait after the last failure (1 s, 2 s, 4 s, ... up to the window's length). Counting
-    per pair, not per user, means a guesser elsewhere never locks the researcher out, and
-    a wait instead of a lock means nobody can keep an account locked for good.
-    """
-    count, last = session.execute(select(func.count(), func.max(LoginAttempt.at)).where(
-        LoginAttempt.at >= now() - window, LoginAttempt.username == username[:64],
-        LoginAttempt.client == client[:64])).one()
-    if count < max_failures or last is None:
+def _backoff(count: int, free: int, last: dt.datetime | None, most: float) -> float:
+    """Seconds still to wait after `count` failures of which `free` cost nothing: each one
+    beyond doubles the wait after the last failure (1 s, 2 s, 4 s, ... up to `most`)."""
+    if count < free or last is None:
         return 0.0
-    wait = min(2.0 ** (count - max_failures), window.total_seconds())
-    return max(0.0, wait - (now() - aware(last)).total_seconds())
+    return max(0.0, min(2.0 ** (count - free), most) - (now() - aware(last)).total_seconds())
+
+
+@dataclass(frozen=True)
+class LoginDelay:
+    seconds: float
+    #: "address": this (user name, client) pair's failures; "account": the user name's
+    #: from every address together.
+    why: str
+
+
+def login_delay(session: Session, username: str, client: str, max_failures: int,
+                window: dt.timedelta, account_max_failures: int = 0,
+                account_max_wait_s: float = 60.0) -> LoginDelay:
+    """How long this (user name, client) must still wait before its next try.
+
+    Per pair: `max_failures` failures within the window are free, then the wait doubles up
+    to the window's length; a guesser elsewhere never slows the researcher down that way.
+    Per account, across addresses (`account_max_failures`, 0: off): past that many
+    failures from anywhere, every try waits, doubling up to `account_max_wait_s`, so guesses
+    spread over many addresses are slowed too, while the researcher waits at most that long.
+    A wait instead of a lock means nobody can keep an account locked for good. `client` is
+    the address's HMAC (participants.client_key): the table stores no address.
+    """
+    since = now() - window
+    name = username[:64]
+    count, last = session.execute(select(func.count(), func.max(LoginAttempt.at)).where(
+        LoginAttempt.at >= since, LoginAttempt.username == name,
+        LoginAttempt.client == client[:64])).one()
+    pair = _backoff(count, max_failures, last, window.total_seconds())
+    account = 0.0
+    if account_max_failures > 0:
+        count, last = session.execute(select(func.count(), func.max(LoginAttempt.at)).where(
+            LoginAttempt.at >= since, LoginAttempt.username == name)).one()
+        account = _backoff(count, account_max_failures, last, account_max_wait_s)
+    return LoginDelay(pair, "address") if pair >= account else LoginDelay(account, "account")
 
 
 def unlock(session: Session, username: str) -> int:

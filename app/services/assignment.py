@@ -46,7 +46,11 @@ def next_slot(session: Session, study: Study, config: StudyConfig) -> int:
     taken = Counter(dict(session.execute(
         select(Participant.slot, func.count()).where(active_filter(study, config))
         .group_by(Participant.slot)).all()))
-    return min(range(rows), key=lambda r: (taken.get(r, 0), r))
+    # A random row among the least used: handed out in turn, the row (and so the block
+    # order) of one's next session would be predictable, and two sessions of one's own
+    # would narrow down the robot label → method mapping.
+    fewest = min(taken.get(r, 0) for r in range(rows))
+    return secrets.choice([r for r in range(rows) if taken.get(r, 0) == fewest])
 
 
 def shown_counts(session: Session, study: Study, config: StudyConfig) -> dict[str, int]:

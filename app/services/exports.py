@@ -38,6 +38,7 @@ from contracts.exports import (
     STROKE_COLUMNS,
 )
 from study.manifest import ClipTrack, load_clips
+from study.protocol import StudyConfig
 
 if TYPE_CHECKING:  # pandas is imported by the exports that use it, not by the server
     import pandas as pd
@@ -64,7 +65,9 @@ CODEBOOK = {
         "time_ratio": "min(t_c, D) / D (both in motion time)",
         "trajectory_ratio": "1 - L(min(t_c, D)) / L(D), L the cumulative path length",
         "effective": "true for a completed view with a correct final guess",
-        "exclusion_reason": "why a response is not effective: interrupted, no_guess, incorrect",
+        "exclusion_reason": "why a response is not effective: interrupted, backdated (a stroke "
+                            "claimed a video time the server's clock rules out, see "
+                            "server_lag_s), no_guess, incorrect",
     },
     "strokes": {
         "participant": "pseudonymous participant code",
@@ -80,6 +83,10 @@ CODEBOOK = {
         "display_w_px": "width of the video on the participant's screen as they drew, CSS px "
                         "(blank for strokes stored before it was recorded)",
         "display_h_px": "height of the video on the participant's screen as they drew, CSS px",
+        "server_lag_s": "seconds by which the stroke's claimed video time (its last point's) is "
+                        "behind the server's clock since the view's page was served (page "
+                        "load and the trip included); over the study's clock_tolerance_s the "
+                        "view is backdated",
     },
     "likert": {
         "participant": "pseudonymous participant code",
@@ -148,6 +155,7 @@ class Exporter:
     def __init__(self, session: Session, study: Study, clips_dir: Path,
                  include_pilot: bool = False):
         self.session, self.study, self.include_pilot = session, study, include_pilot
+        self.tolerance = StudyConfig.model_validate(study.config).clock_tolerance_s
         sets = session.scalars(select(StudyClip.clip_set).where(
             StudyClip.study_id == study.id, StudyClip.practice.is_(False)).distinct()).all()
         self.tracks: dict[str, ClipTrack] = {}
@@ -193,14 +201,18 @@ class Exporter:
             clip = item.clip
             assert clip is not None, "a view's item always has its clip"
             offset = clip.motion_start_s
+            lags = [_server_lag(item, s) for s in by_item.get(item.id, [])]
             views.append({"participant": code, "clip": clip.clip_id, "view": item.position,
-                          "block": item.block, "view_status": item.status})
-            for k, s in enumerate(by_item.get(item.id, []), start=1):
+                          "block": item.block, "view_status": item.status,
+                          "backdated": any(lag is not None and lag > self.tolerance
+                                           for lag in lags)})
+            for k, (s, lag) in enumerate(zip(by_item.get(item.id, []), lags), start=1):
                 strokes.append({"participant": code, "clip": clip.clip_id, "view": item.position,
                                 "stroke": k, "start_s": s.start_s - offset,
                                 "end_s": s.end_s - offset, "goal": s.goal,
                                 "n_points": len(s.points), "display_w_px": s.display_w,
-                                "display_h_px": s.display_h})
+                                "display_h_px": s.display_h,
+                                "server_lag_s": None if lag is None else round(lag, 3)})
                 points.extend({"participant": code, "clip": clip.clip_id, "view": item.position,
                                "stroke": k, "point": j, "x_px": x, "y_px": y,
                                "video_time_s": t, "motion_time_s": t - offset,
@@ -275,6 +287,15 @@ def view_counts(p: Participant) -> dict[str, int]:
     return {"views_completed": sum(i.status == ItemStatus.COMPLETED for i in clips),
             "views_interrupted": sum(i.status == ItemStatus.INTERRUPTED for i in clips),
             "views_too_fast": sum(bool(i.too_fast) for i in clips)}
+
+
+def _server_lag(item: SessionItem, stroke: Stroke) -> float | None:
+    """How far the stroke's claimed video time is behind the server's clock (seconds since
+    the view's page was served when the stroke arrived); None where either time is missing."""
+    if item.started_at is None or stroke.server_time is None:
+        return None
+    elapsed = (aware(stroke.server_time) - aware(item.started_at)).total_seconds()
+    return elapsed - stroke.end_s
 
 
 def _summary(code: str, p: Participant, strokes: Iterable[Stroke]) -> dict:

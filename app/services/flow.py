@@ -131,9 +131,20 @@ def item_of(participant: Participant, key: str) -> SessionItem:
     raise LookupError("no such view in this session")
 
 
+def _closed(view: Row, interrupted_grace_s: float) -> bool:
+    """Whether a view takes no new strokes: completed, or interrupted (the session moved on
+    past it) longer ago than the grace in which the page's queued strokes still arrive."""
+    if view.status == ItemStatus.COMPLETED:
+        return True
+    if view.status != ItemStatus.INTERRUPTED or view.completed_at is None:
+        return False
+    return (now() - aware(view.completed_at)).total_seconds() > interrupted_grace_s
+
+
 def add_stroke(session: Session, view: Row, uuid: str, points: list[list[float]],
                display: tuple[float, float], client_goal: int | None,
-               client_time: str | None) -> tuple[int | None, bool]:
+               client_time: str | None, interrupted_grace_s: float = 60.0
+               ) -> tuple[int | None, bool]:
     """Store a stroke once; returns (resolved goal, created). Points arrive in displayed
     pixels. The hot path of the server: one INSERT ... ON CONFLICT DO NOTHING, so a retry or
     a double send (also through another worker) never makes a second row. `view` is
@@ -141,9 +152,10 @@ def add_stroke(session: Session, view: Row, uuid: str, points: list[list[float]]
     transaction)."""
     if view.kind not in VIEW_KINDS:
         raise FlowError("strokes belong to clip views")
-    if view.status == ItemStatus.COMPLETED:
+    if _closed(view, interrupted_grace_s):
         # A completed view's guess is final: only a retry of a stroke it already holds is
-        # answered (an interrupted view still takes the strokes its page had queued).
+        # answered (an interrupted view takes the strokes its page had queued for
+        # `interrupted_grace_s`, then nothing: the session has moved on).
         stored = session.execute(select(Stroke.item_id, Stroke.goal)
                                  .where(Stroke.uuid == uuid)).first()
         if stored is None or stored.item_id != view.id:

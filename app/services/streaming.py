@@ -38,7 +38,9 @@ class StreamPolicy:
         return max(0.0, needed - elapsed_s)
 
 
-_RANGE = re.compile(r"^bytes=(\d+)-(\d*)$")
+#: At most 18 digits per position (a video is far below 10^18 bytes): Python refuses to turn
+#: a string of over 4,300 digits into an int, which made a long one a 500.
+_RANGE = re.compile(r"^bytes=(\d{1,18})-(\d{0,18})$")
 
 
 def byte_range(header: str | None, size: int) -> tuple[int, int]:

@@ -1,0 +1,76 @@
+"""A burst from one client stalls nobody else (integrity issue, round two, item 1).
+
+Against a real server (uvicorn in its own process) on SQLite and on PostgreSQL (4 workers):
+500 simultaneous anonymous requests for the welcome page and 200 held video requests,
+all from one address, give no 500 to anyone; the client's excess is told to wait (429 with
+Retry-After), and a bystander on another address gets every page it asks for meanwhile.
+(How fast the bystander is served is measured by benchmarks/burst.py, not asserted here.)
+"""
+
+import asyncio
+
+import httpx
+import pytest
+from server_fixtures import free_port, start, start_server, view_of
+
+ATTACKER, BYSTANDER = "127.0.0.1", "127.0.0.2"
+
+
+async def _burst(url: str, video: str, ahead: int, cookies, n_pages: int, n_videos: int,
+                 bystander_pages: int) -> tuple[list[int], list[int], list[int]]:
+    limits = httpx.Limits(max_connections=n_pages + n_videos, max_keepalive_connections=0)
+    attacker = httpx.AsyncClient(base_url=url, limits=limits, timeout=120,
+                                 transport=httpx.AsyncHTTPTransport(local_address=ATTACKER,
+                                                                    limits=limits))
+    viewer = httpx.AsyncClient(base_url=url, limits=limits, timeout=120, cookies=cookies,
+                               transport=httpx.AsyncHTTPTransport(local_address=ATTACKER,
+                                                                  limits=limits))
+    bystander = httpx.AsyncClient(base_url=url, timeout=120,
+                                  transport=httpx.AsyncHTTPTransport(local_address=BYSTANDER))
+
+    async def page() -> int:
+        return (await attacker.get("/s/t1")).status_code
+
+    async def held_video() -> int:  # far ahead of playback: the server holds it
+        return (await viewer.get(video, headers={"Range": f"bytes={ahead}-"})).status_code
+
+    async def bystanding() -> list[int]:
+        await asyncio.sleep(0.2)  # once the burst is in
+        codes = []
+        for _ in range(bystander_pages):
+            codes.append((await bystander.get("/s/t1")).status_code)
+        return codes
+
+    async with attacker, viewer, bystander:
+        results = await asyncio.gather(*[page() for _ in range(n_pages)],
+                                       *[held_video() for _ in range(n_videos)], bystanding())
+    return list(results[:n_pages]), list(results[n_pages:-1]), results[-1]
+
+
+@pytest.mark.parametrize("workers", [1, 4])
+def test_a_burst_from_one_client_gives_no_500_and_spares_a_bystander(settings, study_id,
+                                                                      database_url, workers):
+    if workers > 1 and not database_url.startswith("postgresql"):
+        pytest.skip("several workers share a study on PostgreSQL (SQLite: one worker)")
+    port = free_port()
+    proc = start_server(settings, port, workers=workers)
+    url = f"http://127.0.0.1:{port}"
+    try:
+        with httpx.Client(base_url=url, follow_redirects=True, timeout=30) as participant:
+            view = view_of(start(participant, "BURST-1").text)
+            cookies = dict(participant.cookies)
+            head = participant.get(view["video"], headers={"Range": "bytes=0-0"})
+            size = int(head.headers["content-range"].rsplit("/", 1)[1])
+        pages, videos, bystander = asyncio.run(_burst(url, view["video"], size * 3 // 4, cookies,
+                                                      500, 200, 10))
+        assert 500 not in pages + videos + bystander
+        assert set(pages) <= {200, 429} and set(videos) <= {206, 410, 429}
+        assert pages.count(200) >= 8 and pages.count(429) > 0  # served in turn, the excess told
+        assert bystander == [200] * 10
+        # The server is still there for the participant whose video was being asked for.
+        with httpx.Client(base_url=url, follow_redirects=True, timeout=30,
+                          cookies=cookies) as participant:
+            assert participant.get("/s/t1/step").status_code == 200
+    finally:
+        proc.terminate()
+        proc.wait(20)

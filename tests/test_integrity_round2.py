@@ -1,0 +1,191 @@
+"""Study integrity, round two: the smaller items, each over HTTP against a real server
+(uvicorn in its own process) on SQLite and PostgreSQL where the server is involved.
+
+(The burst is tests/test_burst.py.)"""
+
+import os
+import time
+import uuid
+from collections.abc import Iterator
+from contextlib import contextmanager
+
+import httpx
+import pytest
+from server_fixtures import circle, free_port, past_practice, start, start_server, view_of
+from sqlalchemy import func, select
+
+from app.db import session_factory
+from app.models import Decline, Participant, Study
+from app.services.accounts import AccountError, create_user
+from app.services.assignment import next_slot
+from study.protocol import StudyConfig
+
+
+@pytest.fixture
+def server(settings, study_id, request):
+    """A live server with the settings the test's `server_env` marker gives."""
+    marker = request.node.get_closest_marker("server_env")
+    env = marker.kwargs if marker else {}
+    port = free_port()
+    proc = start_server(settings, port, **env)
+    yield f"http://127.0.0.1:{port}"
+    proc.terminate()
+    proc.wait(20)
+
+
+@contextmanager
+def _participant(url: str, pid: str) -> Iterator[tuple[httpx.Client, httpx.Response]]:
+    """A participant through consent and demographics, at their first page."""
+    with httpx.Client(base_url=url, follow_redirects=True, timeout=30) as c:
+        yield c, start(c, pid)
+
+
+def test_a_range_with_thousands_of_digits_is_refused_not_a_500(server):
+    with _participant(server, "R1") as (c, page):
+        video = view_of(page.text)["video"]
+        r = c.get(video, headers={"Range": "bytes=0-" + "9" * 5000})
+        assert r.status_code == 416
+        assert c.get(video, headers={"Range": "bytes=" + "1" * 5000 + "-"}).status_code == 416
+
+
+def test_every_participant_page_says_no_store(server):
+    with httpx.Client(base_url=server, timeout=30) as anonymous:
+        assert anonymous.get("/s/t1").headers["cache-control"] == "no-store"
+    with _participant(server, "NS1") as (c, page):
+        assert page.headers["cache-control"] == "no-store"  # the practice page and its answer
+        for path in ("/s/t1/step", "/s/t1/demographics", "/s/t1/instructions"):
+            assert c.get(path).headers.get("cache-control") == "no-store", path
+
+
+@pytest.mark.server_env(LEGIBLE_ENROL_MAX_PER_CLIENT="3")
+def test_declines_count_under_the_per_address_limit(server, settings):
+    for _ in range(10):
+        with httpx.Client(base_url=server, timeout=30) as c:
+            r = c.post("/s/t1/consent", data={"decision": "decline"})
+            assert r.status_code == 200 and "chose not to take part" in r.text
+    with session_factory(settings.database_url)() as s:
+        assert s.scalar(select(func.count()).select_from(Decline)) == 3
+
+
+@pytest.mark.server_env(LEGIBLE_INTERRUPTED_GRACE_S="1")
+def test_an_interrupted_view_takes_no_strokes_once_the_grace_is_over(server):
+    with _participant(server, "IV1") as (c, page):
+        clip = past_practice(c, page)
+        view = view_of(clip.text)
+        c.get("/s/t1/step")  # a reload: the view is interrupted, the session moves on
+
+        def stroke():
+            gx, gy = view["goals"][0]
+            return c.post(f"/api/views/{view['key']}/strokes", json={
+                "uuid": str(uuid.uuid4()), "points": circle(gx, gy, t0=0.5, t1=1.0),
+                "display": [view["width"], view["height"]], "client_goal": 0})
+
+        assert stroke().status_code == 200  # what the page had queued still arrives
+        time.sleep(1.5)
+        late = stroke()
+        assert late.status_code == 409 and "no longer change" in late.json()["detail"]
+
+
+def test_latin_square_rows_are_drawn_among_the_least_used(settings, study_id):
+    """On an empty study every row is least used: the row handed out varies (in turn, it
+    would always be row 0, and one's next session's order predictable)."""
+    with session_factory(settings.database_url)() as s:
+        study = s.get_one(Study, study_id)
+        config = StudyConfig.model_validate(study.config)
+        drawn = {next_slot(s, study, config) for _ in range(40)}
+    assert drawn == {0, 1}  # two methods: two rows, both drawn (chance of not: 2^-39)
+
+
+def test_admin_names_match_whole_and_are_unique_regardless_of_case(settings):
+    with session_factory(settings.database_url)() as s:
+        create_user(s, "admin", "correct horse battery")
+        s.commit()
+        for bad in ("bob\n", "bob\nx", " bob"):
+            with pytest.raises(AccountError, match="letters, digits"):
+                create_user(s, bad, "correct horse battery")
+        with pytest.raises(AccountError, match="case-insensitive"):
+            create_user(s, "ADMIN", "correct horse battery")
+
+
+def test_manifests_are_written_readable_by_their_owner_only(tmp_path, clips_root):
+    from contracts.manifest import Manifest
+
+    manifest = Manifest.read(next(clips_root.glob("*/manifest.json")))
+    loose = tmp_path / "manifest.json.tmp"
+    loose.write_text("{}")
+    loose.chmod(0o644)  # a leftover temporary file with looser bits
+    path = manifest.write(tmp_path)
+    assert os.stat(path).st_mode & 0o777 == 0o600
+    assert Manifest.read(tmp_path).clips == manifest.clips
+
+
+def _backdated_study(settings, study_id) -> None:
+    """t1 with a 1 s clock tolerance, fast completions flagged (not refused)."""
+    with session_factory(settings.database_url)() as s:
+        study = s.get_one(Study, study_id)
+        study.config = {**study.config, "clock_tolerance_s": 1.0, "fast_completion": "flag"}
+        s.commit()
+
+
+def test_a_stroke_dated_before_the_server_saw_it_marks_its_view(settings, study_id):
+    """A stroke claiming video time 0.55 s arriving seconds after the page was served is
+    exported with its lag, its view excluded as backdated; a prompt one is not."""
+    from app.services.exports import Exporter
+
+    _backdated_study(settings, study_id)
+    port = free_port()
+    proc = start_server(settings, port)
+    url = f"http://127.0.0.1:{port}"
+    try:
+        for pid, wait in (("PROMPT", 0.0), ("LATE", 2.5)):
+            with _participant(url, pid) as (c, page):
+                view = view_of(past_practice(c, page).text)
+                time.sleep(wait)
+                gx, gy = view["goals"][0]
+                r = c.post(f"/api/views/{view['key']}/strokes", json={
+                    "uuid": str(uuid.uuid4()), "points": circle(gx, gy, t0=0.2, t1=0.55),
+                    "display": [view["width"], view["height"]], "client_goal": 0})
+                assert r.status_code == 200
+                assert c.post(f"/api/views/{view['key']}/complete").status_code == 200
+    finally:
+        proc.terminate()
+        proc.wait(20)
+    with session_factory(settings.database_url)() as s:
+        exporter = Exporter(s, s.get_one(Study, study_id), settings.clips_dir)
+        strokes, responses = exporter.frame("strokes"), exporter.frame("responses")
+        codes = {p.external_id: f"P{p.id:05d}" for p in s.scalars(select(Participant))}
+    lag = dict(zip(strokes.participant, strokes.server_lag_s))
+    assert lag[codes["PROMPT"]] < 1.0 < 1.5 < lag[codes["LATE"]]  # waited 2.5 s, claimed 0.55
+    reason = dict(zip(responses.participant, responses.exclusion_reason))
+    assert reason[codes["LATE"]] == "backdated"
+    assert reason[codes["PROMPT"]] != "backdated"
+    assert not responses[responses.participant == codes["LATE"]].effective.any()
+
+
+@pytest.mark.server_env(LEGIBLE_LOGIN_ACCOUNT_MAX_FAILURES="3")
+def test_guesses_from_many_addresses_slow_the_account_and_store_no_address(server, settings):
+    """Each address stays under its own limit (5); together they reach the account's (3),
+    so the next try waits whichever address it comes from. Addresses are stored as HMACs."""
+    import re
+
+    from app.models import LoginAttempt
+
+    with session_factory(settings.database_url)() as s:
+        create_user(s, "alice", "correct horse battery")
+        s.commit()
+
+    def attempt(address: str, password: str) -> httpx.Response:
+        transport = httpx.HTTPTransport(local_address=address)
+        with httpx.Client(base_url=server, transport=transport, timeout=30) as c:
+            page = c.get("/admin/login").text
+            token = re.search(r'name="csrf" value="([^"]+)"', page).group(1)
+            return c.post("/admin/login", data={"csrf": token, "username": "alice",
+                                                "password": password})
+
+    for k in range(3):
+        assert attempt(f"127.0.0.{10 + k}", "wrong guess").status_code == 401
+    slowed = attempt("127.0.0.20", "wrong guess")
+    assert slowed.status_code == 429 and "for this account" in slowed.text
+    with session_factory(settings.database_url)() as s:
+        stored = s.scalars(select(LoginAttempt.client)).all()
+    assert len(stored) == 3 and all(re.fullmatch(r"[0-9a-f]{64}", c) for c in stored)
