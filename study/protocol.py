@@ -83,6 +83,15 @@ class StudyConfig(BaseModel):
     recruitment_params: list[str] = ["PROLIFIC_PID", "STUDY_ID", "SESSION_ID"]
     #: The recruitment parameter that identifies a returning participant.
     identity_param: str = "PROLIFIC_PID"
+    #: Recruitment parameters without which consent is refused (a link that lacks them was
+    #: not the platform's): with only an ID, which is no secret, anyone with the link could
+    #: resume someone's session; Prolific's SESSION_ID differs per attempt. Empty: plain
+    #: links work (a lab study, the demo).
+    required_params: list[str] = []
+    #: Parameters whose values are compared case-folded (Prolific's IDs are hexadecimal,
+    #: case-insensitive). Every value is trimmed before it is stored or matched, so
+    #: "VICTIM-1", " victim-1" and "victim-1 " are one participant.
+    case_insensitive_params: list[str] = ["PROLIFIC_PID", "STUDY_ID", "SESSION_ID"]
     #: A participant idle this long without finishing counts as dropped (slot reassigned).
     dropout_minutes: float = Field(60.0, gt=0)
     #: A stroke whose points span less than this (CSS pixels, the larger side of its
@@ -129,11 +138,20 @@ class StudyConfig(BaseModel):
             raise ValueError("each method needs its own label")
         if len(self.labels) < 1:
             raise ValueError("labels: name at least one method")
+        unknown = set(self.required_params) - set(self.recruitment_params)
+        if unknown:
+            raise ValueError(f"required_params {sorted(unknown)} must be recruitment_params too")
         return self
 
     @property
     def methods(self) -> list[str]:
         return list(self.labels)
+
+    def normalised_id(self, name: str, value: str) -> str:
+        """A recruitment value as it is stored and matched: trimmed, and case-folded where
+        the platform's IDs are case-insensitive (`case_insensitive_params`)."""
+        value = value.strip()
+        return value.casefold() if name in self.case_insensitive_params else value
 
     @property
     def clips_per_session(self) -> int:

@@ -309,9 +309,9 @@ def test_withdrawal_deletes_that_participant_and_nothing_else(settings, study_id
     models = (Participant, SessionItem, Stroke, LikertAnswer)
     with session_factory(settings.database_url)() as s:
         before = {m: count(s, m) for m in models}
-        gone = s.scalar(select(Participant).where(Participant.external_id == "PID1"))
+        gone = s.scalar(select(Participant).where(Participant.external_id == "pid1"))
         gone_id, gone_slot = gone.id, gone.slot
-        kept = s.scalar(select(Participant).where(Participant.external_id == "PID2"))
+        kept = s.scalar(select(Participant).where(Participant.external_id == "pid2"))
         kept_items = [i.id for i in kept.items]
         kept_strokes = count(s, Stroke) // 2
     c = client(settings)
@@ -335,7 +335,7 @@ def test_withdrawal_deletes_that_participant_and_nothing_else(settings, study_id
     newcomer = client(settings)
     past_practice(newcomer, start(newcomer, "PID3"))
     with session_factory(settings.database_url)() as s:
-        assert s.scalar(select(Participant.slot).where(Participant.external_id == "PID3")) == gone_slot
+        assert s.scalar(select(Participant.slot).where(Participant.external_id == "pid3")) == gone_slot
     missing = c.post("/admin/studies/t1/withdraw", data={"csrf": csrf_of(page), "who": "PID1"})
     assert missing.status_code == 404
 

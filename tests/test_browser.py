@@ -131,7 +131,7 @@ def run_participant(page, base: str, pid: str, draw, tap_to_start: bool, shot: P
 
 def check_database(settings, pid: str, drawn: list[tuple[str, int]], viewport_width: int) -> None:
     with session_factory(settings.database_url)() as s:
-        p = s.scalar(select(Participant).where(Participant.external_id == pid))
+        p = s.scalar(select(Participant).where(Participant.external_id == pid.casefold()))
         assert p.status == "completed"
         rows = s.execute(select(SessionItem.key, Stroke.goal).join(Stroke, Stroke.item_id == SessionItem.id)
                          .where(SessionItem.participant_id == p.id).order_by(Stroke.id)).all()
@@ -170,7 +170,7 @@ def test_participant_on_a_laptop(live):
     assert len(drawn) == 8 and shot.stat().st_size > 0
     check_database(settings, "LAPTOP", drawn, 1280)
     with session_factory(settings.database_url)() as s:  # the device, as the page saw it
-        device = s.scalar(select(Participant).where(Participant.external_id == "LAPTOP")).demographics
+        device = s.scalar(select(Participant).where(Participant.external_id == "laptop")).demographics
     assert device["viewport"] == "1280x900" and device["pointer"] == "fine"
 
 

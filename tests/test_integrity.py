@@ -297,7 +297,7 @@ def test_enrolments_are_limited_per_address_and_rows_go_to_those_who_reach_a_cli
     c = client(settings)
     past_practice(c, start(c, pid="G1"))
     with session_factory(settings.database_url)() as s:
-        assert s.scalar(select(Participant.slot).where(Participant.external_id == "G1")) in (0, 1)
+        assert s.scalar(select(Participant.slot).where(Participant.external_id == "g1")) in (0, 1)
 
 
 

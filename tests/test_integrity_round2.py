@@ -189,3 +189,37 @@ def test_guesses_from_many_addresses_slow_the_account_and_store_no_address(serve
     with session_factory(settings.database_url)() as s:
         stored = s.scalars(select(LoginAttempt.client)).all()
     assert len(stored) == 3 and all(re.fullmatch(r"[0-9a-f]{64}", c) for c in stored)
+
+
+def _set_config(settings, study_id, **fields) -> None:
+    with session_factory(settings.database_url)() as s:
+        study = s.get_one(Study, study_id)
+        study.config = {**study.config, **fields}
+        s.commit()
+
+
+def test_consent_is_refused_without_a_required_recruitment_parameter(settings, study_id):
+    _set_config(settings, study_id, required_params=["PROLIFIC_PID", "SESSION_ID"])
+    port = free_port()
+    proc = start_server(settings, port)
+    try:
+        with httpx.Client(base_url=f"http://127.0.0.1:{port}", timeout=30) as c:
+            r = c.post("/s/t1/consent", data={"decision": "agree", "PROLIFIC_PID": "A1"})
+            assert r.status_code == 400 and "lacks SESSION_ID" in r.text
+            ok = c.post("/s/t1/consent", data={"decision": "agree", "PROLIFIC_PID": "A1",
+                                               "SESSION_ID": "S-1"})
+            assert ok.status_code == 303
+    finally:
+        proc.terminate()
+        proc.wait(20)
+    with session_factory(settings.database_url)() as s:
+        assert s.scalars(select(Participant.external_id)).all() == ["a1"]
+
+
+def test_id_variants_are_one_participant(server, settings):
+    for variant in ("VICTIM-0001", "victim-0001 ", " victim-0001"):
+        with httpx.Client(base_url=server, timeout=30) as c:
+            c.post("/s/t1/consent", data={"decision": "agree", "PROLIFIC_PID": variant,
+                                          "STUDY_ID": "S1"})
+    with session_factory(settings.database_url)() as s:
+        assert s.scalars(select(Participant.external_id)).all() == ["victim-0001"]

@@ -60,7 +60,8 @@ MAX_RECRUITMENT_VALUE = 128
 def recruitment_of(source: Mapping[str, str], config: StudyConfig) -> dict[str, str]:
     """The configured recruitment parameters in a query or form; 400 for a value that
     cannot be an ID (too long, control characters) rather than storing a cut one."""
-    params = {k: str(source[k]) for k in config.recruitment_params if source.get(k)}
+    params = {k: config.normalised_id(k, str(source[k])) for k in config.recruitment_params
+              if source.get(k) and str(source[k]).strip()}
     for name, value in params.items():
         if len(value) > MAX_RECRUITMENT_VALUE or not value.isprintable():
             raise HTTPException(400, f"The link's {name} is not a valid ID (at most "
@@ -152,6 +153,12 @@ def consent(request: Request, session: SessionDep, study: StudyDep, config: Stud
     if participant_from_cookie(request, session, study) is not None:
         return redirect(f"/s/{study.name}/step")
     params = recruitment_of(form, config)
+    missing = [k for k in config.required_params if k not in params]
+    if missing:
+        return render(request, "error.html", 400, message=(
+            "This study must be opened from the link on the recruitment platform; this link "
+            f"lacks {', '.join(missing)}. Please go back to the platform and open the study "
+            "from there."))
     resumed = _resume_by_recruitment_id(request, session, study, config, params)
     if resumed is not None:
         return resumed
