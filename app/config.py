@@ -65,6 +65,14 @@ class Settings(BaseSettings):
     #: Seconds an interrupted view (left by a reload or the back button) still takes the
     #: strokes its page had queued; after that they are refused (409).
     interrupted_grace_s: float = 60.0
+    #: Strokes and points one view and one participant may store (409 beyond, with a
+    #: message; app/services/flow.py StrokeLimits says why these sizes).
+    max_strokes_per_view: int = 60
+    max_points_per_view: int = 30_000
+    max_strokes_per_participant: int = 1_500
+    max_points_per_participant: int = 300_000
+    #: Items of a session (practice, clips, Likert blocks) per page of a participant's page.
+    admin_items_per_page: int = 12
 
     @model_validator(mode="after")
     def _secret(self) -> Settings:
@@ -93,6 +101,14 @@ class Settings(BaseSettings):
             path.write_text(self.secret_key)
             path.chmod(0o600)
         return self.secret_key
+
+    @property
+    def stroke_limits(self):
+        from app.services.flow import StrokeLimits
+
+        return StrokeLimits(self.interrupted_grace_s, self.max_strokes_per_view,
+                            self.max_points_per_view, self.max_strokes_per_participant,
+                            self.max_points_per_participant)
 
     @property
     def stream_policy(self) -> StreamPolicy:

@@ -126,6 +126,8 @@ class Stroke(Base):
     item_id: Mapped[int] = mapped_column(ForeignKey("session_items.id", ondelete="CASCADE"), index=True)
     #: [[x, y, video_t, wall_ms], ...] in video pixels
     points: Mapped[list] = mapped_column(JSON)
+    #: len(points): what the caps per view and per participant add up (flow.StrokeLimits).
+    n_points: Mapped[int] = mapped_column(Integer, default=0, server_default="0")
     start_s: Mapped[float] = mapped_column(Float)  # video time of the first point
     end_s: Mapped[float] = mapped_column(Float)  # video time of the last point
     #: The video's size on the participant's screen when they drew (CSS px): how big the

@@ -1,4 +1,4 @@
-"""The tidy exports' columns (DESIGN.md "Tidy exports"): the contract between app/, which
+"""The tidy exports' columns (docs/architecture.md, "Contracts"): the contract between app/, which
 writes them, and study/, which reads them; and the measures' names as tables show them."""
 
 from __future__ import annotations

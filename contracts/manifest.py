@@ -1,5 +1,5 @@
 """The clip manifest: the contract between the renderer (training/clips.py) and its
-readers (study/, app/, the bots), DESIGN.md "Clips".
+readers (study/, app/, the bots), docs/architecture.md "Contracts".
 
 One file, `<set>/manifest.json` (`MANIFEST_FILE`), per clip set. `Manifest` is the only
 writer and reader: `Manifest.read(folder)` validates a file and says clearly what is wrong

@@ -815,19 +815,19 @@ def render(runs, controllers, set_name, per_category, seed, width, height, fps, 
     unchanged since the last run. A practice set is a set of its own (another --set and
     --seed).
     """
-    import secrets
 
     from tqdm import tqdm
 
     _choose_gl_backend()
     from contracts.manifest import Manifest
     from training.clips import SelectionError, build_clip_set
+    from training.scenarios import study_seed
 
     sources = _sources(controllers, runs)
     settings = _render_config(width, height, fps, crop)
     if seed is None:
         previous = Manifest.read_if_present(os.path.join(out, set_name))
-        seed = previous.clip_set.seed if previous else secrets.randbelow(2**31)
+        seed = previous.clip_set.seed if previous else study_seed()
     try:
         manifest = build_clip_set(sources, set_name, out, per_category, seed, render=settings,
                                   workers=workers, progress=tqdm)

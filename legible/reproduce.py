@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import json
 import os
-import secrets
 import shutil
 import socket
 import subprocess
@@ -157,7 +156,9 @@ class Reproduction:
         if self.config.seed is not None:
             seed = self.config.seed
         else:
-            seed = self.state.get("seed", secrets.randbelow(2**31))
+            from training.scenarios import study_seed
+
+            seed = self.state.get("seed", study_seed())
         if self.state.get("seed", seed) != seed:
             raise ReproduceError(f"{self.out} holds a run with --seed {self.state['seed']}; "
                                  "give that seed or another --out")

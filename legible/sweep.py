@@ -150,7 +150,7 @@ def run_trial(folder: str, method: str, seed: int, threads: int = 1) -> dict:
     from legible.policies import run_source
     from training.config import train_config
     from training.evaluate import evaluate
-    from training.joint import read_config, start_run, train
+    from training.joint import keep_final_checkpoint, read_config, start_run, train
     from training.policy import TrainedPolicy
 
     torch.set_num_threads(threads)
@@ -174,6 +174,7 @@ def run_trial(folder: str, method: str, seed: int, threads: int = 1) -> dict:
                         for s in spec.eval_seeds}
             _write_json(evaluation, {"per_seed": per_seed, "pooled": _pooled(per_seed)})
         _measure([run_source(run, f"sweep:{trial_name(method, seed)}", method)], run, spec)
+        keep_final_checkpoint(run)  # what re-measuring needs, not every iteration
         config = read_config(run)
         state = json.loads(sorted((run / "checkpoints").glob("iter-*/state.json"))[-1].read_text())
         result = {"method": method, "seed": seed, "iterations": config.iterations,

@@ -1,5 +1,5 @@
 """The analysis' view of a clip set: per clip the track a measure needs, read through the
-one manifest model (contracts/manifest.py, DESIGN.md "Clips").
+one manifest model (contracts/manifest.py, docs/architecture.md "Contracts").
 
 Only what the analysis needs is kept: per clip its method, category, true goal, goals, the
 motion's timing and its end-effector track with the cumulative path length. Frame times

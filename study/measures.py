@@ -4,7 +4,7 @@ All times are *motion time*: seconds since the robot starts moving (video time m
 clip's `motion_start_s`). D is the clip's `duration_s`, motion start to arrival. A guess is
 a stroke; it is made when the stroke ends, and a later stroke replaces an earlier guess.
 
-Definitions (DESIGN.md, "Measures"):
+Definitions (the paper §IV-C; docs/architecture.md):
 
 - idle time = s₁, the start of the first stroke ("the time between the start of the motion
   and the time the participant begins to choose the target"); it is reported as drawn, so

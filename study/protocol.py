@@ -1,4 +1,4 @@
-"""The study protocol (paper §IV-A, IV-C; DESIGN.md "Study protocol defaults"), without web code.
+"""The study protocol (paper §IV-A, IV-C; docs/architecture.md), without web code.
 
 - `StudyConfig`: a study as its TOML file defines it (clip sets, blinded labels, clips per
   category per block, practice, consent text, Likert items, completion, target size).

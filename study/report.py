@@ -1,6 +1,6 @@
 """`legible analyze`: every table, figure and the report, written to one folder.
 
-Outputs (DESIGN.md): table2.csv (measure, method, n, M, SD, Mdn), table3.csv (measure,
+Outputs: table2.csv (measure, method, n, M, SD, Mdn), table3.csv (measure,
 method_a, method_b, U, z, p, p_holm, r), normality.csv (measure, method, W, p), report.md,
 report.html; also table2_by_category.csv, accuracy.csv, table2.tex, table3.tex and the
 figures (PNG + SVG).

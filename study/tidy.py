@@ -1,4 +1,4 @@
-"""The tidy exports (DESIGN.md, "Tidy exports"): column sets, reading with clear errors, and
+"""The tidy exports (docs/architecture.md, "Contracts"): column sets, reading with clear errors, and
 recomputing `responses` from `strokes` and the clips' manifests.
 
 Reading from CSV files or from the study database must end in the same DataFrames, so

@@ -223,3 +223,78 @@ def test_id_variants_are_one_participant(server, settings):
                                           "STUDY_ID": "S1"})
     with session_factory(settings.database_url)() as s:
         assert s.scalars(select(Participant.external_id)).all() == ["victim-0001"]
+
+
+def test_a_study_clip_set_gets_a_128_bit_seed_that_its_scenes_can_store(tmp_path):
+    """`legible render` without --seed draws 128 bits (31 were searched in hours from one
+    clip's goal positions); the scene key the server stores still fits its column."""
+    from click.testing import CliRunner
+
+    from app.models import StudyClip
+    from contracts.manifest import Manifest
+    from legible.cli import main
+
+    result = CliRunner().invoke(main, ["render", "--controller", "scripted", "--set", "s",
+                                       "--per-category", "1", "--width", "160", "--height",
+                                       "120", "--out", str(tmp_path)])
+    assert result.exit_code == 0, result.output
+    seed = Manifest.read(tmp_path / "s").clip_set.seed
+    assert seed.bit_length() > 100  # 2^-28 chance for a uniform 128-bit draw
+    longest = f"{seed}:different_side:999"
+    assert len(longest) <= StudyClip.__table__.c.scenario.type.length
+
+
+@pytest.mark.server_env(LEGIBLE_MAX_POINTS_PER_VIEW="40", LEGIBLE_MAX_STROKES_PER_PARTICIPANT="4")
+def test_strokes_are_capped_per_view_and_per_participant(server, settings, study_id):
+    _set_config(settings, study_id, fast_completion="flag")  # complete without waiting
+    with _participant(server, "CAP1") as (c, page):
+        view = view_of(past_practice(c, page).text)
+
+        def stroke(v, uid=None):
+            gx, gy = v["goals"][0]
+            return c.post(f"/api/views/{v['key']}/strokes", json={
+                "uuid": uid or str(uuid.uuid4()), "points": circle(gx, gy, n=16),
+                "display": [v["width"], v["height"]], "client_goal": 0})
+
+        first, second = str(uuid.uuid4()), str(uuid.uuid4())
+        assert stroke(view, first).status_code == 200
+        assert stroke(view, second).status_code == 200  # 32 of the view's 40 points
+        over = stroke(view)
+        assert over.status_code == 409 and "as many strokes as it can take" in over.json()["detail"]
+        again = stroke(view, second)  # a retry of a stored stroke is still acknowledged
+        assert again.status_code == 200 and again.json()["created"] is False
+        assert c.post(f"/api/views/{view['key']}/complete").status_code == 200
+        nxt = view_of(c.get(view["next"]).text)
+        assert stroke(nxt).status_code == 200  # the participant's fourth (one in the practice)
+        full = stroke(nxt)
+        assert full.status_code == 409 and "session already holds" in full.json()["detail"]
+
+
+@pytest.mark.server_env(LEGIBLE_ADMIN_ITEMS_PER_PAGE="4")
+def test_a_participants_page_is_paginated(server, settings):
+    """A session's items come a page at a time (a participant's page was 74 MB and held
+    the database for 12 s under a flood of strokes)."""
+    import re
+
+    from server_fixtures import complete_session
+
+    with session_factory(settings.database_url)() as s:
+        create_user(s, "alice", "correct horse battery")
+        s.commit()
+    with httpx.Client(base_url=server, follow_redirects=True, timeout=60) as c:
+        complete_session(c, "PAGE1")
+    with session_factory(settings.database_url)() as s:
+        p = s.scalar(select(Participant))
+        code, items = f"P{p.id:05d}", len(p.items)
+    with httpx.Client(base_url=server, follow_redirects=True, timeout=60) as admin:
+        page = admin.get("/admin/login").text
+        token = re.search(r'name="csrf" value="([^"]+)"', page).group(1)
+        admin.post("/admin/login", data={"csrf": token, "username": "alice",
+                                         "password": "correct horse battery"})
+        first = admin.get(f"/admin/studies/t1/participants/{code}").text
+        pages = -(-items // 4)
+        assert pages >= 2 and f"Page 1 of {pages}" in first
+        last = admin.get(f"/admin/studies/t1/participants/{code}?page={pages}").text
+        assert f"Page {pages} of {pages}" in last
+        shown = [first.count('class="card view"'), last.count('class="card view"')]
+        assert shown[0] == 4 and 1 <= shown[1] <= 4

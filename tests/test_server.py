@@ -258,7 +258,7 @@ def test_concurrent_arrivals_get_distinct_balanced_slots(settings, study_id):
 
 
 def test_the_server_process_loads_no_simulator_and_no_analysis(tmp_path):
-    """app/ never imports training/ (DESIGN.md layers): a worker starts without torch or
+    """app/ never imports training/ (docs/architecture.md, "Layers"): a worker starts without torch or
     mujoco, and pandas and scipy load only when the dashboard's results ask for them."""
     import subprocess
     import sys

@@ -92,6 +92,14 @@ def test_trials_are_run_directories_of_legible_train(sweep):
     assert config["seed"] == 2 and config["env"]["reward"] == "effdist"
     assert config["iterations"] == 2 and config["envs"] == 4
     assert config["predictor_training"]["steps"] == 5
+    # A finished trial keeps its last checkpoint and the predictor its policy acts through.
+    ckpts = out / "runs" / "effdist-s2" / "checkpoints"
+    assert sorted(p.name for p in ckpts.iterdir()) == ["iter-0001", "iter-0002"]
+    assert sorted(p.name for p in (ckpts / "iter-0001").iterdir()) == ["predictor.pt",
+                                                                       "state.json"]
+    from training.policy import TrainedPolicy
+
+    assert TrainedPolicy(out / "runs" / "effdist-s2").checkpoint.iteration == 2
     tracks = Manifest.read(out / "runs" / "effdist-s2" / "tracks.json")
     assert len(tracks.clips) == 3 and all(c.file == "" for c in tracks.clips)
     assert tracks.clip_set.seed == 77

@@ -141,6 +141,21 @@ def check_checkpoint(ckpt: Checkpoint) -> dict:
     return state
 
 
+def keep_final_checkpoint(run: Path) -> None:
+    """Drop what a finished run no longer needs (a sweep keeps dozens of runs): every
+    checkpoint but the last, except the previous iteration's predictor, which the final
+    policy acts through (training.policy.TrainedPolicy). The run can still be loaded,
+    evaluated and measured, not resumed from an earlier iteration."""
+    found = checkpoints(run)
+    if len(found) < 2:
+        return
+    for ckpt in found[:-2]:
+        shutil.rmtree(ckpt.path)
+    for item in found[-2].path.iterdir():
+        if item.name not in ("predictor.pt", "state.json"):
+            item.unlink()
+
+
 def new_predictor(config: TrainConfig) -> MotionPredictor:
     return MotionPredictor(config.predictor, config.predictor_training, seed=config.seed)
 

@@ -32,6 +32,18 @@ from training.scene import SceneIndex, build_padded_model
 #: Draws allowed before a scenario is declared impossible (a config error, not bad luck:
 #: with the default scene a start is found in ~50 draws).
 MAX_DRAWS = 200_000
+#: Bits of a study's scenario seed when none is given (`legible render`, `legible
+#: reproduce`): the seed regenerates every scene's true goal, and 31 bits were searched in
+#: hours from one clip's goal positions; 128 bits are out of reach. (The demo's fixed seeds
+#: are a demo's.)
+STUDY_SEED_BITS = 128
+
+
+def study_seed() -> int:
+    """A fresh secret scenario seed for a study's clip set."""
+    import secrets
+
+    return secrets.randbits(STUDY_SEED_BITS)
 
 
 @dataclass(frozen=True, eq=False)

@@ -30,6 +30,7 @@ from app.deps import (
     StudyDep,
     client_address,
     cookie_name,
+    end_read,
     get_study,
     tokens_match,
 )
@@ -294,20 +295,32 @@ def participants(request: Request, session: SessionDep, admin: AdminDep, study: 
 
 @router.get("/studies/{study_name}/participants/{code}", response_class=HTMLResponse)
 def participant_page(code: str, request: Request, session: SessionDep, admin: AdminDep,
-                     study: StudyDep, config: StudyConfigDep) -> Response:
+                     study: StudyDep, config: StudyConfigDep, page: int = 1) -> Response:
+    """One participant's session, Settings.admin_items_per_page items a page: their strokes (drawn
+    thinned) and answers in one query each, read before the page is rendered so that no
+    transaction (SQLite's write lock) is held while it is."""
     p = participant_by_code(session, study, code)
     if p is None:
         raise HTTPException(404, "no such participant in this study")
-    views = []
-    for item in p.items:
-        strokes = session.scalars(select(Stroke).where(Stroke.item_id == item.id)
-                                  .order_by(Stroke.end_s, Stroke.id)).all()
-        answers = session.scalars(select(LikertAnswer).where(LikertAnswer.item_id == item.id)
-                                  .order_by(LikertAnswer.question)).all()
-        views.append((item, strokes, answers))
+    size = request.app.state.settings.admin_items_per_page
+    pages = max(1, -(-len(p.items) // size))
+    page = min(max(page, 1), pages)
+    shown = p.items[(page - 1) * size:page * size]
+    ids = [item.id for item in shown]
+    strokes: dict[int, list] = {i: [] for i in ids}
+    for stroke in session.scalars(select(Stroke).where(Stroke.item_id.in_(ids))
+                                  .order_by(Stroke.end_s, Stroke.id)):
+        strokes[stroke.item_id].append(dashboard.drawn(stroke))
+    answers: dict[int, list] = {i: [] for i in ids}
+    for answer in session.scalars(select(LikertAnswer).where(LikertAnswer.item_id.in_(ids))
+                                  .order_by(LikertAnswer.question)):
+        answers[answer.item_id].append(answer)
+    views = [(item, strokes[item.id], answers[item.id]) for item in shown]
+    state = dashboard.participant_state(p, config)
+    end_read(session)
     return _render(request, "participant.html", admin=admin, study=study, config=config,
-                   p=p, code=participant_code(p), views=views,
-                   state=dashboard.participant_state(p, config))
+                   p=p, code=participant_code(p), views=views, state=state, page=page,
+                   pages=pages)
 
 
 @router.post("/studies/{study_name}/withdraw")

@@ -81,14 +81,14 @@ async def post_stroke(key: str, stroke: StrokeIn, request: Request) -> StrokeOut
     batched with the strokes that arrive meanwhile."""
     cookies = dict(request.cookies)
 
-    grace = request.app.state.settings.interrupted_grace_s
+    limits = request.app.state.settings.stroke_limits
 
     def store(session: Session) -> StrokeOut:
         view = view_of_cookie(cookies, session, key)
         try:
             goal, created = flow.add_stroke(session, view, stroke.uuid, stroke.points,
                                             (stroke.display[0], stroke.display[1]),
-                                            stroke.client_goal, stroke.client_time, grace)
+                                            stroke.client_goal, stroke.client_time, limits)
         except flow.InvalidStroke as exc:
             raise HTTPException(422, str(exc)) from exc
         except flow.FlowError as exc:

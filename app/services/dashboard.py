@@ -312,3 +312,23 @@ def box_png(analysis, measure: str) -> bytes:
     from study.plots import box_strip_figure
 
     return _png(box_strip_figure(analysis.observations, measure, analysis.methods))
+
+
+#: Points of a stroke drawn on a participant's page at most (every k-th, both ends kept):
+#: the picture shows the guess's shape; the exports have every point.
+DRAWN_POINTS = 120
+
+
+@dataclass(frozen=True)
+class DrawnStroke:
+    goal: int | None
+    end_s: float
+    points: list
+
+
+def drawn(stroke) -> DrawnStroke:
+    """A stored stroke as the participant page draws it (thinned to DRAWN_POINTS)."""
+    pts = stroke.points
+    step = max(1, -(-len(pts) // DRAWN_POINTS))
+    thinned = pts[::step] if pts[::step][-1:] == pts[-1:] else [*pts[::step], pts[-1]]
+    return DrawnStroke(stroke.goal, stroke.end_s, thinned)

@@ -1,4 +1,5 @@
-"""The study database as the tidy exports of DESIGN.md (`responses`, `strokes`, `likert`).
+"""The study database as the tidy exports (`responses`, `strokes`, `likert`, ...;
+docs/architecture.md, "Contracts").
 
 One mapping serves the dashboard's downloads, `legible export` and `legible analyze --db`,
 so the CSV files and the database can never disagree. `responses` is not stored: it is
@@ -334,7 +335,8 @@ def _csv_chunks(rows: Iterable[dict], columns: list[str], every: int = 500) -> I
 
 
 def _cell(value):
-    """Blank for undefined measures (None / NaN), as DESIGN.md asks; repr-exact floats."""
+    """Blank for undefined measures (None / NaN), as the export contract asks; repr-exact
+    floats."""
     if value is None or (isinstance(value, float) and value != value):
         return ""
     return value

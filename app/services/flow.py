@@ -45,6 +45,10 @@ class FlowError(ValueError):
     """A request that does not fit the participant's place in the study (a 409)."""
 
 
+class TooMuch(FlowError):
+    """A stroke past a cap of its view or its participant (StrokeLimits)."""
+
+
 class AlreadyAnswered(FlowError):
     """An answer to what is final already: a completed view, a submitted questionnaire."""
 
@@ -131,6 +135,42 @@ def item_of(participant: Participant, key: str) -> SessionItem:
     raise LookupError("no such view in this session")
 
 
+@dataclass(frozen=True)
+class StrokeLimits:
+    """What one view and one participant may store (Settings sets them): a participant
+    draws a few strokes per clip, so the caps sit far above that and far below what a
+    script could send (400 strokes of 5,000 points grew a database by 142 MB in 24 s)."""
+
+    interrupted_grace_s: float = 60.0
+    view_strokes: int = 60
+    view_points: int = 30_000
+    participant_strokes: int = 1_500
+    participant_points: int = 300_000
+
+
+_VIEW_TOTALS = select(func.count(Stroke.id), func.coalesce(func.sum(Stroke.n_points), 0)) \
+    .where(Stroke.item_id == bindparam("item"))
+_PARTICIPANT_TOTALS = (
+    select(func.count(Stroke.id), func.coalesce(func.sum(Stroke.n_points), 0))
+    .join(SessionItem, SessionItem.id == Stroke.item_id)
+    .where(SessionItem.participant_id == bindparam("pid")))
+
+
+def _check_caps(session: Session, view: Row, n_points: int, limits: StrokeLimits) -> None:
+    """Refuse a stroke that would take its view or its participant past a cap."""
+    connection = session.connection()
+    strokes, points = connection.execute(_VIEW_TOTALS, {"item": view.id}).one()
+    if strokes >= limits.view_strokes or points + n_points > limits.view_points:
+        raise TooMuch(f"this video already holds as many strokes as it can take "
+                      f"({limits.view_strokes} strokes, {limits.view_points:,} points); your "
+                      "earlier ones are kept")
+    strokes, points = connection.execute(_PARTICIPANT_TOTALS,
+                                         {"pid": view.participant_id}).one()
+    if strokes >= limits.participant_strokes or points + n_points > limits.participant_points:
+        raise TooMuch("this session already holds as many strokes as a session can take; "
+                      "your earlier ones are kept. Please contact the researcher")
+
+
 def _closed(view: Row, interrupted_grace_s: float) -> bool:
     """Whether a view takes no new strokes: completed, or interrupted (the session moved on
     past it) longer ago than the grace in which the page's queued strokes still arrive."""
@@ -143,7 +183,7 @@ def _closed(view: Row, interrupted_grace_s: float) -> bool:
 
 def add_stroke(session: Session, view: Row, uuid: str, points: list[list[float]],
                display: tuple[float, float], client_goal: int | None,
-               client_time: str | None, interrupted_grace_s: float = 60.0
+               client_time: str | None, limits: StrokeLimits = StrokeLimits()
                ) -> tuple[int | None, bool]:
     """Store a stroke once; returns (resolved goal, created). Points arrive in displayed
     pixels. The hot path of the server: one INSERT ... ON CONFLICT DO NOTHING, so a retry or
@@ -152,16 +192,18 @@ def add_stroke(session: Session, view: Row, uuid: str, points: list[list[float]]
     transaction)."""
     if view.kind not in VIEW_KINDS:
         raise FlowError("strokes belong to clip views")
-    if _closed(view, interrupted_grace_s):
+    if _closed(view, limits.interrupted_grace_s):
         # A completed view's guess is final: only a retry of a stroke it already holds is
         # answered (an interrupted view takes the strokes its page had queued for
-        # `interrupted_grace_s`, then nothing: the session has moved on).
+        # `limits.interrupted_grace_s`, then nothing: the session has moved on).
         stored = session.execute(select(Stroke.item_id, Stroke.goal)
                                  .where(Stroke.uuid == uuid)).first()
         if stored is None or stored.item_id != view.id:
             raise AlreadyAnswered("this video is finished; its guess can no longer change")
         return stored.goal, False
     check_stroke(view, points, client_goal)
+    if session.execute(select(Stroke.id).where(Stroke.uuid == uuid)).first() is None:
+        _check_caps(session, view, len(points), limits)  # a retry of a stored one passes
     sx, sy = view.width / display[0], view.height / display[1]
     video_points = [[p[0] * sx, p[1] * sy, p[2], p[3]] for p in points]
     goal = None  # a tap names no goal: idle time would measure reflexes
@@ -169,7 +211,8 @@ def add_stroke(session: Session, view: Row, uuid: str, points: list[list[float]]
         goal = resolve_guess([p[:2] for p in video_points], view.goals_px)
     connection = session.connection()
     result = connection.execute(_INSERT_STROKE[connection.dialect.name], {
-        "uuid": uuid, "item_id": view.id, "points": video_points, "start_s": float(points[0][2]),
+        "uuid": uuid, "item_id": view.id, "points": video_points, "n_points": len(points),
+        "start_s": float(points[0][2]),
         "end_s": float(points[-1][2]), "display_w": display[0], "display_h": display[1],
         "goal": goal, "client_goal": client_goal,
         "client_time": client_time, "server_time": now()})
