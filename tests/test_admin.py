@@ -174,7 +174,7 @@ def test_dashboard_pages_show_the_study(settings, study_id):
     again = c.get("/admin/studies/t1/results").text
     assert cache.computed == 2 and "Table II so far" in again
     people = c.get("/admin/studies/t1/participants").text
-    assert "P00001" in people and "PID1" in people
+    assert "P00001" in people and "pid1" in people  # recruitment IDs are stored case-folded
     # the per-person summary, sortable: accuracy and median time ratio as the export has them
     with session_factory(settings.database_url)() as s:
         r = Exporter(s, s.get(Study, study_id), settings.clips_dir).frame("responses")
@@ -329,7 +329,7 @@ def test_withdrawal_deletes_that_participant_and_nothing_else(settings, study_id
         entry = s.scalar(select(AuditEntry).where(AuditEntry.action == "withdraw"))
         assert (entry.actor, entry.action, entry.participant_code) == ("alice", "withdraw",
                                                                         f"P{gone_id:05d}")
-        assert "PID1" not in json.dumps([entry.detail, entry.participant_code])
+        assert "pid1" not in json.dumps([entry.detail, entry.participant_code]).lower()
     assert "withdraw" in c.get("/admin/audit").text
     # The freed Latin-square row goes to the next arrival (given at their first clip)
     newcomer = client(settings)

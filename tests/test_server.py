@@ -61,7 +61,7 @@ def test_a_whole_session(settings, study_id):
     with session_factory(settings.database_url)() as s:
         p = s.scalar(select(Participant))
         assert p.status == "completed" and p.external_id == "pid1"
-        assert p.recruitment == {"PROLIFIC_PID": "PID1", "STUDY_ID": "S1"}
+        assert p.recruitment == {"PROLIFIC_PID": "pid1", "STUDY_ID": "s1"}  # case-folded
         assert p.demographics == {"age_band": "25-34", "gender": "female", "familiarity": 3,
                                   "prior_studies": False, "screen": "1440x900",
                                   "viewport": "1280x720", "pointer": "fine"}

@@ -22,6 +22,7 @@ from starlette.concurrency import run_in_threadpool
 
 from app.deps import UNKNOWN_VIEW, view_of_cookie
 from app.models import aware
+from app.services import mp4
 from app.services.streaming import RangeRefused, StreamPolicy, byte_range
 from app.statuses import ItemStatus
 
@@ -52,10 +53,19 @@ async def video(key: str, request: Request) -> Response:
     policy: StreamPolicy = request.app.state.settings.stream_policy
     started = aware(view.started_at).timestamp() if view.started_at else time.time()
     clip_s = view.video_s
-    delay = policy.wait(start, size, clip_s, time.time() - started)
+    timeline = mp4.timeline(path)  # the file's own frame times, where it can be read
+
+    def allowance() -> int:
+        elapsed = time.time() - started
+        return policy.timed_allowance(timeline, elapsed) if timeline else \
+            policy.allowance(size, clip_s, elapsed)
+
+    elapsed = time.time() - started
+    delay = policy.timed_wait(timeline, start, elapsed) if timeline else \
+        policy.wait(start, size, clip_s, elapsed)
     if delay > 0:  # the player asked ahead of playback: answer when playback gets there
         await asyncio.sleep(delay)
-    allowed = policy.allowance(size, clip_s, time.time() - started)
+    allowed = allowance()
     end = min(end, allowed - 1)
     with path.open("rb") as f:
         f.seek(start)
