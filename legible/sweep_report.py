@@ -244,13 +244,19 @@ def write_report(folder: Path, targets: Targets = Targets()) -> dict:
                    f"{scripted.trajectory_ratio.mean():.3f}, motion legibility "
                    f"{scripted.motion_legibility.mean():.3f}, path ratio "
                    f"{scripted.path_ratio.mean():.3f}.", ""]
-        md += ["## Across seeds (difference from FastApp, 95 % stratified bootstrap)", "",
-               markdown_table(across.round(4)), "", "## What holds", "",
-               *verdict(table, across[across.measure == "trajectory_ratio"], targets), ""]
-        _plot_profile(table, figures / "profile.png")
+        md += ["## Across seeds (difference from FastApp, 95 % stratified bootstrap)", ""]
+        if len(across):
+            md += [markdown_table(across.round(4)), ""]
+            trajectory = across[across.measure == "trajectory_ratio"]
+        else:
+            md += ["No legible method and FastApp both have a finished seed yet.", ""]
+            trajectory = across
+        md += ["## What holds", "", *verdict(table, trajectory, targets), ""]
+        if len(trajectory):
+            _plot_profile(table, figures / "profile.png")
+            md += ["![performance profile](figures/profile.png)", ""]
         _plot_fig7(folder, table, figures / "fig7_seeds.png")
-        md += ["![performance profile](figures/profile.png)", "",
-               "![Fig. 7 across seeds](figures/fig7_seeds.png)", ""]
+        md += ["![Fig. 7 across seeds](figures/fig7_seeds.png)", ""]
         summary |= {"per_seed": json.loads(table.to_json(orient="records")),
                     "across_seeds": json.loads(across.to_json(orient="records"))}
     text = "\n".join(md)

@@ -50,13 +50,17 @@ def sweep(tmp_path_factory):
     done_before = {p: t for p, t in _mtimes(out / "runs" / TRIALS[0]).items()}
     left = [t for t in TRIALS if not (out / "runs" / t / "trial.json").exists()]
     assert left, "the driver was killed after every trial was done: nothing to resume"
+    from legible.sweep_report import write_report
+
+    partial = write_report(out)  # a sweep still running reports what it has
+    partial["report"] = (out / "report.md").read_text()
     rerun = subprocess.run(_sweep(out), env=env, capture_output=True, text=True, timeout=600)
     assert rerun.returncode == 0, rerun.stderr[-3000:]
-    return out, done_before, rerun.stdout + rerun.stderr
+    return out, done_before, rerun.stdout + rerun.stderr, partial
 
 
 def test_a_killed_sweep_resumes_and_keeps_what_was_done(sweep):
-    out, done_before, output = sweep
+    out, done_before, output, _ = sweep
     for trial in TRIALS:
         run = out / "runs" / trial
         for name in ("config.json", "sweep-evaluation.json", "tracks.json", "legibility.csv",
@@ -69,7 +73,7 @@ def test_a_killed_sweep_resumes_and_keeps_what_was_done(sweep):
 
 
 def test_a_rerun_of_a_finished_sweep_trains_nothing(sweep):
-    out, _, _ = sweep
+    out, _, _, _ = sweep
     before = _mtimes(out / "runs")
     again = subprocess.run(_sweep(out), capture_output=True, text=True, timeout=300)
     assert again.returncode == 0, again.stderr[-3000:]
@@ -78,7 +82,7 @@ def test_a_rerun_of_a_finished_sweep_trains_nothing(sweep):
 
 
 def test_a_sweep_folder_refuses_other_settings(sweep):
-    out, _, _ = sweep
+    out, _, _, _ = sweep
     other = subprocess.run(_sweep(out, "--episodes", "11"), capture_output=True, text=True,
                            timeout=120)
     assert other.returncode != 0
@@ -87,7 +91,7 @@ def test_a_sweep_folder_refuses_other_settings(sweep):
 
 def test_trials_are_run_directories_of_legible_train(sweep):
     """Each trial is what `legible train` writes with the recipe's options."""
-    out, _, _ = sweep
+    out, _, _, _ = sweep
     config = json.loads((out / "runs" / "effdist-s2" / "config.json").read_text())
     assert config["seed"] == 2 and config["env"]["reward"] == "effdist"
     assert config["iterations"] == 2 and config["envs"] == 4
@@ -106,7 +110,7 @@ def test_trials_are_run_directories_of_legible_train(sweep):
 
 
 def test_report_figures_match_an_independent_computation(sweep):
-    out, _, _ = sweep
+    out, _, _, _ = sweep
     summary = json.loads((out / "summary.json").read_text())
     per_seed = {r["trial"]: r for r in summary["per_seed"]}
     clips = {t: pd.read_csv(out / "runs" / t / "legibility.csv") for t in TRIALS}
@@ -156,3 +160,9 @@ def test_evaluate_tracks_matches_the_rendered_clip_ids(tmp_path):
     assert [c.id for c in got.clips] == [c.id for c in rendered.clips]
     for a, b in zip(got.clips, rendered.clips):
         assert a.frames == b.frames and a.goals_px == b.goals_px and a.n_frames == b.n_frames
+
+
+def test_a_sweep_still_running_reports_what_it_has(sweep):
+    *_, partial = sweep
+    assert partial["trials_done"] >= 1 and partial["trials_missing"] >= 1
+    assert "not done yet" in partial["report"] and "## Per seed" in partial["report"]
