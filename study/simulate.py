@@ -121,29 +121,29 @@ HEAD_BYTES = 16_384
 
 
 class ClipLibrary:
-    """Every clip under a clips folder, found by the SHA-256 of its video file's head."""
+    """Every clip under a clips folder, found by the first bytes of its video file: the
+    server hands out the file's index and first frame at once (the index lists every
+    frame's size, so no two clips begin alike), and the rest no faster than it plays."""
 
     def __init__(self, root: Path):
         self.tracks: dict[str, ClipTrack] = {}
-        self.by_hash: dict[str, str] = {}
-        wholes: dict[str, str] = {}  # head digest → whole-file digest
+        self.heads: dict[str, bytes] = {}
         for folder, manifest in manifests_under(root):
             for clip in manifest.clips:
                 self.tracks[clip.id] = track(clip)
-                data = (folder / clip.file).read_bytes()
-                digest = hashlib.sha256(data[:HEAD_BYTES]).hexdigest()
-                whole = hashlib.sha256(data).hexdigest()
-                if wholes.setdefault(digest, whole) != whole:
-                    raise SimulationError(f"two videos under {root} begin alike ({clip.id})")
-                self.by_hash[digest] = clip.id
-        if not self.by_hash:
+                with open(folder / clip.file, "rb") as f:
+                    self.heads[clip.id] = f.read(HEAD_BYTES)
+        if not self.heads:
             raise SimulationError(f"no clip sets under {root}")
 
     def identify(self, head: bytes) -> ClipTrack:
-        clip_id = self.by_hash.get(hashlib.sha256(head[:HEAD_BYTES]).hexdigest())
-        if clip_id is None:
+        """The clip whose file begins with these bytes (as many as the bot was given)."""
+        n = min(len(head), HEAD_BYTES)
+        found = {cid for cid, h in self.heads.items() if n and h[:n] == head[:n]}
+        # The same video can sit in two clip sets (a practice set copied): one clip is enough.
+        if not found:
             raise SimulationError("the server played a video that is not in the clips folder")
-        return self.tracks[clip_id]
+        return self.tracks[sorted(found)[0]]
 
 
 def circle_points(cx: float, cy: float, t0: float, t1: float, r: float = 14.0, n: int = 16,

@@ -353,7 +353,10 @@ def test_the_server_trusts_no_forwarded_header_and_logs_no_recruitment_id(settin
         proc.terminate()
         proc.wait(10)
     with session_factory(settings.database_url)() as s:
-        assert s.scalars(select(LoginAttempt.client)).all() == ["127.0.0.1"]
+        # the connection's address, not the forwarded one, and stored only as its HMAC
+        from app.services.participants import client_key
+
+        assert s.scalars(select(LoginAttempt.client)).all() == [client_key("test", "127.0.0.1")]
     written = log.read_text()
     assert "GET /s/t1 " in written and "SECRET-PID-77" not in written
 

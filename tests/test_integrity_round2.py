@@ -153,7 +153,7 @@ def test_a_stroke_dated_before_the_server_saw_it_marks_its_view(settings, study_
     with session_factory(settings.database_url)() as s:
         exporter = Exporter(s, s.get_one(Study, study_id), settings.clips_dir)
         strokes, responses = exporter.frame("strokes"), exporter.frame("responses")
-        codes = {p.external_id: f"P{p.id:05d}" for p in s.scalars(select(Participant))}
+        codes = {p.external_id.upper(): f"P{p.id:05d}" for p in s.scalars(select(Participant))}
     lag = dict(zip(strokes.participant, strokes.server_lag_s))
     assert lag[codes["PROMPT"]] < 1.0 < 1.5 < lag[codes["LATE"]]  # waited 2.5 s, claimed 0.55
     reason = dict(zip(responses.participant, responses.exclusion_reason))

@@ -128,7 +128,8 @@ def test_concurrent_strokes_are_stored_once_each(settings, study_id):
     """40 strokes at once through the app, a quarter of them sent twice and one from another
     participant's cookie: every original is acknowledged and stored once, the retries say
     they were stored already, the stranger gets a 404 (as for a key that does not exist)."""
-    app = create_app(settings)
+    # 51 requests at once from one address: more than a client may queue (app/limits.py)
+    app = create_app(settings.model_copy(update={"client_max_queued": 100}))
     owner, stranger = client(settings), client(settings)
     view = view_of(start(owner, pid="A").text)
     start(stranger, pid="B")
