@@ -330,5 +330,7 @@ def drawn(stroke) -> DrawnStroke:
     """A stored stroke as the participant page draws it (thinned to DRAWN_POINTS)."""
     pts = stroke.points
     step = max(1, -(-len(pts) // DRAWN_POINTS))
-    thinned = pts[::step] if pts[::step][-1:] == pts[-1:] else [*pts[::step], pts[-1]]
+    thinned = pts[::step]
+    if thinned[-1:] != pts[-1:]:  # the stroke's end is where its guess was made: keep it
+        thinned.append(pts[-1])
     return DrawnStroke(stroke.goal, stroke.end_s, thinned)
