@@ -22,18 +22,20 @@ install: $(STAMP)
 demo: install
 	$(BIN)/legible demo
 
-# Debian's chromium for the browser tests (they skip, saying so, where it cannot be installed).
+# Debian's chromium for the browser tests (they skip, saying so, where it cannot be installed;
+# with CI set, a missing chromium fails the run instead).
 browser:
 	@command -v chromium >/dev/null 2>&1 || { [ "$$(id -u)" = 0 ] && \
 	  (apt-get update -q && DEBIAN_FRONTEND=noninteractive apt-get install -y -q chromium) \
 	  || echo "chromium not installed (apt-get install chromium): browser tests will skip"; }
 
 # One pytest-xdist worker per core (the tests of one rendered clip set share a worker); the
-# 15 slowest tests are listed at the end, to see where the suite's time goes.
+# 15 slowest tests are listed at the end, to see where the suite's time goes, and every
+# skipped test with its reason (-rs).
 test: install browser
-	$(BIN)/python -m pytest -q -n auto --dist loadgroup --durations=15
+	$(BIN)/python -m pytest -q -rs -n auto --dist loadgroup --durations=15
 
-# ruff (style, imports, common bugs) over the tree and mypy over app/, study/, contracts/.
+# ruff (style, imports, common bugs) over the tree and mypy over every package.
 lint: install
 	$(BIN)/ruff check .
 	$(BIN)/mypy

@@ -73,6 +73,8 @@ class Settings(BaseSettings):
     max_points_per_participant: int = 300_000
     #: Items of a session (practice, clips, Likert blocks) per page of a participant's page.
     admin_items_per_page: int = 12
+    #: Rows of the dashboard's participants list per page.
+    admin_people_per_page: int = 50
 
     @model_validator(mode="after")
     def _secret(self) -> Settings:

@@ -74,14 +74,36 @@ def get_engine(url: str) -> Engine:
         engine = create_engine(url, connect_args={"check_same_thread": False},
                                pool_size=POOL_SIZE, max_overflow=POOL_OVERFLOW)
         event.listen(engine, "connect", _sqlite_pragmas)
-        event.listen(engine, "begin", lambda conn: conn.exec_driver_sql("BEGIN IMMEDIATE"))
+        event.listen(engine, "begin", _sqlite_begin)
         return engine
     return create_engine(url, pool_pre_ping=True, pool_size=POOL_SIZE,
                          max_overflow=POOL_OVERFLOW)
 
 
+#: The execution option of a read-only session (`read_session_factory`).
+READ_ONLY = "legible_read_only"
+
+
+def _sqlite_begin(conn) -> None:
+    """A writer's transaction takes the write lock at once (BEGIN IMMEDIATE: two assignments
+    that read, then write, queue instead of one failing half-way). A read-only one begins
+    DEFERRED, so it reads its WAL snapshot while writers commit, and `query_only` makes a
+    write through it fail loudly instead of taking the lock after all."""
+    read_only = bool(conn.get_execution_options().get(READ_ONLY))
+    conn.exec_driver_sql(f"PRAGMA query_only={int(read_only)}")
+    conn.exec_driver_sql("BEGIN" if read_only else "BEGIN IMMEDIATE")
+
+
 def session_factory(url: str) -> sessionmaker[Session]:
     return sessionmaker(get_engine(url), expire_on_commit=False)
+
+
+def read_session_factory(url: str) -> sessionmaker[Session]:
+    """Sessions that only read (the dashboard's pages and exports): never SQLite's write
+    lock, so a slow page or a long export holds up no participant's stroke; on PostgreSQL a
+    READ ONLY transaction, so a write through one is refused there too."""
+    engine = get_engine(url).execution_options(**{READ_ONLY: True, "postgresql_readonly": True})
+    return sessionmaker(engine, expire_on_commit=False)
 
 
 def alembic_config(url: str):

@@ -27,7 +27,8 @@ async def get_session(request: Request) -> AsyncIterator[Session]:
     session, returning its connection) then runs on the event loop. A sync generator's
     clean-up needs a thread-pool thread, and with every thread busy waiting for a database
     connection that only this clean-up would free, the server deadlocked under load."""
-    session = request.app.state.sessions()
+    read_only = getattr(request.state, "read_only", False)
+    session = (request.app.state.read_sessions if read_only else request.app.state.sessions)()
     try:
         yield session
     finally:
@@ -35,6 +36,16 @@ async def get_session(request: Request) -> AsyncIterator[Session]:
 
 
 SessionDep = Annotated[Session, Depends(get_session)]
+
+
+def reads_only(request: Request) -> None:
+    """A router's dependency (the dashboard's): its GET and HEAD requests get a read-only
+    session (app/db.py `read_session_factory`), for the request and every dependency in it.
+    A router's own dependencies are solved before its routes' parameters, so this runs
+    before `get_session`. A dashboard page that reads for a second then holds up no
+    participant's write; one that tried to write would fail in the tests."""
+    if request.method in ("GET", "HEAD"):
+        request.state.read_only = True
 
 
 def cookie_name(study_name: str) -> str:

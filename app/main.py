@@ -21,7 +21,7 @@ from fastapi.templating import Jinja2Templates
 from starlette.exceptions import HTTPException
 
 from app.config import Settings, get_settings
-from app.db import check_migrated, session_factory
+from app.db import check_migrated, read_session_factory, session_factory
 from app.deps import LoginRequired, Redirect
 from app.limits import BodyLimit, ConcurrencyLimit
 from app.routes import admin, api, media, participant
@@ -65,6 +65,7 @@ def create_app(settings: Settings | None = None, check_schema: bool = True) -> F
                   openapi_url="/openapi.json" if docs else None)
     app.state.settings = settings
     app.state.sessions = sessions
+    app.state.read_sessions = read_session_factory(settings.database_url)
     app.state.writer = writer
     app.state.results = ResultsCache()
     app.state.templates = Jinja2Templates(directory=str(shipped_folder("app", "templates")))

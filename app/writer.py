@@ -59,6 +59,11 @@ class BatchWriter:
         self._queue.put(job)
         return await asyncio.wrap_future(job.future)
 
+    @property
+    def backlog(self) -> int:
+        """Jobs queued and not yet taken by the writer's thread (the tests wait on it)."""
+        return self._queue.qsize()
+
     def _start(self) -> None:
         if self._thread is None:
             with self._lock:

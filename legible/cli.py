@@ -184,13 +184,15 @@ def evaluate(run, controller, episodes, seed, as_json, compare, figure, scenario
         if controller:
             from training.config import EnvConfig
             from training.controllers import ScriptedController
+            from training.recording import Controller
 
-            agent, config = ScriptedController(), EnvConfig()
+            agent: Controller = ScriptedController()
+            config = EnvConfig()
         else:
             from training.policy import TrainedPolicy
 
-            agent = TrainedPolicy(Path(run))
-            config = agent.config
+            policy = TrainedPolicy(Path(run))
+            agent, config = policy, policy.config
         summary, _ = run_eval(agent, config, episodes, seed, progress=not as_json)
     except RunError as exc:
         raise click.ClickException(str(exc)) from exc
@@ -778,7 +780,7 @@ def _render_config(width: int, height: int, fps: int, crop: str) -> RenderConfig
         box = tuple(float(v) for v in crop.split(","))
         if len(box) != 4:
             raise ValueError("four numbers, L,T,R,B")
-        return dataclasses.replace(plain, crop=box)  # type: ignore[arg-type]
+        return dataclasses.replace(plain, crop=(box[0], box[1], box[2], box[3]))
     except ValueError as exc:
         raise click.BadParameter(f"{crop!r}: {exc}", param_hint="--crop") from exc
 

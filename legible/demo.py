@@ -26,10 +26,13 @@ from study.protocol import StudyConfig
 
 ADMIN_USER = "admin"
 
+#: Clips per category in each block of a demo session.
+DEMO_CLIPS_PER_CATEGORY = 1
+
 DEMO = {
     "name": "demo", "title": "Legible robot motion (demo)", "clip_sets": ["demo"],
     "practice_set": "practice", "practice_clips": 1,
-    "clips_per_category": 1, "completion_code": "DEMO-1234", "target_participants": 5,
+    "clips_per_category": DEMO_CLIPS_PER_CATEGORY, "completion_code": "DEMO-1234", "target_participants": 5,
 }
 
 
@@ -46,7 +49,7 @@ def demo_sources() -> list:
 def scenes_per_category(methods: int) -> int:
     """Scenes to render per category: a session shows no scene twice, so each of its
     `methods` blocks needs its own `clips_per_category` scenes of every category."""
-    return methods * DEMO["clips_per_category"]
+    return methods * DEMO_CLIPS_PER_CATEGORY
 
 
 def demo_admin(url: str, data: Path) -> tuple[str, str]:

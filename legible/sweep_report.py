@@ -100,7 +100,7 @@ def per_seed_table(trials: pd.DataFrame, clips: pd.DataFrame,
     rows = []
     for _, t in out.iterrows():
         mine = clips[clips.trial == t.trial]
-        row = {}
+        row: dict[str, object] = {}
         safe = t.success_rate >= targets.success_min and t.collision_rate <= targets.collision_max
         if t.method == CONTROL:
             gap = t.trajectory_ratio - scripted.trajectory_ratio.mean()

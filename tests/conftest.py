@@ -3,6 +3,12 @@
 import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")
+# One compute thread per process: `make test` already runs one pytest worker per core, and
+# torch's OpenMP threads, two per worker, spun against each other and against the servers
+# and renderers the tests start (the predictor's 13 s test took 145 s in the suite). The
+# processes the tests start (`legible train`, uvicorn, ffmpeg's callers) inherit it.
+for _threads in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
+    os.environ.setdefault(_threads, "1")
 
 import pytest  # noqa: E402
 from server_fixtures import clips_root, database_url, live, settings, study_id  # noqa: E402,F401

@@ -11,6 +11,7 @@ import pandas as pd
 import pytest
 from click.testing import CliRunner
 from fastapi.routing import APIRoute
+from fastapi.testclient import TestClient
 from server_fixtures import (
     PASSWORD,
     client,
@@ -26,6 +27,7 @@ from app.db import session_factory
 from app.main import create_app
 from app.models import (
     AdminSession,
+    AdminUser,
     AuditEntry,
     LikertAnswer,
     Participant,
@@ -394,27 +396,34 @@ def test_admin_cli_accounts(settings):
         assert all(h.startswith("$argon2id$") for h in hashes)
 
 
-def test_an_unknown_user_name_takes_as_long_as_a_wrong_password(settings, study_id):
-    """The argon2 check runs for unknown names too (against a dummy hash): timing does not
-    tell which admin names exist. Medians of 5 tries each, within a factor of 3."""
-    import statistics
-    import time
-
-    from app.services.accounts import authenticate
+def test_an_unknown_user_name_takes_as_long_as_a_wrong_password(settings, study_id,
+                                                               monkeypatch):
+    """The argon2 check runs for unknown names too, once, against a dummy hash of the same
+    cost parameters: timing does not tell which admin names exist. Checked on the work done
+    (the real hasher's calls and the hashes' parameters), not on wall times, which a shared
+    machine makes noisy."""
+    from app.services import accounts
 
     make_admin(settings)
+    verified: list[str] = []
+    real = accounts._hasher
 
-    def took(name: str) -> float:
-        times = []
-        with session_factory(settings.database_url)() as s:
-            for _ in range(5):
-                t0 = time.perf_counter()
-                assert authenticate(s, name, "not the password", "127.0.0.1") is None
-                times.append(time.perf_counter() - t0)
-        return statistics.median(times)
+    class Counted:  # the real hasher, its verify calls recorded
+        def verify(self, hash_: str, password: str) -> bool:
+            verified.append(hash_)
+            return real.verify(hash_, password)
 
-    known, unknown = took("alice"), took("nobody-by-that-name")
-    assert unknown > known / 3 and known > unknown / 3, (known, unknown)
+    monkeypatch.setattr(accounts, "_hasher", Counted())
+    with session_factory(settings.database_url)() as s:
+        stored = s.scalar(select(AdminUser.password_hash))
+        for name in ("alice", "nobody-by-that-name"):
+            assert accounts.authenticate(s, name, "not the password", "127.0.0.1") is None
+    assert len(verified) == 2 and verified[0] == stored and verified[1] != stored
+
+    def cost(hash_: str) -> str:  # "$argon2id$v=19$m=65536,t=3,p=4$salt$hash" -> its params
+        return hash_.split("$")[3]
+
+    assert cost(verified[1]) == cost(stored) == cost(real.hash("x"))
 
 
 def test_admin_pages_and_exports_are_never_cached_and_production_has_no_api_docs(settings,
@@ -507,3 +516,64 @@ def test_a_study_is_set_up_edited_and_downloaded_on_the_dashboard(settings):
     assert final.status_code == 422 and "only a draft can be edited" in final.text
     broken = c.post("/admin/studies/new", data={"csrf": csrf_of(page), "toml": "name = ["})
     assert broken.status_code == 422 and "does not parse" in broken.text
+
+
+def test_every_dashboard_page_reads_while_a_writer_holds_the_lock(settings, study_id):
+    """The dashboard's GETs read in read-only transactions (app/db.py): on SQLite every page
+    answers while another connection holds the write lock (a page that took it would wait
+    out the 30 s busy timeout and fail); an export's one write is its audit entry, before
+    it streams; on both databases a write through a read-only session is refused."""
+    import sqlite3
+
+    from sqlalchemy import text
+
+    from app.db import read_session_factory, sqlite_file
+
+    make_admin(settings)
+    app = create_app(settings)
+    p = client(settings)
+    complete_session(p, "LOCK1")
+    admin = client(settings)
+    assert login(admin).status_code == 200
+    gets = sorted(path for method, path in set(admin_routes(app)) if method == "GET")
+    assert len(gets) >= 12
+    with read_session_factory(settings.database_url)() as s, pytest.raises(Exception) as refused:
+        s.execute(text("UPDATE studies SET title = 'x'"))
+        s.commit()
+    assert "read" in str(refused.value).lower()  # "readonly database" / "read-only transaction"
+    path = sqlite_file(settings.database_url)
+    if path is None:
+        return  # PostgreSQL: readers never wait for writers (MVCC)
+    holder = sqlite3.connect(path, isolation_level=None, timeout=1)
+    holder.execute("BEGIN IMMEDIATE")  # another process's writer, holding the lock
+    try:
+        for page in (g for g in gets if "/export" not in g):
+            r = admin.get(page, follow_redirects=False)
+            assert r.status_code in (200, 404), (page, r.status_code)  # 404: no such plot yet
+            assert r.status_code == 200 or "measure" in page or "participants/" in page, page
+    finally:
+        holder.execute("ROLLBACK")
+        holder.close()
+    for export in (g for g in gets if "/export" in g):
+        assert admin.get(export).status_code == 200, export
+    with session_factory(settings.database_url)() as s:
+        assert s.scalar(select(func.count()).select_from(AuditEntry)
+                        .where(AuditEntry.action == "export")) == 2
+
+
+def test_the_participants_list_comes_a_page_at_a_time_in_its_sort_order(settings, study_id):
+    """Settings.admin_people_per_page rows a page; the page links keep the sort order."""
+    make_admin(settings)
+    for n in range(5):
+        start(client(settings), f"PEOPLE{n}")
+    c = TestClient(create_app(settings.model_copy(update={"admin_people_per_page": 2})))
+    assert login(c).status_code == 200
+    codes = []
+    for page in (1, 2, 3):
+        html = c.get(f"/admin/studies/t1/participants?sort=code&desc=1&page={page}").text
+        assert f"Page {page} of 3" in html and "5 participants" in html
+        assert 'href="?sort=code&amp;desc=1&amp;page=' in html  # the order kept across pages
+        codes += re.findall(r'participants/(P\d{5})">', html)
+    assert codes == sorted(codes, reverse=True) and len(set(codes)) == 5
+    assert [len(re.findall(r'participants/P\d{5}">', c.get(
+        f"/admin/studies/t1/participants?page={n}").text)) for n in (1, 3, 99)] == [2, 1, 1]

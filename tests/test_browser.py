@@ -6,6 +6,7 @@ phone viewport with touch (where autoplay is refused and "tap to start" is used)
 
 from __future__ import annotations
 
+import os
 import shutil
 from pathlib import Path
 
@@ -19,6 +20,9 @@ from app.models import LikertAnswer, Participant, SessionItem, Stroke
 
 CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
 ARTIFACTS = Path(__file__).resolve().parent.parent / "test-artifacts"
+if os.environ.get("CI") and not Path(CHROMIUM).exists():  # CI must not pass without them
+    raise RuntimeError(f"CI needs Debian's chromium at {CHROMIUM} for the browser tests "
+                       "(`make browser` installs it)")
 pytestmark = pytest.mark.skipif(not Path(CHROMIUM).exists(),
                                 reason="Debian's chromium is not installed (apt-get install chromium)")
 

@@ -17,6 +17,7 @@ from training.clips import (
     Source,
     build_clip_set,
     clip_frames,
+    clip_id,
     make_job,
     select,
     workspace_crop,
@@ -96,10 +97,14 @@ def test_videos_are_browser_ready(clip_set):
 
 
 def test_file_names_are_opaque(clip_set):
+    """A file's name is the hash of the clip's inputs (`clip_id`: source, scenario, env and
+    render settings) and nothing else: hex digits only, so no method, category or goal can be
+    spelled in it; recomputed here from the manifest's own fields."""
     folder, manifest = clip_set
+    source = Source("scripted", "controller:scripted", ScriptedController)
     for clip in manifest["clips"]:
-        # the name is the hash of the clip's inputs (training.clips.clip_id) and nothing else:
-        # hex digits only, so no method, category or goal can be spelled in it
+        key = f"{clip['scenario_seed']}/{clip['category']}/{clip['scenario_index']}"
+        assert clip["id"] == clip_id(source, key, EnvConfig(), SET_RENDER)
         assert clip["file"] == f"{clip['id']}.mp4" and re.fullmatch(r"[0-9a-f]{20}", clip["id"])
 
 
@@ -211,6 +216,26 @@ def test_resume_renders_nothing_when_inputs_are_unchanged(clip_set, tmp_path):
                            render=SET_RENDER)
     assert [c.id for c in again.clips] == [c["id"] for c in manifest["clips"]]
     assert {c.file: (folder / c.file).stat().st_mtime_ns for c in again.clips} == mtimes
+
+    def no_recording():
+        raise AssertionError("a complete clip set records no episode again")
+
+    # a complete set is recognised from its manifest alone: no episode is recorded again
+    unchanged = Source("scripted", "controller:scripted", no_recording)
+    assert build_clip_set([unchanged], "ci", folder.parent, per_category=3, seed=0,
+                          render=SET_RENDER).clips == again.clips
+    # one clip gone: the selection runs again and renders only that clip
+    gone = folder / again.clips[4].file
+    gone.unlink()
+    with pytest.raises(AssertionError, match="records no episode"):
+        build_clip_set([unchanged], "ci", folder.parent, per_category=3, seed=0,
+                       render=SET_RENDER)
+    rebuilt = build_clip_set([source], "ci", folder.parent, per_category=3, seed=0, workers=1,
+                             render=SET_RENDER)
+    assert [c.id for c in rebuilt.clips] == [c["id"] for c in manifest["clips"]]
+    assert gone.exists()
+    assert {c.file: (folder / c.file).stat().st_mtime_ns for c in rebuilt.clips
+            if c.file != gone.name} == {f: t for f, t in mtimes.items() if f != gone.name}
 
 
 class _FailsOnOddScenarios(ScriptedController):

@@ -214,3 +214,43 @@ def test_render_returns_the_participant_view():
     frame = env.render()
     assert frame.shape == (120, 160, 3) and frame.std() > 5
     env.close()
+
+
+def test_the_residual_task_is_the_one_the_policies_train_on_and_ppo_learns_it_from_make():
+    """`legible/ResidualReach-v0` steps as the training adapter (training/sb3_env.py) does:
+    from the same seed, the same scenario, observations and rewards for the same bends; and
+    SB3's PPO trains on it with nothing but `gymnasium.make`."""
+    from stable_baselines3 import PPO
+
+    from training.config import ResidualConfig
+    from training.controllers import ScriptedController
+    from training.env import RESIDUAL_ENV_ID
+    from training.sb3_env import SB3ReachEnv
+
+    env = gym.make(RESIDUAL_ENV_ID)
+    check_env(env.unwrapped, skip_render_check=True)
+    assert env.action_space.shape == (3,)
+    adapter = SB3ReachEnv(ReachBatch(EnvConfig(), 1), action_repeat=10,
+                          base=ScriptedController(seed=0), residual=ResidualConfig())
+    adapter.seed(11)
+    expected = adapter.reset()[0]
+    obs, _ = env.reset(seed=11)
+    np.testing.assert_allclose(obs, expected)
+    bends = np.random.default_rng(0).uniform(-1, 1, (40, 3))
+    ended = False
+    for bend in bends:
+        obs, reward, terminated, truncated, _ = env.step(bend)
+        adapter.step_async(bend[None])
+        expected, expected_reward, done, _ = adapter.step_wait()
+        assert reward == pytest.approx(float(expected_reward[0]), rel=1e-5, abs=1e-6)
+        if terminated or truncated:
+            assert done[0]
+            ended = True
+            break
+        np.testing.assert_allclose(obs, expected[0], rtol=1e-6, atol=1e-9)
+    assert ended  # a whole episode compared
+    model = PPO("MlpPolicy", gym.make(RESIDUAL_ENV_ID), n_steps=64, batch_size=32, n_epochs=1,
+                seed=0, device="cpu")
+    model.learn(128)
+    assert model.num_timesteps == 128
+    env.close()

@@ -107,12 +107,15 @@ def test_a_video_streams_only_while_its_view_is_current_and_no_faster_than_it_pl
     assert c.post(f"/api/views/{view['key']}/complete").status_code == 200
     gone = c.get(view["video"])
     assert gone.status_code == 410 and "over" in gone.json()["detail"]
-    # a later view's video is not served before its page
+    # a later view's video is not served before its page: the first study clip's page plans
+    # the session, and the clips after it wait, pending, for theirs
+    current = view_of(c.get(view["next"]).text)
     with session_factory(settings.database_url)() as s:
-        pending = s.scalar(select(SessionItem.key).where(SessionItem.kind == "practice",
-                                                         SessionItem.status == "pending"))
-    if pending is not None:
-        assert c.get(f"/v/{pending}").status_code == 404
+        later = s.scalars(select(SessionItem.key).where(SessionItem.kind == "clip",
+                                                        SessionItem.status == "pending")).all()
+    assert later and current["key"] not in later
+    assert all(c.get(f"/v/{key}").status_code == 404 for key in later)
+    assert c.get(current["video"]).status_code == 206
 
 
 def test_blinded_labels_are_drawn_at_random_per_study_and_stored(settings):

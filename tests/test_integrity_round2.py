@@ -15,10 +15,8 @@ from server_fixtures import circle, free_port, past_practice, start, start_serve
 from sqlalchemy import func, select
 
 from app.db import session_factory
-from app.models import Decline, Participant, Study
-from app.services.accounts import AccountError, create_user
-from app.services.assignment import next_slot
-from study.protocol import StudyConfig
+from app.models import AdminUser, Decline, Participant, Study
+from app.services.accounts import create_user
 
 
 @pytest.fixture
@@ -86,25 +84,53 @@ def test_an_interrupted_view_takes_no_strokes_once_the_grace_is_over(server):
         assert late.status_code == 409 and "no longer change" in late.json()["detail"]
 
 
-def test_latin_square_rows_are_drawn_among_the_least_used(settings, study_id):
-    """On an empty study every row is least used: the row handed out varies (in turn, it
-    would always be row 0, and one's next session's order predictable)."""
-    with session_factory(settings.database_url)() as s:
-        study = s.get_one(Study, study_id)
-        config = StudyConfig.model_validate(study.config)
-        drawn = {next_slot(s, study, config) for _ in range(40)}
-    assert drawn == {0, 1}  # two methods: two rows, both drawn (chance of not: 2^-39)
+def test_latin_square_rows_are_drawn_among_the_least_used(server, settings):
+    """Twenty participants through the practice over HTTP: each pair of them gets both rows
+    (the square stays balanced), and which comes first varies (in turn, row 0 always would,
+    and one's next session's order were predictable)."""
+    slots = []
+    for n in range(20):
+        with _participant(server, f"SQ{n}") as (c, page):
+            past_practice(c, page)  # the row is given with the first study clip
+        with session_factory(settings.database_url)() as s:
+            slots.append(s.scalar(select(Participant.slot)
+                                  .where(Participant.external_id == f"sq{n}")))
+    pairs = [tuple(slots[k:k + 2]) for k in range(0, 20, 2)]
+    assert all(sorted(pair) == [0, 1] for pair in pairs), slots
+    assert {pair[0] for pair in pairs} == {0, 1}, slots  # chance of one first row: 2^-9
 
 
-def test_admin_names_match_whole_and_are_unique_regardless_of_case(settings):
+def test_admin_names_match_whole_and_are_unique_regardless_of_case(server, settings):
+    """Through `legible admin create-user`, the one way to make an account: a name that is
+    not whole letters and digits, or that differs from one taken only by case, is refused;
+    the account made logs in on the server by its own name only."""
+    import re
+
+    from click.testing import CliRunner
+
+    from legible.cli import main
+
+    def create(name: str):
+        return CliRunner().invoke(main, ["admin", "create-user", name, "--password-stdin",
+                                         "--db", settings.database_url],
+                                  input="correct horse battery\n")
+
+    assert create("admin").exit_code == 0
+    for bad in ("bob\n", "bob\nx", " bob"):
+        r = create(bad)
+        assert r.exit_code == 1 and "letters, digits" in r.output, bad
+    r = create("ADMIN")
+    assert r.exit_code == 1 and "case-insensitive" in r.output
     with session_factory(settings.database_url)() as s:
-        create_user(s, "admin", "correct horse battery")
-        s.commit()
-        for bad in ("bob\n", "bob\nx", " bob"):
-            with pytest.raises(AccountError, match="letters, digits"):
-                create_user(s, bad, "correct horse battery")
-        with pytest.raises(AccountError, match="case-insensitive"):
-            create_user(s, "ADMIN", "correct horse battery")
+        assert s.scalars(select(AdminUser.username)).all() == ["admin"]
+    with httpx.Client(base_url=server, timeout=30) as c:
+        for name, ok in (("admin", True), ("bob", False)):  # bob's variants were refused
+            c.cookies.clear()
+            token = re.search(r'name="csrf" value="([^"]+)"', c.get("/admin/login").text)[1]
+            r = c.post("/admin/login", data={"csrf": token, "username": name,
+                                             "password": "correct horse battery"})
+            signed_in = r.status_code == 303 and r.headers["location"] == "/admin"
+            assert signed_in == ok, (name, r.status_code)
 
 
 def test_manifests_are_written_readable_by_their_owner_only(tmp_path, clips_root):

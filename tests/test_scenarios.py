@@ -98,3 +98,44 @@ def test_other_goal_counts(n_goals):
 def test_unknown_category_is_refused_clearly():
     with pytest.raises(ValueError, match="category must be one of"):
         scenario(0, "diagonal", 0)
+
+
+def test_block_draws_give_the_scenarios_of_one_draw_at_a_time():
+    """The start sampler tests its draws in blocks (training/scenarios.py); every scenario
+    equals the one a draw-at-a-time rejection loop gives from the same generator, so clip
+    sets and test sets keep their scenes."""
+    from training.scenarios import sampler
+
+    config = EnvConfig()
+    s = sampler(config)
+    scene, m, d, idx = config.scene, s.model, s.data, s.index
+
+    def one_at_a_time(rng, goals, side):
+        split = middle_lateral(goals, config)
+        while True:
+            q = rng.uniform(s.low, s.high)
+            d.qpos[idx.qpos_adr] = q
+            mujoco.mj_kinematics(m, d)
+            ee = d.site_xpos[idx.tool_tip].copy()
+            inside = all(lo <= v <= hi for v, (lo, hi) in zip(ee, (
+                scene.start_x, scene.start_y, (scene.table_top + scene.start_height[0],
+                                              scene.table_top + scene.start_height[1]))))
+            if (inside and (lateral(ee, config) < split) == (side == "left")
+                    and np.linalg.norm(goals - ee, axis=1).min() >= scene.min_start_goal_distance):
+                mujoco.mj_collision(m, d)
+                if d.ncon == 0:
+                    return q
+
+    for seed in range(12):
+        for side in ("left", "right"):
+            rng = np.random.default_rng([seed, 7])
+            goals = s._goals(rng)
+            expected = one_at_a_time(_copy(rng), goals, side)
+            np.testing.assert_array_equal(s._start(rng, goals, side)[0], expected)
+
+
+def _copy(rng: np.random.Generator) -> np.random.Generator:
+    """A generator in the same state (drawing from it leaves `rng` where it was)."""
+    twin = np.random.Generator(type(rng.bit_generator)())
+    twin.bit_generator.state = rng.bit_generator.state
+    return twin

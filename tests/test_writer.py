@@ -32,22 +32,41 @@ def decline_job(study_id: int, fail: bool = False, seen: list | None = None):
     return work
 
 
-def hold(gate: threading.Event):
-    """A job that keeps the writer busy until `gate` opens, so the next jobs queue up."""
-    def work(_session):
-        gate.wait(10)
+class Gate:
+    """A job that keeps the writer busy until opened, so that the next jobs queue up;
+    `held()` returns once the writer's thread is inside it. The tests wait on events and on
+    the writer's backlog, never on a sleep."""
+
+    def __init__(self) -> None:
+        self.taken, self.opened = threading.Event(), threading.Event()
+
+    def __call__(self, _session):
+        self.taken.set()
+        self.opened.wait(10)
         return "held"
-    return work
+
+    async def held(self, writer: BatchWriter) -> asyncio.Future:
+        job = asyncio.ensure_future(writer.run(self))
+        assert await asyncio.to_thread(self.taken.wait, 10)
+        return job
+
+
+async def backlog_of(writer: BatchWriter, n: int) -> None:
+    """Return once `n` jobs wait in the writer's queue (their tasks have run to the put)."""
+    for _ in range(10_000):
+        if writer.backlog >= n:
+            return
+        await asyncio.sleep(0)
+    raise AssertionError(f"the writer's queue holds {writer.backlog} jobs, not {n}")
 
 
 async def queued_behind_a_gate(writer: BatchWriter, jobs: list) -> list:
     """Run `jobs` so that they all wait in the queue together, then release them."""
-    gate = threading.Event()
-    first = asyncio.ensure_future(writer.run(hold(gate)))
-    await asyncio.sleep(0.1)  # the writer has taken the holding job
+    gate = Gate()
+    first = await gate.held(writer)
     rest = [asyncio.ensure_future(writer.run(job)) for job in jobs]
-    await asyncio.sleep(0.05)
-    gate.set()
+    await backlog_of(writer, len(jobs))
+    gate.opened.set()
     return [await first] + list(await asyncio.gather(*rest, return_exceptions=True))
 
 
@@ -91,13 +110,12 @@ def test_a_dropped_request_is_still_stored_and_the_writer_goes_on(settings, stud
     writer = BatchWriter(session_factory(settings.database_url))
 
     async def main():
-        gate = threading.Event()
-        held = asyncio.ensure_future(writer.run(hold(gate)))
-        await asyncio.sleep(0.1)
+        gate = Gate()
+        held = await gate.held(writer)
         dropped = asyncio.ensure_future(writer.run(decline_job(study_id)))
-        await asyncio.sleep(0.05)
+        await backlog_of(writer, 1)
         dropped.cancel()
-        gate.set()
+        gate.opened.set()
         await held
         return await asyncio.wait_for(writer.run(decline_job(study_id)), 10)
 
@@ -110,13 +128,12 @@ def test_close_stores_what_is_queued(settings, study_id):
     writer = BatchWriter(session_factory(settings.database_url), max_batch=4)
 
     async def main():
-        gate = threading.Event()
-        futures = [asyncio.ensure_future(writer.run(hold(gate)))]
-        await asyncio.sleep(0.1)
+        gate = Gate()
+        futures = [await gate.held(writer)]
         futures += [asyncio.ensure_future(writer.run(decline_job(study_id))) for _ in range(10)]
-        await asyncio.sleep(0.05)
+        await backlog_of(writer, 10)
         closing = asyncio.get_running_loop().run_in_executor(None, writer.close)
-        gate.set()
+        gate.opened.set()
         await closing
         return await asyncio.gather(*futures)
 

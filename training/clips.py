@@ -59,9 +59,11 @@ def select(source: Source, env: EnvConfig, seed: int, per_category: int,
            categories: Iterable[str] = CATEGORIES, chunk: int | None = None,
            max_tries: int = 20) -> tuple[list[Episode], list[Skipped]]:
     """The first `per_category` successful episodes per category, and the skipped ones."""
-    chosen, skipped = [], []
+    chosen: list[Episode] = []
+    skipped: list[Skipped] = []
     for category in categories:
-        found, start = [], 0
+        found: list[Episode] = []
+        start = 0
         size = chunk or max(4, int(per_category * 1.3))
         for _ in range(max_tries):
             scs = [scenario(seed, category, i, env) for i in range(start, start + size)]
@@ -303,6 +305,13 @@ def build_clip_set(sources: list[Source], name: str, out: str | Path, per_catego
     folder = Path(out) / name
     folder.mkdir(parents=True, exist_ok=True)
     previous = Manifest.read_if_present(folder)
+    if previous is not None and _already_built(previous, sources, folder, per_category, seed,
+                                               env, render):
+        if previous.clip_set.name != name:  # the same clips copied under another name
+            previous = previous.model_copy(update={
+                "clip_set": previous.clip_set.model_copy(update={"name": name})})
+            previous.write(folder)
+        return previous
     old = {c.id: c for c in previous.clips} if previous else {}
 
     jobs, kept, skipped = [], [], []
@@ -342,6 +351,29 @@ def build_clip_set(sources: list[Source], name: str, out: str | Path, per_catego
         if stale.name not in live:
             stale.unlink()
     return manifest
+
+
+def _already_built(previous: Manifest, sources: list[Source], folder: Path, per_category: int,
+                   seed: int, env: EnvConfig, render: RenderConfig) -> bool:
+    """Whether `previous` is exactly what this call would build, every clip on disk. The
+    selection is deterministic in (sources, seed, per_category, env), and a clip id hashes
+    its source's identity, scenario, env and render settings, so a manifest whose every id
+    recomputes and whose every (method, category) holds `per_category` clips needs no
+    episode recorded again (a rerun of `legible demo` takes seconds, not minutes)."""
+    by_method = {s.method: s for s in sources}
+    meta = previous.clip_set
+    if (meta.methods != list(by_method) or meta.seed != seed or meta.per_category != per_category
+            or meta.env_config_hash != env.config_hash()):
+        return False
+    counts: dict[tuple[str, str], int] = {}
+    for c in previous.clips:
+        source = by_method.get(c.method)
+        key = f"{c.scenario_seed}/{c.category}/{c.scenario_index}"
+        if (source is None or c.scenario_seed != seed or not (folder / c.file).exists()
+                or clip_id(source, key, env, render) != c.id):
+            return False
+        counts[c.method, c.category] = counts.get((c.method, c.category), 0) + 1
+    return counts == {(m, cat): per_category for m in by_method for cat in CATEGORIES}
 
 
 def _manifest(sources: list[Source], name: str, records: list[Clip], skipped: list[Skipped],

@@ -407,7 +407,7 @@ class TrainConfig(_Stored):
 for _kind in (SceneConfig, PhysicsConfig, LimitsConfig, RewardConfig, PredictorConfig, EnvConfig,
               RenderConfig, PredictorTrainingConfig, PPOConfig, CurriculumConfig, ResidualConfig,
               TrainConfig):
-    _kind.__pydantic_config__ = ConfigDict(extra="forbid", strict=False)  # type: ignore[attr-defined]
+    setattr(_kind, "__pydantic_config__", ConfigDict(extra="forbid", strict=False))  # noqa: B010 (mypy: not a declared attribute)
 
 
 def get_field(config: Any, path: str) -> Any:

@@ -60,6 +60,7 @@ class _Planner:
         self.low = np.where(np.isfinite(rng[:, 0]), rng[:, 0] + 0.02, -np.inf)
         self.high = np.where(np.isfinite(rng[:, 1]), rng[:, 1] - 0.02, np.inf)
         self.jac = np.zeros((3, m.nv))
+        self.damping = config.ik_damping**2 * np.eye(3)  # built once, not per IK iteration
 
     def _pose(self, q: NDArray[np.float64]) -> None:
         self.data.qpos[self.index.qpos_adr] = q
@@ -81,7 +82,7 @@ class _Planner:
             mujoco.mj_comPos(m, d)
             mujoco.mj_jacSite(m, d, self.jac, None, idx.tool_tip)
             j = self.jac[:, idx.dof_adr]
-            step = j.T @ np.linalg.solve(j @ j.T + c.ik_damping**2 * np.eye(3), error)
+            step = j.T @ np.linalg.solve(j @ j.T + self.damping, error)
             q = np.clip(q + np.clip(step, -0.2, 0.2), self.low, self.high)
         return None
 
@@ -146,6 +147,7 @@ class ScriptedController:
 
     def _path(self, batch: ReachBatch, i: int) -> NDArray[np.float64]:
         sc = batch.scenarios[i]
+        assert sc is not None, "an episode is planned after its reset"
         cached = self._paths.get(i)
         if cached is not None and cached[0] is sc:
             return cached[1]

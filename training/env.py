@@ -39,6 +39,9 @@ from training.scenarios import Scenario, scenario
 from training.sim import ArmSim
 
 ENV_ID = "legible/Reach-v0"
+#: The residual task over the scripted reach, which the bundled policies solve
+#: (training/residual_env.py).
+RESIDUAL_ENV_ID = "legible/ResidualReach-v0"
 N_JOINTS = len(ARM_JOINTS)
 
 
@@ -217,7 +220,9 @@ class ReachEnv(gym.Env):
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
         self.batch.reset_env(0, _scenario_from_options(options, self.np_random, self.config))
-        return self.batch.observe()[0], {"scenario": self.scenario.key()}
+        scenario = self.batch.scenarios[0]
+        assert scenario is not None  # reset_env set it
+        return self.batch.observe()[0], {"scenario": scenario.key()}
 
     def step(self, action):
         if self.scenario is None:
@@ -274,14 +279,15 @@ class ReachVectorEnv(VectorEnv):
         return self.batch.observe(), {}
 
     def step(self, actions):
-        reward, terminated, truncated, info = self.batch.step(np.asarray(actions))
+        reward, terminated, truncated, step_info = self.batch.step(np.asarray(actions))
+        info: dict[str, object] = dict(step_info)  # Gymnasium's vector info: arrays and dicts
         obs = self.batch.observe()
         done = terminated | truncated
         if done.any():
             info["final_obs"] = np.where(done[:, None], obs, 0.0)
             info["_final_obs"] = done
-            info["final_info"] = {k: v.copy() for k, v in info.items() if not k.startswith(("final", "_"))}
-            for i in np.flatnonzero(done):
+            info["final_info"] = {k: v.copy() for k, v in step_info.items()}
+            for i in map(int, np.flatnonzero(done)):
                 self.batch.reset_env(i, random_scenario(self._rng, self.config))
             obs = self.batch.observe()
         return obs, reward.astype(np.float64), terminated, truncated, info
@@ -289,3 +295,4 @@ class ReachVectorEnv(VectorEnv):
 
 gym.register(id=ENV_ID, entry_point="training.env:ReachEnv",
              vector_entry_point="training.env:ReachVectorEnv")
+gym.register(id=RESIDUAL_ENV_ID, entry_point="training.residual_env:ResidualReachEnv")

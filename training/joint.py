@@ -188,9 +188,11 @@ def _save_checkpoint(run: Path, iteration: int, model: PPO, venv: VecNormalize,
     model.save(tmp / "policy.zip")
     venv.save(str(tmp / "normalizer.pkl"))
     torch.save(predictor.state_dict(), tmp / "predictor.pt")
+    raw = venv.venv
+    assert isinstance(raw, SB3ReachEnv), "a run trains on SB3ReachEnv (training/sb3_env.py)"
     (tmp / "state.json").write_text(json.dumps(
         {"iteration": iteration, "num_timesteps": model.num_timesteps,
-         "env_steps": venv.venv.env_steps, "arrival_distance": curriculum.radius,
+         "env_steps": raw.env_steps, "arrival_distance": curriculum.radius,
          "config_digest": run_digest(run)}, indent=1))
     shutil.rmtree(final, ignore_errors=True)
     os.replace(tmp, final)

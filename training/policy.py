@@ -64,7 +64,9 @@ class TrainedPolicy:
     def act(self, batch: ReachBatch) -> NDArray[np.float64]:
         obs = self.normalizer.normalize_obs(batch.observe())
         if self._held is None or len(self._held) != batch.num:
-            self._held = np.zeros((batch.num, *self.model.action_space.shape))
+            shape = self.model.action_space.shape
+            assert shape is not None, "a Box action space"
+            self._held = np.zeros((batch.num, *shape))
         decide = batch.t % self.action_repeat == 0
         if decide.any():
             action, _ = self.model.predict(obs[decide], deterministic=True)

@@ -178,6 +178,7 @@ class MotionPredictor:
     def loss(self, history: NDArray, future: NDArray) -> dict[str, float]:
         """MSE on normalised positions and the paper's mean L2 error in metres."""
         _, pred = self.predict(history)
+        assert pred is not None  # positions are asked for (the default)
         z = self.normalizer.apply(pred) - self.normalizer.apply(future)
         return {"mse": float(np.mean(z ** 2)),
                 "l2": float(np.linalg.norm(pred - future, axis=-1).mean())}

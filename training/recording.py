@@ -21,8 +21,11 @@ from training.scenarios import Scenario
 
 
 class Controller(Protocol):
-    #: The motion predictor the controller observes through (None: the env's placeholder).
-    predictor: Predictor | None
+    @property
+    def predictor(self) -> Predictor | None:
+        """The motion predictor the controller observes through (None: the env's
+        placeholder). Read-only here, so that a controller may hold a narrower type."""
+        ...
 
     def act(self, batch: ReachBatch) -> NDArray[np.float64]: ...
 
@@ -61,6 +64,6 @@ def record(scenarios: Sequence[Scenario], controller: Controller,
         outcome[done & info["collision"]] = "collision"
         steps[done] = info["t"][done]
         active &= ~done
-    qpos, ee = np.stack(qpos, axis=1), np.stack(ee, axis=1)  # (n, T + 1, ...)
-    return [Episode(sc, str(outcome[i]), qpos[i, :steps[i] + 1], ee[i, :steps[i] + 1])
+    q_all, ee_all = np.stack(qpos, axis=1), np.stack(ee, axis=1)  # (n, T + 1, ...)
+    return [Episode(sc, str(outcome[i]), q_all[i, :steps[i] + 1], ee_all[i, :steps[i] + 1])
             for i, sc in enumerate(scenarios)]

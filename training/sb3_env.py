@@ -95,6 +95,7 @@ class SB3ReachEnv(VecEnv):
         terminated, truncated = np.zeros(n, bool), np.zeros(n, bool)
         final: dict[str, NDArray] = {}
         for _ in range(self.action_repeat):
+            assert self._actions is not None, "step_async comes first"
             desired = command(self.base, b, self._actions, self.residual)
             reward, term, trunc, info = b.step(desired, active)
             self.env_steps += int(active.sum())
@@ -102,7 +103,7 @@ class SB3ReachEnv(VecEnv):
             self._task[active] += info["r_task"][active]
             self._legible[active] += info["r_legible"][active]
             if self.record_paths:
-                for i in np.flatnonzero(active):
+                for i in map(int, np.flatnonzero(active)):
                     self._trace[i].append(b.history[i, -1].copy())
             ended = active & (term | trunc)
             terminated |= ended & term
@@ -116,7 +117,7 @@ class SB3ReachEnv(VecEnv):
         infos: list[dict] = [{} for _ in range(n)]
         if done.any():
             last_obs = b.observe()
-            for i in np.flatnonzero(done):
+            for i in map(int, np.flatnonzero(done)):
                 infos[i] = {"terminal_observation": last_obs[i],
                             "TimeLimit.truncated": bool(truncated[i] and not terminated[i])}
                 self.completed.append(EpisodeStats(
@@ -142,7 +143,7 @@ class SB3ReachEnv(VecEnv):
         pass
 
     def get_attr(self, attr_name, indices=None):
-        return [getattr(self, attr_name)] * len(self._get_indices(indices))
+        return [getattr(self, attr_name)] * len(list(self._get_indices(indices)))
 
     def set_attr(self, attr_name, value, indices=None) -> None:
         setattr(self, attr_name, value)
@@ -151,4 +152,4 @@ class SB3ReachEnv(VecEnv):
         raise NotImplementedError(f"{type(self).__name__} has no sub-envs to call {method_name}")
 
     def env_is_wrapped(self, wrapper_class, indices=None) -> list[bool]:
-        return [False] * len(self._get_indices(indices))
+        return [False] * len(list(self._get_indices(indices)))

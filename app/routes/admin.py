@@ -14,7 +14,7 @@ import math
 import secrets
 from collections.abc import Iterator
 
-from fastapi import APIRouter, HTTPException, Request
+from fastapi import APIRouter, Depends, HTTPException, Request
 from fastapi.responses import HTMLResponse, RedirectResponse, Response, StreamingResponse
 from pydantic import ValidationError
 from sqlalchemy import select
@@ -32,6 +32,7 @@ from app.deps import (
     cookie_name,
     end_read,
     get_study,
+    reads_only,
     tokens_match,
 )
 from app.models import AdminSession, AuditEntry, LikertAnswer, Stroke, Study
@@ -54,7 +55,8 @@ from contracts.exports import MEASURE_LABELS as LABELS
 from contracts.exports import MEASURE_UNITS as UNITS
 from study.protocol import StudyConfig
 
-router = APIRouter(prefix="/admin", tags=["admin"], include_in_schema=False)
+router = APIRouter(prefix="/admin", tags=["admin"], include_in_schema=False,
+                   dependencies=[Depends(reads_only)])
 
 LOGIN_COOKIE = "legible_login_csrf"
 
@@ -282,15 +284,29 @@ def result_plot(measure: str, request: Request, session: SessionDep, admin: Admi
 # -- participants -----------------------------------------------------------------------------
 @router.get("/studies/{study_name}/participants", response_class=HTMLResponse)
 def participants(request: Request, session: SessionDep, admin: AdminDep, study: StudyDep,
-                 config: StudyConfigDep) -> Response:
+                 config: StudyConfigDep, page: int = 1) -> Response:
+    """Every participant, sorted as asked, Settings.admin_people_per_page a page (sorting
+    needs every row's measures; the page renders only its own), read before rendering."""
     sort = request.query_params.get("sort", "code")
     sort = sort if sort in dashboard.PERSON_SORTS else "code"
     descending = request.query_params.get("desc") == "1"
     analysis = request.app.state.results.get(session, study,
                                              request.app.state.settings.clips_dir)
     rows = dashboard.people_summary(session, study, config, analysis, sort, descending)
-    return _render(request, "participants.html", admin=admin, study=study, rows=rows,
-                   sort=sort, descending=descending, sorts=dashboard.PERSON_SORTS)
+    end_read(session)
+    page, pages, shown = paged(rows, page, request.app.state.settings.admin_people_per_page)
+    order = f"sort={sort}" + ("&desc=1" if descending else "")
+    return _render(request, "participants.html", admin=admin, study=study, rows=shown,
+                   total=len(rows), sort=sort, descending=descending,
+                   sorts=dashboard.PERSON_SORTS, page=page, pages=pages, order=order)
+
+
+def paged(rows: list, page: int, size: int) -> tuple[int, int, list]:
+    """(page, pages, the rows of that page): pages count from 1, a page out of range shows
+    the nearest one."""
+    pages = max(1, -(-len(rows) // size))
+    page = min(max(page, 1), pages)
+    return page, pages, rows[(page - 1) * size:page * size]
 
 
 @router.get("/studies/{study_name}/participants/{code}", response_class=HTMLResponse)
@@ -302,10 +318,7 @@ def participant_page(code: str, request: Request, session: SessionDep, admin: Ad
     p = participant_by_code(session, study, code)
     if p is None:
         raise HTTPException(404, "no such participant in this study")
-    size = request.app.state.settings.admin_items_per_page
-    pages = max(1, -(-len(p.items) // size))
-    page = min(max(page, 1), pages)
-    shown = p.items[(page - 1) * size:page * size]
+    page, pages, shown = paged(p.items, page, request.app.state.settings.admin_items_per_page)
     ids = [item.id for item in shown]
     strokes: dict[int, list] = {i: [] for i in ids}
     for stroke in session.scalars(select(Stroke).where(Stroke.item_id.in_(ids))
@@ -355,36 +368,40 @@ def preview(request: Request, session: SessionDep, admin: CsrfDep, study: StudyD
 def _streamed(request: Request, name: str, include_pilot: bool, produce) -> Iterator:
     """Chunks of an export from a session of its own: the request's session is closed
     before a streamed body is sent, and the exporter reads while it streams."""
-    with request.app.state.sessions() as session:
+    with request.app.state.read_sessions() as session:
         study = get_study(session, name)
         exporter = Exporter(session, study, request.app.state.settings.clips_dir, include_pilot)
         yield from produce(exporter)
 
 
+def _export(request: Request, admin: AdminSession, study: Study, include_pilot: bool,
+            detail: str, produce, media_type: str, filename: str) -> StreamingResponse:
+    """An export: its audit entry in a short write of its own (the one write of a dashboard
+    GET), then the chunks streamed from a read-only session, which holds no lock."""
+    with request.app.state.sessions() as writer:
+        _audit(writer, admin, "export", study,
+               detail=detail + (" with pilots" if include_pilot else ""))
+        writer.commit()
+    return StreamingResponse(_streamed(request, study.name, include_pilot, produce),
+                             media_type=media_type,
+                             headers={"Content-Disposition": f'attachment; filename="{filename}"'})
+
+
 @router.get("/studies/{study_name}/export/{kind}.csv")
-def export_csv(kind: str, request: Request, session: SessionDep, admin: AdminDep,
-               study: StudyDep, include_pilot: bool = False) -> Response:
+def export_csv(kind: str, request: Request, admin: AdminDep, study: StudyDep,
+               include_pilot: bool = False) -> Response:
     """(StudyDep: a 404 now, not a broken download later.)"""
     if kind not in KINDS:
         raise HTTPException(404, f"exports are {', '.join(KINDS)}")
-    _audit(session, admin, "export", study, detail=f"{kind}.csv" + (" with pilots" if include_pilot else ""))
-    session.commit()
-    session.close()  # end this transaction (SQLite: its lock) before the export's own begins
-    chunks = _streamed(request, study.name, include_pilot, lambda e: e.csv_chunks(kind))
-    return StreamingResponse(chunks, media_type="text/csv; charset=utf-8",
-                             headers={"Content-Disposition": f'attachment; filename="{kind}.csv"'})
+    return _export(request, admin, study, include_pilot, f"{kind}.csv",
+                   lambda e: e.csv_chunks(kind), "text/csv; charset=utf-8", f"{kind}.csv")
 
 
 @router.get("/studies/{study_name}/export.zip")
-def export_zip(request: Request, session: SessionDep, admin: AdminDep, study: StudyDep,
+def export_zip(request: Request, admin: AdminDep, study: StudyDep,
                include_pilot: bool = False) -> Response:
-    name = study.name
-    _audit(session, admin, "export", study, detail="ZIP" + (" with pilots" if include_pilot else ""))
-    session.commit()
-    session.close()
-    chunks = _streamed(request, name, include_pilot, lambda e: e.zip_chunks())
-    return StreamingResponse(chunks, media_type="application/zip",
-                             headers={"Content-Disposition": f'attachment; filename="{name}.zip"'})
+    return _export(request, admin, study, include_pilot, "ZIP", lambda e: e.zip_chunks(),
+                   "application/zip", f"{study.name}.zip")
 
 
 @router.get("/audit", response_class=HTMLResponse)

@@ -30,7 +30,7 @@ router = APIRouter(tags=["media"])
 
 
 def _lookup(request: Request, key: str):
-    with request.app.state.sessions() as session:
+    with request.app.state.read_sessions() as session:
         return view_of_cookie(request.cookies, session, key)
 
 

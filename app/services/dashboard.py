@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from sqlalchemy import func, select
-from sqlalchemy.orm import Session
+from sqlalchemy.orm import Session, selectinload
 
 from app.models import (
     AuditEntry,
@@ -93,7 +93,8 @@ def people_summary(session: Session, study: Study, config: StudyConfig, analysis
                    sort: str = "code", descending: bool = False) -> list[PersonSummary]:
     """Per participant: views done, accuracy and median time ratio (from the live analysis,
     which leaves pilots out), session length and flags; sorted by `sort`."""
-    people = session.scalars(select(Participant).where(Participant.study_id == study.id)
+    people = session.scalars(select(Participant).options(selectinload(Participant.items))
+                             .where(Participant.study_id == study.id)
                              .order_by(Participant.id)).all()
     measures: dict[str, tuple[float | None, float | None]] = {}
     if analysis is not None:
