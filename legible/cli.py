@@ -656,7 +656,11 @@ def simulate(url, study_name, participants, clips, observers, noise, motor_noise
 @click.option("--out", required=True, type=click.Path(file_okay=False),
               help="Output folder: every stage's results, and report.md / report.html.")
 @click.option("--train", is_flag=True,
-              help="Retrain the three policies (the bundled recipe) into OUT/runs/ first.")
+              help="Retrain the three policies first: a sweep of --seeds seeds per method "
+                   "(the bundled recipe, OUT/sweep/), each method's median seed in OUT/runs/.")
+@click.option("--seeds", default=1, show_default=True,
+              help="With --train: training seeds per method (1..K); the report gives the "
+                   "spread across them.")
 @click.option("--per-category", default=30, show_default=True,
               help="Study clips per category and method (the paper: 30).")
 @click.option("--participants", default=15, show_default=True,
@@ -680,8 +684,9 @@ def simulate(url, study_name, participants, clips, observers, noise, motor_noise
 @click.option("--workers", default=max(1, (os.cpu_count() or 1)), show_default=True,
               help="Processes for evaluation and rendering.")
 @click.option("--quiet", is_flag=True, help="No progress bars.")
-def reproduce(out, train, per_category, participants, observers, episodes, db_url, seed, delay,
-              noise, motor_noise, careless, dropout, power_simulations, workers, quiet) -> None:
+def reproduce(out, train, seeds, per_category, participants, observers, episodes, db_url, seed,
+              delay, noise, motor_noise, careless, dropout, power_simulations, workers,
+              quiet) -> None:
     """The paper's Section V end to end: evaluate, render, run a bot study on the real
     server, analyse, and report our figures beside the paper's (OUT/report.html).
 
@@ -693,9 +698,12 @@ def reproduce(out, train, per_category, participants, observers, episodes, db_ur
     from legible.reproduce import ReproduceConfig, ReproduceError, Reproduction
 
     try:
-        config = ReproduceConfig(Path(out), train, per_category, participants, observers,
-                                 episodes, db_url, seed, workers, delay, noise, motor_noise,
-                                 careless, dropout, power_simulations, progress=not quiet)
+        if seeds != 1 and not train:
+            raise click.BadParameter("--seeds needs --train", param_hint="--seeds")
+        config = ReproduceConfig(Path(out), train, per_category, seeds, participants,
+                                 observers, episodes, db_url, seed, workers, delay, noise,
+                                 motor_noise, careless, dropout, power_simulations,
+                                 progress=not quiet)
         files = Reproduction(config).run_all()
     except (ReproduceError, ValueError) as exc:
         raise click.ClickException(str(exc)) from exc
@@ -850,6 +858,21 @@ def _int_list(text: str) -> tuple[int, ...]:
         raise click.BadParameter(f"{text!r}: give seeds as 1-5 or 1,2,7") from exc
 
 
+def _bundle(folder, dest: str | None) -> None:
+    """`--bundle`: the median seeds copied to `dest` (nothing without the option)."""
+    if not dest:
+        return
+    from pathlib import Path
+
+    from legible.sweep_report import NotComplete, bundle
+
+    try:
+        chosen = bundle(folder, Path(dest))
+    except NotComplete as exc:
+        raise click.ClickException(str(exc)) from exc
+    click.echo("bundled to " + dest + ": " + ", ".join(f"{m} seed {s}" for m, s in chosen.items()))
+
+
 def _option_value(text: str):
     """A --set value as JSON where it parses (numbers, true/false), else the string."""
     try:
@@ -884,8 +907,11 @@ def _option_value(text: str):
 @click.option("--max-cpus", type=int, help="CPUs of the local Ray (default: all; leave one "
                                            "free to keep working beside the sweep).")
 @click.option("--report-only", is_flag=True, help="Rewrite the report from the folder; train nothing.")
+@click.option("--bundle", "bundle_dir", type=click.Path(file_okay=False),
+              help="Then copy each method's median seed (the bundling rule, README \"The "
+                   "sweep\") to DIR/<method>; needs every trial done.")
 def sweep(out, methods, seeds, recipe_file, overrides, episodes, eval_seeds, test_seed,
-          per_category, address, cpus_per_trial, max_cpus, report_only) -> None:
+          per_category, address, cpus_per_trial, max_cpus, report_only, bundle_dir) -> None:
     """Train methods × seeds on Ray, evaluate and measure every run, report across seeds.
 
     A rerun (after Ctrl-C or a killed driver) finishes what is missing and retrains nothing
@@ -903,6 +929,7 @@ def sweep(out, methods, seeds, recipe_file, overrides, episodes, eval_seeds, tes
             raise click.ClickException(f"{out} is not a sweep folder (no sweep.json)")
         write_report(folder)
         click.echo(f"report: {folder / 'report.md'}")
+        _bundle(folder, bundle_dir)
         return
     spec = SweepSpec(methods=tuple(m.strip() for m in methods.split(",")),
                      seeds=_int_list(seeds), episodes=episodes, eval_seeds=_int_list(eval_seeds),
@@ -935,6 +962,8 @@ def sweep(out, methods, seeds, recipe_file, overrides, episodes, eval_seeds, tes
                      f"command: legible sweep --out {out} ...")
     summary = write_report(folder)
     click.echo(f"{summary['trials_done']} trials done; report: {folder / 'report.md'}")
+    if not errors:
+        _bundle(folder, bundle_dir)
     if errors:
         raise click.ClickException(f"{len(errors)} trial(s) failed: " + "; ".join(
             f"{k}: {v}" for k, v in errors.items()))

@@ -3,8 +3,10 @@
 Stages, each resuming from what is on disk in the output folder (so Ctrl-C is safe and a
 rerun continues):
 
-1. policies: the bundled ones, or (--train) the three retrained into DIR/runs/ by the
-   bundled recipe, in parallel processes;
+1. policies: the bundled ones, or (--train --seeds K) a sweep of the three methods × K
+   training seeds by the bundled recipe (`legible sweep` into DIR/sweep/, on a local Ray),
+   each method's median seed copied to DIR/runs/ (the sweep's bundling rule), so a
+   replication that retrains reports its spread across seeds, not one draw;
 2. evaluate: `legible evaluate` on --episodes random motions per method (DIR/evaluation/);
 3. clips: the study set and a practice set, rendered as `legible render` does (DIR/clips/);
 4. study: a fresh database (SQLite DIR/study.db unless --db), one study per observer with
@@ -28,7 +30,7 @@ import subprocess
 import sys
 import time
 from collections.abc import Iterator
-from contextlib import ExitStack, contextmanager
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -42,7 +44,6 @@ from legible.policies import (
     METHOD_RECIPE,
     complete,
     policy_sources,
-    recipe_args,
 )
 
 #: Scenario seed of the Section V evaluation (`legible evaluate`'s default): the clip set
@@ -83,6 +84,8 @@ class ReproduceConfig:
     out: Path
     train: bool = False
     per_category: int = 30
+    #: Training seeds per method with --train (1, 2, ..., seeds).
+    seeds: int = 1
     participants: int = 15
     observers: tuple[str, ...] = ("bayes", "nearest", "seq2seq")
     episodes: int = 8000
@@ -102,8 +105,8 @@ class ReproduceConfig:
         if self.per_category < len(METHODS):
             raise ReproduceError(f"--per-category must be at least {len(METHODS)}: a session "
                                  "shows no scene twice, so each block needs scenes of its own")
-        if self.participants < 1 or self.episodes < 1:
-            raise ReproduceError("--participants and --episodes must be positive")
+        if self.participants < 1 or self.episodes < 1 or self.seeds < 1:
+            raise ReproduceError("--participants, --episodes and --seeds must be positive")
 
     @property
     def clips_per_category(self) -> int:
@@ -142,6 +145,11 @@ class Reproduction:
     @property
     def runs(self) -> Path:
         return self.out / "runs" if self.config.train else BUNDLED
+
+    @property
+    def sweep(self) -> Path:
+        """The --train sweep's folder (legible/sweep.py)."""
+        return self.out / "sweep"
 
     @property
     def clips(self) -> Path:
@@ -197,29 +205,35 @@ class Reproduction:
                 raise ReproduceError(f"the bundled policies are missing from {BUNDLED}; "
                                      "retrain them with --train")
             return
-        with ExitStack() as stack:
-            procs = []
-            for method in METHODS:
-                run = self.runs / method
-                if (run / "done").exists():
-                    continue
-                args = [sys.executable, "-m", "legible.cli", "train", "--reward", method,
-                        "--quiet", "--out", str(run)]
-                recipe = {**BUNDLED_RECIPE, **METHOD_RECIPE[method]}
-                if (run / "config.json").exists():  # resumes exactly where it stopped
-                    args += ["--resume", f"--iterations={recipe['iterations']}"]
-                else:
-                    args += recipe_args(recipe)
-                run.parent.mkdir(parents=True, exist_ok=True)
-                log = stack.enter_context(open(self.runs / f"{method}.log", "a"))
-                proc = subprocess.Popen(args, stdout=log, stderr=log)
-                stack.callback(_stop, proc)
-                procs.append((method, run, proc, log))
-            for method, run, proc, log in tqdm(procs, desc="training", unit="policy",
-                                               disable=not self.config.progress):
-                if proc.wait() != 0:
-                    raise ReproduceError(f"training {method} failed: see {log.name}")
-                (run / "done").touch()
+        from legible.sweep import SweepSpec, run_sweep
+        from legible.sweep_report import bundle, write_report
+
+        spec = SweepSpec(methods=tuple(METHODS), seeds=tuple(range(1, self.config.seeds + 1)),
+                         recipe=dict(BUNDLED_RECIPE),
+                         method_recipe={m: dict(METHOD_RECIPE[m]) for m in METHODS},
+                         episodes=max(1, self.config.episodes // 2),
+                         per_category=self.config.per_category)
+        errors = run_sweep(self.sweep, spec, max_cpus=self.config.workers,
+                           echo=(lambda text: tqdm.write(text)) if self.config.progress
+                           else (lambda text: None))
+        if errors:
+            raise ReproduceError("training failed: " + "; ".join(f"{k}: {v}"
+                                                                  for k, v in errors.items()))
+        write_report(self.sweep)
+        bundle(self.sweep, self.runs)
+
+    def _policies_fact(self) -> str:
+        """Where the policies came from; for a retraining, its seeds and spread."""
+        if not self.config.train:
+            return "bundled"
+        summary = json.loads((self.sweep / "summary.json").read_text())
+        chosen = ", ".join(f"{m} seed {s}" for m, s in summary["median_seeds"].items())
+        spread = "; ".join(
+            f"{r['method']} {r['mean_diff']:+.3f} [{r['mean_low']:+.3f}, {r['mean_high']:+.3f}]"
+            for r in summary.get("across_seeds", []) if r["measure"] == "trajectory_ratio")
+        return (f"retrained, {self.config.seeds} seed(s) per method (sweep/report.md); median "
+                f"seeds {chosen}" + (f"; trajectory ratio − FastApp across seeds, mean [95 % "
+                                     f"CI]: {spread}" if spread else ""))
 
     def evaluate(self) -> None:
         """The three methods at once, one process each (as many as --workers allow)."""
@@ -420,7 +434,7 @@ class Reproduction:
         evaluations = {m: json.loads((self.out / "evaluation" / f"{m}.json").read_text())
                        for m in METHODS}
         stage = self.state.get("stage_seconds", {})
-        facts = {"policies": "retrained (--train)" if self.config.train else "bundled",
+        facts = {"policies": self._policies_fact(),
                  "clip seed": self.state["seed"], "per category": self.config.per_category,
                  "clips per category per block": self.config.clips_per_category,
                  "bots per observer": self.config.participants,

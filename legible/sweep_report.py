@@ -161,6 +161,51 @@ def verdict(table: pd.DataFrame, across: pd.DataFrame, targets: Targets = Target
     return lines
 
 
+def median_seeds(table: pd.DataFrame) -> dict[str, int]:
+    """The bundling rule, fixed before any legible seed had finished (README, "The sweep"):
+    per method, the seed whose difference (a legible method's trajectory ratio from the
+    pooled FastApp seeds, FastApp's from the scripted reach) is the median of its seeds.
+    Sorted by that difference, then by seed, it is the one at index (n - 1) // 2, the lower
+    middle for an even count. Not the best one: the best of five shows what a lucky
+    retraining gives, the median what a typical one does."""
+    chosen = {}
+    for method, rows in table.groupby("method", sort=False):
+        ordered = rows.sort_values(["trajectory_diff", "seed"])
+        chosen[str(method)] = int(ordered.seed.iloc[(len(ordered) - 1) // 2])
+    return chosen
+
+
+class NotComplete(RuntimeError):
+    """Bundling needs every seed of every method done."""
+
+
+def bundle(folder: Path, dest: Path) -> dict[str, int]:
+    """Copy each method's median-seed trial (its config, metrics, evaluation, legibility and
+    final checkpoint, as the sweep keeps them) to dest/<method>, the layout of the bundled
+    policies; returns {method: seed}. Refused while any trial is missing."""
+    import shutil
+
+    spec, trials, clips, missing = load_trials(folder)
+    if missing:
+        raise NotComplete(f"{missing} trial(s) of the sweep are not done: the median of a "
+                          "method's seeds needs all of them")
+    chosen = median_seeds(per_seed_table(trials, clips))
+    record = {"sweep": str(folder.resolve()), "rule": "median seed of the trajectory-ratio "
+              "difference", "seeds": chosen}
+    marker = dest / "bundled-from.json"
+    if (marker.exists() and json.loads(marker.read_text()) == record
+            and all((dest / m).is_dir() for m in chosen)):
+        return chosen  # bundled already: a rerun copies nothing (the runs' files keep their times)
+    dest.mkdir(parents=True, exist_ok=True)
+    for method, seed in chosen.items():
+        target = dest / method
+        shutil.rmtree(target, ignore_errors=True)
+        shutil.copytree(folder / "runs" / trial_name(method, seed), target,
+                        ignore=shutil.ignore_patterns("*.lock", "tracks.json"))
+    marker.write_text(json.dumps(record, indent=1))
+    return chosen
+
+
 def _plot_profile(table: pd.DataFrame, path: Path) -> None:
     import matplotlib
 
@@ -252,6 +297,19 @@ def write_report(folder: Path, targets: Targets = Targets()) -> dict:
             md += ["No legible method and FastApp both have a finished seed yet.", ""]
             trajectory = across
         md += ["## What holds", "", *verdict(table, trajectory, targets), ""]
+        chosen = median_seeds(table)
+        md += ["## The median seeds (the bundling rule)", "",
+               "Per method, the seed whose difference is the median of its seeds "
+               "(`median_seeds`); `legible sweep --bundle DIR` copies them once every seed "
+               "is done.", ""]
+        for method, seed in chosen.items():
+            rows = table[table.method == method]
+            diff = float(rows[rows.seed == seed].trajectory_diff.iloc[0])
+            done = f"{len(rows)} of {len(spec.seeds)} seeds done"
+            md.append(f"- {method}: seed {seed} (difference {diff:+.3f}; {done}"
+                      + ("" if len(rows) == len(spec.seeds) else ", provisional") + ")")
+        md.append("")
+        summary["median_seeds"] = chosen
         if len(trajectory):
             _plot_profile(table, figures / "profile.png")
             md += ["![performance profile](figures/profile.png)", ""]

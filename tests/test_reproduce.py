@@ -241,23 +241,37 @@ def test_legible_power_reads_responses_and_writes_its_table(tmp_path):
 
 
 def test_train_retrains_the_three_policies_by_the_recipe_and_resumes(tmp_path, monkeypatch):
-    """--train: one `legible train` process per method with the recipe's options (here a
-    tiny recipe, the full one takes 45 min), marked done; a rerun trains nothing again."""
+    """--train --seeds 2: the sweep (`legible sweep`'s code, on a local Ray) trains each method
+    on seeds 1 and 2 by the recipe's options (here a tiny recipe; the full one takes hours),
+    and each method's median seed is what the later stages use; a rerun trains and copies
+    nothing again, and the report gives the spread across the seeds."""
     import legible.reproduce as reproduce
+    from legible.sweep_report import median_seeds
 
     monkeypatch.setattr(reproduce, "BUNDLED_RECIPE",
-                        {"updates_per_iteration": 1, "envs": 2, "seed": 3, "n_steps": 8})
+                        {"updates_per_iteration": 1, "envs": 2, "seed": 3, "n_steps": 8,
+                         "predictor_steps": 5})
     monkeypatch.setattr(reproduce, "METHOD_RECIPE", {m: {"iterations": 1} for m in METHODS})
-    run = reproduce.Reproduction(reproduce.ReproduceConfig(tmp_path, train=True, progress=False))
+    run = reproduce.Reproduction(reproduce.ReproduceConfig(
+        tmp_path, train=True, seeds=2, episodes=8, per_category=3, workers=1, progress=False))
     run.policies()
+    trials = pd.read_csv(tmp_path / "sweep" / "trials.csv")
+    assert sorted(trials.trial) == sorted(f"{m}-s{s}" for m in METHODS for s in (1, 2))
+    chosen = median_seeds(trials)
     for method in METHODS:
         config = read_config(tmp_path / "runs" / method)
-        assert (config.reward, config.envs, config.seed, config.ppo.n_steps) == (method, 2, 3, 8)
+        assert (config.reward, config.envs, config.ppo.n_steps) == (method, 2, 8)
+        assert config.seed == chosen[method]  # the sweep's seed, not the recipe's
         assert latest_checkpoint(tmp_path / "runs" / method).iteration == 1
-        assert (tmp_path / "runs" / method / "done").exists()
-    before = {m: (tmp_path / "runs" / m / "metrics.csv").stat().st_mtime_ns for m in METHODS}
+    before = {p: p.stat().st_mtime_ns for p in (tmp_path / "runs").rglob("*") if p.is_file()}
+    sweep_before = {p: p.stat().st_mtime_ns for p in (tmp_path / "sweep" / "runs").rglob("*")
+                    if p.is_file() and p.name != ".lock"}
     run.policies()
-    assert {m: (tmp_path / "runs" / m / "metrics.csv").stat().st_mtime_ns
-            for m in METHODS} == before
+    assert {p: p.stat().st_mtime_ns for p in (tmp_path / "runs").rglob("*")
+            if p.is_file()} == before
+    assert {p: p.stat().st_mtime_ns for p in (tmp_path / "sweep" / "runs").rglob("*")
+            if p.is_file() and p.name != ".lock"} == sweep_before
+    fact = run._policies_fact()
+    assert "2 seed(s) per method" in fact and "across seeds" in fact
     run.check_policies()  # their digests, recorded for every later stage
     assert set(run.state["policies"]) == set(METHODS)

@@ -166,3 +166,43 @@ def test_a_sweep_still_running_reports_what_it_has(sweep):
     *_, partial = sweep
     assert partial["trials_done"] >= 1 and partial["trials_missing"] >= 1
     assert "not done yet" in partial["report"] and "## Per seed" in partial["report"]
+
+
+def test_the_median_seed_is_the_lower_middle_of_the_sorted_differences():
+    from legible.sweep_report import median_seeds
+
+    table = pd.DataFrame({
+        "method": ["effdist"] * 5 + ["trajdist"] * 4 + ["fastapp"] * 2,
+        "seed": [1, 2, 3, 4, 5, 1, 2, 3, 4, 1, 2],
+        "trajectory_diff": [0.30, 0.05, 0.12, 0.20, 0.11,   # sorted: 0.05 0.11 [0.12] ...
+                            0.15, 0.10, 0.10, 0.40,         # 0.10(s2) [0.10(s3)] 0.15 0.40
+                            0.02, -0.01]})                  # [-0.01] 0.02
+    assert median_seeds(table) == {"effdist": 3, "trajdist": 3, "fastapp": 2}
+
+
+def test_bundle_copies_the_median_seeds_and_refuses_an_unfinished_sweep(sweep, tmp_path):
+    """`--bundle` on the finished tiny sweep: each method's median trial, as a run the
+    policies load from; an unfinished sweep is refused, saying why."""
+    import shutil
+
+    from legible.sweep_report import median_seeds
+    from training.policy import TrainedPolicy
+
+    out, *_ = sweep
+    dest = tmp_path / "policies"
+    r = subprocess.run(_sweep(out, "--report-only", "--bundle", str(dest)), capture_output=True,
+                       text=True, timeout=300)
+    assert r.returncode == 0, r.stderr[-2000:]
+    chosen = median_seeds(pd.read_csv(out / "trials.csv"))
+    assert json.loads((dest / "bundled-from.json").read_text())["seeds"] == chosen
+    assert f"effdist seed {chosen['effdist']}" in r.stdout
+    for method, seed in chosen.items():
+        assert TrainedPolicy(dest / method).train_config.seed == seed
+        assert not list((dest / method).glob("*.lock"))
+    unfinished = tmp_path / "unfinished"
+    shutil.copytree(out, unfinished)
+    (unfinished / "runs" / "effdist-s2" / "trial.json").unlink()
+    r = subprocess.run(_sweep(unfinished, "--report-only", "--bundle", str(tmp_path / "x")),
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 1 and "1 trial(s) of the sweep are not done" in r.stderr
+    assert not (tmp_path / "x").exists()
