@@ -830,19 +830,20 @@ def render(runs, controllers, set_name, per_category, seed, width, height, fps, 
 
     _choose_gl_backend()
     from contracts.manifest import Manifest
-    from training.clips import SelectionError, build_clip_set
-    from training.scenarios import study_seed
+    from training.clips import SelectionError, build_clip_set, clip_set_seed
 
     sources = _sources(controllers, runs)
     settings = _render_config(width, height, fps, crop)
     if seed is None:
-        previous = Manifest.read_if_present(os.path.join(out, set_name))
-        seed = previous.clip_set.seed if previous else study_seed()
+        seed = clip_set_seed(os.path.join(out, set_name))
     try:
         manifest = build_clip_set(sources, set_name, out, per_category, seed, render=settings,
                                   workers=workers, progress=tqdm)
     except SelectionError as exc:  # a method that cannot fill its categories
         raise click.ClickException(str(exc)) from exc
+    except KeyboardInterrupt:
+        _interrupted("the clips encoded so far are kept; the same command renders the rest "
+                     "(with the same scenario seed)")
     click.echo(f"{len(manifest.clips)} clips, {len(manifest.skipped)} skipped scenarios "
                f"-> {Manifest.path(os.path.join(out, set_name))}")
 

@@ -343,3 +343,40 @@ def test_missing_opengl_is_a_clear_error(monkeypatch):
     monkeypatch.setattr(video.ctypes.util, "find_library", lambda name: None)
     with pytest.raises(RenderError, match="apt-get install"):
         video.select_gl_backend()
+
+
+def test_ctrl_c_stops_a_render_within_a_clip_and_the_rerun_renders_only_the_rest(tmp_path):
+    """SIGINT to a `legible render` of 12 clips on two workers (no --seed, so a secret one is
+    drawn) once a few clips are encoded: it stops within about one clip per worker, says
+    how to go on, keeps what was encoded, and the same command renders only the rest, on the
+    same scenario seed."""
+    import signal
+    import time
+
+    args = [sys.executable, "-m", "legible.cli", "render", "--controller", "scripted", "--set",
+            "s", "--per-category", "4", "--width", "160", "--height", "120", "--workers", "2",
+            "--out", str(tmp_path)]
+    folder = tmp_path / "s"
+    first = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                             start_new_session=True)
+    deadline = time.monotonic() + 300
+    while len([p for p in folder.glob("*.mp4") if ".partial" not in p.name]) < 3:
+        assert first.poll() is None, first.communicate()[1][-2000:]
+        assert time.monotonic() < deadline
+        time.sleep(0.1)
+    os.killpg(first.pid, signal.SIGINT)  # Ctrl-C reaches the whole process group
+    stopped = time.monotonic()
+    _, err = first.communicate(timeout=120)
+    assert first.returncode == 130 and "renders the rest" in err, err[-2000:]
+    kept = {p.name: p.stat().st_mtime_ns for p in folder.glob("*.mp4")
+            if ".partial" not in p.name}
+    assert 3 <= len(kept) < 12 and not (folder / "manifest.json").exists()
+    assert time.monotonic() - stopped < 30  # not the rest of the set
+    assert oct((folder / ".pending-seed").stat().st_mode)[-3:] == "600"
+    again = subprocess.run(args, capture_output=True, text=True, timeout=600)
+    assert again.returncode == 0, again.stderr[-2000:]
+    manifest = json.loads((folder / "manifest.json").read_text())
+    assert len(manifest["clips"]) == 12 and not (folder / ".pending-seed").exists()
+    assert f"{12 - len(kept)}/{12 - len(kept)}" in again.stderr  # the bar counted the rest only
+    assert {name: (folder / name).stat().st_mtime_ns for name in kept} == kept
+    assert not list(folder.glob("*.partial.mp4"))

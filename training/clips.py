@@ -92,8 +92,13 @@ _worker: dict = {}
 
 
 def _init_worker() -> None:
+    """A render worker: its GL backend chosen, and deaf to Ctrl-C, which the driver handles
+    (it cancels the clips not begun and waits for the ones being encoded, which are kept)."""
+    import signal
+
     from training.video import select_gl_backend
 
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     select_gl_backend()
 
 
@@ -219,6 +224,14 @@ def render_clip(job: dict) -> Clip:
     return clip_record(job, t, duration, camera, ee, path.name, count)
 
 
+def rendered_clip(job: dict) -> Clip:
+    """The record of a clip whose video is already on disk (a render stopped after encoding
+    it): its file is only ever renamed into place complete, and its name hashes every input,
+    so the motion, recomputed by kinematics, is the one it shows."""
+    t, duration, camera, ee, _ = clip_motion(job)
+    return clip_record(job, t, duration, camera, ee, Path(job["path"]).name, len(t))
+
+
 def track_clip(job: dict) -> Clip:
     """A clip's manifest record with no video (`file` empty): what `legible evaluate
     --tracks` writes, for measuring legibility without rendering."""
@@ -295,6 +308,32 @@ def make_job(source: Source, episode: Episode, env: EnvConfig, render: RenderCon
             "env": env.to_dict(), "render": render.identity()}
 
 
+#: A clip set's drawn seed while its first render is under way (mode 0600, as the manifest
+#: that replaces it): a render stopped before its manifest resumes on the same scenarios.
+PENDING_SEED = ".pending-seed"
+
+
+def clip_set_seed(folder: str | Path) -> int:
+    """The seed to render the set in `folder` with when none is given: its manifest's, else
+    the one a stopped render left, else a new 128-bit one (`study_seed`), noted in the
+    folder until `build_clip_set` writes the manifest."""
+    from training.scenarios import study_seed
+
+    folder = Path(folder)
+    previous = Manifest.read_if_present(folder)
+    if previous is not None:
+        return previous.clip_set.seed
+    pending = folder / PENDING_SEED
+    if pending.exists():
+        return int(pending.read_text())
+    seed = study_seed()
+    folder.mkdir(parents=True, exist_ok=True)
+    fd = os.open(pending, os.O_CREAT | os.O_WRONLY | os.O_TRUNC, 0o600)
+    with os.fdopen(fd, "w") as f:
+        f.write(str(seed))
+    return seed
+
+
 def build_clip_set(sources: list[Source], name: str, out: str | Path, per_category: int,
                    seed: int = 0, env: EnvConfig | None = None,
                    render: RenderConfig | None = None, workers: int = 1,
@@ -324,33 +363,54 @@ def build_clip_set(sources: list[Source], name: str, out: str | Path, per_catego
             if cid in old and (folder / old[cid].file).exists():
                 kept.append(old[cid])
                 continue
-            jobs.append(make_job(source, ep, env, render, folder))
+            job = make_job(source, ep, env, render, folder)
+            if Path(job["path"]).exists():  # encoded before an interrupted run stopped
+                kept.append(rendered_clip(job))
+                continue
+            jobs.append(job)
     records = list(kept)
-    bar = progress(total=len(jobs), desc=f"rendering {name}", unit="clip") if progress else None
-    if workers <= 1:
-        _init_worker()
-        for job in jobs:
-            records.append(render_clip(job))
-            if bar is not None:
-                bar.update(1)
-    elif jobs:
-        ctx = multiprocessing.get_context("spawn")
-        with futures.ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init_worker) as pool:
-            for rec in map(lambda f: f.result(),
-                           futures.as_completed([pool.submit(render_clip, j) for j in jobs])):
-                records.append(rec)
-                if bar is not None:
-                    bar.update(1)
-    if bar is not None:
-        bar.close()
+    if jobs:
+        _render_all(jobs, records, workers, progress(total=len(jobs), desc=f"rendering {name}",
+                                                     unit="clip") if progress else None)
 
     manifest = _manifest(sources, name, records, skipped, per_category, seed, env, render)
     manifest.write(folder)
+    (folder / PENDING_SEED).unlink(missing_ok=True)
     live = {c.file for c in records}
     for stale in folder.glob("*.mp4"):  # clips of an earlier selection that no longer belong
         if stale.name not in live:
             stale.unlink()
     return manifest
+
+
+def _render_all(jobs: list[dict], records: list[Clip], workers: int, bar) -> None:
+    """Render `jobs`, appending each record as its clip is done. On Ctrl-C the clips not
+    begun are cancelled and those being encoded finish (the workers ignore the signal), so
+    the command stops within one clip's time and a rerun renders only what is missing."""
+    try:
+        if workers <= 1:
+            from training.video import select_gl_backend
+
+            select_gl_backend()
+            for job in jobs:
+                records.append(render_clip(job))
+                if bar is not None:
+                    bar.update(1)
+            return
+        ctx = multiprocessing.get_context("spawn")
+        with futures.ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init_worker) as pool:
+            submitted = [pool.submit(render_clip, j) for j in jobs]
+            try:
+                for done in futures.as_completed(submitted):
+                    records.append(done.result())
+                    if bar is not None:
+                        bar.update(1)
+            except KeyboardInterrupt:
+                pool.shutdown(wait=True, cancel_futures=True)
+                raise
+    finally:
+        if bar is not None:
+            bar.close()
 
 
 def _already_built(previous: Manifest, sources: list[Source], folder: Path, per_category: int,
