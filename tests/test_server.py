@@ -367,3 +367,37 @@ def test_device_details_are_kept_when_well_formed_and_never_stop_anyone(settings
     with session_factory(settings.database_url)() as s:
         answers = s.scalar(select(Participant)).demographics
     assert (answers["screen"], answers["viewport"], answers["pointer"]) == ("390x844", None, None)
+
+
+def test_an_error_page_says_answers_are_saved_only_to_someone_answering(settings, study_id):
+    anonymous = client(settings)
+    page = anonymous.get("/s/no-such-study")
+    assert page.status_code == 404 and "answers so far are saved" not in page.text
+    assert "go back to the link you were given" in page.text
+    participant = client(settings)
+    start(participant, "ERR1")
+    page = participant.get("/s/no-such-study")
+    assert page.status_code == 404 and "answers so far are saved" in page.text
+
+
+def test_the_clip_page_has_a_heading_and_the_dashboard_says_yes_or_no(settings, study_id):
+    from server_fixtures import login
+
+    from app.services.accounts import create_user
+
+    c = client(settings)
+    page = start(c, "HEAD1")
+    assert re.search(r"<h1[^>]*>Practice video</h1>", page.text)
+    with session_factory(settings.database_url)() as s:
+        create_user(s, "alice", "correct horse battery")
+        s.commit()
+        p = s.scalar(select(Participant))
+        p.demographics = {**p.demographics, "prior_studies": False}
+        s.commit()
+        code = f"P{p.id:05d}"
+    admin = client(settings)
+    assert login(admin).status_code == 200
+    html = admin.get(f"/admin/studies/t1/participants/{code}").text
+    assert "prior studies <strong>no</strong>" in html
+    listing = admin.get("/admin/studies/t1/participants?sort=views").text
+    assert re.search(r'<th aria-sort="ascending"><a href="\?sort=views&amp;desc=1">', listing)
