@@ -36,6 +36,24 @@ def log_config() -> dict:
     return config
 
 
+class PortTaken(RuntimeError):
+    """The address to serve on is in use (the message says how to choose another)."""
+
+
+def check_port(host: str, port: int) -> None:
+    """Refuse a port something already listens on, before any slow work and with a hint;
+    uvicorn itself would say only "address already in use", after the demo had printed
+    addresses that point at whatever holds the port."""
+    import socket
+
+    with socket.socket() as probe:
+        try:
+            probe.bind((host, port))
+        except OSError as exc:
+            raise PortTaken(f"{host}:{port} is in use (another `legible serve` or demo?): "
+                            f"choose another port with --port {port + 1}") from exc
+
+
 def serve(settings: Settings, host: str, port: int, workers: int = 1) -> None:
     import uvicorn
 

@@ -251,9 +251,14 @@ def db() -> None:
 @click.option("--url", envvar="LEGIBLE_DATABASE_URL", default="sqlite:///./legible.db",
               show_default=True, help="Database URL (or LEGIBLE_DATABASE_URL).")
 def db_upgrade(url: str) -> None:
-    """Apply all migrations to the database."""
-    from app.db import upgrade
+    """Apply all migrations to the database (a SQLite file that is not there is created,
+    saying so)."""
+    from app.db import sqlite_file, upgrade
 
+    path = sqlite_file(url)
+    if path is not None and not path.exists():
+        click.echo(f"no database at {path.resolve()}: creating it (give --url or "
+                   "LEGIBLE_DATABASE_URL for another)")
     upgrade(url)
     click.echo(f"database at the latest schema: {url}")
 
@@ -289,21 +294,32 @@ def study_create(toml_file: str) -> None:
     click.echo(f"study {config.name!r} created with {n} clips: /s/{config.name}")
 
 
+DB_OPTION = click.option("--db", "db_url", envvar="LEGIBLE_DATABASE_URL",
+                         help="Database URL (default: LEGIBLE_DATABASE_URL or sqlite:///./legible.db).")
+
+
 @main.command()
 @click.option("--host", default="127.0.0.1", show_default=True)
 @click.option("--port", default=8000, show_default=True)
 @click.option("--workers", default=1, show_default=True, help="uvicorn worker processes.")
-def serve(host: str, port: int, workers: int) -> None:
+@DB_OPTION
+def serve(host: str, port: int, workers: int, db_url: str | None) -> None:
     """Serve the study (settings from LEGIBLE_* environment variables)."""
     from app.config import get_settings
     from app.db import NotMigrated, check_migrated
+    from app.serving import PortTaken, check_port
     from app.serving import serve as run_server
 
+    if db_url:  # through the environment, which the app (app/asgi.py) and every worker read
+        os.environ["LEGIBLE_DATABASE_URL"] = db_url
+        get_settings.cache_clear()
+    settings = get_settings()
     try:
-        check_migrated(get_settings().database_url)
-    except NotMigrated as exc:
+        check_migrated(settings.database_url)
+        check_port(host, port)
+    except (NotMigrated, PortTaken) as exc:
         raise click.ClickException(str(exc)) from exc
-    run_server(get_settings(), host, port, workers)
+    run_server(settings, host, port, workers)
 
 
 @main.command()
@@ -315,6 +331,13 @@ def serve(host: str, port: int, workers: int) -> None:
 def demo(host: str, port: int, data_dir: str, no_serve: bool) -> None:
     """The demo study on SQLite: renders a small clip set from the bundled policies (once),
     creates the study and an admin account, and serves it (Ctrl-C stops it)."""
+    from app.serving import PortTaken, check_port
+
+    if not no_serve:
+        try:
+            check_port(host, port)  # before minutes of rendering, and before printing links
+        except PortTaken as exc:
+            raise click.ClickException(str(exc)) from exc
     _choose_gl_backend()
     from legible.demo import prepare_demo
 
@@ -343,9 +366,6 @@ def _database_session(url: str | None):
         raise click.ClickException(str(exc)) from exc
     return session_factory(url)()
 
-
-DB_OPTION = click.option("--db", "db_url", envvar="LEGIBLE_DATABASE_URL",
-                         help="Database URL (default: LEGIBLE_DATABASE_URL or sqlite:///./legible.db).")
 
 
 @main.group()

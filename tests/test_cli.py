@@ -92,3 +92,36 @@ def test_a_command_on_a_missing_database_says_so_and_creates_nothing(tmp_path, m
         r = CliRunner().invoke(main, args)
         assert r.exit_code == 1 and f"no database at {tmp_path / 'legible.db'}" in r.output, r.output
     assert list(tmp_path.iterdir()) == []  # no legible.db, no secret_key
+
+
+def test_serve_and_demo_refuse_a_taken_port_before_any_work(tmp_path, monkeypatch, request):
+    """A port in use is named with the option to change it, before the demo renders
+    anything or prints addresses that would point at whatever holds the port."""
+    import socket
+
+    from app.config import get_settings
+
+    monkeypatch.chdir(tmp_path)
+    db = f"sqlite:///{tmp_path / 'study.db'}"
+    # `serve --db` sets the variable (its workers read it) and clears the settings cache:
+    # both are put back after the test
+    monkeypatch.setenv("LEGIBLE_DATABASE_URL", db)
+    monkeypatch.delenv("LEGIBLE_DATABASE_URL")
+    request.addfinalizer(get_settings.cache_clear)
+    made = CliRunner().invoke(main, ["db", "upgrade", "--url", db])
+    assert made.exit_code == 0 and f"no database at {tmp_path / 'study.db'}: creating it" \
+        in made.output
+    again = CliRunner().invoke(main, ["db", "upgrade", "--url", db])
+    assert again.exit_code == 0 and "creating" not in again.output
+    with socket.socket() as holder:
+        holder.bind(("127.0.0.1", 0))
+        holder.listen()
+        port = str(holder.getsockname()[1])
+        served = CliRunner().invoke(main, ["serve", "--port", port, "--db", db])
+        assert served.exit_code == 1 and f"127.0.0.1:{port} is in use" in served.output
+        assert f"--port {int(port) + 1}" in served.output
+        demo = CliRunner().invoke(main, ["demo", "--port", port, "--data", str(tmp_path / "d")])
+        assert demo.exit_code == 1 and "is in use" in demo.output
+        assert "participant:" not in demo.output and not (tmp_path / "d").exists()
+    missing = CliRunner().invoke(main, ["serve", "--db", f"sqlite:///{tmp_path / 'none.db'}"])
+    assert missing.exit_code == 1 and f"no database at {tmp_path / 'none.db'}" in missing.output
