@@ -40,7 +40,7 @@ DEFAULT_CONSENT = (
 
 DEFAULT_WITHDRAWAL = (
     "You may stop at any time without giving a reason. To have your answers deleted "
-    "afterwards, write to the researcher with the ID you took part with."
+    "afterwards, write to the researcher with the personal code the last page gives you."
 )
 
 #: What a session takes besides watching (the estimate of `estimated_minutes`): consent,

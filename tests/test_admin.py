@@ -319,8 +319,18 @@ def test_withdrawal_deletes_that_participant_and_nothing_else(settings, study_id
     c = client(settings)
     login(c)
     page = c.get("/admin/studies/t1/participants").text
-    r = c.post("/admin/studies/t1/withdraw", data={"csrf": csrf_of(page), "who": "PID1"})
-    assert r.status_code == 200 and f"P{gone_id:05d} withdrawn" in r.text
+    code = f"P{gone_id:05d}"
+    # the first step shows whom the code names and deletes nothing
+    ask = c.post("/admin/studies/t1/withdraw", data={"csrf": csrf_of(page), "who": "PID1"})
+    assert ask.status_code == 200 and f"Withdraw {code}?" in ask.text and "pid1" in ask.text
+    wrong = c.post("/admin/studies/t1/withdraw", data={"csrf": csrf_of(page), "who": "PID1",
+                                                        "confirm": f"P{kept.id:05d}"})
+    assert wrong.status_code == 200 and f"Withdraw {code}?" in wrong.text
+    with session_factory(settings.database_url)() as s:
+        assert {m: count(s, m) for m in models} == before
+    r = c.post("/admin/studies/t1/withdraw", data={"csrf": csrf_of(ask.text), "who": code,
+                                                    "confirm": code})
+    assert r.status_code == 200 and f"{code} withdrawn" in r.text
     with session_factory(settings.database_url)() as s:
         assert s.get(Participant, gone_id) is None
         assert count(s, Participant) == before[Participant] - 1
@@ -577,3 +587,28 @@ def test_the_participants_list_comes_a_page_at_a_time_in_its_sort_order(settings
     assert codes == sorted(codes, reverse=True) and len(set(codes)) == 5
     assert [len(re.findall(r'participants/P\d{5}">', c.get(
         f"/admin/studies/t1/participants?page={n}").text)) for n in (1, 3, 99)] == [2, 1, 1]
+
+
+def test_the_end_page_gives_a_personal_code_that_names_that_participant_only(settings, study_id):
+    """The end page shows a personal code (not the guessable P-code); the withdrawal form
+    finds its participant by it, dashes and case aside, and a code one digit off finds
+    nobody."""
+    make_admin(settings)
+    first, second = client(settings), client(settings)
+    complete_session(first, "ME1")
+    complete_session(second, "ME2")
+    end = first.get("/s/t1/step").text
+    personal = re.search(r'id="personal">([0-9A-F]{4}-[0-9A-F]{4}-[0-9A-F]{4})<', end).group(1)
+    assert personal not in second.get("/s/t1/step").text
+    c = client(settings)
+    login(c)
+    page = c.get("/admin/studies/t1/participants").text
+    with session_factory(settings.database_url)() as s:
+        mine = s.scalar(select(Participant).where(Participant.external_id == "me1"))
+        code = f"P{mine.id:05d}"
+    for typed in (personal, personal.lower().replace("-", " ")):
+        ask = c.post("/admin/studies/t1/withdraw", data={"csrf": csrf_of(page), "who": typed})
+        assert ask.status_code == 200 and f"Withdraw {code}?" in ask.text, typed
+    off = personal[:-1] + ("0" if personal[-1] != "0" else "1")
+    assert c.post("/admin/studies/t1/withdraw",
+                  data={"csrf": csrf_of(page), "who": off}).status_code == 404

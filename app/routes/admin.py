@@ -38,7 +38,7 @@ from app.deps import (
 from app.models import AdminSession, AuditEntry, LikertAnswer, Stroke, Study
 from app.services import accounts, dashboard
 from app.services.assignment import enrol
-from app.services.exports import KINDS, Exporter, participant_code
+from app.services.exports import KINDS, Exporter, participant_code, view_counts
 from app.services.participants import client_key, new_credentials
 from app.services.studies import (
     FORM_FIELDS,
@@ -49,7 +49,12 @@ from app.services.studies import (
     definition_toml,
     update_draft,
 )
-from app.services.withdrawal import find_participant, participant_by_code, withdraw
+from app.services.withdrawal import (
+    find_participant,
+    participant_by_code,
+    personal_code,
+    withdraw,
+)
 from app.statuses import StudyStatus
 from contracts.exports import MEASURE_LABELS as LABELS
 from contracts.exports import MEASURE_UNITS as UNITS
@@ -337,13 +342,22 @@ def participant_page(code: str, request: Request, session: SessionDep, admin: Ad
 
 
 @router.post("/studies/{study_name}/withdraw")
-def withdraw_participant(session: SessionDep, admin: CsrfDep, study: StudyDep,
-                         form: FormDep) -> Response:
-    """Delete every row of one participant; the audit log keeps who did it and when."""
+def withdraw_participant(request: Request, session: SessionDep, admin: CsrfDep,
+                         study: StudyDep, config: StudyConfigDep, form: FormDep) -> Response:
+    """Delete every row of one participant, in two steps: the first shows whom the code
+    names and asks again (a mistyped code must not delete someone else), the second, whose
+    form repeats that participant's P-code, deletes. The audit log keeps who did it."""
     p = find_participant(session, study, form.get("who", ""))
     if p is None:
-        raise HTTPException(404, "no participant with that code, token or recruitment ID")
+        raise HTTPException(404, "no participant with that personal code, P-code, session "
+                                 "token or recruitment ID")
     code = participant_code(p)
+    if form.get("confirm") != code:
+        state = dashboard.participant_state(p, config)
+        end_read(session)
+        return _render(request, "withdraw.html", admin=admin, study=study, p=p, code=code,
+                       personal=personal_code(p), state=state,
+                       views=view_counts(p)["views_completed"])
     withdraw(session, p)
     _audit(session, admin, "withdraw", study, code)
     session.commit()

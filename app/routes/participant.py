@@ -34,6 +34,7 @@ from app.services.participants import (
     new_credentials,
     record_enrolment,
 )
+from app.services.withdrawal import personal_code
 from app.statuses import StudyStatus
 from study.protocol import StudyConfig, estimated_minutes
 
@@ -245,7 +246,8 @@ def step(request: Request, session: SessionDep, current: ParticipantDep) -> Resp
     item = now.item
     if item is None:
         return render(request, "end.html", study=study, code=config.completion_code,
-                      redirect=config.redirect_url, contact=config.contact)
+                      redirect=config.redirect_url, contact=config.contact,
+                      personal=personal_code(current.participant))
     if item.kind == "likert":
         return _likert_page(request, study, config, item)
     clip = item.clip

@@ -12,6 +12,28 @@ from study.protocol import StudyConfig
 
 #: Database ids are 64-bit; a longer "P…" code cannot name anyone (and would overflow).
 _MAX_ID = 2**63 - 1
+#: Hex digits of a personal code (48 bits: guessing one of a study's codes takes ~10^14
+#: tries per participant).
+PERSONAL_CODE_DIGITS = 12
+
+
+def personal_code(participant: Participant) -> str:
+    """The code a participant is shown at the end, to name their data when they ask to
+    withdraw: the first 48 bits of their session token's hash, as XXXX-XXXX-XXXX. Unlike the
+    P-code (a counter anyone can guess) it names one person; unlike the token it opens no
+    session, and the hash gives nothing of the token back."""
+    digits = participant.token_hash[:PERSONAL_CODE_DIGITS].upper()
+    return "-".join(digits[k:k + 4] for k in range(0, PERSONAL_CODE_DIGITS, 4))
+
+
+def participant_by_personal_code(session: Session, study: Study,
+                                 code: str) -> Participant | None:
+    """By personal code, dashes, spaces and case aside (None for anything else)."""
+    digits = "".join(ch for ch in code if ch not in "- ").lower()
+    if len(digits) != PERSONAL_CODE_DIGITS or any(ch not in "0123456789abcdef" for ch in digits):
+        return None
+    return session.scalar(select(Participant).where(
+        Participant.study_id == study.id, Participant.token_hash.startswith(digits)))
 
 
 def participant_by_code(session: Session, study: Study, code: str) -> Participant | None:
@@ -24,11 +46,12 @@ def participant_by_code(session: Session, study: Study, code: str) -> Participan
 
 
 def find_participant(session: Session, study: Study, who: str) -> Participant | None:
-    """By pseudonymous code (P00042), session token or recruitment ID."""
+    """By personal code, pseudonymous code (P00042), session token or recruitment ID."""
     who = who.strip()
     config = StudyConfig.model_validate(study.config)
     external = config.normalised_id(config.identity_param, who)  # stored normalised
-    return participant_by_code(session, study, who) or session.scalar(select(Participant).where(
+    return participant_by_personal_code(session, study, who) or participant_by_code(
+        session, study, who) or session.scalar(select(Participant).where(
         Participant.study_id == study.id,
         (Participant.token_hash == hash_token(who)) | (Participant.external_id == external)))
 
