@@ -163,7 +163,8 @@ def run_trial(folder: str, method: str, seed: int, threads: int = 1) -> dict:
         if done.exists():
             return json.loads(done.read_text())
         started = time.time()
-        if not (run / "config.json").exists():
+        resumed = (run / "config.json").exists()
+        if not resumed:
             start_run(train_config(spec.options(method, seed)), run)
         train(run, progress=False, threads=threads)
         trained = time.time()
@@ -177,8 +178,13 @@ def run_trial(folder: str, method: str, seed: int, threads: int = 1) -> dict:
         keep_final_checkpoint(run)  # what re-measuring needs, not every iteration
         config = read_config(run)
         state = json.loads(sorted((run / "checkpoints").glob("iter-*/state.json"))[-1].read_text())
+        # the training time over every session (checkpoints record it); a run resumed from
+        # checkpoints older than that record has only this session's, marked as partial
+        whole = "train_s" in state or not resumed
         result = {"method": method, "seed": seed, "iterations": config.iterations,
-                  "env_steps": state["env_steps"], "train_wall_s": round(trained - started, 1),
+                  "env_steps": state["env_steps"],
+                  "train_wall_s": state.get("train_s", round(trained - started, 1)),
+                  "train_time_partial": not whole,
                   "wall_s": round(time.time() - started, 1), "threads": threads}
         _write_json(done, result)
         return result

@@ -73,6 +73,7 @@ def load_trials(folder: Path) -> tuple[SweepSpec, pd.DataFrame, pd.DataFrame, in
         clips.append(leg)
         rows.append({"trial": run.name, "method": method, "seed": seed,
                      "env_steps": trial["env_steps"], "train_min": trial["train_wall_s"] / 60,
+                     "train_time_partial": bool(trial.get("train_time_partial", False)),
                      **{k: ev["pooled"][k] for k in ("episodes", "success_rate",
                                                       "collision_rate", "timeout_rate")},
                      "collision_by_seed": " / ".join(
@@ -284,6 +285,11 @@ def write_report(folder: Path, targets: Targets = Targets()) -> dict:
         table.to_csv(folder / "trials.csv", index=False)
         scripted = clips[clips.method == BASELINE]
         md += ["## Per seed", "", markdown_table(table[PER_SEED_COLUMNS].round(4)), ""]
+        partial = table[table.train_time_partial].trial.tolist()
+        if partial:
+            md += [f"train_min of {', '.join(partial)} counts only the last driver session "
+                   "(resumed from checkpoints written before they recorded the training "
+                   "time).", ""]
         if len(scripted):
             md += [f"Scripted reach on the same test set: trajectory ratio "
                    f"{scripted.trajectory_ratio.mean():.3f}, motion legibility "

@@ -52,6 +52,9 @@ def test_a_short_run_goes_through_every_part_of_the_loop(trajdist_run):
     assert [c.iteration for c in checkpoints(run)] == [0, 1, 2]
     for name in ("policy.zip", "normalizer.pkl", "predictor.pt", "state.json"):
         assert (run / "checkpoints" / "iter-0002" / name).exists()
+    # each checkpoint records the training time so far (a sweep reports it over resumes)
+    times = [json.loads((c.path / "state.json").read_text())["train_s"] for c in checkpoints(run)]
+    assert times[0] == 0.0 and times[0] < times[1] < times[2]
     df = pd.read_csv(run / "metrics.csv")
     ppo, pred = df[df.kind == "ppo"], df[df.kind == "predictor"]
     assert list(ppo["update"]) == [1, 2, 3, 4]

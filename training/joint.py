@@ -27,6 +27,7 @@ import json
 import os
 import pickle
 import shutil
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -179,7 +180,8 @@ def load_normalizer(ckpt: Checkpoint, venv: VecEnv | None = None) -> VecNormaliz
 
 
 def _save_checkpoint(run: Path, iteration: int, model: PPO, venv: VecNormalize,
-                     predictor: MotionPredictor, curriculum: Curriculum) -> None:
+                     predictor: MotionPredictor, curriculum: Curriculum,
+                     train_s: float = 0.0) -> None:
     """Write the iteration's checkpoint into a temporary folder and rename it into place."""
     final = run / "checkpoints" / f"iter-{iteration:04d}"
     tmp = final.with_name(final.name + ".tmp")
@@ -193,6 +195,8 @@ def _save_checkpoint(run: Path, iteration: int, model: PPO, venv: VecNormalize,
     (tmp / "state.json").write_text(json.dumps(
         {"iteration": iteration, "num_timesteps": model.num_timesteps,
          "env_steps": raw.env_steps, "arrival_distance": curriculum.radius,
+         # seconds of training up to here, over every session that worked on the run
+         "train_s": round(train_s, 1),
          "config_digest": run_digest(run)}, indent=1))
     shutil.rmtree(final, ignore_errors=True)
     os.replace(tmp, final)
@@ -311,6 +315,7 @@ def train(out: Path, iterations: int | None = None, progress: bool = True,
         raw.env_steps = state["env_steps"]
         curriculum = Curriculum(config, state["arrival_distance"])
         done = ckpt.iteration
+        trained_s = float(state.get("train_s", 0.0))
     else:
         predictor = new_predictor(config)
         raw = _make_env(config, predictor)
@@ -320,14 +325,17 @@ def train(out: Path, iterations: int | None = None, progress: bool = True,
         curriculum = Curriculum(config)
         _save_checkpoint(out, 0, model, venv, predictor, curriculum)
         done = 0
+        trained_s = 0.0
     log = _MetricsLog(out / "metrics.csv", keep_through_iteration=done)
     per_iter = config.updates_per_iteration
     bar = tqdm(total=iterations * per_iter, initial=done * per_iter, unit="update",
                desc=f"train {config.reward}", disable=not progress, dynamic_ncols=True)
     try:
         for iteration in range(done + 1, iterations + 1):
+            began = time.perf_counter()
             _run_iteration(config, iteration, model, venv, raw, predictor, log, bar, curriculum)
-            _save_checkpoint(out, iteration, model, venv, predictor, curriculum)
+            trained_s += time.perf_counter() - began
+            _save_checkpoint(out, iteration, model, venv, predictor, curriculum, trained_s)
     finally:
         bar.close()
         log.close()
