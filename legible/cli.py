@@ -559,6 +559,11 @@ def analyze(out, alpha, title, likert_unit, **source) -> None:
     from study.report import analyse, write_report
 
     table, answers = _load_responses(**source)
+    if table.empty:
+        raise click.ClickException(
+            "no responses to analyse. Pilot sessions are left out of exports by default: "
+            "to analyse a pilot, export it with `legible export --include-pilot` (or the "
+            "dashboard's ZIP with pilots) and analyse that")
     result = analyse(table, answers, alpha, likert_unit)
     files = write_report(result, out, title)
     click.echo(f"analysed {len(table)} responses of {', '.join(result.methods)}: "

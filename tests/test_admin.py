@@ -352,7 +352,7 @@ def test_withdrawal_deletes_that_participant_and_nothing_else(settings, study_id
     assert missing.status_code == 404
 
 
-def test_pilot_sessions_are_flagged_and_left_out_of_exports(settings, study_id):
+def test_pilot_sessions_are_flagged_and_left_out_of_exports(settings, study_id, tmp_path):
     make_admin(settings)
     c = client(settings)
     login(c)
@@ -372,6 +372,22 @@ def test_pilot_sessions_are_flagged_and_left_out_of_exports(settings, study_id):
     with_pilot = c.get("/admin/studies/t1/export/likert.csv?include_pilot=true").text
     assert len(with_pilot.strip().splitlines()) == 1 + 12
     assert "0 of 15 completed" in c.get("/admin").text and "1 pilot" in c.get("/admin").text
+    # the live results leave the pilot out, say so, and show it when asked
+    plain = c.get("/admin/studies/t1/results").text
+    assert "1 pilot session left out" in plain and "No effective responses yet" in plain
+    shown = c.get("/admin/studies/t1/results?include_pilot=true").text
+    assert "Including 1 pilot session" in shown and "Table II so far" in shown
+    plot = re.search(r'src="(/admin/studies/t1/results/[a-z_]+\.png\?include_pilot=true)"',
+                     shown).group(1)
+    assert c.get(plot).status_code == 200
+    assert c.get(plot.split("?")[0]).status_code == 404  # without pilots: nothing to plot
+    # `legible analyze` on the default export (pilots left out) says how to analyse a pilot
+    folder = tmp_path / "export"
+    folder.mkdir()
+    (folder / "responses.csv").write_text(exported(c, "responses").to_csv(index=False))
+    r = CliRunner().invoke(main, ["analyze", "--responses", str(folder / "responses.csv"),
+                                  "--out", str(tmp_path / "out")])
+    assert r.exit_code == 1 and "--include-pilot" in r.output
 
 
 def test_admin_cli_accounts(settings):

@@ -266,21 +266,26 @@ def timeline(session: SessionDep, admin: AdminDep, study: StudyDep) -> Response:
 
 @router.get("/studies/{study_name}/results", response_class=HTMLResponse)
 def results(request: Request, session: SessionDep, admin: AdminDep, study: StudyDep,
-            config: StudyConfigDep) -> Response:
+            config: StudyConfigDep, include_pilot: bool = False) -> Response:
+    """The live analysis; `?include_pilot=true` puts the pilot sessions in (a pilot is what
+    a researcher checks the whole chain with before the study opens)."""
     analysis = request.app.state.results.get(session, study,
-                                             request.app.state.settings.clips_dir)
+                                             request.app.state.settings.clips_dir, include_pilot)
+    pilots = dashboard.pilot_count(session, study)
     power = None if analysis is None else dashboard.power_now(analysis, config)
+    end_read(session)
     return _render(request, "results.html", admin=admin, study=study, config=config,
-                   a=analysis, labels=LABELS, units=UNITS, power=power)
+                   a=analysis, labels=LABELS, units=UNITS, power=power, pilots=pilots,
+                   include_pilot=include_pilot)
 
 
 @router.get("/studies/{study_name}/results/{measure}.png")
 def result_plot(measure: str, request: Request, session: SessionDep, admin: AdminDep,
-                study: StudyDep) -> Response:
+                study: StudyDep, include_pilot: bool = False) -> Response:
     if measure not in LABELS:
         raise HTTPException(404, "no such measure")
     analysis = request.app.state.results.get(session, study,
-                                             request.app.state.settings.clips_dir)
+                                             request.app.state.settings.clips_dir, include_pilot)
     if analysis is None or measure not in set(analysis.observations.measure):
         raise HTTPException(404, "no data for this measure yet")
     return Response(dashboard.box_png(analysis, measure), media_type="image/png")

@@ -264,28 +264,36 @@ class ResultsCache:
 
     def __init__(self, size: int = 8):
         self.size = size
-        self._entries: dict[int, tuple[tuple, object]] = {}
+        self._entries: dict[tuple[int, bool], tuple[tuple, object]] = {}
         self.computed = 0  # how many analyses ran (tests read it)
 
-    def get(self, session: Session, study: Study, clips_dir: Path):
+    def get(self, session: Session, study: Study, clips_dir: Path, include_pilot: bool = False):
         version = data_version(session, study)
-        hit = self._entries.get(study.id)
+        key = (study.id, include_pilot)
+        hit = self._entries.get(key)
         if hit is not None and hit[0] == version:
             return hit[1]
-        result = live_results(session, study, clips_dir)
+        result = live_results(session, study, clips_dir, include_pilot)
         self.computed += 1
-        self._entries.pop(study.id, None)
+        self._entries.pop(key, None)
         if len(self._entries) >= self.size:
             self._entries.pop(next(iter(self._entries)))
-        self._entries[study.id] = (version, result)
+        self._entries[key] = (version, result)
         return result
 
 
-def live_results(session: Session, study: Study, clips_dir: Path):
-    """The analysis of everything stored so far (None while there is nothing to analyse)."""
+def pilot_count(session: Session, study: Study) -> int:
+    """Pilot sessions of the study (the results and exports leave them out unless asked)."""
+    return _count(session, select(func.count()).select_from(Participant).where(
+        Participant.study_id == study.id, Participant.pilot.is_(True)))
+
+
+def live_results(session: Session, study: Study, clips_dir: Path, include_pilot: bool = False):
+    """The analysis of everything stored so far, pilot sessions too if asked (None while
+    there is nothing to analyse)."""
     from study.report import analyse
 
-    exporter = Exporter(session, study, clips_dir)
+    exporter = Exporter(session, study, clips_dir, include_pilot)
     responses = exporter.frame("responses")
     if responses.empty or not responses["effective"].astype(bool).any():
         return None
