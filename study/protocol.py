@@ -79,6 +79,11 @@ class StudyConfig(BaseModel):
     likert_items: list[str] = list(TABLE_I)
     completion_code: str | None = None
     redirect_url: str | None = None
+    #: What someone who declines consent is given, so a recruitment platform's submission
+    #: does not hang (Prolific asks for a "no consent" code or a return): a code, and a link
+    #: the page sends them on to.
+    no_consent_code: str | None = Field(None, max_length=100)
+    no_consent_redirect_url: str | None = None
     target_participants: int = Field(15, ge=1)
     recruitment_params: list[str] = ["PROLIFIC_PID", "STUDY_ID", "SESSION_ID"]
     #: The recruitment parameter that identifies a returning participant.
@@ -123,6 +128,15 @@ class StudyConfig(BaseModel):
         order = secrets.SystemRandom().sample(range(len(methods)), len(methods))
         rest = {k: v for k, v in data.items() if k != "methods"}
         return {**rest, "labels": {m: f"Robot {chr(65 + k)}" for m, k in zip(methods, order)}}
+
+    @field_validator("redirect_url", "no_consent_redirect_url")
+    @classmethod
+    def _web_address(cls, url: str | None) -> str | None:
+        """Only http(s): the end pages send the browser there (a `javascript:` address
+        would run in the study's pages)."""
+        if url is not None and not url.lower().startswith(("https://", "http://")):
+            raise ValueError("a redirect must be an http:// or https:// address")
+        return url
 
     @field_validator("likert_items")
     @classmethod

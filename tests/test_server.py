@@ -401,3 +401,29 @@ def test_the_clip_page_has_a_heading_and_the_dashboard_says_yes_or_no(settings, 
     assert "prior studies <strong>no</strong>" in html
     listing = admin.get("/admin/studies/t1/participants?sort=views").text
     assert re.search(r'<th aria-sort="ascending"><a href="\?sort=views&amp;desc=1">', listing)
+
+
+def test_declining_gives_the_no_consent_code_and_sends_the_participant_on(settings, study_id):
+    """A decline gets the study's "no consent" code and is sent to its address (Prolific's
+    return link), as the end page does with the completion code; only web addresses are
+    accepted for either redirect."""
+    from pydantic import ValidationError
+
+    from study.protocol import StudyConfig
+
+    c = client(settings)
+    plain = c.post("/s/t1/consent", data={"decision": "decline"}).text
+    assert "You can close this page" in plain and 'id="code"' not in plain
+    with session_factory(settings.database_url)() as s:
+        study = s.get_one(Study, study_id)
+        study.config = {**study.config, "no_consent_code": "NOCONSENT-7",
+                        "no_consent_redirect_url": "https://app.prolific.com/submissions/x"}
+        s.commit()
+        config = study.config
+    page = c.post("/s/t1/consent", data={"decision": "decline"}).text
+    assert '<b class="code" id="code">NOCONSENT-7</b>' in page
+    assert 'data-redirect="https://app.prolific.com/submissions/x"' in page
+    assert 'href="https://app.prolific.com/submissions/x"' in page and "redirect.js" in page
+    for field in ("redirect_url", "no_consent_redirect_url"):
+        with pytest.raises(ValidationError, match="http:// or https://"):
+            StudyConfig.model_validate({**config, field: "javascript:alert(1)"})

@@ -146,7 +146,7 @@ def consent(request: Request, session: SessionDep, study: StudyDep, config: Stud
             record_enrolment(session, client)
             session.add(Decline(study_id=study.id))
         session.commit()
-        return render(request, "declined.html", study=study)
+        return render(request, "declined.html", study=study, config=config)
     if decision != "agree":
         raise HTTPException(400, "Please choose whether you agree to take part.")
     if study.status != StudyStatus.OPEN:

@@ -158,7 +158,8 @@ def definition_from_form(fields: dict[str, str], methods_of: dict[str, list[str]
 #: The dashboard form's plain fields (StudyConfig's names; clip sets and labels apart).
 FORM_FIELDS = ("name", "title", "practice_set", "practice_clips", "clips_per_category",
                "consent_text", "duration_minutes", "contact", "withdrawal_text",
-               "completion_code", "redirect_url", "target_participants", "dropout_minutes",
+               "completion_code", "redirect_url", "no_consent_code", "no_consent_redirect_url",
+               "target_participants", "dropout_minutes",
                "min_stroke_px", "fast_completion")
 
 
