@@ -628,3 +628,28 @@ def test_the_end_page_gives_a_personal_code_that_names_that_participant_only(set
     off = personal[:-1] + ("0" if personal[-1] != "0" else "1")
     assert c.post("/admin/studies/t1/withdraw",
                   data={"csrf": csrf_of(page), "who": off}).status_code == 404
+
+
+def test_an_empty_study_s_timeline_shows_no_dates(settings, study_id):
+    """Without participants the timeline says so instead of matplotlib's empty date axis
+    (which read 1970-01-01); with one, its dates are today's."""
+    import datetime as dt
+
+    import matplotlib.pyplot as plt
+
+    from app.services.dashboard import timeline_figure
+
+    def labels(fig):
+        fig.canvas.draw()
+        texts = [t.get_text() for ax in fig.axes for t in ax.get_xticklabels()]
+        texts += [t.get_text() for ax in fig.axes for t in ax.texts]
+        plt.close(fig)
+        return " ".join(texts)
+
+    with session_factory(settings.database_url)() as s:
+        empty = labels(timeline_figure(s, s.get_one(Study, study_id)))
+    assert "1970" not in empty and "nobody has taken part yet" in empty
+    start(client(settings), "TL1")
+    with session_factory(settings.database_url)() as s:
+        one = labels(timeline_figure(s, s.get_one(Study, study_id)))
+    assert "1970" not in one and str(dt.datetime.now(dt.UTC).year) in one

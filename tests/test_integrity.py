@@ -155,9 +155,15 @@ def test_plan_blocks_never_repeats_a_scene_and_balances_pairs():
 
 def test_a_study_needing_more_scenes_than_the_clip_set_has_is_refused(settings):
     # two blocks of two clips per category need four scenes per category; the set has two
+    # the refusal says what would work
     with session_factory(settings.database_url)() as s, \
-            pytest.raises(StudyError, match="scenes per category"):
+            pytest.raises(StudyError, match="scenes per category.*clips_per_category = 1 works"):
         create_study(s, study_config(name="t3", clips_per_category=2), settings.clips_dir)
+    with session_factory(settings.database_url)() as s, \
+            pytest.raises(StudyError, match="has 2 same_side clips; each block needs 5 per "
+                                            "category: with these clip sets, "
+                                            "clips_per_category = 1 works"):
+        create_study(s, study_config(name="t4", clips_per_category=5), settings.clips_dir)
 
 
 # -- answers ------------------------------------------------------------------------------------

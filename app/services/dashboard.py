@@ -200,7 +200,12 @@ def _fast_sessions(session: Session, study: Study, people: list[Participant]) ->
 
 
 def timeline_png(session: Session, study: Study) -> bytes:
-    """Consented and completed participants over time (cumulative)."""
+    """Consented and completed participants over time (cumulative), as a PNG."""
+    return _png(timeline_figure(session, study))
+
+
+def timeline_figure(session: Session, study: Study):
+    """The timeline's matplotlib figure (the tests read its axes)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -220,13 +225,17 @@ def timeline_png(session: Session, study: Study) -> bytes:
                     label=label)
     ax.set(ylabel="participants", ylim=(0, None))
     ax.yaxis.set_major_locator(MaxNLocator(integer=True))
+    if not people:  # no dates to show (matplotlib's empty date axis reads 1970-01-01)
+        ax.set_xticks([])
+        ax.text(0.5, 0.5, "nobody has taken part yet", ha="center", va="center",
+                transform=ax.transAxes, color="#555")
+        return fig
     locator = mdates.AutoDateLocator()
     ax.xaxis.set_major_locator(locator)
     ax.xaxis.set_major_formatter(mdates.ConciseDateFormatter(locator))
     ax.grid(alpha=0.3)
-    if people:
-        ax.legend(loc="upper left")
-    return _png(fig)
+    ax.legend(loc="upper left")
+    return fig
 
 
 def _png(fig) -> bytes:

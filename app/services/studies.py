@@ -100,17 +100,28 @@ def _add_clips(study: Study, config: StudyConfig, clips_dir: Path) -> None:
             if not practice:
                 key = (clip.method, clip.category)
                 counts[key] = counts.get(key, 0) + 1
-    for method in config.labels:
-        for category in config.categories:
-            have = counts.get((method, category), 0)
-            if have < config.clips_per_category:
-                raise StudyError(f"method {method!r} has {have} {category} clips; each block "
-                                 f"needs {config.clips_per_category}")
-    try:  # a session of every block must be possible without showing a scene twice
-        plan_blocks(clips_by_method(new), config.methods, config.clips_per_category,
-                    config.categories, {}, np.random.default_rng(0))
-    except ValueError as exc:
-        raise StudyError(str(exc)) from exc
+    def plannable(per_category: int) -> str | None:
+        """Why a session of every block cannot be made with `per_category` (None: it can)."""
+        for method in config.labels:
+            for category in config.categories:
+                have = counts.get((method, category), 0)
+                if have < per_category:
+                    return f"method {method!r} has {have} {category} clips"
+        try:  # every block in one session, no scene shown twice
+            plan_blocks(clips_by_method(new), config.methods, per_category, config.categories,
+                        {}, np.random.default_rng(0))
+        except ValueError as exc:
+            return str(exc)
+        return None
+
+    problem = plannable(config.clips_per_category)
+    if problem is not None:
+        fits = next((k for k in range(config.clips_per_category - 1, 0, -1)
+                     if plannable(k) is None), None)
+        advice = (f"with these clip sets, clips_per_category = {fits} works" if fits else
+                  "these clip sets cannot fill a session even at one clip per category")
+        raise StudyError(f"{problem}; each block needs {config.clips_per_category} per "
+                         f"category: {advice}")
     practice_have = sum(1 for c in new if c.practice)
     if practice_have < config.practice_clips:
         raise StudyError(f"{config.practice_clips} practice clips wanted, {practice_have} found "
