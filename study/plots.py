@@ -64,7 +64,7 @@ def box_strip(obs: pd.DataFrame, measure: str, methods: list[str], stem: Path,
 
 
 def correct_over_time(responses: pd.DataFrame, methods: list[str], stem: Path) -> list[Path]:
-    views = responses[responses["exclusion_reason"].fillna("") != "practice"]
+    views = responses[responses["exclusion_reason"] != "practice"]  # NaN (no reason) is kept
     views = views[views["view_status"] == "completed"]
     tau = np.linspace(0, 1, 101)
     fig, axes = plt.subplots(1, 2, figsize=(9, 3.6), sharey=True)
