@@ -155,6 +155,11 @@ def verdict(table: pd.DataFrame, across: pd.DataFrame, targets: Targets = Target
         lines.append(f"- {method}: {met} of {n} seeds meet every per-seed target "
                      f"(needed {targets.seeds_needed}) — {'holds' if ok else 'does not hold'}.")
     for _, r in across.iterrows():
+        if math.isnan(r.iqm_low):
+            lines.append(f"- {r.method}: IQM difference {r.iqm_diff:+.3f}; no interval yet "
+                         f"({r.seeds} seed against {r.control_seeds}: the bootstrap needs "
+                         "two of each).")
+            continue
         ok = r.iqm_low > targets.iqm_low_min
         lines.append(f"- {r.method}: IQM difference {r.iqm_diff:+.3f} [95 % CI {r.iqm_low:+.3f}, "
                      f"{r.iqm_high:+.3f}]; lower end {'above' if ok else 'not above'} "
