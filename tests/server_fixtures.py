@@ -17,6 +17,7 @@ from pathlib import Path
 import httpx
 import psycopg
 import pytest
+from fastapi.routing import APIRoute
 from fastapi.testclient import TestClient
 from filelock import FileLock
 
@@ -238,3 +239,25 @@ def finish_session(c: TestClient, r, guesses=(0, 2)) -> str:
 def complete_session(c: TestClient, pid: str | None, guesses=(0, 2)) -> str:
     """A whole session from the welcome page; returns the end page."""
     return finish_session(c, start(c, pid), guesses)
+
+
+#: Values for the admin routes' path parameters (the tests that walk every route).
+PATH_VALUES = {"study_name": "t1", "kind": "responses", "code": "P00001", "measure": "idle_time_s"}
+
+
+def every_route(routes):
+    """All routes of the app, through included routers (FastAPI >= 0.16x wraps them)."""
+    for route in routes:
+        inner = getattr(route, "original_router", None)
+        yield from every_route(inner.routes) if inner is not None else [route]
+
+
+def admin_routes(app):
+    """(method, path) of every dashboard route but the login form, its parameters filled."""
+    for route in every_route(app.routes):
+        if isinstance(route, APIRoute) and route.path.startswith("/admin"):
+            for method in route.methods:
+                if route.path != "/admin/login":
+                    yield method, route.path.format(**PATH_VALUES)
+
+

@@ -10,10 +10,9 @@ import zipfile
 import pandas as pd
 import pytest
 from click.testing import CliRunner
-from fastapi.routing import APIRoute
-from fastapi.testclient import TestClient
 from server_fixtures import (
     PASSWORD,
+    admin_routes,
     client,
     complete_session,
     finish_session,
@@ -43,8 +42,6 @@ from study.power import PowerConfig, power_table
 from study.protocol import StudyConfig
 from study.report import analyse
 
-PATH_VALUES = {"study_name": "t1", "kind": "responses", "code": "P00001", "measure": "idle_time_s"}
-
 
 def make_admin(settings, name="alice"):
     with session_factory(settings.database_url)() as s:
@@ -54,21 +51,6 @@ def make_admin(settings, name="alice"):
 
 def csrf_of(html: str) -> str:
     return re.search(r'name="csrf" value="([^"]+)"', html).group(1)
-
-
-def every_route(routes):
-    """All routes of the app, through included routers (FastAPI >= 0.16x wraps them)."""
-    for route in routes:
-        inner = getattr(route, "original_router", None)
-        yield from every_route(inner.routes) if inner is not None else [route]
-
-
-def admin_routes(app):
-    for route in every_route(app.routes):
-        if isinstance(route, APIRoute) and route.path.startswith("/admin"):
-            for method in route.methods:
-                if route.path != "/admin/login":
-                    yield method, route.path.format(**PATH_VALUES)
 
 
 def count(s, model):
@@ -542,67 +524,6 @@ def test_a_study_is_set_up_edited_and_downloaded_on_the_dashboard(settings):
     assert final.status_code == 422 and "only a draft can be edited" in final.text
     broken = c.post("/admin/studies/new", data={"csrf": csrf_of(page), "toml": "name = ["})
     assert broken.status_code == 422 and "does not parse" in broken.text
-
-
-def test_every_dashboard_page_reads_while_a_writer_holds_the_lock(settings, study_id):
-    """The dashboard's GETs read in read-only transactions (app/db.py): on SQLite every page
-    answers while another connection holds the write lock (a page that took it would wait
-    out the 30 s busy timeout and fail); an export's one write is its audit entry, before
-    it streams; on both databases a write through a read-only session is refused."""
-    import sqlite3
-
-    from sqlalchemy import text
-
-    from app.db import read_session_factory, sqlite_file
-
-    make_admin(settings)
-    app = create_app(settings)
-    p = client(settings)
-    complete_session(p, "LOCK1")
-    admin = client(settings)
-    assert login(admin).status_code == 200
-    gets = sorted(path for method, path in set(admin_routes(app)) if method == "GET")
-    assert len(gets) >= 12
-    with read_session_factory(settings.database_url)() as s, pytest.raises(Exception) as refused:
-        s.execute(text("UPDATE studies SET title = 'x'"))
-        s.commit()
-    assert "read" in str(refused.value).lower()  # "readonly database" / "read-only transaction"
-    path = sqlite_file(settings.database_url)
-    if path is None:
-        return  # PostgreSQL: readers never wait for writers (MVCC)
-    holder = sqlite3.connect(path, isolation_level=None, timeout=1)
-    holder.execute("BEGIN IMMEDIATE")  # another process's writer, holding the lock
-    try:
-        for page in (g for g in gets if "/export" not in g):
-            r = admin.get(page, follow_redirects=False)
-            assert r.status_code in (200, 404), (page, r.status_code)  # 404: no such plot yet
-            assert r.status_code == 200 or "measure" in page or "participants/" in page, page
-    finally:
-        holder.execute("ROLLBACK")
-        holder.close()
-    for export in (g for g in gets if "/export" in g):
-        assert admin.get(export).status_code == 200, export
-    with session_factory(settings.database_url)() as s:
-        assert s.scalar(select(func.count()).select_from(AuditEntry)
-                        .where(AuditEntry.action == "export")) == 2
-
-
-def test_the_participants_list_comes_a_page_at_a_time_in_its_sort_order(settings, study_id):
-    """Settings.admin_people_per_page rows a page; the page links keep the sort order."""
-    make_admin(settings)
-    for n in range(5):
-        start(client(settings), f"PEOPLE{n}")
-    c = TestClient(create_app(settings.model_copy(update={"admin_people_per_page": 2})))
-    assert login(c).status_code == 200
-    codes = []
-    for page in (1, 2, 3):
-        html = c.get(f"/admin/studies/t1/participants?sort=code&desc=1&page={page}").text
-        assert f"Page {page} of 3" in html and "5 participants" in html
-        assert 'href="?sort=code&amp;desc=1&amp;page=' in html  # the order kept across pages
-        codes += re.findall(r'participants/(P\d{5})">', html)
-    assert codes == sorted(codes, reverse=True) and len(set(codes)) == 5
-    assert [len(re.findall(r'participants/P\d{5}">', c.get(
-        f"/admin/studies/t1/participants?page={n}").text)) for n in (1, 3, 99)] == [2, 1, 1]
 
 
 def test_the_end_page_gives_a_personal_code_that_names_that_participant_only(settings, study_id):

@@ -324,3 +324,83 @@ def test_a_participants_page_is_paginated(server, settings):
         assert f"Page {pages} of {pages}" in last
         shown = [first.count('class="card view"'), last.count('class="card view"')]
         assert shown[0] == 4 and 1 <= shown[1] <= 4
+
+
+@pytest.mark.server_env(LEGIBLE_ADMIN_PEOPLE_PER_PAGE="2")
+def test_the_participants_list_comes_a_page_at_a_time_in_its_sort_order(server, settings):
+    """LEGIBLE_ADMIN_PEOPLE_PER_PAGE rows a page on a live server; the page links keep the
+    sort order, and a page out of range shows the nearest one."""
+    import re
+
+    with session_factory(settings.database_url)() as s:
+        create_user(s, "alice", "correct horse battery")
+        s.commit()
+    for n in range(5):
+        with httpx.Client(base_url=server, timeout=30) as c:
+            c.post("/s/t1/consent", data={"decision": "agree", "PROLIFIC_PID": f"PEOPLE{n}",
+                                          "STUDY_ID": "S1"})
+    with httpx.Client(base_url=server, follow_redirects=True, timeout=60) as admin:
+        token = re.search(r'name="csrf" value="([^"]+)"', admin.get("/admin/login").text)[1]
+        admin.post("/admin/login", data={"csrf": token, "username": "alice",
+                                         "password": "correct horse battery"})
+        codes = []
+        for page in (1, 2, 3):
+            html = admin.get(f"/admin/studies/t1/participants?sort=code&desc=1&page={page}").text
+            assert f"Page {page} of 3" in html and "5 participants" in html
+            assert 'href="?sort=code&amp;desc=1&amp;page=' in html  # the order kept
+            codes += re.findall(r'participants/(P\d{5})">', html)
+        assert codes == sorted(codes, reverse=True) and len(set(codes)) == 5
+        rows = [len(re.findall(r'participants/P\d{5}">', admin.get(
+            f"/admin/studies/t1/participants?page={n}").text)) for n in (1, 3, 99)]
+        assert rows == [2, 1, 1]
+
+
+def test_every_dashboard_page_reads_while_a_writer_holds_the_lock(server, settings):
+    """The dashboard's GETs read in read-only transactions (app/db.py), on a live server: on
+    SQLite every page answers while another process's connection holds the write lock (a
+    page that took it would wait out the 30 s busy timeout and fail); an export's one write
+    is its audit entry, before it streams; on both databases a write through a read-only
+    session is refused."""
+    import re
+    import sqlite3
+
+    from server_fixtures import admin_routes, complete_session
+    from sqlalchemy import text
+
+    from app.db import read_session_factory, sqlite_file
+    from app.main import create_app
+    from app.models import AuditEntry
+
+    with session_factory(settings.database_url)() as s:
+        create_user(s, "alice", "correct horse battery")
+        s.commit()
+    with httpx.Client(base_url=server, follow_redirects=True, timeout=60) as c:
+        complete_session(c, "LOCK1")
+    gets = sorted(path for method, path in set(admin_routes(create_app(settings)))
+                  if method == "GET")
+    assert len(gets) >= 12
+    with read_session_factory(settings.database_url)() as s, pytest.raises(Exception) as refused:
+        s.execute(text("UPDATE studies SET title = 'x'"))
+        s.commit()
+    assert "read" in str(refused.value).lower()  # "readonly database" / "read-only transaction"
+    with httpx.Client(base_url=server, timeout=20) as admin:
+        token = re.search(r'name="csrf" value="([^"]+)"', admin.get("/admin/login").text)[1]
+        assert admin.post("/admin/login", data={"csrf": token, "username": "alice",
+                                                "password": "correct horse battery"}
+                          ).status_code == 303
+        path = sqlite_file(settings.database_url)
+        holder = sqlite3.connect(path, isolation_level=None, timeout=1) if path else None
+        if holder is not None:  # PostgreSQL: readers never wait for writers (MVCC)
+            holder.execute("BEGIN IMMEDIATE")  # another process's writer, holding the lock
+        try:
+            for page in (g for g in gets if "/export" not in g):
+                assert admin.get(page).status_code == 200, page
+        finally:
+            if holder is not None:
+                holder.execute("ROLLBACK")
+                holder.close()
+        for export in (g for g in gets if "/export" in g):
+            assert admin.get(export).status_code == 200, export
+    with session_factory(settings.database_url)() as s:
+        assert s.scalar(select(func.count()).select_from(AuditEntry)
+                        .where(AuditEntry.action == "export")) == 2
