@@ -75,6 +75,8 @@ class Settings(BaseSettings):
     admin_items_per_page: int = 12
     #: Rows of the dashboard's participants list per page.
     admin_people_per_page: int = 50
+    #: Entries of the audit log per page.
+    admin_audit_per_page: int = 100
 
     @model_validator(mode="after")
     def _secret(self) -> Settings:

@@ -404,3 +404,30 @@ def test_every_dashboard_page_reads_while_a_writer_holds_the_lock(server, settin
     with session_factory(settings.database_url)() as s:
         assert s.scalar(select(func.count()).select_from(AuditEntry)
                         .where(AuditEntry.action == "export")) == 2
+
+
+@pytest.mark.server_env(LEGIBLE_ADMIN_AUDIT_PER_PAGE="3")
+def test_the_whole_audit_log_comes_a_page_at_a_time_newest_first(server, settings):
+    """Every entry, LEGIBLE_ADMIN_AUDIT_PER_PAGE a page, newest first (the page showed the
+    latest 500 and hid the rest)."""
+    import datetime as dt
+    import re
+
+    from app.models import AuditEntry
+
+    with session_factory(settings.database_url)() as s:
+        create_user(s, "alice", "correct horse battery")
+        base = dt.datetime(2026, 1, 1, tzinfo=dt.UTC)
+        s.add_all(AuditEntry(actor="alice", action="export", detail=f"entry-{k}",
+                             at=base + dt.timedelta(minutes=k)) for k in range(6))
+        s.commit()
+    with httpx.Client(base_url=server, timeout=30) as admin:
+        token = re.search(r'name="csrf" value="([^"]+)"', admin.get("/admin/login").text)[1]
+        admin.post("/admin/login", data={"csrf": token, "username": "alice",
+                                         "password": "correct horse battery"})  # entry 7
+        seen = []
+        for page in (1, 2, 3):
+            html = admin.get(f"/admin/audit?page={page}").text
+            assert f"Page {page} of 3" in html and "7 entries" in html
+            seen += re.findall(r"<td>(entry-\d|)</td></tr>", html)
+    assert seen == ["", "entry-5", "entry-4", "entry-3", "entry-2", "entry-1", "entry-0"]

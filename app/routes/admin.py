@@ -17,7 +17,7 @@ from collections.abc import Iterator
 from fastapi import APIRouter, Depends, HTTPException, Request
 from fastapi.responses import HTMLResponse, RedirectResponse, Response, StreamingResponse
 from pydantic import ValidationError
-from sqlalchemy import select
+from sqlalchemy import func, select
 
 from app.deps import (
     ADMIN_COOKIE,
@@ -311,12 +311,18 @@ def participants(request: Request, session: SessionDep, admin: AdminDep, study: 
                    sorts=dashboard.PERSON_SORTS, page=page, pages=pages, order=order)
 
 
-def paged(rows: list, page: int, size: int) -> tuple[int, int, list]:
-    """(page, pages, the rows of that page): pages count from 1, a page out of range shows
-    the nearest one."""
-    pages = max(1, -(-len(rows) // size))
+def page_bounds(total: int, page: int, size: int) -> tuple[int, int, int]:
+    """(page, pages, offset of its first row) for `total` rows, `size` a page: pages count
+    from 1, a page out of range shows the nearest one."""
+    pages = max(1, -(-total // size))
     page = min(max(page, 1), pages)
-    return page, pages, rows[(page - 1) * size:page * size]
+    return page, pages, (page - 1) * size
+
+
+def paged(rows: list, page: int, size: int) -> tuple[int, int, list]:
+    """(page, pages, the rows of that page) of a list read whole."""
+    page, pages, first = page_bounds(len(rows), page, size)
+    return page, pages, rows[first:first + size]
 
 
 @router.get("/studies/{study_name}/participants/{code}", response_class=HTMLResponse)
@@ -424,7 +430,15 @@ def export_zip(request: Request, admin: AdminDep, study: StudyDep,
 
 
 @router.get("/audit", response_class=HTMLResponse)
-def audit(request: Request, session: SessionDep, admin: AdminDep) -> Response:
-    entries = session.scalars(select(AuditEntry).order_by(AuditEntry.at.desc()).limit(500)).all()
+def audit(request: Request, session: SessionDep, admin: AdminDep, page: int = 1) -> Response:
+    """The whole audit log, newest first, Settings.admin_audit_per_page entries a page (it
+    showed the latest 500 and no more)."""
+    size = request.app.state.settings.admin_audit_per_page
+    total = session.scalar(select(func.count()).select_from(AuditEntry)) or 0
+    page, pages, first = page_bounds(total, page, size)
+    entries = session.scalars(select(AuditEntry).order_by(AuditEntry.at.desc(), AuditEntry.id.desc())
+                              .offset(first).limit(size)).all()
     names = dict(session.execute(select(Study.id, Study.name)).all())
-    return _render(request, "audit.html", admin=admin, entries=entries, names=names)
+    end_read(session)
+    return _render(request, "audit.html", admin=admin, entries=entries, names=names,
+                   page=page, pages=pages, total=total)
