@@ -38,12 +38,13 @@ async def get_session(request: Request) -> AsyncIterator[Session]:
 SessionDep = Annotated[Session, Depends(get_session)]
 
 
-def reads_only(request: Request) -> None:
+async def reads_only(request: Request) -> None:
     """A router's dependency (the dashboard's): its GET and HEAD requests get a read-only
     session (app/db.py `read_session_factory`), for the request and every dependency in it.
     A router's own dependencies are solved before its routes' parameters, so this runs
-    before `get_session`. A dashboard page that reads for a second then holds up no
-    participant's write; one that tried to write would fail in the tests."""
+    before `get_session`; async, so it costs no thread hop. A dashboard page that reads for
+    a second then holds up no participant's write; one that tried to write would fail in
+    the tests."""
     if request.method in ("GET", "HEAD"):
         request.state.read_only = True
 
