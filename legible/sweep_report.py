@@ -140,8 +140,10 @@ def across_seeds(table: pd.DataFrame, measure: str = "trajectory_ratio",
     return pd.DataFrame(rows)
 
 
-def verdict(table: pd.DataFrame, across: pd.DataFrame, targets: Targets = Targets()) -> list[str]:
-    """What holds and what does not, in words generated from the numbers."""
+def verdict(table: pd.DataFrame, across: pd.DataFrame, targets: Targets = Targets(),
+            planned: int | None = None) -> list[str]:
+    """What holds and what does not, in words generated from the numbers; with `planned`
+    seeds per method, a method with seeds to go is "open" unless the outcome is settled."""
     lines = []
     for method, rows in table.groupby("method", sort=False):
         n, met = len(rows), int(rows.meets.sum())
@@ -152,8 +154,11 @@ def verdict(table: pd.DataFrame, across: pd.DataFrame, targets: Targets = Target
                          f"{targets.collision_max:.0%}).")
             continue
         ok = met >= targets.seeds_needed
+        left = max(0, (planned or n) - n)
+        state = ("holds" if ok else "does not hold" if met + left < targets.seeds_needed
+                 else f"open, {left} seed(s) to go")
         lines.append(f"- {method}: {met} of {n} seeds meet every per-seed target "
-                     f"(needed {targets.seeds_needed}) — {'holds' if ok else 'does not hold'}.")
+                     f"(needed {targets.seeds_needed}) — {state}.")
     for _, r in across.iterrows():
         if math.isnan(r.iqm_low):
             lines.append(f"- {r.method}: IQM difference {r.iqm_diff:+.3f}; no interval yet "
@@ -307,7 +312,8 @@ def write_report(folder: Path, targets: Targets = Targets()) -> dict:
         else:
             md += ["No legible method and FastApp both have a finished seed yet.", ""]
             trajectory = across
-        md += ["## What holds", "", *verdict(table, trajectory, targets), ""]
+        md += ["## What holds", "",
+               *verdict(table, trajectory, targets, planned=len(spec.seeds)), ""]
         chosen = median_seeds(table)
         md += ["## The median seeds (the bundling rule)", "",
                "Per method, the seed whose difference is the median of its seeds "

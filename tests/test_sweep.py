@@ -206,3 +206,16 @@ def test_bundle_copies_the_median_seeds_and_refuses_an_unfinished_sweep(sweep, t
                        capture_output=True, text=True, timeout=300)
     assert r.returncode == 1 and "1 trial(s) of the sweep are not done" in r.stderr
     assert not (tmp_path / "x").exists()
+
+
+def test_the_verdict_is_open_while_the_outcome_can_still_change():
+    from legible.sweep_report import verdict
+
+    def table(meets: list[bool]) -> pd.DataFrame:
+        return pd.DataFrame({"method": ["effdist"] * len(meets), "meets": meets})
+
+    empty = pd.DataFrame()
+    assert "open, 3 seed(s) to go" in verdict(table([True, True]), empty, planned=5)[0]
+    assert "does not hold" in verdict(table([False, False]), empty, planned=5)[0]  # 3 left < 4
+    assert "holds" in verdict(table([True] * 4), empty, planned=5)[0]
+    assert "does not hold" in verdict(table([True, False]), empty)[0]  # no plan: as it is
