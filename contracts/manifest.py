@@ -11,11 +11,12 @@ Coordinates: pixels are continuous, origin at the image's top-left corner, x rig
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
 from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
+
+from contracts.resources import write_private
 
 MANIFEST_FILE = "manifest.json"
 #: Bumped whenever a field changes meaning; readers refuse other versions.
@@ -145,15 +146,8 @@ class Manifest(_Strict):
 
     def write_file(self, path: str | Path) -> Path:
         """Write the manifest to `path` atomically (a tracks-only set is one file)."""
-        path = Path(path)
-        tmp = path.with_name(path.name + ".tmp")
-        # Readable by its owner only (0600): it holds every clip's true goal and the seed.
-        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
-        os.fchmod(fd, 0o600)  # also when an older .tmp with looser bits was there
-        with os.fdopen(fd, "w") as f:
-            f.write(self.model_dump_json(by_alias=True))
-        os.replace(tmp, path)
-        return path
+        # readable by its owner only: it holds every clip's true goal and the seed
+        return write_private(path, self.model_dump_json(by_alias=True))
 
     def clip_files(self, folder: str | Path) -> dict[str, Path]:
         """Clip id → its video file."""

@@ -31,6 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from contracts.manifest import Camera, Clip, ClipSet, Manifest, Skipped
+from contracts.resources import write_private
 from training.config import CATEGORIES, EnvConfig, RenderConfig
 from training.recording import Controller, Episode, record
 from training.scenarios import scenario
@@ -328,9 +329,7 @@ def clip_set_seed(folder: str | Path) -> int:
         return int(pending.read_text())
     seed = study_seed()
     folder.mkdir(parents=True, exist_ok=True)
-    fd = os.open(pending, os.O_CREAT | os.O_WRONLY | os.O_TRUNC, 0o600)
-    with os.fdopen(fd, "w") as f:
-        f.write(str(seed))
+    write_private(pending, str(seed))
     return seed
 
 
