@@ -40,27 +40,13 @@ lint: install
 	$(BIN)/ruff check .
 	$(BIN)/mypy
 
-# Retrain the three bundled policies (README "Bundled policies"): all three at once, one
-# per process (about 50 min on 2 cores), into policies.new/, then evaluate each and measure
-# their legibility. Move policies.new/* to policies/ to bundle them. The options are
-# legible/policies.py's BUNDLED_RECIPE and METHOD_RECIPE (a test holds them together).
-POLICY_ARGS ?= --updates-per-iteration=60 --envs=32 --seed=1
-FASTAPP_ARGS ?= --iterations=4
-EFFDIST_ARGS ?= --iterations=4
-TRAJDIST_ARGS ?= --iterations=5 --shield-lookahead=1.2
+# Retrain the bundled policies (README "Bundled policies", "The sweep"): `legible sweep`
+# trains every default method by its recipe (contracts/methods.py, legible/policies.py),
+# 5 seeds each, on Ray into sweeps/bundled/ (resumable: rerun after a stop), evaluates and
+# measures every run, then copies each method's median seed to policies.new/. Move
+# policies.new/* to policies/ to bundle them.
 policies: install
-	rm -rf policies.new && mkdir -p policies.new
-	$(BIN)/legible train --reward fastapp $(POLICY_ARGS) $(FASTAPP_ARGS) --quiet \
-	  --out policies.new/fastapp > policies.new/fastapp.log 2>&1 & \
-	$(BIN)/legible train --reward effdist $(POLICY_ARGS) $(EFFDIST_ARGS) --quiet \
-	  --out policies.new/effdist > policies.new/effdist.log 2>&1 & \
-	$(BIN)/legible train --reward trajdist $(POLICY_ARGS) $(TRAJDIST_ARGS) --quiet \
-	  --out policies.new/trajdist > policies.new/trajdist.log 2>&1 & \
-	wait; tail -n 1 policies.new/*.log
-	for r in fastapp effdist trajdist; do \
-	  $(BIN)/legible evaluate policies.new/$$r --episodes 1000 --seed 0 --json; done
-	$(BIN)/python benchmarks/legibility.py --run fastapp=policies.new/fastapp \
-	  --run effdist=policies.new/effdist --run trajdist=policies.new/trajdist --episodes 0
+	$(BIN)/legible sweep --out sweeps/bundled --bundle policies.new
 
 bench: install
 	$(BIN)/python benchmarks/env_step.py

@@ -14,12 +14,12 @@ from typing import NoReturn
 
 import click
 
+from contracts import methods as registry
 from contracts.names import OBSERVERS
 
 # Only dataclasses: cheap to import, and the defaults in --help come from the config itself.
 from training.config import (
     BASES,
-    REWARDS,
     TRAIN_FIELDS,
     CurriculumConfig,
     RenderConfig,
@@ -55,7 +55,7 @@ def _interrupted(hint: str) -> NoReturn:
 #: place that ties the command line to the config; --help shows the config's defaults.
 TRAIN_OPTIONS: dict[str, tuple[str, object, str]] = {
     flag: (TRAIN_FIELDS[flag.replace("-", "_")], kind, text) for flag, kind, text in (
-    ("reward", click.Choice(list(REWARDS)),
+    ("reward", click.Choice(list(registry.trained_methods())),
      "Legibility reward of iterations 2+ (iteration 1 is always FastApp)."),
     ("omega", float, "Legibility weight ω (default: the paper's for the reward)."),
     ("iterations", int, "Iterations of Algorithm 1."),
@@ -341,7 +341,8 @@ def demo(host: str, port: int, data_dir: str, no_serve: bool) -> None:
     _choose_gl_backend()
     from legible.demo import prepare_demo
 
-    url, (user, password) = prepare_demo(data_dir, progress=True)
+    url, (user, password) = prepare_demo(data_dir, progress=True,
+                                         warn=lambda t: click.echo(f"note: {t}", err=True))
     click.echo(f"participant: http://{host}:{port}/s/demo")
     click.echo(f"admin:       http://{host}:{port}/admin  (user {user}, password {password})")
     if no_serve:
@@ -460,6 +461,27 @@ def export(study_name: str, out: str, include_pilot: bool, clips_dir: str | None
         except (LookupError, ManifestError) as exc:
             raise click.ClickException(str(exc)) from exc
     click.echo("wrote " + ", ".join(str(p) for p in paths.values()))
+
+
+def _method_list(ctx, param, value: str) -> tuple[str, ...]:
+    """--methods a,b: trained methods from the registry (contracts/methods.py), the
+    reference among them."""
+    names = tuple(dict.fromkeys(v.strip() for v in value.split(",") if v.strip()))
+    known = registry.trained_methods()
+    unknown = [n for n in names if n not in known]
+    if unknown or registry.CONTROL not in names:
+        raise click.BadParameter(
+            (f"unknown: {', '.join(unknown)}; " if unknown else "")
+            + f"the methods come from {', '.join(known)} and include {registry.CONTROL} "
+              "(the reference)", param_hint="--methods")
+    return names
+
+
+def _methods_option(help_text: str):
+    """The --methods option of the commands that compare methods; default: the registry's."""
+    return click.option("--methods", default=",".join(
+        m for m in registry.default_methods() if registry.get(m).trained), show_default=True,
+        callback=_method_list, help=help_text)
 
 
 def _observer_list(ctx, param, value: str) -> tuple[str, ...]:
@@ -680,8 +702,9 @@ def simulate(url, study_name, participants, clips, observers, noise, motor_noise
 @main.command()
 @click.option("--out", required=True, type=click.Path(file_okay=False),
               help="Output folder: every stage's results, and report.md / report.html.")
+@_methods_option("Methods to compare, comma-separated (FastApp is the reference).")
 @click.option("--train", is_flag=True,
-              help="Retrain the three policies first: a sweep of --seeds seeds per method "
+              help="Retrain the policies first: a sweep of --seeds seeds per method "
                    "(the bundled recipe, OUT/sweep/), each method's median seed in OUT/runs/.")
 @click.option("--seeds", default=1, show_default=True,
               help="With --train: training seeds per method (1..K); the report gives the "
@@ -709,7 +732,7 @@ def simulate(url, study_name, participants, clips, observers, noise, motor_noise
 @click.option("--workers", default=max(1, (os.cpu_count() or 1)), show_default=True,
               help="Processes for evaluation and rendering.")
 @click.option("--quiet", is_flag=True, help="No progress bars.")
-def reproduce(out, train, seeds, per_category, participants, observers, episodes, db_url, seed,
+def reproduce(out, methods, train, seeds, per_category, participants, observers, episodes, db_url, seed,
               delay, noise, motor_noise, careless, dropout, power_simulations, workers,
               quiet) -> None:
     """The paper's Section V end to end: evaluate, render, run a bot study on the real
@@ -725,10 +748,12 @@ def reproduce(out, train, seeds, per_category, participants, observers, episodes
     try:
         if seeds != 1 and not train:
             raise click.BadParameter("--seeds needs --train", param_hint="--seeds")
-        config = ReproduceConfig(Path(out), train, per_category, seeds, participants,
-                                 observers, episodes, db_url, seed, workers, delay, noise,
-                                 motor_noise, careless, dropout, power_simulations,
-                                 progress=not quiet)
+        config = ReproduceConfig(
+            Path(out), train, methods, per_category=per_category, seeds=seeds,
+            participants=participants, observers=observers, episodes=episodes, db_url=db_url,
+            seed=seed, workers=workers, delay_s=delay, noise=noise, motor_noise_px=motor_noise,
+            careless=careless, dropout=dropout, power_simulations=power_simulations,
+            progress=not quiet)
         files = Reproduction(config).run_all()
     except (ReproduceError, ValueError) as exc:
         raise click.ClickException(str(exc)) from exc
@@ -771,7 +796,7 @@ def _run_source(spec: str):
         ckpt = latest_checkpoint(run)
     except RunError as exc:
         raise click.BadParameter(str(exc), param_hint="--run") from exc
-    physics = dataclasses.replace(config.env, reward="fastapp", omega=None)
+    physics = dataclasses.replace(config.env, reward=registry.CONTROL, omega=None)
     if physics != EnvConfig():
         raise click.BadParameter(f"{run} was trained in another scene/physics config than the "
                                  "clip sets are rendered in", param_hint="--run")
@@ -910,8 +935,7 @@ def _option_value(text: str):
 @main.command()
 @click.option("--out", required=True, type=click.Path(file_okay=False),
               help="Sweep folder: runs/, sweep.json, report.md / report.html, summary.json.")
-@click.option("--methods", default=",".join(REWARDS), show_default=True,
-              help="Methods to train, comma-separated (FastApp is the reference).")
+@_methods_option("Methods to train, comma-separated (FastApp is the reference).")
 @click.option("--seeds", default="1-5", show_default=True, help="Training seeds: 1-5 or 1,2,7.")
 @click.option("--recipe", "recipe_file", type=click.Path(exists=True, dir_okay=False),
               help="JSON file {\"recipe\": {...}, \"method_recipe\": {METHOD: {...}}} of "
@@ -945,6 +969,7 @@ def sweep(out, methods, seeds, recipe_file, overrides, episodes, eval_seeds, tes
     """
     from pathlib import Path
 
+    from legible.policies import method_recipe
     from legible.sweep import TEST_SEED, SweepError, SweepSpec, run_sweep
     from legible.sweep_report import write_report
     from training.joint import RunError
@@ -957,14 +982,10 @@ def sweep(out, methods, seeds, recipe_file, overrides, episodes, eval_seeds, tes
         click.echo(f"report: {folder / 'report.md'}")
         _bundle(folder, bundle_dir)
         return
-    spec = SweepSpec(methods=tuple(m.strip() for m in methods.split(",")),
+    spec = SweepSpec(methods=methods, method_recipe=method_recipe(methods),
                      seeds=_int_list(seeds), episodes=episodes, eval_seeds=_int_list(eval_seeds),
                      test_seed=TEST_SEED if test_seed is None else test_seed,
                      per_category=per_category)
-    unknown = set(spec.methods) - set(REWARDS)
-    if unknown or "fastapp" not in spec.methods:
-        raise click.BadParameter(f"methods must include fastapp and come from "
-                                 f"{', '.join(REWARDS)}", param_hint="--methods")
     if recipe_file:
         data = json.loads(Path(recipe_file).read_text())
         spec = dataclasses.replace(spec, recipe=data.get("recipe", spec.recipe),

@@ -4,7 +4,9 @@ It orchestrates training/ (rendering) and app/ (database, study), so it lives in
 command-line layer, the only one that may import both.
 
 The clips come from the bundled policies (policies/<method>/, see README "Bundled
-policies") when all of them are present, else from the scripted controller. The admin
+policies") of every default method that has one (contracts/methods.py); the methods
+without one are named on the console, and with none at all the scripted controller stands
+in. The admin
 password is generated on the first run and kept in `<data>/admin_password` (mode 600), so
 every later run can print it again.
 """
@@ -21,7 +23,7 @@ from app.db import session_factory, upgrade
 from app.models import AdminUser, Study
 from app.services.accounts import create_user, reset_password
 from app.services.studies import create_study
-from legible.policies import BUNDLED, complete, policy_sources
+from legible.policies import BUNDLED, missing, run_source, trained_defaults
 from study.protocol import StudyConfig
 
 ADMIN_USER = "admin"
@@ -36,14 +38,21 @@ DEMO = {
 }
 
 
-def demo_sources() -> list:
-    """The bundled policies when all are present; the scripted controller otherwise."""
+def demo_sources(warn=lambda text: None) -> list:
+    """The bundled policy of every default method that has one; the scripted controller
+    when none has. `warn` is told which methods are left out, and why."""
     from training.clips import Source
     from training.controllers import ScriptedController
 
-    if complete(BUNDLED):
-        return policy_sources(BUNDLED, "bundled")
-    return [Source("scripted", "controller:scripted", ScriptedController)]
+    absent = missing(BUNDLED)
+    present = [m for m in trained_defaults() if m not in absent]
+    if absent:
+        warn(f"no bundled policy for {', '.join(absent)} in {BUNDLED} (train one: README "
+             f"\"Bundled policies\"); " + ("the demo shows the others" if present else
+                                             "the demo shows the scripted reach instead"))
+    if not present:
+        return [Source("scripted", "controller:scripted", ScriptedController)]
+    return [run_source(BUNDLED / m, "bundled", m) for m in present]
 
 
 def scenes_per_category(methods: int) -> int:
@@ -67,7 +76,8 @@ def demo_admin(url: str, data: Path) -> tuple[str, str]:
     return ADMIN_USER, password
 
 
-def prepare_demo(data_dir: str | Path, progress: bool = False) -> tuple[str, tuple[str, str]]:
+def prepare_demo(data_dir: str | Path, progress: bool = False,
+                 warn=lambda text: None) -> tuple[str, tuple[str, str]]:
     """Render the demo clips (once), migrate the database, create the study and the admin;
     returns the database URL and the admin's (name, password). Call
     `training.video.select_gl_backend` first, before anything imports mujoco."""
@@ -76,7 +86,7 @@ def prepare_demo(data_dir: str | Path, progress: bool = False) -> tuple[str, tup
 
     data = Path(data_dir)
     clips = data / "clips"
-    sources = demo_sources()
+    sources = demo_sources(warn)
     bar = tqdm if progress else None
     build_clip_set(sources, "demo", clips, per_category=scenes_per_category(len(sources)),
                    seed=0, workers=2, progress=bar)

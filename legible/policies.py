@@ -1,30 +1,32 @@
-"""The three trained policies as clip sources: the bundled ones, or a folder of runs.
+"""The trained policies as clip sources: the bundled ones, or a folder of runs.
 
-`legible demo` and `legible reproduce` render from the same three runs (README, "Bundled
-policies"); the clip identity names each run's checkpoint, so a retrained run is rendered
-again and an unchanged one is not.
+`legible demo` and `legible reproduce` render from one run per default method (README,
+"Bundled policies"); the clip identity names each run's checkpoint, so a retrained run is
+rendered again and an unchanged one is not.
 """
 
 from __future__ import annotations
 
 from functools import partial
 from pathlib import Path
+from typing import Any
 
-from contracts.names import METHODS
+from contracts import methods
 from contracts.resources import shipped_folder
 
 #: The bundled policies (README "Bundled policies"), in the checkout or the installed wheel.
 BUNDLED = shipped_folder("legible", "policies")
 
-#: How the bundled policies were trained (`make policies` passes the same options, a test
-#: holds the two together): `legible train` options shared by all three (60 PPO updates per
-#: iteration of Algorithm 1, 32 envs, seed 1) and each method's own. TrajDist trains with
-#: the safety shield looking 1.2 s ahead (ResidualConfig.shield_lookahead_s; 1 s collided
-#: in 2.3 % of random scenarios) and one iteration more, which its bend needs under it.
-BUNDLED_RECIPE = {"updates_per_iteration": 60, "envs": 32, "seed": 1}
-METHOD_RECIPE: dict[str, dict[str, float]] = {
-    "fastapp": {"iterations": 4}, "effdist": {"iterations": 4},
-    "trajdist": {"iterations": 5, "shield_lookahead": 1.2}}
+#: How the bundled policies were trained: the `legible train` options every method shares
+#: (60 PPO updates per iteration of Algorithm 1, 32 envs, seed 1); each method adds its own
+#: (`MethodSpec.recipe`, contracts/methods.py).
+BUNDLED_RECIPE: dict[str, Any] = {"updates_per_iteration": 60, "envs": 32, "seed": 1}
+
+
+def method_recipe(names: tuple[str, ...] | None = None) -> dict[str, dict[str, Any]]:
+    """Each method's own training options, from its declaration."""
+    return {m: dict(methods.get(m).recipe) for m in (names or methods.default_methods())
+            if methods.get(m).trained}
 
 
 def recipe_args(options: dict[str, float]) -> list[str]:
@@ -32,9 +34,14 @@ def recipe_args(options: dict[str, float]) -> list[str]:
     return [f"--{k.replace('_', '-')}={v}" for k, v in options.items()]
 
 
-def complete(root: Path) -> bool:
-    """Whether `root` holds a trained run for every method."""
-    return all((root / m / "config.json").exists() for m in METHODS)
+def missing(root: Path) -> list[str]:
+    """The default methods without a trained run in `root`."""
+    return [m for m in trained_defaults() if not (root / m / "config.json").exists()]
+
+
+def trained_defaults() -> tuple[str, ...]:
+    """The default methods that are trained policies (one run each in a policies folder)."""
+    return tuple(m for m in methods.default_methods() if methods.get(m).trained)
 
 
 def run_source(run: Path, tag: str, method: str):
@@ -48,6 +55,6 @@ def run_source(run: Path, tag: str, method: str):
                           f"{run_digest(run)}", partial(TrainedPolicy, run))
 
 
-def policy_sources(root: Path, tag: str) -> list:
-    """One clip source per method, from the runs root/<method>."""
-    return [run_source(root / m, tag, m) for m in METHODS]
+def policy_sources(root: Path, tag: str, names: tuple[str, ...] | None = None) -> list:
+    """One clip source per method (the trained defaults unless named), from root/<method>."""
+    return [run_source(root / m, tag, m) for m in (names or trained_defaults())]

@@ -37,13 +37,15 @@ from pathlib import Path
 import pandas as pd
 from tqdm import tqdm
 
-from contracts.names import CATEGORIES, METHODS
+from contracts import methods as registry
+from contracts.names import CATEGORIES
 from legible.policies import (
     BUNDLED,
     BUNDLED_RECIPE,
-    METHOD_RECIPE,
-    complete,
+    method_recipe,
+    missing,
     policy_sources,
+    trained_defaults,
 )
 
 #: Scenario seed of the Section V evaluation (`legible evaluate`'s default): the clip set
@@ -83,6 +85,8 @@ class ReproduceError(RuntimeError):
 class ReproduceConfig:
     out: Path
     train: bool = False
+    #: The methods compared (trained policies; the registry's defaults unless named).
+    methods: tuple[str, ...] = field(default_factory=trained_defaults)
     per_category: int = 30
     #: Training seeds per method with --train (1, 2, ..., seeds).
     seeds: int = 1
@@ -102,8 +106,13 @@ class ReproduceConfig:
     progress: bool = True
 
     def __post_init__(self) -> None:
-        if self.per_category < len(METHODS):
-            raise ReproduceError(f"--per-category must be at least {len(METHODS)}: a session "
+        if registry.CONTROL not in self.methods:
+            raise ReproduceError(f"--methods must include {registry.CONTROL}, the reference")
+        for method in self.methods:
+            if not registry.get(method).trained:
+                raise ReproduceError(f"{method} is not a trained method")
+        if self.per_category < len(self.methods):
+            raise ReproduceError(f"--per-category must be at least {len(self.methods)}: a session "
                                  "shows no scene twice, so each block needs scenes of its own")
         if self.participants < 1 or self.episodes < 1 or self.seeds < 1:
             raise ReproduceError("--participants, --episodes and --seeds must be positive")
@@ -111,7 +120,7 @@ class ReproduceConfig:
     @property
     def clips_per_category(self) -> int:
         """Clips per category in a block: the paper's 5, fewer where the set is smaller."""
-        return min(5, self.per_category // len(METHODS))
+        return min(5, self.per_category // len(self.methods))
 
 
 class Reproduction:
@@ -193,7 +202,7 @@ class Reproduction:
         from training.joint import latest_checkpoint, run_digest
 
         runs = {m: f"{latest_checkpoint(self.runs / m).iteration}:{run_digest(self.runs / m)}"
-                for m in METHODS}
+                for m in self.config.methods}
         if self.state.setdefault("policies", runs) != runs:
             raise ReproduceError(f"{self.out} was made with other policies than "
                                  f"{self.runs}; reproduce into another --out")
@@ -201,16 +210,18 @@ class Reproduction:
 
     def policies(self) -> None:
         if not self.config.train:
-            if not complete(BUNDLED):
-                raise ReproduceError(f"the bundled policies are missing from {BUNDLED}; "
-                                     "retrain them with --train")
+            absent = [m for m in missing(BUNDLED) if m in self.config.methods]
+            if absent:
+                raise ReproduceError(f"no bundled policy for {', '.join(absent)} in {BUNDLED};"
+                                     " retrain with --train")
             return
         from legible.sweep import SweepSpec, run_sweep
         from legible.sweep_report import bundle, write_report
 
-        spec = SweepSpec(methods=tuple(METHODS), seeds=tuple(range(1, self.config.seeds + 1)),
+        spec = SweepSpec(methods=self.config.methods,
+                         seeds=tuple(range(1, self.config.seeds + 1)),
                          recipe=dict(BUNDLED_RECIPE),
-                         method_recipe={m: dict(METHOD_RECIPE[m]) for m in METHODS},
+                         method_recipe=method_recipe(self.config.methods),
                          episodes=max(1, self.config.episodes // 2),
                          per_category=self.config.per_category)
         errors = run_sweep(self.sweep, spec, max_cpus=self.config.workers,
@@ -236,7 +247,7 @@ class Reproduction:
                                      f"CI]: {spread}" if spread else ""))
 
     def evaluate(self) -> None:
-        """The three methods at once, one process each (as many as --workers allow)."""
+        """Every method at once, one process each (as many as --workers allow)."""
         import multiprocessing
         from concurrent.futures import ProcessPoolExecutor
 
@@ -247,7 +258,7 @@ class Reproduction:
             stored = json.loads(path.read_text()) if path.exists() else {}
             return all(stored.get(k) == v for k, v in want.items())
 
-        todo = [m for m in METHODS if not done(folder / f"{m}.json")]
+        todo = [m for m in self.config.methods if not done(folder / f"{m}.json")]
         if not todo:
             return
         with ProcessPoolExecutor(min(len(todo), self.config.workers),
@@ -263,7 +274,8 @@ class Reproduction:
         from training.controllers import ScriptedController
 
         bar = tqdm if self.config.progress else None
-        build_clip_set(policy_sources(self.runs, "retrained" if self.config.train else "bundled"),
+        build_clip_set(policy_sources(self.runs, "retrained" if self.config.train else "bundled",
+                                      self.config.methods),
                        "study", self.clips, per_category=self.config.per_category, seed=seed,
                        workers=self.config.workers, progress=bar)
         practice = Source("practice", "controller:scripted", ScriptedController)
@@ -291,7 +303,7 @@ class Reproduction:
                     "name": name, "title": f"Reproduction ({observer} bots)",
                     "clip_sets": ["study"], "practice_set": "practice", "practice_clips": 1,
                     "clips_per_category": self.config.clips_per_category,
-                    "methods": list(METHODS), "target_participants": self.config.participants,
+                    "methods": list(self.config.methods), "target_participants": self.config.participants,
                     # bots do not wait out the clips; their views are kept and flagged
                     "fast_completion": "flag"})
                 try:
@@ -299,6 +311,12 @@ class Reproduction:
                 except StudyError as exc:
                     raise ReproduceError(str(exc)) from exc
             session.commit()
+
+    def _predictor_run(self) -> Path:
+        """The run whose motion predictor the seq2seq observer uses: that of a method whose
+        reward reads the forecast (TrajDist), which trained it hardest; else the first's."""
+        reads = [m for m in self.config.methods if registry.get(m).needs_predictions]
+        return self.runs / (reads or list(self.config.methods))[0]
 
     def bots(self) -> None:
         import asyncio
@@ -315,7 +333,7 @@ class Reproduction:
             for observer in todo:
                 cfg = BotConfig(
                     (observer,), ObserverConfig(reaction_delay_s=self.config.delay_s,
-                                                predictor=str(self.runs / "trajdist")),
+                                                predictor=str(self._predictor_run())),
                     self.config.noise, self.config.motor_noise_px, self.config.careless,
                     self.config.dropout, seed=self.state["seed"])
                 with tqdm(total=self.config.participants, unit="bot", desc=f"{observer} bots",
@@ -406,7 +424,7 @@ class Reproduction:
 
         folder = self.out / "figures"
         folder.mkdir(exist_ok=True)
-        agents = [TrainedPolicy(self.runs / m) for m in METHODS]
+        agents = [TrainedPolicy(self.runs / m) for m in self.config.methods]
         for category in CATEGORIES:
             path = folder / f"fig6_{category}.png"
             if path.exists():
@@ -417,7 +435,7 @@ class Reproduction:
                 if all(e.outcome == "success" for e in episodes.values()):
                     break
             plot_paths(episodes, path)
-        for method in METHODS:
+        for method in self.config.methods:
             curves = self.runs / method / "training.png"
             if curves.exists():
                 shutil.copyfile(curves, folder / f"fig7_{method}.png")
@@ -432,7 +450,7 @@ class Reproduction:
             analyses[observer] = self._analysed(folder / "export")
             power[observer] = pd.read_csv(folder / "power.csv")
         evaluations = {m: json.loads((self.out / "evaluation" / f"{m}.json").read_text())
-                       for m in METHODS}
+                       for m in self.config.methods}
         stage = self.state.get("stage_seconds", {})
         facts = {"policies": self._policies_fact(),
                  "clip seed": self.state["seed"], "per category": self.config.per_category,
@@ -443,7 +461,7 @@ class Reproduction:
                  **{f"stage {k} (s)": stage[k] for k in STAGES if k in stage}}
         figures = {
             "Fig. 6: one scenario per category": [f"figures/fig6_{c}.png" for c in CATEGORIES],
-            "Fig. 7: training curves": [f"figures/fig7_{m}.png" for m in METHODS
+            "Fig. 7: training curves": [f"figures/fig7_{m}.png" for m in self.config.methods
                                         if (self.out / "figures" / f"fig7_{m}.png").exists()],
             "Box plots": [f"analysis/{o}/box_{m}.png" for o in self.config.observers
                           for m in ("trajectory_ratio", "time_ratio", "legibility")

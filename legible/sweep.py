@@ -37,7 +37,7 @@ from functools import partial
 from pathlib import Path
 from typing import Any
 
-from legible.policies import BUNDLED_RECIPE, METHOD_RECIPE
+from legible.policies import BUNDLED_RECIPE, method_recipe, trained_defaults
 
 SPEC_FILE = "sweep.json"
 #: The study test set's seed: no choice of this project was made on it (the README's
@@ -56,12 +56,12 @@ class SweepError(ValueError):
 class SweepSpec:
     """What a sweep trains and how it measures; stored as sweep.json."""
 
-    methods: tuple[str, ...] = ("fastapp", "effdist", "trajdist")
+    methods: tuple[str, ...] = field(default_factory=trained_defaults)
     seeds: tuple[int, ...] = (1, 2, 3, 4, 5)
     #: Training options shared by every method and each method's own (TRAIN_FIELDS names).
     recipe: dict[str, Any] = field(default_factory=lambda: dict(BUNDLED_RECIPE))
-    method_recipe: dict[str, dict[str, Any]] = field(
-        default_factory=lambda: {m: dict(o) for m, o in METHOD_RECIPE.items()})
+    #: Defaults to the recipes of the trained default methods (contracts/methods.py).
+    method_recipe: dict[str, dict[str, Any]] = field(default_factory=method_recipe)
     episodes: int = 1000
     eval_seeds: tuple[int, ...] = EVAL_SEEDS
     test_seed: int = TEST_SEED
@@ -141,18 +141,23 @@ def _measure(sources: list, out: Path, spec: SweepSpec) -> None:
         os.replace(tmp, legibility)
 
 
-def run_trial(folder: str, method: str, seed: int, threads: int = 1) -> dict:
+def run_trial(folder: str, method: str, seed: int, threads: int = 1,
+              extra_methods: tuple = ()) -> dict:
     """Train (or finish training) one run, evaluate it and measure its legibility; every
-    stage resumes from its files. Returns trial.json's content."""
+    stage resumes from its files. Returns trial.json's content. `extra_methods` are the
+    methods the driver registered at run time (a worker process has only the built-in ones
+    and those of installed packages)."""
     import torch
     from filelock import FileLock
 
+    from contracts import methods as registry
     from legible.policies import run_source
     from training.config import train_config
     from training.evaluate import evaluate
     from training.joint import keep_final_checkpoint, read_config, start_run, train
     from training.policy import TrainedPolicy
 
+    registry.adopt(extra_methods)
     torch.set_num_threads(threads)
     root = Path(folder)
     spec = SweepSpec.from_json(json.loads((root / SPEC_FILE).read_text()))
@@ -297,6 +302,8 @@ def run_sweep(folder: Path, spec: SweepSpec, address: str | None = None,
     `address` names a running cluster (`ray start --head` prints it)."""
     import ray
 
+    from contracts import methods as registry
+
     echo = echo or (lambda text: print(text, file=sys.stderr, flush=True))
     spec = open_sweep(folder, spec)
     root = str(folder.resolve())
@@ -311,7 +318,7 @@ def run_sweep(folder: Path, spec: SweepSpec, address: str | None = None,
     for method, seed in spec.trials():
         if trial_status(folder, spec, method, seed).stage != "done":
             ref = trial.options(num_cpus=cpus_per_trial, max_retries=0).remote(
-                root, method, seed, cpus_per_trial)
+                root, method, seed, cpus_per_trial, registry.extras())
             pending[ref] = trial_name(method, seed)
     if not (folder / "baseline" / "legibility.csv").exists():
         pending[baseline.options(num_cpus=1).remote(root)] = BASELINE

@@ -15,8 +15,8 @@ from importlib.resources import files
 import numpy as np
 import pandas as pd
 
+from contracts import methods as registry
 from contracts.exports import MEASURE_LABELS
-from contracts.names import METHODS
 
 
 @dataclass(frozen=True)
@@ -57,24 +57,32 @@ COMPARISON_COLUMNS = ["measure", "method", "observer", "paper_M", "paper_SD", "o
 
 
 def _ours_ordering(table2: pd.DataFrame, measure: str) -> list[str] | None:
-    rows = table2[(table2.measure == measure) & table2.method.isin(METHODS)]
-    if len(rows) < len(METHODS) or rows["M"].isna().any():
+    """Our ranking of the paper's methods (others take no part in its ordering)."""
+    paper_methods = registry.paper_methods()
+    rows = table2[(table2.measure == measure) & table2.method.isin(paper_methods)]
+    if len(rows) < len(paper_methods) or rows["M"].isna().any():
         return None
     return list(rows.sort_values("M", ascending=False, kind="stable")["method"])
+
+
+def _methods(papers, ours) -> list[str]:
+    """The paper's methods, then those only we have, in registry order."""
+    return registry.order([*papers, *ours])
 
 
 def comparison(table2: pd.DataFrame, observer: str) -> pd.DataFrame:
     """One row per (measure, method) of the paper: its M and SD beside ours.
 
     `ordering_holds` is per measure: whether our methods rank by mean as the paper's do
-    (all three, highest to lowest); blank where we lack a method or a measure."""
+    (all three, highest to lowest); blank where we lack a method or a measure. A method
+    the paper does not have gets a row of ours alone (the paper's cells blank)."""
     paper = paper_results()
     rows = []
     for measure in [m for m in MEASURE_LABELS if m in paper.table2]:
         ours = _ours_ordering(table2, measure)
         holds = None if ours is None else ours == paper.ordering(measure)
-        for method in METHODS:
-            pm, psd, _ = paper.table2[measure][method]
+        for method in _methods(paper.table2[measure], table2.method):
+            pm, psd, _ = paper.table2[measure].get(method, (np.nan, np.nan, np.nan))
             row = table2[(table2.measure == measure) & (table2.method == method)]
             have = len(row) == 1
             rows.append({"measure": measure, "method": method, "observer": observer,
@@ -91,8 +99,8 @@ def length_ratios(evaluations: dict[str, dict]) -> pd.DataFrame:
     (the paper: EffDist 1.40×, TrajDist 1.27×)."""
     paper = paper_results()
     rows = []
-    for method in METHODS:
-        pm, psd = paper.length_ratio[method]
+    for method in _methods(paper.length_ratio, evaluations):
+        pm, psd = paper.length_ratio.get(method, (np.nan, np.nan))
         ev = evaluations.get(method, {})
         ours = ev.get("length_ratio_mean", np.nan)
         rows.append({"method": method, "paper_M": pm, "paper_SD": psd,

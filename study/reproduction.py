@@ -6,6 +6,7 @@ tables), so the report regenerates byte for byte from the same folder.
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -13,8 +14,8 @@ from pathlib import Path
 import pandas as pd
 from jinja2 import Environment, PackageLoader, select_autoescape
 
+from contracts import methods as registry
 from contracts.exports import MEASURE_LABELS, OBJECTIVE
-from contracts.names import METHODS
 from study.paper import comparison, length_ratios, paper_results
 from study.power import shown
 from study.report import Analysis, fmt_p, fmt_value, markdown_table
@@ -42,15 +43,26 @@ def comparison_table(run: Run) -> pd.DataFrame:
                      ignore_index=True)
 
 
+def _methods(run: Run) -> list[str]:
+    """The paper's methods and any others this run has, in registry order."""
+    ours = {m for a in run.analyses.values() for m in a.table2.method} | set(run.evaluations)
+    return registry.order([*registry.paper_methods(), *ours])
+
+
+def _pairs(methods) -> list[tuple[str, str]]:
+    return list(itertools.combinations(methods, 2))
+
+
 def _table2_side_by_side(run: Run) -> pd.DataFrame:
     paper = paper_results()
     rows = []
     for measure in MEASURE_LABELS:
-        for method in METHODS:
+        for method in _methods(run):
             digits = 3 if measure.endswith("_ratio") else 2  # as the paper prints them
-            pm, psd, _ = paper.table2[measure][method]
+            cell = paper.table2[measure].get(method)
             row = {"Measure": MEASURE_LABELS[measure], "Method": display_name(method),
-                   "paper": f"{pm:.{digits}f} ({psd:.{digits}f})"}
+                   "paper": "–" if cell is None else f"{cell[0]:.{digits}f} "
+                                                      f"({cell[1]:.{digits}f})"}
             for observer, a in run.analyses.items():
                 d = a.table2[(a.table2.measure == measure) & (a.table2.method == method)]
                 row[observer] = ("–" if d.empty or math.isnan(d.M.iloc[0]) else
@@ -60,14 +72,11 @@ def _table2_side_by_side(run: Run) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-PAIRS = [("fastapp", "effdist"), ("fastapp", "trajdist"), ("effdist", "trajdist")]
-
-
 def _table3_side_by_side(run: Run) -> pd.DataFrame:
     paper = paper_results()
     rows = []
     for measure in MEASURE_LABELS:
-        for x, y in PAIRS:
+        for x, y in _pairs(_methods(run)):
             row = {"Measure": MEASURE_LABELS[measure],
                    "Pair": f"{display_name(x)} vs. {display_name(y)}",
                    "paper": paper.p(measure, x, y)}
@@ -86,11 +95,12 @@ def findings(run: Run) -> list[str]:
     paper = paper_results()
     out = []
     ratios = length_ratios(run.evaluations)
-    if ratios["ours_M"].notna().all():
+    ratios = ratios[ratios.method.isin(registry.paper_methods())]
+    if len(ratios) == len(registry.paper_methods()) and ratios["ours_M"].notna().all():
         ours = {r.method: r.ours_vs_fastapp for r in ratios.itertuples()}
         theirs = {r.method: r.paper_vs_fastapp for r in ratios.itertuples()}
-        order_ours = sorted(METHODS, key=lambda m: -ours[m])
-        order_paper = sorted(METHODS, key=lambda m: -theirs[m])
+        order_ours = sorted(ours, key=lambda m: -ours[m])
+        order_paper = sorted(theirs, key=lambda m: -theirs[m])
         out.append(
             f"Path length / start–goal distance: EffDist ×{ours['effdist']:.2f} and TrajDist "
             f"×{ours['trajdist']:.2f} FastApp's (paper ×{theirs['effdist']:.2f} and "
@@ -111,7 +121,7 @@ def findings(run: Run) -> list[str]:
         agree: list[str] = []
         disagree: list[str] = []
         for measure in OBJECTIVE:
-            for x, y in PAIRS:
+            for x, y in _pairs(registry.paper_methods()):
                 significant = _paper_significant(paper.p(measure, x, y))
                 p = pair_p(a.table3, measure, x, y)
                 name = f"{MEASURE_LABELS[measure]} {display_name(x)}–{display_name(y)}"

@@ -13,18 +13,27 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
+from contracts import methods as registry
 from contracts.manifest import Camera, Clip, ClipSet, Frame, Manifest
-from contracts.names import CATEGORIES, METHODS
+from contracts.names import CATEGORIES
 from study.tidy import LIKERT_SCALES
 
-#: Mean share of the motion elapsed before the right guess, per method (lower: more legible).
+#: Mean share of the motion elapsed before the right guess, per method (lower: more
+#: legible), and the mean Likert answer: the paper's ordering planted for its methods; any
+#: other method gets the middle profile (`profile`).
 SETTLE = {"fastapp": 0.7, "effdist": 0.5, "trajdist": 0.45}
 LIKERT_MEAN = {"fastapp": 2.9, "effdist": 3.8, "trajdist": 4.0}
-assert tuple(SETTLE) == tuple(LIKERT_MEAN) == METHODS
+OTHER = (0.55, 3.5)
 
 
-def make_clips(per_method: int = 30, methods=METHODS, fps: int = 30, seed: int = 0) -> Manifest:
+def profile(method: str) -> tuple[float, float]:
+    """(settle share, mean Likert answer) of a method's simulated participants."""
+    return SETTLE.get(method, OTHER[0]), LIKERT_MEAN.get(method, OTHER[1])
+
+
+def make_clips(per_method: int = 30, methods=None, fps: int = 30, seed: int = 0) -> Manifest:
     """A manifest of straight reaches (no video files: the analysis reads only the tracks)."""
+    methods = list(methods or registry.paper_methods())
     rng = np.random.default_rng(seed)
     clips = []
     hold = 0.5
@@ -84,7 +93,7 @@ def make_sessions(manifest: Manifest, participants: int = 15, views_per_particip
                 views.append({"participant": pid, "clip": clip.id, "view": view,
                               "block": block, "view_status": status})
                 d = clip.duration_s
-                settle = float(np.clip(rng.normal(SETTLE[method], 0.2), 0.02, 1.2)) * d
+                settle = float(np.clip(rng.normal(profile(method)[0], 0.2), 0.02, 1.2)) * d
                 n = max(1, int(rng.poisson(strokes_per_view)))
                 first = float(rng.uniform(0.1, max(0.2, settle)))
                 settle = max(settle, first + 0.1)
@@ -99,7 +108,7 @@ def make_sessions(manifest: Manifest, participants: int = 15, views_per_particip
                                     "stroke": k, "start_s": start, "end_s": end,
                                     "goal": goal, "n_points": 24})
             for item, scale in LIKERT_SCALES.items():
-                value = int(np.clip(round(rng.normal(LIKERT_MEAN[method], 0.9)), 1, 5))
+                value = int(np.clip(round(rng.normal(profile(method)[1], 0.9)), 1, 5))
                 likert.append({"participant": pid, "method": method, "item": item,
                                "scale": scale, "value": value})
     return pd.DataFrame(strokes), pd.DataFrame(views), pd.DataFrame(likert)

@@ -14,21 +14,19 @@ from dataclasses import asdict, dataclass
 import numpy as np
 import pandas as pd
 
+from contracts import methods as registry
 from contracts.exports import MEASURE_LABELS, OBJECTIVE
-from contracts.names import DISPLAY_NAMES, METHODS
 from study.stats import describe, holm, normality, rank_sum
 
 LABELS = MEASURE_LABELS
 
 
 def method_order(names) -> list[str]:
-    """The paper's methods in its order; other names follow alphabetically."""
-    names = sorted(set(map(str, names)))
-    return [m for m in METHODS if m in names] + [m for m in names if m not in METHODS]
+    """Registered methods in registry order (the paper's first); others alphabetically."""
+    return registry.order(sorted(set(map(str, names))))
 
 
-def display_name(method: str) -> str:
-    return DISPLAY_NAMES.get(method, method)
+display_name = registry.display_name
 
 
 #: How Likert answers enter Table II–III: "participant" (default) gives one score per
@@ -162,38 +160,49 @@ def pair_p(t3: pd.DataFrame, measure: str, a: str, b: str) -> float:
 
 
 def hypotheses(t2: pd.DataFrame, t3: pd.DataFrame, alpha: float = 0.05) -> list[Hypothesis]:
-    """The paper's H1 and H2, judged on means (direction) and Holm-adjusted p (significance)."""
+    """The paper's H1 and H2, judged on means (direction) and Holm-adjusted p (significance).
+
+    Both are about the paper's methods (contracts/methods.py `paper_methods`); a study with
+    more methods judges them on those, and without them says so."""
+    paper = registry.paper_methods()
+    control = registry.CONTROL
+    legible = [m for m in paper if m != control]
+    names = [display_name(m) for m in legible]
     have = set(t2["method"])
     out = []
-    h1 = ("H1", "Legibility is rated higher for both EffDist and TrajDist than for FastApp.")
-    h2 = ("H2", "Learnability ranks TrajDist highest, then EffDist, then FastApp.")
-    if not set(METHODS) <= have or "legibility" not in set(t2.measure):
-        reason = "needs the methods fastapp, effdist and trajdist and the Likert answers"
+    h1 = ("H1", f"Legibility is rated higher for both {' and '.join(names)} than for "
+                f"{display_name(control)}.")
+    ranked = list(reversed(paper))  # the paper expects the order opposite to its listing
+    h2 = ("H2", f"Learnability ranks {display_name(ranked[0])} highest, then "
+                + ", then ".join(display_name(m) for m in ranked[1:]) + ".")
+    if not set(paper) <= have or "legibility" not in set(t2.measure):
+        reason = f"needs the methods {', '.join(paper)} and the Likert answers"
         return [Hypothesis(*h1, "not evaluated", reason), Hypothesis(*h2, "not evaluated", reason)]
 
     wins = []
-    for m in ("effdist", "trajdist"):
-        higher = _mean(t2, "legibility", m) > _mean(t2, "legibility", "fastapp")
-        p = pair_p(t3, "legibility", m, "fastapp")
+    for m in legible:
+        higher = _mean(t2, "legibility", m) > _mean(t2, "legibility", control)
+        p = pair_p(t3, "legibility", m, control)
         wins.append(higher and p < alpha)
-    detail = "; ".join(f"{display_name(m)} M = {_mean(t2, 'legibility', m):.2f} vs FastApp "
-                       f"{_mean(t2, 'legibility', 'fastapp'):.2f}, p_holm = "
-                       f"{pair_p(t3, 'legibility', m, 'fastapp'):.3g}" for m in ("effdist", "trajdist"))
+    detail = "; ".join(f"{display_name(m)} M = {_mean(t2, 'legibility', m):.2f} vs "
+                       f"{display_name(control)} {_mean(t2, 'legibility', control):.2f}, "
+                       f"p_holm = {pair_p(t3, 'legibility', m, control):.3g}" for m in legible)
     verdict = "supported" if all(wins) else "partially supported" if any(wins) else "not supported"
     out.append(Hypothesis(*h1, verdict, detail))
 
-    means = [_mean(t2, "learnability", m) for m in ("trajdist", "effdist", "fastapp")]
-    ordered = means[0] > means[1] > means[2]
-    pairs = [("trajdist", "effdist"), ("effdist", "fastapp"), ("trajdist", "fastapp")]
+    means = [_mean(t2, "learnability", m) for m in ranked]
+    ordered = all(a > b for a, b in itertools.pairwise(means))
+    pairs = [*itertools.pairwise(ranked), (ranked[0], ranked[-1])]
     significant = [pair_p(t3, "learnability", a, b) < alpha for a, b in pairs]
     if ordered and all(significant):
         verdict = "supported"
-    elif ordered or (means[0] > means[2] and significant[2]):
+    elif ordered or (means[0] > means[-1] and significant[-1]):
         verdict = "partially supported"
     else:
         verdict = "not supported"
-    detail = (f"M = {means[0]:.2f} (TrajDist), {means[1]:.2f} (EffDist), {means[2]:.2f} "
-              f"(FastApp); p_holm = " + ", ".join(
+    detail = ("M = " + ", ".join(f"{mean:.2f} ({display_name(m)})" for m, mean in
+                                 zip(ranked, means))
+              + "; p_holm = " + ", ".join(
                   f"{display_name(a)}–{display_name(b)} {pair_p(t3, 'learnability', a, b):.3g}"
                   for a, b in pairs))
     out.append(Hypothesis(*h2, verdict, detail))

@@ -86,6 +86,24 @@ def test_rewards_in_info_follow_the_formulas():
         rewards.traj_dist(env.batch.predicted[0], sc.goals, sc.true_goal, 1))
 
 
+def test_a_config_swapped_mid_run_switches_the_reward_and_the_decoder():
+    """Training starts every run on FastApp (Algorithm 1) and swaps the batch's config to
+    the method's reward from the second iteration on: the reward, its ω and the
+    predictor's decoder follow the swap."""
+    from training.config import EnvConfig
+
+    env = ReachEnv(reward="fastapp")
+    sc = scenario(0, "same_side", 0)
+    env.reset(options={"scenario": sc})
+    *_, info = env.step(np.full(7, 0.2, np.float32))
+    assert "r_trajdist" not in info
+    env.batch.config = EnvConfig(reward="trajdist")
+    before = env.batch.predicted.copy()
+    _, reward, _, _, info = env.step(np.full(7, 0.2, np.float32))
+    assert not np.array_equal(env.batch.predicted, before)  # the decoder ran
+    assert reward == pytest.approx(info["r_task"] + 30.0 * info["r_trajdist"])
+
+
 def test_time_limit_truncates():
     env = ReachEnv(max_episode_steps=5)
     env.reset(seed=0)

@@ -4,11 +4,13 @@ renders, and reach the goal on scenarios they were not trained on. The README's 
 
 import pytest
 
-from contracts.names import METHODS
+from contracts.methods import default_methods
 from legible.demo import demo_sources
 from legible.policies import BUNDLED
 from training.evaluate import evaluate
 from training.policy import TrainedPolicy
+
+METHODS = default_methods()
 
 
 @pytest.mark.parametrize("method", METHODS)

@@ -1,11 +1,11 @@
 """`legible reproduce` end to end (the issue's small run), its resumption, and its parts:
 the paper's figures, the comparison, the bots' Likert rule and the power analysis."""
 
+import dataclasses
 import json
 import math
 import re
 import shutil
-from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -15,13 +15,16 @@ from sqlalchemy import func, select
 
 from app.db import session_factory
 from app.models import Participant, Study
-from contracts.names import METHODS
+from contracts.methods import default_methods
 from legible.cli import main
-from legible.policies import BUNDLED, BUNDLED_RECIPE, METHOD_RECIPE, recipe_args
+from legible.policies import BUNDLED, BUNDLED_RECIPE, method_recipe
 from study.paper import comparison, paper_results
 from study.power import PowerConfig, cohen_d, noether_participants, power_table, superiority
 from study.simulate import Seen, likert_answers
+from training.config import train_config
 from training.joint import latest_checkpoint, read_config
+
+METHODS = default_methods()
 
 SMALL = ["--per-category", "3", "--participants", "3", "--episodes", "300", "--seed", "0",
          "--power-simulations", "50", "--quiet"]
@@ -112,22 +115,16 @@ def test_reproduce_refuses_a_set_too_small_for_three_blocks(tmp_path):
     assert r.exit_code == 1 and "--per-category must be at least 3" in r.output
 
 
-def test_make_policies_trains_by_the_bundled_recipe():
-    """`make policies` and `legible reproduce --train` use one recipe, and it is the one
-    the bundled runs were made with."""
-    makefile = (Path(__file__).resolve().parent.parent / "Makefile").read_text()
-
-    def var(name):
-        return re.search(rf"^{name} \?= (.*)$", makefile, re.M).group(1).split()
-
-    assert var("POLICY_ARGS") == recipe_args(BUNDLED_RECIPE)
-    for method in METHODS:
-        assert var(f"{method.upper()}_ARGS") == recipe_args(METHOD_RECIPE[method])
+def test_the_bundled_policies_were_trained_by_the_registry_recipe():
+    """Each bundled run's config.json is what the recipe (the shared options and the
+    method's own, contracts/methods.py) gives today, field for field, so `make policies`
+    and `legible reproduce --train`, which train by it, retrain the same thing."""
+    for method, own in method_recipe().items():
         stored = read_config(BUNDLED / method)
-        recipe = {**BUNDLED_RECIPE, **METHOD_RECIPE[method]}
-        assert (stored.updates_per_iteration, stored.envs, stored.seed) == (60, 32, 1)
-        assert latest_checkpoint(BUNDLED / method).iteration == recipe["iterations"]
-        assert stored.residual.shield_lookahead_s == recipe.get("shield_lookahead", 1.0)
+        fresh = train_config({**BUNDLED_RECIPE, **own, "reward": method})
+        # the bundled TrajDist was begun as a 4-iteration run and continued to a fifth
+        assert dataclasses.replace(stored, iterations=fresh.iterations) == fresh, method
+        assert latest_checkpoint(BUNDLED / method).iteration == fresh.iterations
 
 
 # -- the paper's figures and the comparison ----------------------------------------------
@@ -251,7 +248,8 @@ def test_train_retrains_the_three_policies_by_the_recipe_and_resumes(tmp_path, m
     monkeypatch.setattr(reproduce, "BUNDLED_RECIPE",
                         {"updates_per_iteration": 1, "envs": 2, "seed": 3, "n_steps": 8,
                          "predictor_steps": 5})
-    monkeypatch.setattr(reproduce, "METHOD_RECIPE", {m: {"iterations": 1} for m in METHODS})
+    monkeypatch.setattr(reproduce, "method_recipe",
+                        lambda names: {m: {"iterations": 1} for m in names})
     run = reproduce.Reproduction(reproduce.ReproduceConfig(
         tmp_path, train=True, seeds=2, episodes=8, per_category=3, workers=1, progress=False))
     run.policies()

@@ -30,6 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
+from contracts import methods
 from contracts.manifest import Camera, Clip, ClipSet, Manifest, Skipped
 from contracts.resources import write_private
 from training.config import CATEGORIES, EnvConfig, RenderConfig
@@ -92,13 +93,15 @@ def select(source: Source, env: EnvConfig, seed: int, per_category: int,
 _worker: dict = {}
 
 
-def _init_worker() -> None:
-    """A render worker: its GL backend chosen, and deaf to Ctrl-C, which the driver handles
-    (it cancels the clips not begun and waits for the ones being encoded, which are kept)."""
+def _init_worker(extra_methods: tuple = ()) -> None:
+    """A render worker: its GL backend chosen, the driver's run-time methods registered
+    (contracts/methods.py `extras`), and deaf to Ctrl-C, which the driver handles (it
+    cancels the clips not begun and waits for the ones being encoded, which are kept)."""
     import signal
 
     from training.video import select_gl_backend
 
+    methods.adopt(extra_methods)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     select_gl_backend()
 
@@ -397,7 +400,8 @@ def _render_all(jobs: list[dict], records: list[Clip], workers: int, bar) -> Non
                     bar.update(1)
             return
         ctx = multiprocessing.get_context("spawn")
-        with futures.ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init_worker) as pool:
+        with futures.ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init_worker,
+                                         initargs=(methods.extras(),)) as pool:
             submitted = [pool.submit(render_clip, j) for j in jobs]
             try:
                 for done in futures.as_completed(submitted):

@@ -16,9 +16,10 @@ from typing import Any, Self
 
 from pydantic import ConfigDict, TypeAdapter
 
-from contracts.names import CATEGORIES, METHODS
+from contracts import methods
+from contracts.names import CATEGORIES
 
-__all__ = ["ARM_JOINTS", "BASES", "CATEGORIES", "REWARDS", "TRAIN_FIELDS", "get_field",
+__all__ = ["ARM_JOINTS", "BASES", "CATEGORIES", "TRAIN_FIELDS", "get_field",
            "train_config", "with_field", "CurriculumConfig", "EnvConfig",
            "LimitsConfig", "PPOConfig", "PhysicsConfig", "PredictorConfig",
            "PredictorTrainingConfig", "RenderConfig", "ResidualConfig", "RewardConfig",
@@ -33,9 +34,6 @@ ARM_JOINTS: tuple[str, ...] = (
     "robot0:wrist_flex_joint",
     "robot0:wrist_roll_joint",
 )
-
-#: The legibility rewards are the study's methods (contracts/names.py).
-REWARDS: tuple[str, ...] = METHODS
 
 #: Controllers a policy's action can be a residual on (training/residual.py).
 BASES: tuple[str, ...] = ("scripted",)
@@ -141,8 +139,10 @@ class RewardConfig:
     arrival_reward: float = 300.0
     collision_reward: float = -30.0
     arrival_distance: float = 0.05
+    #: ω per trained method, from its declaration (contracts/methods.py), written into
+    #: every run's config.json so that it is part of the run's digest.
     omega: dict[str, float] = field(
-        default_factory=lambda: {"fastapp": 20.0, "effdist": 30.0, "trajdist": 30.0}
+        default_factory=lambda: {m: methods.get(m).omega for m in methods.trained_methods()}
     )
     #: EffDist / TrajDist time constant: exp(−t / time_constant).
     time_constant: float = 30.0
@@ -177,15 +177,19 @@ class EnvConfig(_Stored):
     physics: PhysicsConfig = field(default_factory=PhysicsConfig)
     limits: LimitsConfig = field(default_factory=LimitsConfig)
     rewards: RewardConfig = field(default_factory=RewardConfig)
-    reward: str = "fastapp"
+    reward: str = methods.CONTROL
     #: None: use rewards.omega[reward]; a number overrides it.
     omega: float | None = None
     max_episode_steps: int = 250
     predictor: PredictorConfig = field(default_factory=PredictorConfig)
 
     def __post_init__(self) -> None:
-        if self.reward not in REWARDS:
-            raise ValueError(f"reward must be one of {', '.join(REWARDS)}, not {self.reward!r}")
+        if self.reward not in methods.trained_methods():
+            raise ValueError(f"reward must be one of {', '.join(methods.trained_methods())}, "
+                             f"not {self.reward!r}")
+        if self.omega is None and self.reward not in self.rewards.omega:
+            raise ValueError(f"rewards.omega has no ω for {self.reward!r}: this config was "
+                             "made before the method was registered; pass omega")
         if self.scene.n_goals < 2:
             raise ValueError("a legibility task needs at least 2 goals")
 
@@ -398,8 +402,8 @@ class TrainConfig(_Stored):
 
     def env_config(self, iteration: int) -> EnvConfig:
         """Iteration 1 trains with FastApp only (Algorithm 1); later ones with the chosen reward."""
-        if iteration == 1 and self.env.reward != "fastapp":
-            return dataclasses.replace(self.env, reward="fastapp", omega=None)
+        if iteration == 1 and self.env.reward != methods.CONTROL:
+            return dataclasses.replace(self.env, reward=methods.CONTROL, omega=None)
         return self.env
 
 

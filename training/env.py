@@ -14,15 +14,17 @@ Observation (float32), in this order (`observation_layout` gives the slices):
     state (E, zeros without a predictor). A policy needs the directions to the *other*
     goals to move away from them (distances alone do not say which way they lie).
 Action: desired joint velocities (rad/s), Box(−0.5, 0.5)⁷; `control.py` applies the limits.
-Reward: r_task + ω · r_legible with the configured legibility reward; every legibility term
-is also returned in `info` for logging (TrajDist only when it is the reward: it needs the
-predictor's decoder, which the other rewards skip). t in EffDist/TrajDist is the index of
-the state the step arrives at (1 for the first step of an episode).
+Reward: r_task + ω · r_legible with the configured method's reward (contracts/methods.py);
+every method's term is also returned in `info` for logging (one that needs the predictor's
+forecast, like TrajDist, only when it is the reward: the others skip the decoder). t in
+EffDist/TrajDist is the index of the state the step arrives at (1 for the first step of an episode).
 """
 
 from __future__ import annotations
 
 import dataclasses
+import functools
+from collections.abc import Callable
 from typing import Any
 
 import gymnasium as gym
@@ -32,6 +34,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 from numpy.typing import NDArray
 
+from contracts import methods
 from training import rewards
 from training.config import ARM_JOINTS, CATEGORIES, EnvConfig
 from training.prediction import ConstantVelocityPredictor, Predictor
@@ -121,8 +124,9 @@ class ReachBatch:
 
     @property
     def _wants_predictions(self) -> bool:
-        """Only TrajDist reads the predicted positions (and only it pays for them)."""
-        return self.config.reward == "trajdist"
+        """Whether the configured reward reads the forecast (only then the decoder runs).
+        A property: training swaps the config between iterations (FastApp first)."""
+        return methods.get(self.config.reward).needs_predictions
 
     def observe(self) -> NDArray[np.float32]:
         b = np.arange(self.num)
@@ -150,14 +154,12 @@ class ReachBatch:
         d_prev, d_now = self.distance, np.linalg.norm(ee - self.goals[np.arange(self.num),
                                                                       self.true_goal], axis=1)
         self.distance = d_now
-        tc = cfg.rewards.time_constant
-        legible = {
-            "fastapp": d_prev - d_now,
-            "effdist": rewards.eff_dist_batch(ee, self.goals, self.true_goal, self.t, tc),
-        }
-        if self._wants_predictions:  # the other rewards do not run the predictor's decoder
-            legible["trajdist"] = rewards.traj_dist_batch(self.predicted, self.goals,
-                                                          self.true_goal, self.t, tc)
+        inputs = rewards.RewardInputs(
+            ee=ee, goals=self.goals, true_goal=self.true_goal, t=self.t, d_prev=d_prev,
+            d_now=d_now, time_constant=cfg.rewards.time_constant,
+            predicted=self.predicted if self._wants_predictions else None)
+        legible = {name: np.asarray(reward(inputs), dtype=float)
+                   for name, reward in _step_rewards(cfg.reward, methods.names()).items()}
         rc = cfg.rewards
         r_task = rewards.task_reward(d_now, collided, rc.arrival_distance, rc.arrival_reward,
                                      rc.collision_reward)
@@ -170,6 +172,16 @@ class ReachBatch:
                 "t": self.t.copy(), "r_task": r_task, "r_legible": r_legible,
                 **{f"r_{k}": v for k, v in legible.items()}}
         return reward, terminated, truncated, info
+
+
+@functools.cache
+def _step_rewards(reward: str, registered: tuple[str, ...]) -> dict[str, Callable]:
+    """The rewards a step computes: the configured one and, for the log, every other that
+    needs no forecast (cached per reward and registry)."""
+    chosen = methods.get(reward)
+    return {spec.name: methods.resolve(spec.reward)
+            for spec in map(methods.get, methods.trained_methods())
+            if spec == chosen or not spec.needs_predictions}
 
 
 def spaces(config: EnvConfig, obs_dim: int) -> tuple[gym.spaces.Box, gym.spaces.Box]:

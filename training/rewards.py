@@ -9,6 +9,8 @@ disagree.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -80,6 +82,41 @@ def traj_dist_batch(predicted: ArrayLike, goals: ArrayLike, goal_index: ArrayLik
     """TrajDist over a batch: predicted (B, K, 3), goals (B, N, 3) → (B,)."""
     return legibility_from_distances(min_goal_distances(predicted, goals), goal_index, t,
                                      time_constant)
+
+
+@dataclass(frozen=True)
+class RewardInputs:
+    """What the env knows at a control step, for B envs: the one argument of every
+    method's reward (contracts/methods.py), so a new reward needs no change to the env."""
+
+    #: Tool-tip position (B, 3), goals (B, N, 3), true-goal index (B,), step index (B,).
+    ee: NDArray[np.float64]
+    goals: NDArray[np.float64]
+    true_goal: NDArray[np.int_]
+    t: NDArray[np.int_]
+    #: Distance to the true goal before and after this step (B,).
+    d_prev: NDArray[np.float64]
+    d_now: NDArray[np.float64]
+    time_constant: float = TIME_CONSTANT
+    #: The predictor's K forecast positions (B, K, 3); None unless the method needs them.
+    predicted: NDArray[np.float64] | None = None
+
+
+def fast_app_step(x: RewardInputs) -> NDArray[np.float64]:
+    """FastApp's per-step reward over a batch."""
+    return x.d_prev - x.d_now
+
+
+def eff_dist_step(x: RewardInputs) -> NDArray[np.float64]:
+    """EffDist's per-step reward over a batch."""
+    return eff_dist_batch(x.ee, x.goals, x.true_goal, x.t, x.time_constant)
+
+
+def traj_dist_step(x: RewardInputs) -> NDArray[np.float64]:
+    """TrajDist's per-step reward over a batch (it needs the predictor's forecast)."""
+    if x.predicted is None:
+        raise ValueError("TrajDist needs the predictor's forecast (needs_predictions)")
+    return traj_dist_batch(x.predicted, x.goals, x.true_goal, x.t, x.time_constant)
 
 
 def task_reward(distance: ArrayLike, collided: ArrayLike, arrival_distance: float = 0.05,

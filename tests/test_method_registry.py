@@ -1,0 +1,173 @@
+"""The method registry (contracts/methods.py): a method is declared once and every part
+reads it. The proof is a toy fourth method declared in this file alone, taken through
+training, rendering, a four-method study with bots on a live server, the export and the
+analysis; no other file knows it."""
+
+import dataclasses
+import json
+
+import numpy as np
+import pandas as pd
+import pytest
+from click.testing import CliRunner
+from server_fixtures import free_port, start_server
+from sqlalchemy import select
+
+from app.config import Settings
+from app.db import session_factory, upgrade
+from app.models import Participant
+from app.services.studies import create_study
+from contracts import methods
+from legible.cli import main
+from legible.policies import BUNDLED, run_source
+from study.protocol import StudyConfig
+
+TOY = "sidestep"
+
+
+def sidestep_reward(x):
+    """The toy's own reward: the margin by which the tool tip is nearer the true goal than
+    the nearest other goal, discounted as EffDist is (deliberately not one of the paper's)."""
+    rows = np.arange(len(x.true_goal))
+    d = np.linalg.norm(x.goals - x.ee[:, None, :], axis=-1)
+    d0 = d[rows, x.true_goal]
+    d[rows, x.true_goal] = np.inf
+    return np.exp(-x.t / x.time_constant) * (d.min(axis=1) - d0)
+
+
+@pytest.fixture
+def toy():
+    spec = methods.register(methods.MethodSpec(
+        TOY, "SideStep", sidestep_reward, omega=12.5, recipe={"iterations": 2}, default=False))
+    yield spec
+    methods.unregister(TOY)
+
+
+def test_the_registry_refuses_a_second_declaration_and_an_unknown_name(toy):
+    with pytest.raises(methods.MethodError, match="already registered"):
+        methods.register(toy)
+    with pytest.raises(methods.MethodError, match="unknown method 'nope'; known: fastapp"):
+        methods.get("nope")
+    with pytest.raises(methods.MethodError, match="built-in"):
+        methods.unregister("effdist")
+    assert methods.names()[:3] == ("fastapp", "effdist", "trajdist")
+    assert TOY in methods.trained_methods() and TOY not in methods.default_methods()
+    assert methods.paper_methods() == ("fastapp", "effdist", "trajdist")
+
+
+def test_the_env_rewards_a_registered_method_by_its_own_function(toy):
+    """The env reads reward, ω and the predictor flag from the declaration: one step's
+    reward is r_task + ω · the toy's value, computed here independently of the env."""
+    from training.config import EnvConfig
+    from training.env import ReachBatch
+    from training.scenarios import scenario
+
+    config = EnvConfig(reward=TOY)
+    assert config.legibility_weight == 12.5 and config.rewards.omega[TOY] == 12.5
+    batch = ReachBatch(config, 2)
+    for i in range(2):
+        batch.reset_env(i, scenario(5, "same_side", i, config))
+    before = batch.sim.ee().copy()
+    reward, _, _, info = batch.step(np.full((2, 7), 0.1))
+    ee = batch.sim.ee()
+    goals, true_goal = batch.goals, batch.true_goal
+    d = np.linalg.norm(goals - ee[:, None], axis=-1)
+    d0 = d[[0, 1], true_goal]
+    others = np.where(np.arange(d.shape[1]) == true_goal[:, None], np.inf, d).min(axis=1)
+    expected = np.exp(-1 / 30.0) * (others - d0)
+    assert not np.allclose(ee, before)
+    np.testing.assert_allclose(info[f"r_{TOY}"], expected)
+    np.testing.assert_allclose(reward, info["r_task"] + 12.5 * expected)
+    assert "r_trajdist" not in info  # the decoder runs only for a method that needs it
+
+
+@pytest.mark.slow
+def test_a_fourth_method_goes_from_training_to_the_analysis(toy, tmp_path):
+    from study.simulate import BotConfig, simulate
+    from training.clips import Source, build_clip_set
+    from training.config import RenderConfig, train_config
+    from training.controllers import ScriptedController
+    from training.joint import read_config, start_run, train
+    from training.policy import TrainedPolicy
+
+    # training (tiny): Algorithm 1's second iteration trains with the toy's reward
+    run = tmp_path / "runs" / TOY
+    start_run(train_config({"reward": TOY, **toy.recipe, "updates_per_iteration": 1,
+                            "envs": 2, "n_steps": 8, "predictor_steps": 5, "seed": 3}), run)
+    train(run, progress=False, threads=1)
+    stored = json.loads((run / "config.json").read_text())
+    assert stored["env"]["reward"] == TOY and stored["env"]["rewards"]["omega"][TOY] == 12.5
+    assert read_config(run).env_config(2).legibility_weight == 12.5
+    metrics = pd.read_csv(run / "metrics.csv")
+    assert (metrics[metrics.kind == "ppo"].iteration == 2).any()
+    assert TrainedPolicy(run).method == TOY
+
+    # rendering: four methods, two spawned render workers (they are given the toy)
+    clips = tmp_path / "clips"
+    small = RenderConfig(width=160, height=120, fps=15)
+    sources = [run_source(BUNDLED / m, "bundled", m) for m in methods.paper_methods()]
+    sources.append(run_source(run, "toy", TOY))
+    manifest = build_clip_set(sources, "four", clips, per_category=4, seed=0, render=small,
+                              workers=2)
+    assert manifest.clip_set.methods == [*methods.paper_methods(), TOY]
+    assert {c.method for c in manifest.clips} == set(manifest.clip_set.methods)
+    assert len(manifest.clips) == 4 * 3 * 4
+    build_clip_set([Source("practice", "controller:scripted", ScriptedController)], "practice",
+                   clips, per_category=1, seed=1000, render=small, workers=1)
+
+    # a four-method study: its definition names the methods, nothing else changes
+    url = f"sqlite:///{tmp_path / 'study.db'}"
+    upgrade(url)
+    config = StudyConfig.model_validate({
+        "name": "four", "title": "Four methods", "clip_sets": ["four"],
+        "practice_set": "practice", "practice_clips": 1, "clips_per_category": 1,
+        "methods": list(manifest.clip_set.methods), "fast_completion": "flag"})
+    with session_factory(url)() as session:
+        create_study(session, config, clips)
+        session.commit()
+    settings = Settings(database_url=url, clips_dir=clips, data_dir=tmp_path,
+                        secret_key="test-secret")
+    port = free_port()
+    server = start_server(settings, port)
+    try:
+        import asyncio
+
+        results = asyncio.run(simulate(f"http://127.0.0.1:{port}", "four", 4, clips,
+                                       BotConfig(("bayes",), seed=4), concurrency=2))
+    finally:
+        server.terminate()
+        server.wait(10)
+    assert all(r.finished for r in results)
+    with session_factory(url)() as session:
+        people = session.scalars(select(Participant)).all()
+        # the Latin square over four blocks: each of its four rows used once
+        assert sorted(p.slot for p in people) == [0, 1, 2, 3]
+
+    # export and analysis
+    runner = CliRunner()
+    export = tmp_path / "export"
+    r = runner.invoke(main, ["export", "--db", url, "--study", "four", "--clips", str(clips),
+                             "--out", str(export)])
+    assert r.exit_code == 0, r.output
+    responses = pd.read_csv(export / "responses.csv")
+    assert set(responses.method) == set(manifest.clip_set.methods)
+    out = tmp_path / "analysis"
+    r = runner.invoke(main, ["analyze", "--responses", str(export / "responses.csv"),
+                             "--likert", str(export / "likert.csv"), "--out", str(out)])
+    assert r.exit_code == 0, r.output
+    t2 = pd.read_csv(out / "table2.csv")
+    assert list(dict.fromkeys(t2.method)) == [*methods.paper_methods(), TOY]
+    t3 = pd.read_csv(out / "table3.csv")
+    per_measure = t3.groupby("measure").size()
+    assert (per_measure == 6).all(), per_measure  # every pair of four methods
+    assert "SideStep" in (out / "report.md").read_text()
+    # the paper's hypotheses are still judged, on the paper's methods
+    assert "H1: not evaluated" not in r.output
+
+
+def test_an_unregistered_reward_is_refused_with_the_known_names():
+    from training.config import EnvConfig
+
+    with pytest.raises(ValueError, match="reward must be one of fastapp, effdist, trajdist"):
+        EnvConfig(reward=TOY)
+    assert dataclasses.replace(EnvConfig(), reward="effdist").legibility_weight == 30.0
