@@ -11,6 +11,14 @@ from __future__ import annotations
 
 import copy
 import logging
+import os
+import socket
+import subprocess
+import sys
+import time
+from collections.abc import Iterator, Mapping
+from contextlib import contextmanager
+from typing import IO
 
 from app.config import Settings
 
@@ -44,8 +52,6 @@ def check_port(host: str, port: int) -> None:
     """Refuse a port something already listens on, before any slow work and with a hint;
     uvicorn itself would say only "address already in use", after the demo had printed
     addresses that point at whatever holds the port."""
-    import socket
-
     with socket.socket() as probe:
         try:
             probe.bind((host, port))
@@ -61,3 +67,59 @@ def serve(settings: Settings, host: str, port: int, workers: int = 1) -> None:
     uvicorn.run("app.asgi:app", host=host, port=port, workers=workers, log_level="info",
                 log_config=log_config(), proxy_headers=bool(trusted),
                 forwarded_allow_ips=trusted or "")
+
+
+# -- a server in a child process (reproduce, the benchmarks, the tests) ------------------------
+class ServerDidNotStart(RuntimeError):
+    """The child server exited, or did not answer its health check in time."""
+
+
+def free_port(host: str = "127.0.0.1") -> int:
+    """A port nothing listens on now (the OS's choice)."""
+    with socket.socket() as s:
+        s.bind((host, 0))
+        return s.getsockname()[1]
+
+
+def wait_healthy(url: str, proc: subprocess.Popen | None = None, timeout_s: float = 30.0,
+                 pause_s: float = 0.1) -> None:
+    """Return once `url`/api/health answers 200; raise if `proc` exits first or time runs
+    out. Every try that is not a 200 (no answer, or an error status) waits `pause_s`."""
+    import httpx
+
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if proc is not None and proc.poll() is not None:
+            raise ServerDidNotStart(f"the server at {url} exited ({proc.returncode})")
+        try:
+            if httpx.get(f"{url}/api/health", timeout=1).status_code == 200:
+                return
+        except httpx.HTTPError:
+            pass
+        time.sleep(pause_s)
+    raise ServerDidNotStart(f"the server at {url} did not answer in {timeout_s:.0f} s")
+
+
+@contextmanager
+def child_server(env: Mapping[str, str], workers: int = 1, log: IO | None = None,
+                 timeout_s: float = 30.0) -> Iterator[str]:
+    """The study server (uvicorn, `app.asgi:app`) on a free loopback port for the length of
+    the block, configured by the LEGIBLE_* variables in `env` (on top of this process's);
+    yields its base URL once it is healthy, and stops it afterwards."""
+    port = free_port()
+    url = f"http://127.0.0.1:{port}"
+    proc = subprocess.Popen([sys.executable, "-m", "uvicorn", "app.asgi:app", "--host",
+                             "127.0.0.1", "--port", str(port), "--workers", str(workers),
+                             "--log-level", "warning"], env={**os.environ, **env},
+                            stdout=log, stderr=log)
+    try:
+        wait_healthy(url, proc, timeout_s)
+        yield url
+    finally:
+        if proc.poll() is None:
+            proc.terminate()
+            try:
+                proc.wait(10)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()

@@ -20,16 +20,15 @@ import collections
 import concurrent.futures
 import json
 import multiprocessing
-import os
-import subprocess
-import sys
 import tempfile
 import time
 from pathlib import Path
 
 import httpx
 import numpy as np
-from server_load import bench_database, free_port, prepare, wait_healthy
+from server_load import bench_database, prepare
+
+from app.serving import child_server
 
 ATTACKER, BYSTANDER = "127.0.0.1", "127.0.0.2"
 
@@ -95,15 +94,9 @@ def main() -> None:
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp, bench_database(Path(tmp), args.postgres) as url:
         clips = prepare(url, Path(args.data))
-        port = free_port()
-        base = f"http://127.0.0.1:{port}"
-        env = {**os.environ, "LEGIBLE_DATABASE_URL": url, "LEGIBLE_CLIPS_DIR": str(clips),
+        env = {"LEGIBLE_DATABASE_URL": url, "LEGIBLE_CLIPS_DIR": str(clips),
                "LEGIBLE_DATA_DIR": tmp, "LEGIBLE_SECRET_KEY": "bench"}
-        server = subprocess.Popen([sys.executable, "-m", "uvicorn", "app.asgi:app", "--port",
-                                   str(port), "--workers", str(args.workers), "--log-level",
-                                   "warning"], env=env)
-        try:
-            wait_healthy(base)
+        with child_server(env, workers=args.workers) as base:
             with httpx.Client(base_url=base, follow_redirects=True, timeout=30) as c:
                 c.post("/s/bench/consent", data={"decision": "agree", "PROLIFIC_PID": "V1"})
                 c.post("/s/bench/demographics", data={
@@ -116,9 +109,6 @@ def main() -> None:
                 cookies = dict(c.cookies)
             alone, alone_codes = asyncio.run(_bystander(base, args.bystander))
             loaded = asyncio.run(_burst(base, video, size * 3 // 4, cookies, args))
-        finally:
-            server.terminate()
-            server.wait(30)
     times, codes = loaded["bystander"]
     print(json.dumps({
         "benchmark": "burst", "database": "postgresql" if args.postgres else "sqlite",

@@ -2,7 +2,7 @@
 
 For each method (a run directory, or the scripted reach as the baseline) it selects the
 study test set exactly as `legible render` does (the first `--per-category` successes per
-category of the seeded scenario sequence, `training.clips.select`), lets the `bayes`,
+category of the seeded scenario sequence, `training.sources.select`), lets the `bayes`,
 `nearest` and `seq2seq` observers watch every motion (reaction delay 0, the motion's own
 control steps instead of video frames), and runs `legible evaluate`'s code on
 `--episodes` random scenarios for success and collisions. Prints one JSON line per method
@@ -24,28 +24,26 @@ from __future__ import annotations
 import argparse
 import json
 import math
-from functools import partial
 from pathlib import Path
 
 import pandas as pd
 from scipy import stats
 
+from study.config import ObserverConfig
 from study.legibility import episode_track, observer_measures
-from study.observers import OBSERVERS, ObserverConfig
+from study.observers import OBSERVERS
 from study.stats import rank_sum
-from training.clips import Source, select
 from training.config import EnvConfig
-from training.controllers import ScriptedController
 from training.evaluate import evaluate
 from training.policy import TrainedPolicy
+from training.run_dir import run_source
+from training.sources import Source, scripted_source, select
 
 BASELINE = "scripted"
 
 
 def _sources(runs: dict[str, Path]) -> list[Source]:
-    out = [Source(BASELINE, "controller:scripted", partial(ScriptedController, seed=1))]
-    out += [Source(m, f"run:{r}", partial(TrainedPolicy, r)) for m, r in runs.items()]
-    return out
+    return [scripted_source(BASELINE, seed=1), *(run_source(r, m) for m, r in runs.items())]
 
 
 def one_sided(a: pd.Series, b: pd.Series) -> dict:

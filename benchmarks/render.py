@@ -25,19 +25,17 @@ select_gl_backend()
 import mujoco  # noqa: E402
 
 from training.clips import (  # noqa: E402
-    Source,
     _frame_qpos,
     build_clip_set,
     clip_frames,
     make_job,
     participant_model,
     render_clip,
-    select,
     workspace_crop,
 )
 from training.config import EnvConfig, RenderConfig  # noqa: E402
-from training.controllers import ScriptedController  # noqa: E402
 from training.scene import SceneIndex  # noqa: E402
+from training.sources import scripted_source, select  # noqa: E402
 
 
 class BareLoop:
@@ -76,7 +74,7 @@ def main() -> None:
     env, render = EnvConfig(), RenderConfig()
     if args.crop:
         render = RenderConfig(crop=workspace_crop(env, render))
-    source = Source("scripted", "controller:scripted", ScriptedController)
+    source = scripted_source()
     episodes, _ = select(source, env, seed=0, per_category=max(1, args.clips // 3 + 1))
     episodes = episodes[:args.clips]
     result = {"benchmark": "render", "width": render.width, "height": render.height,
@@ -98,8 +96,7 @@ def main() -> None:
         result.update(pipeline_fps=round(pipeline, 1), bare_renderer_fps=round(bare_rate, 1),
                       ratio=round(pipeline / bare_rate, 3), target_ratio=0.8, frames=frames)
         if args.full:
-            sources = [Source(m, f"controller:scripted:{m}", ScriptedController)
-                       for m in ("a", "b", "c")]
+            sources = [scripted_source(m) for m in ("a", "b", "c")]
             start = time.perf_counter()
             manifest = build_clip_set(sources, "full", tmp, per_category=30, workers=args.workers)
             result.update(full_set_clips=len(manifest.clips), full_set_workers=args.workers,

@@ -24,9 +24,6 @@ import json
 import os
 import random
 import re
-import socket
-import subprocess
-import sys
 import tempfile
 import time
 import uuid
@@ -42,13 +39,8 @@ os.environ.setdefault("MUJOCO_GL", "egl")  # the demo clips are rendered off-scr
 
 from app.db import normalise_url, session_factory, upgrade  # noqa: E402
 from app.services.studies import create_study  # noqa: E402
+from app.serving import child_server  # noqa: E402
 from study.protocol import StudyConfig  # noqa: E402
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 @contextmanager
@@ -84,17 +76,6 @@ def prepare(bench_url: str, data: Path) -> Path:
     return data / "clips"
 
 
-def wait_healthy(base: str, tries: int = 200) -> None:
-    """Until the server at `base` answers its health check (0.1 s between tries)."""
-    for _ in range(tries):
-        try:
-            if httpx.get(f"{base}/api/health", timeout=1).status_code == 200:
-                return
-        except httpx.HTTPError:
-            time.sleep(0.1)
-    raise RuntimeError(f"the server at {base} did not start")
-
-
 def stroke_body() -> dict:
     t0 = random.uniform(0.2, 3.0)
     pts = [[50 + 10 * np.cos(a), 60 + 10 * np.sin(a), t0 + 0.02 * k, 1.7e12 + 16 * k]
@@ -114,17 +95,12 @@ async def enrol(base: str, k: int) -> tuple[httpx.AsyncClient, str]:
 
 async def run_load(args, tmp: Path, db_url: str) -> dict:
     clips = prepare(db_url, Path(args.data))
-    port = free_port()
-    base = f"http://127.0.0.1:{port}"
-    env = {**os.environ, "LEGIBLE_DATABASE_URL": db_url, "LEGIBLE_CLIPS_DIR": str(clips),
+    env = {"LEGIBLE_DATABASE_URL": db_url, "LEGIBLE_CLIPS_DIR": str(clips),
            "LEGIBLE_DATA_DIR": str(tmp), "LEGIBLE_SECRET_KEY": "bench",
            # every simulated participant comes from this machine's address
            "LEGIBLE_ENROL_MAX_PER_CLIENT": "0", "LEGIBLE_CLIENT_MAX_REQUESTS": "10000",
            "LEGIBLE_CLIENT_MAX_QUEUED": "10000"}
-    server = subprocess.Popen([sys.executable, "-m", "uvicorn", "app.asgi:app", "--port", str(port),
-                               "--workers", str(args.workers), "--log-level", "warning"], env=env)
-    try:
-        wait_healthy(base)
+    with child_server(env, workers=args.workers) as base:
         sem = asyncio.Semaphore(20)
 
         async def guarded(k):
@@ -197,9 +173,6 @@ async def run_load(args, tmp: Path, db_url: str) -> dict:
         trivial_wall = time.perf_counter() - t
         for c, _ in clients:
             await c.aclose()
-    finally:
-        server.terminate()
-        server.wait(10)
     from sqlalchemy import func, select
 
     from app.models import Stroke

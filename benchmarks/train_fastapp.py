@@ -22,8 +22,9 @@ from pathlib import Path
 from training.config import TrainConfig
 from training.controllers import ScriptedController
 from training.evaluate import evaluate
-from training.joint import checkpoints, read_state, start_run, train
+from training.joint import train
 from training.policy import TrainedPolicy
+from training.run_dir import checkpoints, read_state, start_run
 
 TARGET = 0.95
 

@@ -32,8 +32,9 @@ import torch
 
 from training import controllers, env, residual, sb3_env, sim
 from training.config import EnvConfig, TrainConfig
-from training.joint import _make_env, new_predictor, start_run, train
+from training.joint import _make_env, train
 from training.predictor import MotionPredictor
+from training.run_dir import new_predictor, start_run
 
 PARTS = {"ik_planner": (controllers._Planner, "plan"), "shield": (residual, "shield"),
          "physics": (sim.ArmSim, "step"), "predictor": (MotionPredictor, "predict"),

@@ -23,7 +23,7 @@ from app.db import session_factory, upgrade
 from app.models import AdminUser, Study
 from app.services.accounts import create_user, reset_password
 from app.services.studies import create_study
-from legible.policies import BUNDLED, missing, run_source, trained_defaults
+from legible.policies import BUNDLED, missing, policy_sources, trained_defaults
 from study.protocol import StudyConfig
 
 ADMIN_USER = "admin"
@@ -41,8 +41,7 @@ DEMO = {
 def demo_sources(warn=lambda text: None) -> list:
     """The bundled policy of every default method that has one; the scripted controller
     when none has. `warn` is told which methods are left out, and why."""
-    from training.clips import Source
-    from training.controllers import ScriptedController
+    from training.sources import scripted_source
 
     absent = missing(BUNDLED)
     present = [m for m in trained_defaults() if m not in absent]
@@ -51,8 +50,8 @@ def demo_sources(warn=lambda text: None) -> list:
              f"\"Bundled policies\"); " + ("the demo shows the others" if present else
                                              "the demo shows the scripted reach instead"))
     if not present:
-        return [Source("scripted", "controller:scripted", ScriptedController)]
-    return [run_source(BUNDLED / m, "bundled", m) for m in present]
+        return [scripted_source()]
+    return policy_sources(BUNDLED, tuple(present))
 
 
 def scenes_per_category(methods: int) -> int:
@@ -81,8 +80,7 @@ def prepare_demo(data_dir: str | Path, progress: bool = False,
     """Render the demo clips (once), migrate the database, create the study and the admin;
     returns the database URL and the admin's (name, password). Call
     `training.video.select_gl_backend` first, before anything imports mujoco."""
-    from training.clips import Source, build_clip_set
-    from training.controllers import ScriptedController
+    from training.clips import build_clip_set, build_practice_set
 
     data = Path(data_dir)
     clips = data / "clips"
@@ -90,9 +88,7 @@ def prepare_demo(data_dir: str | Path, progress: bool = False,
     bar = tqdm if progress else None
     build_clip_set(sources, "demo", clips, per_category=scenes_per_category(len(sources)),
                    seed=0, workers=2, progress=bar)
-    practice = Source("practice", "controller:scripted", ScriptedController)
-    build_clip_set([practice], "practice", clips, per_category=1, seed=1000, workers=1,
-                   progress=bar)
+    build_practice_set(clips, seed=1000, progress=bar)
     url = f"sqlite:///{(data / 'demo.db').resolve()}"
     upgrade(url)
     methods = [s.method for s in sources]  # blinded labels drawn at random, stored

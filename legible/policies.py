@@ -1,13 +1,12 @@
 """The trained policies as clip sources: the bundled ones, or a folder of runs.
 
 `legible demo` and `legible reproduce` render from one run per default method (README,
-"Bundled policies"); the clip identity names each run's checkpoint, so a retrained run is
-rendered again and an unchanged one is not.
+"Bundled policies"); a run's clip identity (training/run_dir.py) names its checkpoint and
+weights, so a retrained run is rendered again and an unchanged one is not.
 """
 
 from __future__ import annotations
 
-from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -29,11 +28,6 @@ def method_recipe(names: tuple[str, ...] | None = None) -> dict[str, dict[str, A
             if methods.get(m).trained}
 
 
-def recipe_args(options: dict[str, float]) -> list[str]:
-    """`legible train` options, as the command line (and the Makefile) spells them."""
-    return [f"--{k.replace('_', '-')}={v}" for k, v in options.items()]
-
-
 def missing(root: Path) -> list[str]:
     """The default methods without a trained run in `root`."""
     return [m for m in trained_defaults() if not (root / m / "config.json").exists()]
@@ -44,17 +38,8 @@ def trained_defaults() -> tuple[str, ...]:
     return tuple(m for m in methods.default_methods() if methods.get(m).trained)
 
 
-def run_source(run: Path, tag: str, method: str):
-    """A run directory as a clip source; `tag` names it in the clip identity (not its
-    path, so a moved folder renders nothing again), with its last checkpoint and digest."""
-    from training.clips import Source
-    from training.joint import latest_checkpoint, run_digest
-    from training.policy import TrainedPolicy
-
-    return Source(method, f"run:{tag}:{method}:{latest_checkpoint(run).iteration}:"
-                          f"{run_digest(run)}", partial(TrainedPolicy, run))
-
-
-def policy_sources(root: Path, tag: str, names: tuple[str, ...] | None = None) -> list:
+def policy_sources(root: Path, names: tuple[str, ...] | None = None) -> list:
     """One clip source per method (the trained defaults unless named), from root/<method>."""
-    return [run_source(root / m, tag, m) for m in (names or trained_defaults())]
+    from training.run_dir import run_source
+
+    return [run_source(root / m, m) for m in (names or trained_defaults())]

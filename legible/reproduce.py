@@ -11,7 +11,7 @@ rerun continues):
 3. clips: the study set and a practice set, rendered as `legible render` does (DIR/clips/);
 4. study: a fresh database (SQLite DIR/study.db unless --db), one study per observer with
    the paper's protocol (5 clips per category per block when the set allows);
-5. bots: the real server (`legible serve`, a subprocess on a free loopback port) and
+5. bots: the real server (`app.serving.child_server`, a subprocess on a free loopback port) and
    --participants bots per observer through HTTP; a bot rerun resumes its session;
 6. analysis: the export and `legible analyze` per observer (DIR/analysis/OBSERVER/), the
    power table, Fig. 6 (one scenario per category) and Fig. 7 (each policy's curves);
@@ -22,12 +22,10 @@ It orchestrates training/, app/ and study/, so it lives in the command-line laye
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import shutil
-import socket
-import subprocess
-import sys
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -47,6 +45,7 @@ from legible.policies import (
     policy_sources,
     trained_defaults,
 )
+from study.config import BotConfig, PowerConfig
 
 #: Scenario seed of the Section V evaluation (`legible evaluate`'s default): the clip set
 #: has its own seed, which stays secret in a real study.
@@ -70,13 +69,6 @@ def _evaluate(run: Path, episodes: int, position: int, progress: bool) -> dict:
     return summary
 
 
-def _stop(proc: subprocess.Popen) -> None:
-    """End a child process (training, the server) that is still running."""
-    if proc.poll() is None:
-        proc.terminate()
-        proc.wait()
-
-
 class ReproduceError(RuntimeError):
     """A stage cannot go on; the message says what to change."""
 
@@ -95,14 +87,13 @@ class ReproduceConfig:
     episodes: int = 8000
     db_url: str | None = None
     seed: int | None = None
+    #: Processes for evaluation and rendering (default: every CPU).
     workers: int = field(default_factory=lambda: max(1, os.cpu_count() or 1))
-    #: Bots' behaviour (`legible simulate`'s options).
-    delay_s: float = 0.6
-    noise: float = 0.0
-    motor_noise_px: float = 0.0
-    careless: float = 0.0
-    dropout: float = 0.0
-    power_simulations: int = 200
+    #: How the bots behave (`legible simulate`'s options); each study gets its observer,
+    #: the run's predictor and the clip seed on top.
+    bots: BotConfig = field(default_factory=BotConfig)
+    #: Resampled studies per participant count in the power section.
+    power_simulations: int = PowerConfig.simulations
     progress: bool = True
 
     def __post_init__(self) -> None:
@@ -199,10 +190,9 @@ class Reproduction:
     def check_policies(self) -> None:
         """Every later stage rests on the policies: a folder made with others is refused
         (its evaluations, clips and bots would silently mix two sets)."""
-        from training.joint import latest_checkpoint, run_digest
+        from training.run_dir import run_identity
 
-        runs = {m: f"{latest_checkpoint(self.runs / m).iteration}:{run_digest(self.runs / m)}"
-                for m in self.config.methods}
+        runs = {m: run_identity(self.runs / m) for m in self.config.methods}
         if self.state.setdefault("policies", runs) != runs:
             raise ReproduceError(f"{self.out} was made with other policies than "
                                  f"{self.runs}; reproduce into another --out")
@@ -270,17 +260,13 @@ class Reproduction:
                     json.dumps({**want, "method": method, **job.result()}, indent=1))
 
     def render(self, seed: int) -> None:
-        from training.clips import Source, build_clip_set
-        from training.controllers import ScriptedController
+        from training.clips import build_clip_set, build_practice_set
 
         bar = tqdm if self.config.progress else None
-        build_clip_set(policy_sources(self.runs, "retrained" if self.config.train else "bundled",
-                                      self.config.methods),
+        build_clip_set(policy_sources(self.runs, self.config.methods),
                        "study", self.clips, per_category=self.config.per_category, seed=seed,
                        workers=self.config.workers, progress=bar)
-        practice = Source("practice", "controller:scripted", ScriptedController)
-        build_clip_set([practice], "practice", self.clips, per_category=1,
-                       seed=seed + PRACTICE_SEED_OFFSET, workers=1, progress=bar)
+        build_practice_set(self.clips, seed + PRACTICE_SEED_OFFSET, progress=bar)
 
     def study_name(self, observer: str) -> str:
         return f"reproduce-{observer}"
@@ -321,8 +307,7 @@ class Reproduction:
     def bots(self) -> None:
         import asyncio
 
-        from study.observers import ObserverConfig
-        from study.simulate import BotConfig, SimulationError, simulate
+        from study.simulate import SimulationError, simulate
 
         todo = [o for o in self.config.observers
                 if not (self.out / "bots" / f"{o}.json").exists()]
@@ -331,11 +316,11 @@ class Reproduction:
         (self.out / "bots").mkdir(exist_ok=True)
         with self.server() as url:
             for observer in todo:
-                cfg = BotConfig(
-                    (observer,), ObserverConfig(reaction_delay_s=self.config.delay_s,
-                                                predictor=str(self._predictor_run())),
-                    self.config.noise, self.config.motor_noise_px, self.config.careless,
-                    self.config.dropout, seed=self.state["seed"])
+                bots = self.config.bots
+                cfg = dataclasses.replace(
+                    bots, observers=(observer,), seed=self.state["seed"],
+                    observer_config=dataclasses.replace(
+                        bots.observer_config, predictor=str(self._predictor_run())))
                 with tqdm(total=self.config.participants, unit="bot", desc=f"{observer} bots",
                           disable=not self.config.progress) as bar:
                     try:
@@ -353,39 +338,25 @@ class Reproduction:
 
     @contextmanager
     def server(self) -> Iterator[str]:
-        """`legible serve` on a free loopback port for the length of the block."""
-        import httpx
+        """The study server on a free loopback port for the length of the block."""
+        from app.serving import ServerDidNotStart, child_server
 
-        with socket.socket() as s:
-            s.bind(("127.0.0.1", 0))
-            port = s.getsockname()[1]
-        env = {**os.environ, "LEGIBLE_DATABASE_URL": self.db_url,
-               "LEGIBLE_CLIPS_DIR": str(self.clips), "LEGIBLE_DATA_DIR": str(self.out / "server"),
+        env = {"LEGIBLE_DATABASE_URL": self.db_url, "LEGIBLE_CLIPS_DIR": str(self.clips),
+               "LEGIBLE_DATA_DIR": str(self.out / "server"),
                # every bot comes from this machine's address
                "LEGIBLE_ENROL_MAX_PER_CLIENT": "0"}
-        url = f"http://127.0.0.1:{port}"
         with open(self.out / "server.log", "a") as log:
-            proc = subprocess.Popen([sys.executable, "-m", "legible.cli", "serve", "--port",
-                                     str(port)], env=env, stdout=log, stderr=log)
             try:
-                for _ in range(300):
-                    if proc.poll() is not None:
-                        raise ReproduceError(f"the server did not start: see {log.name}")
-                    try:
-                        if httpx.get(f"{url}/api/health", timeout=1).status_code == 200:
-                            break
-                    except httpx.HTTPError:
-                        time.sleep(0.1)
-                else:
-                    raise ReproduceError(f"the server did not answer: see {log.name}")
-                yield url
-            finally:
-                _stop(proc)
+                with child_server(env, log=log) as url:
+                    yield url
+            except ServerDidNotStart as exc:
+                raise ReproduceError(f"{exc}: see {log.name}") from exc
 
     def analysis(self) -> None:
         from app.db import session_factory
         from app.services.exports import Exporter, find_study
-        from study.power import PowerConfig, power_table
+        from study.config import PowerConfig
+        from study.power import power_table
         from study.report import write_report
 
         for observer in self.config.observers:
@@ -417,9 +388,8 @@ class Reproduction:
     def figures(self) -> None:
         """Fig. 6 (the three policies on one evaluation scenario per category) and Fig. 7
         (each policy's training curves, as `legible train` drew them)."""
-        from training.plots import plot_paths
+        from training.plots import fig6
         from training.policy import TrainedPolicy
-        from training.recording import record
         from training.scenarios import scenario
 
         folder = self.out / "figures"
@@ -427,14 +397,9 @@ class Reproduction:
         agents = [TrainedPolicy(self.runs / m) for m in self.config.methods]
         for category in CATEGORIES:
             path = folder / f"fig6_{category}.png"
-            if path.exists():
-                continue
-            for index in range(FIG6_TRIES):  # an example, as the paper's: all three succeed
-                sc = scenario(EVALUATION_SEED, category, index, agents[0].config)
-                episodes = {a.method: record([sc], a, a.config)[0] for a in agents}
-                if all(e.outcome == "success" for e in episodes.values()):
-                    break
-            plot_paths(episodes, path)
+            if not path.exists():
+                fig6(agents, (scenario(EVALUATION_SEED, category, index, agents[0].config)
+                              for index in range(FIG6_TRIES)), path)
         for method in self.config.methods:
             curves = self.runs / method / "training.png"
             if curves.exists():

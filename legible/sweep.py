@@ -33,7 +33,6 @@ import sys
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
-from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -121,9 +120,9 @@ def _write_json(path: Path, data: Any) -> None:
 # -- one trial (runs in a Ray worker) ----------------------------------------------------------
 def _measure(sources: list, out: Path, spec: SweepSpec) -> None:
     """tracks.json and legibility.csv of `sources` on the study test set."""
+    from study.config import ObserverConfig
     from study.legibility import observer_measures
     from study.manifest import track
-    from study.observers import ObserverConfig
     from training.clips import build_track_set
 
     tracks_file = out / "tracks.json"
@@ -151,11 +150,11 @@ def run_trial(folder: str, method: str, seed: int, threads: int = 1,
     from filelock import FileLock
 
     from contracts import methods as registry
-    from legible.policies import run_source
     from training.config import train_config
     from training.evaluate import evaluate
-    from training.joint import keep_final_checkpoint, read_config, start_run, train
+    from training.joint import train
     from training.policy import TrainedPolicy
+    from training.run_dir import keep_final_checkpoint, read_config, run_source, start_run
 
     registry.adopt(extra_methods)
     torch.set_num_threads(threads)
@@ -179,7 +178,7 @@ def run_trial(folder: str, method: str, seed: int, threads: int = 1,
             per_seed = {str(s): evaluate(policy, policy.config, spec.episodes, s)[0]
                         for s in spec.eval_seeds}
             _write_json(evaluation, {"per_seed": per_seed, "pooled": _pooled(per_seed)})
-        _measure([run_source(run, f"sweep:{trial_name(method, seed)}", method)], run, spec)
+        _measure([run_source(run, method)], run, spec)
         keep_final_checkpoint(run)  # what re-measuring needs, not every iteration
         config = read_config(run)
         state = json.loads(sorted((run / "checkpoints").glob("iter-*/state.json"))[-1].read_text())
@@ -206,14 +205,13 @@ def _pooled(per_seed: dict[str, dict]) -> dict:
 
 def run_baseline(folder: str) -> None:
     """The scripted reach on the study test set (what FastApp is held against)."""
-    from training.clips import Source
-    from training.controllers import ScriptedController
+    from training.sources import scripted_source
 
     root = Path(folder)
     spec = SweepSpec.from_json(json.loads((root / SPEC_FILE).read_text()))
     out = root / "baseline"
     out.mkdir(exist_ok=True)
-    _measure([Source(BASELINE, "controller:scripted", partial(ScriptedController, seed=1))],
+    _measure([scripted_source(BASELINE, seed=1)],
              out, spec)
 
 

@@ -14,9 +14,10 @@ from collections.abc import Iterable
 import numpy as np
 import pandas as pd
 
+from study.config import ObserverConfig
 from study.manifest import ClipTrack
 from study.measures import Stroke, response_measures
-from study.observers import ObserverConfig, goal_posterior, guess_strokes, load_predictor
+from study.observers import goal_posterior, guess_strokes, load_predictor
 
 
 def episode_track(episode, method: str, control_period: float, clip_id: str = "") -> ClipTrack:

@@ -22,24 +22,15 @@ change of guess is one stroke whose start and end are that moment.
 from __future__ import annotations
 
 from collections.abc import Iterable
-from dataclasses import dataclass
 
 import numpy as np
 import pandas as pd
 from numpy.typing import NDArray
 
 from contracts.names import OBSERVERS
+from study.config import ObserverConfig
 from study.manifest import ClipTrack
 from study.measures import COMPLETED
-
-
-@dataclass(frozen=True)
-class ObserverConfig:
-    reaction_delay_s: float = 0.3
-    beta: float = 10.0  # rationality (1/m): how sharply path length tells goals apart
-    threshold: float = 0.6  # bayes: the probability at which it commits to a guess
-    #: seq2seq: a training run directory (its latest predictor) or a predictor.pt file.
-    predictor: str | None = None
 
 
 def _motion_frames(track: ClipTrack) -> NDArray[np.bool_]:
@@ -88,8 +79,8 @@ def load_predictor(source: str | None):
 
     path = Path(source)
     if path.is_dir():
-        from training.joint import latest_checkpoint, read_config
-        from training.joint import load_predictor as from_run
+        from training.run_dir import latest_checkpoint, read_config
+        from training.run_dir import load_predictor as from_run
 
         config = read_config(path)
         return from_run(latest_checkpoint(path), config), config.env.physics.control_period

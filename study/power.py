@@ -22,12 +22,12 @@ from __future__ import annotations
 import itertools
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
 
 import numpy as np
 import pandas as pd
 from scipy import stats
 
+from study.config import PowerConfig
 from study.stats import rank_sum
 
 #: Neither method of estimation looks past this many participants ("more than").
@@ -36,24 +36,6 @@ MAX_PARTICIPANTS = 2000
 POWER_COLUMNS = ["measure", "method_a", "method_b", "participants", "per_participant_a",
                  "per_participant_b", "d", "p_superiority", "power_now", "needed_normal",
                  "needed_simulated"]
-
-
-@dataclass(frozen=True)
-class PowerConfig:
-    alpha: float = 0.05
-    power: float = 0.8
-    #: Resampled studies per participant count tried; 0: the normal approximation only
-    #: (what the dashboard shows on every page view).
-    simulations: int = 200
-    seed: int = 0
-    #: Observations per method a pseudo-participant gets (the protocol's 3 × 5 clips).
-    clips_per_method: int = 15
-
-    def __post_init__(self) -> None:
-        if not (0 < self.alpha < 1 and 0 < self.power < 1):
-            raise ValueError("alpha and power lie strictly between 0 and 1")
-        if self.simulations < 0 or self.clips_per_method < 1:
-            raise ValueError("simulations must be ≥ 0 and clips per method ≥ 1")
 
 
 def superiority(a: np.ndarray, b: np.ndarray) -> float:

@@ -16,6 +16,7 @@ import pandas as pd
 from jinja2 import Environment, PackageLoader, select_autoescape
 
 from study import plots
+from study.config import ALPHA
 from study.tables import (
     LABELS,
     OBJECTIVE,
@@ -55,7 +56,7 @@ class Analysis:
 
 
 def analyse(responses: pd.DataFrame, likert: pd.DataFrame | None = None,
-            alpha: float = 0.05, likert_unit: str = "participant") -> Analysis:
+            alpha: float = ALPHA, likert_unit: str = "participant") -> Analysis:
     methods = method_order(responses["method"].astype(str))
     obs = observations(responses, likert, likert_unit)
     t2, t3 = table2(obs, methods), table3(obs, methods)

@@ -16,12 +16,12 @@ from jinja2 import Environment, PackageLoader, select_autoescape
 
 from contracts import methods as registry
 from contracts.exports import MEASURE_LABELS, OBJECTIVE
+from study.config import ALPHA
 from study.paper import comparison, length_ratios, paper_results
 from study.power import shown
 from study.report import Analysis, fmt_p, fmt_value, markdown_table
 from study.tables import display_name, pair_p
 
-ALPHA = 0.05
 #: The paper's own verdicts on its hypotheses (Section V-B).
 PAPER_VERDICTS = {"H1": "supported", "H2": "partially supported"}
 

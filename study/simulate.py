@@ -27,9 +27,10 @@ import httpx
 import numpy as np
 
 from contracts.manifest import manifests_under
+from study.config import BotConfig
 from study.manifest import ClipTrack, track
 from study.measures import Stroke, correct_time, time_ratio
-from study.observers import ObserverConfig, guess_strokes, load_predictor
+from study.observers import guess_strokes, load_predictor
 from study.protocol import resolve_guess
 
 VIEW_DATA = re.compile(r'<script type="application/json" id="view-data">(.*?)</script>', re.S)
@@ -40,33 +41,6 @@ CLIP_NUMBER = re.compile(r"clip (\d+) of (\d+)")
 
 class SimulationError(RuntimeError):
     """A bot met a page it did not expect (the message names the page and the bot)."""
-
-
-@dataclass(frozen=True)
-class BotConfig:
-    #: Observers the bots play, dealt out in turn (bot k plays observers[k % len]).
-    observers: tuple[str, ...] = ("bayes",)
-    observer_config: ObserverConfig = ObserverConfig()
-    #: Probability that a guess is replaced by a random other goal (a distracted person).
-    noise: float = 0.0
-    #: SD (px) of where a stroke's circle lands around the goal, and of each point around
-    #: the circle: a hand's tremor and aim, so a stroke may miss its ball.
-    motor_noise_px: float = 0.0
-    #: Share of bots that guess one random goal at a random time on every clip.
-    careless: float = 0.0
-    #: Share of bots that leave in the middle of a random block and never come back.
-    dropout: float = 0.0
-    realtime: bool = False
-    seed: int = 0
-
-    def __post_init__(self) -> None:
-        if not self.observers:
-            raise ValueError("give at least one observer")
-        for share in (self.noise, self.careless, self.dropout):
-            if not 0.0 <= share <= 1.0:
-                raise ValueError(f"shares and probabilities lie in [0, 1], got {share}")
-        if self.motor_noise_px < 0:
-            raise ValueError("motor noise is an SD in pixels (≥ 0)")
 
 
 @dataclass

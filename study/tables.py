@@ -16,6 +16,7 @@ import pandas as pd
 
 from contracts import methods as registry
 from contracts.exports import MEASURE_LABELS, OBJECTIVE
+from study.config import ALPHA
 from study.stats import describe, holm, normality, rank_sum
 
 LABELS = MEASURE_LABELS
@@ -159,7 +160,7 @@ def pair_p(t3: pd.DataFrame, measure: str, a: str, b: str) -> float:
     return float(row["p_holm"].iloc[0]) if len(row) else np.nan
 
 
-def hypotheses(t2: pd.DataFrame, t3: pd.DataFrame, alpha: float = 0.05) -> list[Hypothesis]:
+def hypotheses(t2: pd.DataFrame, t3: pd.DataFrame, alpha: float = ALPHA) -> list[Hypothesis]:
     """The paper's H1 and H2, judged on means (direction) and Holm-adjusted p (significance).
 
     Both are about the paper's methods (contracts/methods.py `paper_methods`); a study with

@@ -7,14 +7,11 @@ import dataclasses
 import json
 import os
 import re
-import socket
 import subprocess
 import sys
-import time
 import uuid
 from pathlib import Path
 
-import httpx
 import psycopg
 import pytest
 from fastapi.routing import APIRoute
@@ -25,11 +22,12 @@ from app.config import Settings
 from app.db import get_engine, session_factory, upgrade
 from app.main import create_app
 from app.services.studies import create_study
+from app.serving import ServerDidNotStart, free_port, wait_healthy
 from study.protocol import StudyConfig
 from study.simulate import VIEW_DATA, circle_points
-from training.clips import Source, build_clip_set, workspace_crop
+from training.clips import build_clip_set, build_practice_set, workspace_crop
 from training.config import EnvConfig, RenderConfig
-from training.controllers import ScriptedController
+from training.sources import scripted_source
 
 PG_ADMIN = os.environ.get("LEGIBLE_TEST_POSTGRES", "postgresql://postgres@127.0.0.1:5432/test")
 #: Method names that must never reach a participant (the leak test looks for them).
@@ -42,11 +40,10 @@ def render_test_clips(root: Path) -> Path:
     are cropped to the workspace (`legible render --crop workspace`), the practice clips are
     not, so the pages and the server are tested with both kinds of camera."""
     small = RenderConfig(width=160, height=120, fps=15)
-    sources = [Source(m, f"controller:scripted:{m}", ScriptedController) for m in METHODS]
+    sources = [scripted_source(m) for m in METHODS]
     cropped = dataclasses.replace(small, crop=workspace_crop(EnvConfig(), small))
     build_clip_set(sources, "main", root, per_category=2, seed=0, render=cropped, workers=2)
-    build_clip_set([Source("practice", "controller:scripted:practice", ScriptedController)],
-                   "practice", root, per_category=1, seed=1000, render=small, workers=1)
+    build_practice_set(root, seed=1000, render=small)
     return root
 
 
@@ -124,12 +121,6 @@ def study_id(settings) -> int:
 
 
 # -- a live server (uvicorn in its own process) -------------------------------------------------
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 def start_server(settings, port: int, workers: int = 1, **env_vars: str) -> subprocess.Popen:
     env = {**os.environ, "LEGIBLE_DATABASE_URL": settings.database_url,
            "LEGIBLE_CLIPS_DIR": str(settings.clips_dir), "LEGIBLE_DATA_DIR": str(settings.data_dir),
@@ -142,14 +133,12 @@ def start_server(settings, port: int, workers: int = 1, **env_vars: str) -> subp
 
 def await_server(proc: subprocess.Popen, port: int) -> subprocess.Popen:
     """The server process once it answers on `port` (killed if it never does)."""
-    for _ in range(100):
-        try:
-            if httpx.get(f"http://127.0.0.1:{port}/api/health", timeout=0.5).status_code == 200:
-                return proc
-        except httpx.HTTPError:
-            time.sleep(0.1)
-    proc.kill()
-    raise RuntimeError("the server did not start")
+    try:
+        wait_healthy(f"http://127.0.0.1:{port}", proc, timeout_s=30)
+    except ServerDidNotStart:
+        proc.kill()
+        raise
+    return proc
 
 
 @pytest.fixture

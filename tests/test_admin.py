@@ -38,7 +38,8 @@ from app.models import (
 from app.services.accounts import create_user
 from app.services.exports import CODEBOOK, KINDS, Exporter
 from legible.cli import main
-from study.power import PowerConfig, power_table
+from study.config import PowerConfig
+from study.power import power_table
 from study.protocol import StudyConfig
 from study.report import analyse
 

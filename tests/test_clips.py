@@ -13,17 +13,10 @@ from click.testing import CliRunner
 
 from legible.cli import main
 from training import video
-from training.clips import (
-    Source,
-    build_clip_set,
-    clip_frames,
-    clip_id,
-    make_job,
-    select,
-    workspace_crop,
-)
+from training.clips import build_clip_set, clip_frames, make_job, workspace_crop
 from training.config import EnvConfig, RenderConfig
 from training.controllers import ScriptedController
+from training.sources import Source, clip_id, select
 from training.video import RenderError, probe
 
 CLIP_FIELDS = {"id", "file", "method", "category", "scenario_seed", "scenario_index",

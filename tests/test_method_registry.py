@@ -3,6 +3,7 @@ reads it. The proof is a toy fourth method declared in this file alone, taken th
 training, rendering, a four-method study with bots on a live server, the export and the
 analysis; no other file knows it."""
 
+import asyncio
 import dataclasses
 import json
 
@@ -10,16 +11,15 @@ import numpy as np
 import pandas as pd
 import pytest
 from click.testing import CliRunner
-from server_fixtures import free_port, start_server
 from sqlalchemy import select
 
-from app.config import Settings
 from app.db import session_factory, upgrade
 from app.models import Participant
 from app.services.studies import create_study
+from app.serving import child_server
 from contracts import methods
 from legible.cli import main
-from legible.policies import BUNDLED, run_source
+from legible.policies import BUNDLED, policy_sources
 from study.protocol import StudyConfig
 
 TOY = "sidestep"
@@ -83,12 +83,13 @@ def test_the_env_rewards_a_registered_method_by_its_own_function(toy):
 
 @pytest.mark.slow
 def test_a_fourth_method_goes_from_training_to_the_analysis(toy, tmp_path):
-    from study.simulate import BotConfig, simulate
-    from training.clips import Source, build_clip_set
+    from study.config import BotConfig
+    from study.simulate import simulate
+    from training.clips import build_clip_set, build_practice_set
     from training.config import RenderConfig, train_config
-    from training.controllers import ScriptedController
-    from training.joint import read_config, start_run, train
+    from training.joint import train
     from training.policy import TrainedPolicy
+    from training.run_dir import read_config, run_source, start_run
 
     # training (tiny): Algorithm 1's second iteration trains with the toy's reward
     run = tmp_path / "runs" / TOY
@@ -105,15 +106,13 @@ def test_a_fourth_method_goes_from_training_to_the_analysis(toy, tmp_path):
     # rendering: four methods, two spawned render workers (they are given the toy)
     clips = tmp_path / "clips"
     small = RenderConfig(width=160, height=120, fps=15)
-    sources = [run_source(BUNDLED / m, "bundled", m) for m in methods.paper_methods()]
-    sources.append(run_source(run, "toy", TOY))
+    sources = [*policy_sources(BUNDLED, methods.paper_methods()), run_source(run)]
     manifest = build_clip_set(sources, "four", clips, per_category=4, seed=0, render=small,
                               workers=2)
     assert manifest.clip_set.methods == [*methods.paper_methods(), TOY]
     assert {c.method for c in manifest.clips} == set(manifest.clip_set.methods)
     assert len(manifest.clips) == 4 * 3 * 4
-    build_clip_set([Source("practice", "controller:scripted", ScriptedController)], "practice",
-                   clips, per_category=1, seed=1000, render=small, workers=1)
+    build_practice_set(clips, seed=1000, render=small)
 
     # a four-method study: its definition names the methods, nothing else changes
     url = f"sqlite:///{tmp_path / 'study.db'}"
@@ -125,18 +124,11 @@ def test_a_fourth_method_goes_from_training_to_the_analysis(toy, tmp_path):
     with session_factory(url)() as session:
         create_study(session, config, clips)
         session.commit()
-    settings = Settings(database_url=url, clips_dir=clips, data_dir=tmp_path,
-                        secret_key="test-secret")
-    port = free_port()
-    server = start_server(settings, port)
-    try:
-        import asyncio
-
-        results = asyncio.run(simulate(f"http://127.0.0.1:{port}", "four", 4, clips,
-                                       BotConfig(("bayes",), seed=4), concurrency=2))
-    finally:
-        server.terminate()
-        server.wait(10)
+    env = {"LEGIBLE_DATABASE_URL": url, "LEGIBLE_CLIPS_DIR": str(clips),
+           "LEGIBLE_DATA_DIR": str(tmp_path), "LEGIBLE_SECRET_KEY": "test"}
+    with child_server(env) as base:
+        results = asyncio.run(simulate(base, "four", 4, clips, BotConfig(("bayes",), seed=4),
+                                       concurrency=2))
     assert all(r.finished for r in results)
     with session_factory(url)() as session:
         people = session.scalars(select(Participant)).all()

@@ -10,15 +10,15 @@ from __future__ import annotations
 
 import os
 import site
-import socket
 import subprocess
 import sys
-import time
 import venv
 from pathlib import Path
 
 import httpx
 import pytest
+
+from app.serving import free_port, wait_healthy
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -39,12 +39,6 @@ def installed(tmp_path_factory) -> Path:
     subprocess.run([py, "-m", "pip", "install", "-q", "--no-deps", "--no-index", str(wheel)],
                    check=True, timeout=300)
     return env_dir / "bin"
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def test_the_wheel_sets_up_and_serves_the_demo_from_an_empty_folder(installed, tmp_path,
@@ -76,7 +70,7 @@ def test_the_wheel_sets_up_and_serves_the_demo_from_an_empty_folder(installed, t
     assert len(list((clips / "demo").glob("*.mp4"))) == 27  # the bundled policies' clips
     assert {p.name: p.stat().st_mtime_ns for p in clips.rglob("*.mp4")} == before
 
-    port = _free_port()
+    port = free_port()
     serve_env = env | {"LEGIBLE_DATABASE_URL": f"sqlite:///{empty / 'demo' / 'demo.db'}",
                        "LEGIBLE_CLIPS_DIR": str(clips), "LEGIBLE_DATA_DIR": str(empty / "demo")}
     server = subprocess.Popen([installed / "legible", "serve", "--port", str(port)], cwd=empty,
@@ -84,12 +78,7 @@ def test_the_wheel_sets_up_and_serves_the_demo_from_an_empty_folder(installed, t
                               text=True)
     try:
         base = f"http://127.0.0.1:{port}"
-        for _ in range(200):
-            try:
-                if httpx.get(f"{base}/api/health", timeout=1).status_code == 200:
-                    break
-            except httpx.HTTPError:
-                time.sleep(0.1)
+        wait_healthy(base, server)
         welcome = httpx.get(f"{base}/s/demo")
         assert welcome.status_code == 200 and "consent" in welcome.text.lower()
         css = httpx.get(f"{base}/static/study.css")

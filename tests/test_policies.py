@@ -9,6 +9,7 @@ from legible.demo import demo_sources
 from legible.policies import BUNDLED
 from training.evaluate import evaluate
 from training.policy import TrainedPolicy
+from training.run_dir import run_identity
 
 METHODS = default_methods()
 
@@ -25,7 +26,7 @@ def test_a_bundled_policy_reaches_the_goal(method):
 def test_the_demo_renders_from_the_bundled_policies():
     sources = demo_sources()
     assert [s.method for s in sources] == list(METHODS)
-    assert all(s.identity.startswith(f"run:bundled:{s.method}:") for s in sources)
+    assert all(s.identity == run_identity(BUNDLED / s.method) for s in sources)
 
 
 @pytest.fixture(scope="module")
@@ -35,14 +36,13 @@ def legibility():
     Bayes observer with no reaction delay (benchmarks/legibility.py, at a tenth the size)."""
     import pandas as pd
 
+    from study.config import ObserverConfig
     from study.legibility import episode_track, observer_measures
-    from study.observers import ObserverConfig
-    from training.clips import Source, select
     from training.config import EnvConfig
-    from training.controllers import ScriptedController
+    from training.sources import Source, scripted_source, select
 
     env = EnvConfig()
-    sources = [Source("scripted", "controller:scripted", lambda: ScriptedController(seed=1))]
+    sources = [scripted_source(seed=1)]
     sources += [Source(m, m, lambda m=m: TrainedPolicy(BUNDLED / m)) for m in METHODS]
     frames = []
     for source in sources:

@@ -18,11 +18,12 @@ from app.models import Participant, Study
 from contracts.methods import default_methods
 from legible.cli import main
 from legible.policies import BUNDLED, BUNDLED_RECIPE, method_recipe
+from study.config import PowerConfig
 from study.paper import comparison, paper_results
-from study.power import PowerConfig, cohen_d, noether_participants, power_table, superiority
+from study.power import cohen_d, noether_participants, power_table, superiority
 from study.simulate import Seen, likert_answers
 from training.config import train_config
-from training.joint import latest_checkpoint, read_config
+from training.run_dir import latest_checkpoint, read_config
 
 METHODS = default_methods()
 

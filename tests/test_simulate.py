@@ -54,7 +54,8 @@ def test_careless_dropping_out_and_shaky_bots_exercise_the_exclusions(live):
     """A mix of observers, shaky hands, careless bots and dropouts, through the real API."""
     import asyncio
 
-    from study.simulate import BotConfig, simulate
+    from study.config import BotConfig
+    from study.simulate import simulate
 
     base, settings = live
     config = BotConfig(observers=("bayes", "nearest"), motor_noise_px=12.0, careless=0.5,
@@ -86,7 +87,7 @@ def test_careless_dropping_out_and_shaky_bots_exercise_the_exclusions(live):
 def test_bot_options_are_checked():
     import pytest
 
-    from study.simulate import BotConfig
+    from study.config import BotConfig
 
     with pytest.raises(ValueError, match="in \\[0, 1\\]"):
         BotConfig(careless=1.5)

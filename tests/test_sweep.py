@@ -145,16 +145,16 @@ def test_evaluate_tracks_matches_the_rendered_clip_ids(tmp_path):
     from click.testing import CliRunner
 
     from legible.cli import main
-    from training.clips import Source, build_clip_set
+    from training.clips import build_clip_set
     from training.config import RenderConfig
-    from training.controllers import ScriptedController
+    from training.sources import scripted_source
 
     tracks = tmp_path / "tracks.json"
     result = CliRunner().invoke(main, ["evaluate", "--controller", "scripted", "--tracks",
                                        str(tracks), "--per-category", "1", "--set-seed", "5"])
     assert result.exit_code == 0, result.output
     got = Manifest.read(tracks)
-    rendered = build_clip_set([Source("scripted", "controller:scripted", ScriptedController)],
+    rendered = build_clip_set([scripted_source()],
                               "r", tmp_path, per_category=1, seed=5,
                               render=RenderConfig(width=640, height=480))
     assert [c.id for c in got.clips] == [c.id for c in rendered.clips]

@@ -12,9 +12,10 @@ from click.testing import CliRunner
 from legible.cli import main
 from training.config import EnvConfig, PPOConfig, PredictorTrainingConfig, RewardConfig, TrainConfig
 from training.env import ReachBatch
-from training.joint import RunError, checkpoints, start_run, train
+from training.joint import train
 from training.policy import TrainedPolicy
 from training.recording import record
+from training.run_dir import RunError, checkpoints, start_run
 from training.scenarios import scenario
 
 TINY = dict(iterations=2, updates_per_iteration=2, envs=4,

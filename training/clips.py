@@ -1,9 +1,10 @@
 """Building a clip set: `clips/<set>/manifest.json` plus one opaque `<id>.mp4` per clip.
 
-1. Selection (paper §IV-A): per method and category, the first `per_category` scenarios of
-   the deterministic sequence on which the method succeeds; failures before the last chosen
-   one are listed under `skipped` with their reason. Every method walks the same sequence,
-   so methods are compared on the same scenarios wherever all of them succeed.
+1. Selection (paper §IV-A, training/sources.py): per method and category, the first
+   `per_category` scenarios of the deterministic sequence on which the method succeeds;
+   failures before the last chosen one are listed under `skipped` with their reason. Every
+   method walks the same sequence, so methods are compared on the same scenarios wherever
+   all of them succeed.
 2. Rendering, in worker processes: each clip replays its recorded joint trajectory at a
    constant frame rate (linear interpolation between control steps), holding still for
    `hold_start_s` before the motion and `hold_end_s` after arrival; per frame the manifest
@@ -20,12 +21,9 @@ from __future__ import annotations
 import concurrent.futures as futures
 import dataclasses
 import datetime as dt
-import hashlib
-import json
 import multiprocessing
 import os
-from collections.abc import Callable, Iterable
-from dataclasses import dataclass
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -34,59 +32,19 @@ from contracts import methods
 from contracts.manifest import Camera, Clip, ClipSet, Manifest, Skipped
 from contracts.resources import write_private
 from training.config import CATEGORIES, EnvConfig, RenderConfig
-from training.recording import Controller, Episode, record
-from training.scenarios import scenario
+from training.recording import Episode
+from training.sources import Source, clip_id, scripted_source, select
+
+#: The practice clips' method name (and their clip set's).
+PRACTICE = "practice"
 
 
-class SelectionError(RuntimeError):
-    """A method that cannot fill a category of the clip set within the tries."""
-
-
-@dataclass(frozen=True)
-class Source:
-    """A method to render: its name in the manifest, an identity for the clip hash, and a
-    factory for its controller (called once per selection batch)."""
-
-    method: str
-    identity: str
-    make_controller: Callable[[], Controller]
-
-
-def clip_id(source: Source, sc_key: str, env: EnvConfig, render: RenderConfig) -> str:
-    text = json.dumps([source.identity, sc_key, env.config_hash(), render.identity()])
-    return hashlib.sha256(text.encode()).hexdigest()[:20]
-
-
-def select(source: Source, env: EnvConfig, seed: int, per_category: int,
-           categories: Iterable[str] = CATEGORIES, chunk: int | None = None,
-           max_tries: int = 20) -> tuple[list[Episode], list[Skipped]]:
-    """The first `per_category` successful episodes per category, and the skipped ones."""
-    chosen: list[Episode] = []
-    skipped: list[Skipped] = []
-    for category in categories:
-        found: list[Episode] = []
-        start = 0
-        size = chunk or max(4, int(per_category * 1.3))
-        for _ in range(max_tries):
-            scs = [scenario(seed, category, i, env) for i in range(start, start + size)]
-            for ep in record(scs, source.make_controller(), env):
-                if len(found) == per_category:
-                    break
-                if ep.outcome == "success":
-                    found.append(ep)
-                else:
-                    skipped.append(Skipped(method=source.method, category=category,
-                                           scenario_seed=seed,
-                                           scenario_index=ep.scenario.index,
-                                           reason=ep.outcome))
-            start += size
-            if len(found) == per_category:
-                break
-        else:
-            raise SelectionError(f"{source.method} succeeded on only {len(found)} of "
-                               f"{start} {category} scenarios; wanted {per_category}")
-        chosen.extend(found)
-    return chosen, skipped
+def build_practice_set(folder: Path, seed: int, render: RenderConfig | None = None,
+                       progress=None) -> Manifest:
+    """The practice set a study opens with: one scripted reach per category, from scenario
+    seed `seed` (keep it apart from the study set's so no practice scene is a study scene)."""
+    return build_clip_set([scripted_source(PRACTICE)], PRACTICE, folder, per_category=1,
+                          seed=seed, render=render, workers=1, progress=progress)
 
 
 # -- worker side ----------------------------------------------------------------------------

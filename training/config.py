@@ -23,7 +23,7 @@ __all__ = ["ARM_JOINTS", "BASES", "CATEGORIES", "TRAIN_FIELDS", "get_field",
            "train_config", "with_field", "CurriculumConfig", "EnvConfig",
            "LimitsConfig", "PPOConfig", "PhysicsConfig", "PredictorConfig",
            "PredictorTrainingConfig", "RenderConfig", "ResidualConfig", "RewardConfig",
-           "SceneConfig", "TrainConfig"]
+           "SceneConfig", "ScriptedConfig", "TrainConfig"]
 
 ARM_JOINTS: tuple[str, ...] = (
     "robot0:shoulder_pan_joint",
@@ -356,6 +356,29 @@ class ResidualConfig:
 
 
 @dataclass(frozen=True)
+class ScriptedConfig:
+    """The scripted reach's planner (training/controllers.py): IK to an aim point over the
+    goal, a collision-checked straight joint path, timed inside the limits. Every policy
+    on the scripted base rides on it, so it is part of each run's config.json."""
+
+    #: The aim point sits this far above the goal's centre (arrival is within 5 cm).
+    aim_offset: float = 0.02
+    ik_iterations: int = 150
+    ik_tolerance: float = 0.005  # m
+    ik_damping: float = 0.05
+    ik_seeds: int = 16
+    seed_spread: float = 0.8  # rad, perturbation of the start used as further IK seeds
+    #: Table and floor clearance kept along the planned path (m).
+    clearance: float = 0.015
+    path_checks: int = 60
+    tracking_gain: float = 1.0  # 1/s, feedback on the joint tracking error
+    #: The path is timed at these fractions of the limiter's speed and acceleration, a
+    #: little inside its envelope so that the feedback has room to act.
+    speed_fraction: float = 0.9
+    accel_fraction: float = 0.9
+
+
+@dataclass(frozen=True)
 class TrainConfig(_Stored):
     """One `legible train` run (Algorithm 1): what `config.json` of a run directory holds.
 
@@ -379,6 +402,8 @@ class TrainConfig(_Stored):
     base: str | None = "scripted"
     #: How the policy bends the base's reach (training/residual.py).
     residual: ResidualConfig = field(default_factory=ResidualConfig)
+    #: The scripted base's planner settings (with base "scripted").
+    scripted: ScriptedConfig = field(default_factory=ScriptedConfig)
 
     def __post_init__(self) -> None:
         if self.base is not None and self.base not in BASES:
@@ -410,7 +435,7 @@ class TrainConfig(_Stored):
 
 for _kind in (SceneConfig, PhysicsConfig, LimitsConfig, RewardConfig, PredictorConfig, EnvConfig,
               RenderConfig, PredictorTrainingConfig, PPOConfig, CurriculumConfig, ResidualConfig,
-              TrainConfig):
+              ScriptedConfig, TrainConfig):
     setattr(_kind, "__pydantic_config__", ConfigDict(extra="forbid", strict=False))  # noqa: B010 (mypy: not a declared attribute)
 
 

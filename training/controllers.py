@@ -19,34 +19,13 @@ the physics state it steers, so it takes the `ReachBatch` rather than an observa
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
-from training.config import EnvConfig
+from training.config import EnvConfig, ScriptedConfig
 from training.env import ReachBatch
 from training.scene import SceneIndex, build_padded_model
-
-
-@dataclass(frozen=True)
-class ScriptedConfig:
-    #: The aim point sits this far above the goal's centre (arrival is within 5 cm).
-    aim_offset: float = 0.02
-    ik_iterations: int = 150
-    ik_tolerance: float = 0.005  # m
-    ik_damping: float = 0.05
-    ik_seeds: int = 16
-    seed_spread: float = 0.8  # rad, perturbation of the start used as further IK seeds
-    #: Table and floor clearance kept along the planned path (m).
-    clearance: float = 0.015
-    path_checks: int = 60
-    tracking_gain: float = 1.0  # 1/s, feedback on the joint tracking error
-    #: The path is timed at these fractions of the limiter's speed and acceleration, a
-    #: little inside its envelope so that the feedback has room to act.
-    speed_fraction: float = 0.9
-    accel_fraction: float = 0.9
 
 
 class _Planner:

@@ -1,4 +1,5 @@
-"""The joint actor-critic loop (paper Algorithm 1) and its run directory.
+"""The joint actor-critic loop (paper Algorithm 1), writing a run directory
+(training/run_dir.py, which says what it holds and is the only reader of it).
 
 Each iteration runs `updates_per_iteration` PPO updates (Algorithm 2, Stable-Baselines3) with
 the current predictor's encoder states in the observation and, for TrajDist, its predictions
@@ -8,36 +9,24 @@ trained on the buffer and the buffer is cleared. Iteration 1 uses FastApp only.
 Every iteration starts from a state that its checkpoint holds completely (the env is reset
 and every random generator reseeded from (seed, iteration)), so `--resume` after a stop
 gives the same run as never stopping, and Ctrl-C loses at most the iteration in progress.
-
-A run directory::
-
-    config.json                 the resolved TrainConfig (names the reward)
-    checkpoints/iter-NNNN/      policy.zip (SB3), normalizer.pkl (VecNormalize running
-                                statistics), predictor.pt, state.json
-    metrics.csv                 one row per PPO update and one per predictor training
-    training.png                the paper's Fig. 7 (predictor loss, task and legible reward)
 """
 
 from __future__ import annotations
 
 import csv
 import dataclasses
-import hashlib
 import json
 import os
-import pickle
 import shutil
 import time
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import torch
-from pydantic import ValidationError
 from stable_baselines3 import PPO
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.utils import set_random_seed
-from stable_baselines3.common.vec_env import VecEnv, VecNormalize
+from stable_baselines3.common.vec_env import VecNormalize
 from tqdm import tqdm
 
 from training.config import EnvConfig, TrainConfig
@@ -45,6 +34,16 @@ from training.env import ReachBatch
 from training.plots import plot_training
 from training.predictor import MotionPredictor
 from training.residual import base_controller
+from training.run_dir import (
+    check_checkpoint,
+    checkpoints,
+    latest_checkpoint,
+    load_normalizer,
+    load_predictor,
+    new_predictor,
+    read_config,
+    run_digest,
+)
 from training.sb3_env import EpisodeStats, SB3ReachEnv
 
 METRIC_COLUMNS = (
@@ -53,18 +52,6 @@ METRIC_COLUMNS = (
     "collision_rate", "episode_length", "task_reward", "legible_reward",
     "predictor_train_loss", "predictor_val_loss", "predictor_val_l2",
 )
-
-
-class RunError(ValueError):
-    """A run directory that cannot be used as asked (the message says why and what to do)."""
-
-
-def run_digest(run: Path) -> str:
-    """The digest of a run's config.json as written; every checkpoint carries it. It is of
-    the file, not of the config re-serialised by this version, so a field added since (with
-    its default) does not orphan older runs, while an edit of the file is still caught."""
-    data = json.loads((run / "config.json").read_text())
-    return hashlib.sha256(json.dumps(data, sort_keys=True).encode()).hexdigest()[:16]
 
 
 class Curriculum:
@@ -91,92 +78,6 @@ class Curriculum:
 
 def iteration_seed(seed: int, iteration: int) -> int:
     return int(np.random.SeedSequence([seed, iteration]).generate_state(1)[0])
-
-
-# -- the run directory ---------------------------------------------------------------------
-@dataclass(frozen=True)
-class Checkpoint:
-    path: Path
-    iteration: int
-
-
-def read_config(run: Path) -> TrainConfig:
-    path = run / "config.json"
-    if not path.exists():
-        raise RunError(f"{run} is not a training run (no config.json); "
-                       f"make one with `legible train --out {run}`")
-    try:
-        return TrainConfig.from_dict(json.loads(path.read_text()))
-    except (json.JSONDecodeError, ValidationError) as exc:
-        raise RunError(f"{path} is not a config this version of Legible can read (an older "
-                       f"run's, or edited by hand): {exc}") from exc
-
-
-def checkpoints(run: Path) -> list[Checkpoint]:
-    root = run / "checkpoints"
-    found = [Checkpoint(p, int(p.name.split("-")[1])) for p in root.glob("iter-*")
-             if (p / "state.json").exists()] if root.exists() else []
-    return sorted(found, key=lambda c: c.iteration)
-
-
-def latest_checkpoint(run: Path) -> Checkpoint:
-    found = checkpoints(run)
-    if not found:
-        raise RunError(f"{run} has no checkpoint yet")
-    return found[-1]
-
-
-def read_state(ckpt: Checkpoint) -> dict:
-    return json.loads((ckpt.path / "state.json").read_text())
-
-
-def check_checkpoint(ckpt: Checkpoint) -> dict:
-    """Refuse a checkpoint written under another config than the run's config.json;
-    returns its state."""
-    state = read_state(ckpt)
-    run = ckpt.path.parents[1]
-    if state["config_digest"] != run_digest(run):
-        raise RunError(f"checkpoint {ckpt.path} was written with a different config "
-                       f"({state['config_digest']}) than {run}/config.json "
-                       f"({run_digest(run)}); restore the config.json that made it")
-    return state
-
-
-def keep_final_checkpoint(run: Path) -> None:
-    """Drop what a finished run no longer needs (a sweep keeps dozens of runs): every
-    checkpoint but the last, except the previous iteration's predictor, which the final
-    policy acts through (training.policy.TrainedPolicy). The run can still be loaded,
-    evaluated and measured, not resumed from an earlier iteration."""
-    found = checkpoints(run)
-    if len(found) < 2:
-        return
-    for ckpt in found[:-2]:
-        shutil.rmtree(ckpt.path)
-    for item in found[-2].path.iterdir():
-        if item.name not in ("predictor.pt", "state.json"):
-            item.unlink()
-
-
-def new_predictor(config: TrainConfig) -> MotionPredictor:
-    return MotionPredictor(config.predictor, config.predictor_training, seed=config.seed)
-
-
-def load_predictor(ckpt: Checkpoint, config: TrainConfig) -> MotionPredictor:
-    predictor = new_predictor(config)
-    try:
-        predictor.load_state_dict(torch.load(ckpt.path / "predictor.pt", weights_only=True))
-    except ValueError as exc:
-        raise RunError(f"{ckpt.path}: {exc}") from exc
-    return predictor
-
-
-def load_normalizer(ckpt: Checkpoint, venv: VecEnv | None = None) -> VecNormalize:
-    """The checkpoint's observation (and reward) normaliser, wrapping `venv` when given (the
-    policy alone only needs its statistics)."""
-    if venv is not None:
-        return VecNormalize.load(str(ckpt.path / "normalizer.pkl"), venv)
-    with open(ckpt.path / "normalizer.pkl", "rb") as f:  # what VecNormalize.load reads
-        return pickle.load(f)
 
 
 def _save_checkpoint(run: Path, iteration: int, model: PPO, venv: VecNormalize,
@@ -272,8 +173,8 @@ class _UpdateLogger(BaseCallback):
 # -- training -------------------------------------------------------------------------------
 def _make_env(config: TrainConfig, predictor: MotionPredictor) -> SB3ReachEnv:
     batch = ReachBatch(config.env_config(1), config.envs, predictor)
-    return SB3ReachEnv(batch, config.ppo.action_repeat, base_controller(config.base, config.seed),
-                       config.residual)
+    base = base_controller(config.base, config.seed, config.scripted)
+    return SB3ReachEnv(batch, config.ppo.action_repeat, base, config.residual)
 
 
 def _new_model(config: TrainConfig, venv: VecNormalize) -> PPO:
@@ -285,15 +186,6 @@ def _new_model(config: TrainConfig, venv: VecNormalize) -> PPO:
                policy_kwargs={"net_arch": {"pi": list(p.hidden), "vf": list(p.hidden)},
                               "log_std_init": p.log_std_init},
                use_sde=config.sde, seed=config.seed, device="cpu", verbose=0)
-
-
-def start_run(config: TrainConfig, out: Path) -> None:
-    """Create the run directory with its config.json; refuses to overwrite another run."""
-    if (out / "config.json").exists():
-        raise RunError(f"{out} already holds a run; continue it with `legible train --resume "
-                       f"--out {out}` or choose another --out")
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "config.json").write_text(json.dumps(config.to_dict(), indent=1))
 
 
 def train(out: Path, iterations: int | None = None, progress: bool = True,

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 
 import matplotlib
@@ -12,7 +12,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
-from training.recording import Episode  # noqa: E402
+from training.recording import Controller, Episode, record  # noqa: E402
+from training.scenarios import Scenario  # noqa: E402
 
 
 def plot_training(metrics_csv: Path, out: Path) -> None:
@@ -85,3 +86,20 @@ def plot_paths(episodes: Mapping[str, Episode], out: Path) -> None:
     fig.tight_layout()
     fig.savefig(out, dpi=120)
     plt.close(fig)
+
+
+def fig6(agents: Sequence[Controller], candidates: Iterable[Scenario],
+         out: Path) -> dict[str, Episode]:
+    """The paper's Fig. 6: every agent's path on one scenario, drawn into `out`. The first
+    candidate on which all of them succeed is drawn (an example, as the paper's), else the
+    last one tried; returns the drawn episodes by method. Each agent brings its own env
+    config (`agent.config`)."""
+    episodes: dict[str, Episode] = {}
+    for sc in candidates:
+        episodes = {a.method: record([sc], a, a.config)[0] for a in agents}  # type: ignore[attr-defined]
+        if all(e.outcome == "success" for e in episodes.values()):
+            break
+    if not episodes:
+        raise ValueError("fig6 needs at least one candidate scenario")
+    plot_paths(episodes, out)
+    return episodes

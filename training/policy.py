@@ -16,7 +16,9 @@ from stable_baselines3 import PPO
 
 from training.config import EnvConfig, TrainConfig
 from training.env import ReachBatch
-from training.joint import (
+from training.predictor import MotionPredictor
+from training.residual import base_controller, command
+from training.run_dir import (
     Checkpoint,
     RunError,
     check_checkpoint,
@@ -25,8 +27,6 @@ from training.joint import (
     load_predictor,
     read_config,
 )
-from training.predictor import MotionPredictor
-from training.residual import base_controller, command
 
 
 class TrainedPolicy:
@@ -49,7 +49,8 @@ class TrainedPolicy:
         self.normalizer = load_normalizer(self.checkpoint)
         self.model = PPO.load(self.checkpoint.path / "policy.zip", device="cpu")
         self.action_repeat = self.train_config.ppo.action_repeat
-        self.base = base_controller(self.train_config.base, self.train_config.seed)
+        self.base = base_controller(self.train_config.base, self.train_config.seed,
+                                    self.train_config.scripted)
         self._held: NDArray[np.float64] | None = None
 
     @property

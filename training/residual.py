@@ -27,17 +27,19 @@ import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
-from training.config import ResidualConfig
+from training.config import ResidualConfig, ScriptedConfig
 from training.controllers import ScriptedController
 from training.env import ReachBatch
 
 
-def base_controller(name: str | None, seed: int) -> ScriptedController | None:
-    """The base controller a TrainConfig names (None: no base, the policy acts alone)."""
+def base_controller(name: str | None, seed: int,
+                    config: ScriptedConfig | None = None) -> ScriptedController | None:
+    """The base controller a TrainConfig names (None: no base, the policy acts alone),
+    with the run's planner settings."""
     if name is None:
         return None
     if name == "scripted":
-        return ScriptedController(seed=seed)
+        return ScriptedController(config, seed=seed)
     raise ValueError(f"unknown base controller {name!r}")
 
 

@@ -16,7 +16,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from training.config import EnvConfig, PPOConfig, ResidualConfig
+from training.config import EnvConfig, PPOConfig, ResidualConfig, ScriptedConfig
 from training.env import ReachEnv
 from training.prediction import Predictor
 from training.residual import base_controller, command, residual_action_space
@@ -30,12 +30,13 @@ class ResidualReachEnv(gym.Env):
 
     def __init__(self, config: EnvConfig | None = None, *, residual: ResidualConfig | None = None,
                  action_repeat: int = PPOConfig.action_repeat, base_seed: int = 0,
-                 predictor: Predictor | None = None, render_mode: str | None = None,
+                 scripted: ScriptedConfig | None = None, predictor: Predictor | None = None,
+                 render_mode: str | None = None,
                  **overrides: Any):
         self.inner = ReachEnv(config, predictor=predictor, render_mode=render_mode, **overrides)
         self.config, self.render_mode = self.inner.config, render_mode
         self.metadata = self.inner.metadata
-        base = base_controller("scripted", base_seed)
+        base = base_controller("scripted", base_seed, scripted)
         assert base is not None
         self.base = base
         self.residual = residual or ResidualConfig()

@@ -58,6 +58,7 @@ from app.services.withdrawal import (
 from app.statuses import StudyStatus
 from contracts.exports import MEASURE_LABELS as LABELS
 from contracts.exports import MEASURE_UNITS as UNITS
+from study.config import ALPHA, POWER
 from study.protocol import StudyConfig
 
 router = APIRouter(prefix="/admin", tags=["admin"], include_in_schema=False,
@@ -276,7 +277,7 @@ def results(request: Request, session: SessionDep, admin: AdminDep, study: Study
     end_read(session)
     return _render(request, "results.html", admin=admin, study=study, config=config,
                    a=analysis, labels=LABELS, units=UNITS, power=power, pilots=pilots,
-                   include_pilot=include_pilot)
+                   include_pilot=include_pilot, alpha=ALPHA, target_power=POWER)
 
 
 @router.get("/studies/{study_name}/results/{measure}.png")

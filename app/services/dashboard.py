@@ -315,10 +315,12 @@ POWER_MEASURES = ("trajectory_ratio", "legibility")
 
 
 def power_now(analysis, config: StudyConfig):
-    """Participants still needed for 80 % power per headline measure and pair of methods,
-    at the effect and the responses per participant seen so far (normal approximation:
-    cheap enough for every page view; `legible power` also simulates)."""
-    from study.power import PowerConfig, more_needed, power_table
+    """Participants still needed for the planned power (study/config.py) per headline
+    measure and pair of methods, at the effect and the responses per participant seen so
+    far (normal approximation: cheap enough for every page view; `legible power` also
+    simulates)."""
+    from study.config import PowerConfig
+    from study.power import more_needed, power_table
 
     obs = analysis.observations[analysis.observations.measure.isin(POWER_MEASURES)]
     table = power_table(obs, analysis.methods, PowerConfig(

@@ -1,0 +1,1 @@
+"""The `legible` subcommands, one module per kind of work (legible/cli.py joins them)."""

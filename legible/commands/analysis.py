@@ -1,0 +1,254 @@
+"""`legible analyze`, `legible power` and `legible simulate`: the analysis, the planner of a
+study's size, and the bots that play participants."""
+
+from __future__ import annotations
+
+import json
+
+import click
+
+from contracts.names import OBSERVERS
+from legible.commands.common import (
+    database_session,
+    main,
+    observer_list,
+)
+from study.config import BotConfig, ObserverConfig, PowerConfig
+
+#: The defaults that --help shows, from the settings themselves (study/config.py).
+OBSERVER, BOTS, POWER = ObserverConfig(), BotConfig(), PowerConfig()
+
+
+def bot_options(command):
+    """--noise, --motor-noise, --careless and --dropout: how bots err (`legible simulate`
+    and `legible reproduce` share them)."""
+    for flag, field, text in reversed((
+            ("--noise", "noise", "Probability that a guess goes to a random other goal."),
+            ("--motor-noise", "motor_noise_px",
+             "SD (px) of a stroke's aim and of its points: a stroke may miss its ball."),
+            ("--careless", "careless",
+             "Share of bots that guess a random goal at a random time on every clip."),
+            ("--dropout", "dropout",
+             "Share of bots that leave in the middle of a random block."))):
+        command = click.option(flag, field, default=getattr(BOTS, field),
+                               show_default=True, help=text)(command)
+    return command
+
+
+#: Where `analyze` and `power` take their responses from (exactly one source).
+RESPONSE_SOURCES = [
+    click.option("--responses", type=click.Path(dir_okay=False), help="responses.csv (tidy export)."),
+    click.option("--strokes", type=click.Path(dir_okay=False),
+                 help="strokes.csv: measures are recomputed with the manifests of --clips."),
+    click.option("--views", type=click.Path(dir_okay=False),
+                 help="Optional views table (participant, clip, view, block, view_status) for "
+                      "--strokes."),
+    click.option("--observer", type=click.Choice(OBSERVERS),
+                 help="Let a machine observer watch every clip of --clips instead of people."),
+    click.option("--clips", type=click.Path(file_okay=False),
+                 help="A clip set (or a folder of sets)."),
+    click.option("--likert", type=click.Path(dir_okay=False), help="likert.csv (tidy export)."),
+    click.option("--db", "db_url", help="Read from the study database (with --study)."),
+    click.option("--study", "study_name", help="Study name in the database."),
+    click.option("--delay", default=OBSERVER.reaction_delay_s, show_default=True,
+                 help="Observer reaction delay (s)."),
+    click.option("--beta", default=OBSERVER.beta, show_default=True,
+                 help="Bayes observer rationality (1/m)."),
+    click.option("--threshold", default=OBSERVER.threshold, show_default=True,
+                 help="Bayes observer confidence."),
+    click.option("--predictor", type=click.Path(exists=True),
+                 help="seq2seq observer: a training run (its latest predictor) or a predictor.pt."),
+]
+
+
+LIKERT_UNIT = click.option(
+    "--likert-unit", type=click.Choice(["participant", "item"]), default="participant",
+    show_default=True, help="Likert observations: one score per participant and scale (the "
+    "mean of its items), or every answer (the item convention).")
+
+
+def _response_sources(command):
+    for option in reversed(RESPONSE_SOURCES):
+        command = option(command)
+    return command
+
+
+def _load_responses(responses, strokes, views, observer, clips, likert, db_url, study_name,
+                    delay, beta, threshold, predictor):
+    """(responses, likert or None) from the one source given (RESPONSE_SOURCES)."""
+    from study import tidy
+    from study.config import ObserverConfig
+    from study.manifest import ManifestError, load_clips
+    from study.observers import observe
+
+    sources = [responses is not None, strokes is not None, observer is not None,
+               db_url is not None]
+    if sum(sources) != 1:
+        raise click.UsageError("give exactly one of --responses, --strokes, --observer, --db")
+    try:
+        if db_url:
+            if not study_name:
+                raise click.UsageError("--db needs --study NAME")
+            return _from_database(db_url, study_name, clips)
+        if responses:
+            table = tidy.read_responses(responses)
+        else:
+            if not clips:
+                raise click.UsageError("--strokes and --observer need --clips DIR")
+            tracks = load_clips(clips)
+            if observer:
+                cfg = ObserverConfig(reaction_delay_s=delay, beta=beta, threshold=threshold,
+                                     predictor=predictor)
+                stroke_table, view_table = observe(tracks.values(), observer, cfg)
+            else:
+                stroke_table = tidy.read_strokes(strokes)
+                view_table = tidy.read_csv(views, ["participant", "clip", "view", "block",
+                                                   "view_status"]) if views else None
+            table = tidy.responses_from_strokes(stroke_table, tracks, view_table)
+        return table, tidy.read_likert(likert) if likert else None
+    except (tidy.TidyError, ManifestError, LookupError, ValueError) as exc:
+        raise click.ClickException(str(exc)) from exc
+
+
+@main.command()
+@_response_sources
+@click.option("--out", required=True, type=click.Path(file_okay=False), help="Output folder.")
+@click.option("--alpha", default=POWER.alpha, show_default=True,
+              help="Significance level for H1/H2.")
+@click.option("--title", default="Legibility study", show_default=True)
+@LIKERT_UNIT
+def analyze(out, alpha, title, likert_unit, **source) -> None:
+    """Tables II-III, normality, per-category tables, plots and report (md, html, tex).
+
+    Give exactly one source: --responses, --strokes with --clips, --observer with --clips,
+    or --db with --study.
+    """
+    from study.report import analyse, write_report
+
+    table, answers = _load_responses(**source)
+    if table.empty:
+        raise click.ClickException(
+            "no responses to analyse. Pilot sessions are left out of exports by default: "
+            "to analyse a pilot, export it with `legible export --include-pilot` (or the "
+            "dashboard's ZIP with pilots) and analyse that")
+    result = analyse(table, answers, alpha, likert_unit)
+    files = write_report(result, out, title)
+    click.echo(f"analysed {len(table)} responses of {', '.join(result.methods)}: "
+               f"{int(table['effective'].astype(bool).sum())} effective")
+    for h in result.hypotheses:
+        click.echo(f"{h.name}: {h.verdict}")
+    click.echo(f"wrote {len(files)} tables and reports to {out}")
+
+
+@main.command()
+@_response_sources
+@click.option("--alpha", default=POWER.alpha, show_default=True,
+              help="Two-sided level of the test.")
+@click.option("--power", "target", default=POWER.power, show_default=True, help="Power wanted.")
+@click.option("--simulations", default=POWER.simulations, show_default=True,
+              help="Resampled studies per participant count tried.")
+@click.option("--clips-per-method", default=POWER.clips_per_method, show_default=True,
+              help="Clips a participant sees per method (the protocol's 3 × 5), for responses "
+                   "without participants (a machine observer).")
+@click.option("--seed", default=POWER.seed, show_default=True)
+@click.option("--out", type=click.Path(dir_okay=False), help="Also write the table as CSV.")
+@LIKERT_UNIT
+def power(alpha, target, simulations, clips_per_method, seed, out, likert_unit, **source) -> None:
+    """Participants a study needs: per measure and pair of methods, the effect size and
+    the participants for the wanted power with the rank-sum test, by the normal
+    approximation and by resampling participants (both shown).
+
+    Takes its responses as `legible analyze` does: machine observers, a pilot's export,
+    or the study's own database so far.
+    """
+    from study.config import PowerConfig
+    from study.power import power_table, shown
+    from study.tables import display_name, method_order, observations
+
+    table, answers = _load_responses(**source)
+    methods = method_order(table["method"].astype(str))
+    try:
+        config = PowerConfig(alpha, target, simulations, seed, clips_per_method)
+    except ValueError as exc:
+        raise click.BadParameter(str(exc)) from exc
+    result = power_table(observations(table, answers, likert_unit), methods, config)
+    if out:
+        result.to_csv(out, index=False)
+    people = table["participant"].nunique()
+    click.echo(f"{people} participant(s) in the data"
+               + (f" (read as pseudo-participants of {clips_per_method} responses per method)"
+                  if people < 2 else "") + f"; for {target:.0%} power at α = {alpha}:")
+    click.echo(f"{'measure':<18}{'pair':<22}{'d':>7}{'P(A>B)':>8}{'power now':>11}"
+               f"{'normal':>9}{'simulated':>11}")
+    for t in result.itertuples():
+        pair = f"{display_name(t.method_a)}–{display_name(t.method_b)}"
+        click.echo(f"{t.measure:<18}{pair:<22}{t.d:>7.2f}{t.p_superiority:>8.2f}"
+                   f"{t.power_now:>11.2f}{shown(t.needed_normal):>9}"
+                   f"{shown(t.needed_simulated):>11}")
+
+
+@main.command()
+@click.option("--url", required=True, help="The study server, e.g. http://127.0.0.1:8000.")
+@click.option("--study", "study_name", required=True, help="Study name (its /s/NAME page).")
+@click.option("--participants", default=10, show_default=True, help="Number of bots.")
+@click.option("--clips", required=True, type=click.Path(exists=True, file_okay=False),
+              help="The clips folder the server plays from (bots recognise videos in it).")
+@click.option("--observer", "observers", default="bayes", show_default=True,
+              callback=observer_list,
+              help="How a bot guesses: nearest, bayes or seq2seq; a comma-separated mix is "
+                   "dealt out to the bots in turn.")
+@bot_options
+@click.option("--delay", default=BOTS.observer_config.reaction_delay_s, show_default=True,
+              help="Reaction delay (s).")
+@click.option("--predictor", type=click.Path(exists=True), help="seq2seq: a run or predictor.pt.")
+@click.option("--realtime", is_flag=True, help="Wait out each clip as a person would.")
+@click.option("--concurrency", default=20, show_default=True, help="Bots at the same time.")
+@click.option("--seed", default=0, show_default=True)
+@click.option("--prefix", default="bot", show_default=True,
+              help="Recruitment IDs are PREFIX-0000, PREFIX-0001, ... (a rerun with the same "
+                   "IDs resumes the bots' sessions).")
+def simulate(url, study_name, participants, clips, observers, noise, motor_noise_px, careless,
+             dropout, delay, predictor, realtime, concurrency, seed, prefix) -> None:
+    """Simulated participants: bots that play whole sessions through the HTTP API.
+
+    Each bot answers the Likert items by a stated rule from its own accuracy and timing on
+    the block (README, "Simulated participants")."""
+    import asyncio
+    from pathlib import Path
+
+    import httpx
+    from tqdm import tqdm
+
+    from study.config import BotConfig, ObserverConfig
+    from study.simulate import SimulationError
+    from study.simulate import simulate as run
+
+    try:
+        config = BotConfig(observers, ObserverConfig(reaction_delay_s=delay, predictor=predictor),
+                           noise, motor_noise_px, careless, dropout, realtime, seed)
+        with tqdm(total=participants, unit="bot", desc="simulate") as bar:
+            results = asyncio.run(run(url, study_name, participants, Path(clips), config,
+                                      concurrency, prefix, bar))
+    except (SimulationError, ValueError) as exc:
+        raise click.ClickException(str(exc)) from exc
+    except httpx.HTTPError as exc:
+        raise click.ClickException(f"cannot talk to {url}: {exc}") from exc
+    views = sum(r.views for r in results)
+    strokes = sum(r.strokes for r in results)
+    click.echo(json.dumps({"participants": len(results), "views": views, "strokes": strokes,
+                           "finished": sum(r.finished for r in results),
+                           "mean_session_s": round(sum(r.seconds for r in results) / len(results), 2)}))
+
+
+def _from_database(db_url: str, study_name: str, clips: str | None):
+    """(responses, likert) of a study, through the same mapping as `legible export`."""
+    from pathlib import Path
+
+    from app.config import get_settings
+    from app.services.exports import Exporter, find_study
+
+    with database_session(db_url) as session:
+        exporter = Exporter(session, find_study(session, study_name),
+                            Path(clips or get_settings().clips_dir))
+        responses, likert = exporter.frame("responses"), exporter.frame("likert")
+    return responses, (likert if len(likert) else None)

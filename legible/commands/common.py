@@ -1,0 +1,99 @@
+"""What every `legible` subcommand shares: the command group, the off-screen backend choice,
+Ctrl-C handling, the database option and session, and the option parsers (methods from the
+registry, observers, integer lists)."""
+
+from __future__ import annotations
+
+import sys
+from typing import NoReturn
+
+import click
+
+from app.config import Settings
+from contracts import methods as registry
+from contracts.names import OBSERVERS
+
+
+def choose_gl_backend() -> None:
+    """Pick MuJoCo's off-screen backend before anything imports mujoco (it reads MUJOCO_GL
+    at import), so a machine without one gets the install hint, not MuJoCo's error."""
+    from training.video import RenderError, select_gl_backend
+
+    try:
+        select_gl_backend()
+    except RenderError as exc:
+        raise click.ClickException(str(exc)) from exc
+
+
+@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+def main() -> None:
+    """Legible robot motion: train planners, render clips, run the human study, analyse it."""
+
+
+def interrupted(hint: str) -> NoReturn:
+    """Ctrl-C in a long command: say what is kept and how to go on; exit 130 (SIGINT)."""
+    click.echo(f"\nstopped; {hint}", err=True)
+    sys.exit(130)
+
+
+#: The server's own default database (app/config.py), for the commands that name it.
+DEFAULT_DATABASE_URL: str = Settings.model_fields["database_url"].default
+
+DB_OPTION = click.option("--db", "db_url", envvar="LEGIBLE_DATABASE_URL",
+                         help="Database URL (default: LEGIBLE_DATABASE_URL or "
+                              f"{DEFAULT_DATABASE_URL}).")
+
+
+def database_session(url: str | None):
+    """A session on the configured (or given) database, refusing an un-migrated one."""
+    from app.config import get_settings
+    from app.db import NotMigrated, check_migrated, session_factory
+
+    url = url or get_settings().database_url
+    try:
+        check_migrated(url)
+    except NotMigrated as exc:
+        raise click.ClickException(str(exc)) from exc
+    return session_factory(url)()
+
+
+def method_list(ctx, param, value: str) -> tuple[str, ...]:
+    """--methods a,b: trained methods from the registry (contracts/methods.py), the
+    reference among them."""
+    names = tuple(dict.fromkeys(v.strip() for v in value.split(",") if v.strip()))
+    known = registry.trained_methods()
+    unknown = [n for n in names if n not in known]
+    if unknown or registry.CONTROL not in names:
+        raise click.BadParameter(
+            (f"unknown: {', '.join(unknown)}; " if unknown else "")
+            + f"the methods come from {', '.join(known)} and include {registry.CONTROL} "
+              "(the reference)", param_hint="--methods")
+    return names
+
+
+def methods_option(help_text: str):
+    """The --methods option of the commands that compare methods; default: the registry's."""
+    return click.option("--methods", default=",".join(
+        m for m in registry.default_methods() if registry.get(m).trained), show_default=True,
+        callback=method_list, help=help_text)
+
+
+def observer_list(ctx, param, value: str) -> tuple[str, ...]:
+    """--observer a,b: the observers named, each known."""
+    names = tuple(v.strip() for v in value.split(",") if v.strip())
+    unknown = [n for n in names if n not in OBSERVERS]
+    if unknown or not names:
+        raise click.BadParameter(f"{', '.join(unknown) or 'nothing'}: the observers are "
+                                 f"{', '.join(OBSERVERS)}", param_hint="--observer")
+    return names
+
+
+def int_list(text: str) -> tuple[int, ...]:
+    """"1-5" or "1,2,7" as a tuple of ints."""
+    try:
+        if "-" in text and "," not in text:
+            a, b = (int(v) for v in text.split("-", 1))
+            return tuple(range(a, b + 1))
+        return tuple(int(v) for v in text.split(","))
+    except ValueError as exc:
+        raise click.BadParameter(f"{text!r}: give seeds as 1-5 or 1,2,7") from exc

@@ -1,0 +1,323 @@
+"""`legible train`, `legible evaluate` and `legible render`: the planners, from training to
+browser-ready clips."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+
+import click
+
+from contracts import methods as registry
+from legible.commands.common import (
+    choose_gl_backend,
+    interrupted,
+    main,
+)
+from training.config import (
+    BASES,
+    TRAIN_FIELDS,
+    CurriculumConfig,
+    RenderConfig,
+    TrainConfig,
+    get_field,
+    with_field,
+)
+
+#: `legible train`'s options, each setting one TrainConfig field (a dotted path): the only
+#: place that ties the command line to the config; --help shows the config's defaults.
+TRAIN_OPTIONS: dict[str, tuple[str, object, str]] = {
+    flag: (TRAIN_FIELDS[flag.replace("-", "_")], kind, text) for flag, kind, text in (
+    ("reward", click.Choice(list(registry.trained_methods())),
+     "Legibility reward of iterations 2+ (iteration 1 is always FastApp)."),
+    ("omega", float, "Legibility weight ω (default: the paper's for the reward)."),
+    ("iterations", int, "Iterations of Algorithm 1."),
+    ("updates-per-iteration", int, "PPO updates per iteration."),
+    ("envs", int, "Parallel environments."),
+    ("seed", int, "Seed of everything random in the run."),
+    ("learning-rate", float, "PPO's learning rate."),
+    ("action-repeat", int, "Control steps each policy decision is held."),
+    ("n-steps", int, "Decisions per environment per PPO update."),
+    ("residual-scale", float,
+     "Largest tool-tip offset (m) the policy may bend the base's reach by."),
+    ("shield-lookahead", float,
+     "Safety shield: seconds a bent command is checked ahead for contact (0: off)."),
+)}
+
+
+def _with_default(text: str, default) -> str:
+    return text if default is None else f"{text}  [default: {default}]"
+
+
+def _train_options(command):
+    for flag, (path, kind, text) in reversed(TRAIN_OPTIONS.items()):
+        command = click.option(f"--{flag}", path.replace(".", "__"), type=kind, default=None,
+                               help=_with_default(text, get_field(TrainConfig(), path)))(command)
+    return command
+
+
+@main.command()
+@_train_options
+@click.option("--base", "base", type=click.Choice([*BASES, "none"]),
+              help="Controller whose reach the policy bends; 'none': the policy alone (the "
+                   f"paper's setting).  [default: {TrainConfig.base}]")
+@click.option("--curriculum", "curriculum", is_flag=True, default=None,
+              help="Arrival-radius curriculum (CurriculumConfig); what a run with --base none "
+                   "needs to learn at all.")
+@click.option("--out", required=True, type=click.Path(file_okay=False),
+              help="Run directory (runs/NAME).")
+@click.option("--resume", is_flag=True, help="Continue the run in --out from its last checkpoint "
+                                             "(--iterations may extend it).")
+@click.option("--quiet", is_flag=True, help="No progress bar.")
+def train(out: str, resume: bool, quiet: bool, **options) -> None:
+    """Train a planner with the joint actor-critic loop (Algorithm 1).
+
+    Ctrl-C stops at once and keeps the last finished iteration's checkpoint; `--resume`
+    continues exactly as if the run had not stopped.
+    """
+    from pathlib import Path
+
+    from training.joint import train as run_training
+    from training.run_dir import RunError, read_config, start_run
+
+    out_dir = Path(out)
+    given = {name.replace("__", "."): value for name, value in options.items()
+             if value is not None}
+    if "base" in given:  # "none" is a choice, not an absent option
+        given["base"] = None if given["base"] == "none" else given["base"]
+    if given.pop("curriculum", None):
+        given["curriculum"] = CurriculumConfig()
+    iterations = given.pop("iterations", None)
+    try:
+        if resume:
+            stored = read_config(out_dir)
+            clash = {k: v for k, v in given.items() if get_field(stored, k) != v}
+            if clash:
+                raise RunError(f"{out} was made with " + ", ".join(
+                    f"{k}={get_field(stored, k)!r}" for k in clash) + "; drop those options to "
+                    "resume it, or train a new run into another --out")
+        else:
+            config = TrainConfig()
+            for path, value in {**given, **({"iterations": iterations} if iterations else {})
+                                }.items():
+                config = with_field(config, path, value)
+            start_run(config, out_dir)
+        last = run_training(out_dir, iterations=iterations, progress=not quiet)
+    except (RunError, ValueError) as exc:
+        raise click.ClickException(str(exc)) from exc
+    except KeyboardInterrupt:
+        interrupted(f"the last finished iteration is saved. Continue with: "
+                    f"legible train --resume --out {out}")
+    click.echo(f"done: {last} (metrics: {out_dir / 'metrics.csv'}, plots: "
+               f"{out_dir / 'training.png'})")
+
+
+@main.command()
+@click.argument("run", required=False)
+@click.option("--controller", type=click.Choice(["scripted"]),
+              help="Evaluate the scripted controller instead of a trained run.")
+@click.option("--episodes", default=8000, show_default=True, help="Random scenarios to run.")
+@click.option("--seed", default=0, show_default=True, help="Scenario seed.")
+@click.option("--json", "as_json", is_flag=True, help="Print only the JSON line.")
+@click.option("--compare", nargs=3, type=click.Path(exists=True, file_okay=False),
+              help="Three runs (FastApp, EffDist, TrajDist) to draw on one scenario (Fig. 6).")
+@click.option("--figure", type=click.Path(dir_okay=False), help="Where --compare draws.")
+@click.option("--scenario", "scenario_key", default="0/different_side/0", show_default=True,
+              help="SEED/CATEGORY/INDEX of the scenario that --compare draws.")
+@click.option("--tracks", "tracks_file", type=click.Path(dir_okay=False),
+              help="Instead: write the study test set (the first --per-category successes per "
+                   "category of --set-seed, as `legible render` selects them) as a tracks-only "
+                   "clip manifest (every frame's tool tip, goals and times; no video).")
+@click.option("--per-category", default=30, show_default=True, help="With --tracks.")
+@click.option("--set-seed", default=0, show_default=True,
+              help="With --tracks: the clip set's scenario seed.")
+def evaluate(run, controller, episodes, seed, as_json, compare, figure, scenario_key,
+             tracks_file, per_category, set_seed) -> None:
+    """Success, collision rate, duration and path length / start–goal distance of a run.
+
+    The summary is printed as a table and as one JSON line, and saved as
+    RUN/evaluation.json. With --compare, draws three runs' paths instead (the paper's Fig. 6);
+    with --tracks, writes the study test set's motions without rendering them.
+    """
+    from pathlib import Path
+
+    from training.run_dir import RunError
+
+    try:
+        if compare:
+            _compare(compare, figure, scenario_key)
+            return
+        if bool(run) == bool(controller):
+            raise click.UsageError("give a RUN directory or --controller scripted")
+        if tracks_file:
+            _tracks(run, tracks_file, per_category, set_seed)
+            return
+        from training.evaluate import evaluate as run_eval
+
+        if controller:
+            from training.config import EnvConfig
+            from training.controllers import ScriptedController
+            from training.recording import Controller
+
+            agent: Controller = ScriptedController()
+            config = EnvConfig()
+        else:
+            from training.policy import TrainedPolicy
+
+            policy = TrainedPolicy(Path(run))
+            agent, config = policy, policy.config
+        summary, _ = run_eval(agent, config, episodes, seed, progress=not as_json)
+    except RunError as exc:
+        raise click.ClickException(str(exc)) from exc
+    summary = {"run": run or f"controller:{controller}", "seed": seed, **summary}
+    if run:
+        (Path(run) / "evaluation.json").write_text(json.dumps(summary, indent=1))
+    if not as_json:
+        for key, value in summary.items():
+            shown = f"{value:.4g}" if isinstance(value, float) else value
+            click.echo(f"{key:<18} {shown}")
+    click.echo(json.dumps(summary))
+
+
+def _tracks(run: str | None, out: str, per_category: int, seed: int) -> None:
+    """`legible evaluate --tracks`: one method's study test set as a tracks-only manifest,
+    with the clip ids `legible render` would give the same source (its --run / --controller
+    identity)."""
+    from training.clips import build_track_set
+    from training.sources import SelectionError
+
+    [source] = _sources(() if run else ("scripted",), (run,) if run else ())
+    try:
+        manifest = build_track_set([source], out, per_category, seed)
+    except SelectionError as exc:
+        raise click.ClickException(str(exc)) from exc
+    click.echo(f"{out}: {len(manifest.clips)} tracks of {source.method} "
+               f"({len(manifest.skipped)} scenarios skipped)")
+
+
+def _compare(runs: tuple[str, str, str], figure: str | None, scenario_key: str) -> None:
+    from pathlib import Path
+
+    from training.plots import fig6
+    from training.policy import TrainedPolicy
+    from training.scenarios import scenario
+
+    if not figure:
+        raise click.UsageError("--compare needs --figure out.png")
+    try:
+        seed, category, index = scenario_key.split("/")
+        agents = [TrainedPolicy(Path(r)) for r in runs]
+        sc = scenario(int(seed), category, int(index), agents[0].config)
+    except ValueError as exc:
+        raise click.UsageError(f"--scenario: {exc}") from exc
+    episodes = fig6(agents, [sc], Path(figure))
+    click.echo(f"{figure}: " + ", ".join(f"{m} {e.outcome}" for m, e in episodes.items()))
+
+
+def _run_source(spec: str):
+    """--run [NAME=]RUN: the method is NAME, else the run's reward (training/run_dir.py
+    gives its identity and refuses a run trained in another scene)."""
+    from pathlib import Path
+
+    from training.run_dir import RunError, run_source
+
+    name, _, path = spec.rpartition("=")
+    try:
+        return run_source(Path(path), name or None)
+    except RunError as exc:
+        raise click.BadParameter(str(exc), param_hint="--run") from exc
+
+
+def _sources(controllers: tuple[str, ...], runs: tuple[str, ...]):
+    from training.sources import scripted_source
+
+    sources = []
+    for spec in controllers:
+        name, _, kind = spec.rpartition("=")
+        if kind != "scripted":
+            raise click.BadParameter(f"unknown controller {kind!r} (known: scripted)",
+                                     param_hint="--controller")
+        sources.append(scripted_source(name or kind))
+    for spec in runs:
+        sources.append(_run_source(spec))
+    if not sources:
+        raise click.UsageError("give --controller scripted or --run NAME=RUN")
+    if len({s.method for s in sources}) != len(sources):
+        raise click.UsageError("each method needs its own name: --controller NAME=scripted")
+    return sources
+
+
+def _render_config(width: int, height: int, fps: int, crop: str) -> RenderConfig:
+    """--crop as RenderConfig.crop: none, the workspace box, or four fractions."""
+    plain = RenderConfig(width=width, height=height, fps=fps)
+    if crop == "none":
+        return plain
+    if crop == "workspace":
+        from training.clips import workspace_crop
+        from training.config import EnvConfig
+
+        return dataclasses.replace(plain, crop=workspace_crop(EnvConfig(), plain))
+    try:
+        box = tuple(float(v) for v in crop.split(","))
+        if len(box) != 4:
+            raise ValueError("four numbers, L,T,R,B")
+        return dataclasses.replace(plain, crop=(box[0], box[1], box[2], box[3]))
+    except ValueError as exc:
+        raise click.BadParameter(f"{crop!r}: {exc}", param_hint="--crop") from exc
+
+
+@main.command()
+@click.option("--run", "runs", multiple=True, metavar="[NAME=]RUN",
+              help="A trained run directory (repeat for several methods in one set).")
+@click.option("--controller", "controllers", multiple=True, metavar="[NAME=]scripted",
+              help="A scripted controller as a method (repeatable; NAME labels it).")
+@click.option("--set", "set_name", required=True, help="Clip-set name (a folder under --out).")
+@click.option("--per-category", default=30, show_default=True,
+              help="Successful scenarios per category and method.")
+@click.option("--seed", type=int,
+              help="Scenario seed. Without one a random seed is drawn and written only to "
+                   "the manifest: a study's seed must stay secret, since it regenerates "
+                   "every scenario's true goal.")
+@click.option("--width", default=RenderConfig.width, show_default=True)
+@click.option("--height", default=RenderConfig.height, show_default=True)
+@click.option("--fps", default=RenderConfig.fps, show_default=True)
+@click.option("--crop", default="none", show_default=True, metavar="none|workspace|L,T,R,B",
+              help="Render only part of the camera's frame, zoomed to fill the video: "
+                   "'workspace' is the box around the goals and the tool's start area (the "
+                   "balls about 1.3x bigger, for studies on phones); L,T,R,B are fractions "
+                   "of the whole frame with R - L = B - T.")
+@click.option("--workers", default=max(1, (os.cpu_count() or 1)), show_default=True,
+              help="Rendering processes.")
+@click.option("--out", default="clips", show_default=True, type=click.Path(file_okay=False))
+def render(runs, controllers, set_name, per_category, seed, width, height, fps, crop, workers,
+           out) -> None:
+    """Render a clip set: H.264 clips of the seeded test set and their manifest.
+
+    Takes the first --per-category scenarios of each category on which each method
+    succeeds (skipped ones are listed in the manifest) and skips clips whose inputs are
+    unchanged since the last run. A practice set is a set of its own (another --set and
+    --seed).
+    """
+
+    from tqdm import tqdm
+
+    choose_gl_backend()
+    from contracts.manifest import Manifest
+    from training.clips import build_clip_set, clip_set_seed
+    from training.sources import SelectionError
+
+    sources = _sources(controllers, runs)
+    settings = _render_config(width, height, fps, crop)
+    if seed is None:
+        seed = clip_set_seed(os.path.join(out, set_name))
+    try:
+        manifest = build_clip_set(sources, set_name, out, per_category, seed, render=settings,
+                                  workers=workers, progress=tqdm)
+    except SelectionError as exc:  # a method that cannot fill its categories
+        raise click.ClickException(str(exc)) from exc
+    except KeyboardInterrupt:
+        interrupted("the clips encoded so far are kept; the same command renders the rest "
+                    "(with the same scenario seed)")
+    click.echo(f"{len(manifest.clips)} clips, {len(manifest.skipped)} skipped scenarios "
+               f"-> {Manifest.path(os.path.join(out, set_name))}")

@@ -1,0 +1,96 @@
+"""The run directory (training/run_dir.py): one identity for a run as a clip source, one
+compatibility rule on every path, and everything that shapes the motion in config.json."""
+
+import json
+import shutil
+
+import pytest
+from click.testing import CliRunner
+
+from legible.cli import main
+from legible.policies import BUNDLED
+from training.config import ScriptedConfig, TrainConfig
+from training.policy import TrainedPolicy
+from training.run_dir import (
+    RunError,
+    check_compatible,
+    latest_checkpoint,
+    run_digest,
+    run_identity,
+    run_source,
+)
+from training.sources import scripted_source
+
+
+@pytest.fixture
+def run(tmp_path):
+    """A copy of the bundled FastApp run, free to be edited."""
+    copy = tmp_path / "somewhere" / "fastapp"
+    shutil.copytree(BUNDLED / "fastapp", copy)
+    return copy
+
+
+def _edit_config(run, change):
+    data = json.loads((run / "config.json").read_text())
+    change(data)
+    (run / "config.json").write_text(json.dumps(data, indent=1))
+
+
+def test_a_run_has_one_identity_wherever_it_lies(run, tmp_path):
+    """The identity names the method, checkpoint, config digest and weights, not the
+    folder: a moved copy renders nothing again, changed weights render again."""
+    ckpt = latest_checkpoint(run)
+    identity = run_identity(run)
+    assert identity == run_identity(BUNDLED / "fastapp")
+    assert identity.startswith(f"run:fastapp:{ckpt.iteration}:{run_digest(run)}:")
+    assert run_source(run).identity == identity and run_source(run).method == "fastapp"
+    assert run_source(run, "robot_a").method == "robot_a"
+    weights = ckpt.path / "predictor.pt"
+    weights.write_bytes(weights.read_bytes() + b"\0")
+    assert run_identity(run) != identity
+
+
+def test_a_run_from_another_scene_is_refused_on_every_path(run):
+    """The compatibility rule lives in run_source, which `legible render --run`, the demo,
+    reproduce and the sweep all use."""
+    _edit_config(run, lambda d: d["env"]["scene"].update(goal_radius=0.04))
+    with pytest.raises(RunError, match="another scene/physics config"):
+        check_compatible(run)
+    with pytest.raises(RunError, match="another scene/physics config"):
+        run_source(run)
+    r = CliRunner().invoke(main, ["render", "--run", f"x={run}", "--set", "s", "--out", str(run.parent / "c"),
+                                  "--per-category", "1"])
+    assert r.exit_code == 2 and "another scene/physics config" in r.output
+
+
+def test_a_different_reward_or_omega_is_not_another_scene(run):
+    _edit_config(run, lambda d: d["env"].update(omega=55.0))
+    assert check_compatible(run).env.legibility_weight == 55.0
+
+
+def test_the_scripted_base_settings_are_in_the_config_and_drive_the_policy(run):
+    """ScriptedConfig shapes every bundled policy's motion: it is in a new run's
+    config.json (so in its digest), an old run without it reads the defaults, and the
+    policy's base plans with the run's settings."""
+    assert "scripted" in TrainConfig().to_dict()
+    assert "scripted" not in json.loads((run / "config.json").read_text())  # bundled: older
+    assert TrainedPolicy(run).base.config == ScriptedConfig()
+    digest = run_digest(run)
+    _edit_config(run, lambda d: d.update(scripted={"aim_offset": 0.03}))
+    assert run_digest(run) != digest  # the checkpoints' digest no longer agrees: refused
+    with pytest.raises(RunError, match="different config"):
+        TrainedPolicy(run)
+    for state in run.glob("checkpoints/*/state.json"):  # as if trained with it
+        data = json.loads(state.read_text())
+        state.write_text(json.dumps({**data, "config_digest": run_digest(run)}))
+    assert TrainedPolicy(run).base.config == ScriptedConfig(aim_offset=0.03)
+
+
+def test_the_scripted_source_names_its_seed_and_settings():
+    base = scripted_source()
+    assert scripted_source().identity == base.identity
+    assert scripted_source(seed=1).identity != base.identity
+    assert scripted_source(config=ScriptedConfig(aim_offset=0.03)).identity != base.identity
+    assert scripted_source("practice").method == "practice"
+    controller = scripted_source(seed=4, config=ScriptedConfig(ik_seeds=3)).make_controller()
+    assert (controller.seed, controller.config.ik_seeds) == (4, 3)
