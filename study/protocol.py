@@ -13,13 +13,28 @@ from __future__ import annotations
 import secrets
 import tomllib
 from collections.abc import Mapping, Sequence
+from enum import StrEnum
 from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
 from pydantic import BaseModel, Field, field_validator, model_validator
 
+from contracts.exports import LIKERT_SCALES, SUBJECTIVE
 from contracts.names import CATEGORIES
+
+
+class ItemKind(StrEnum):
+    """What a step of a session is: a practice view, a study view, or a block's Likert
+    questionnaire (stored as these strings in `session_items.kind`)."""
+
+    PRACTICE = "practice"
+    CLIP = "clip"
+    LIKERT = "likert"
+
+
+#: The kinds of step that play a video and take strokes.
+VIEW_KINDS = (ItemKind.PRACTICE, ItemKind.CLIP)
 
 TABLE_I = (
     "The robot motion clearly conveys its target to me.",
@@ -33,7 +48,7 @@ TABLE_I = (
 DEFAULT_CONSENT = (
     "You will watch short videos of a robot arm reaching for one of several green balls and "
     "draw, as early as you can, a circle around the ball you think it is reaching for. After "
-    "each group of videos you answer six short questions. Taking part is voluntary; you may "
+    "each group of videos you answer a few short questions. Taking part is voluntary; you may "
     "stop at any time. We store your answers and drawings without your name."
 )
 
@@ -76,7 +91,11 @@ class StudyConfig(BaseModel):
     #: Who participants can write to (shown on the welcome and end pages when given).
     contact: str | None = Field(None, max_length=300)
     withdrawal_text: str = DEFAULT_WITHDRAWAL
+    #: The questionnaire after each block: its items (the paper's Table I by default), the
+    #: Table II scale each item counts towards, and the points of the answer scale (1..N).
     likert_items: list[str] = list(TABLE_I)
+    likert_scales: list[str] = [LIKERT_SCALES[k] for k in sorted(LIKERT_SCALES)]
+    likert_points: int = Field(5, ge=2, le=11)
     completion_code: str | None = None
     redirect_url: str | None = None
     #: What someone who declines consent is given, so a recruitment platform's submission
@@ -138,13 +157,28 @@ class StudyConfig(BaseModel):
             raise ValueError("a redirect must be an http:// or https:// address")
         return url
 
-    @field_validator("likert_items")
-    @classmethod
-    def _six_items(cls, items: list[str]) -> list[str]:
-        if len(items) != 6:
-            raise ValueError("likert_items needs exactly the six items of Table I "
-                             "(legibility 1-2, learnability 3-4, naturalness 5-6)")
-        return items
+    @model_validator(mode="after")
+    def _likert_shape(self) -> StudyConfig:
+        if not self.likert_items:
+            raise ValueError("likert_items needs at least one item")
+        if len(self.likert_scales) != len(self.likert_items):
+            raise ValueError(f"likert_scales names the scale of each of the "
+                             f"{len(self.likert_items)} likert_items; it has "
+                             f"{len(self.likert_scales)}")
+        unknown = sorted(set(self.likert_scales) - set(SUBJECTIVE))
+        if unknown:
+            raise ValueError(f"likert_scales: {', '.join(unknown)} is not a Table II scale "
+                             f"({', '.join(SUBJECTIVE)})")
+        return self
+
+    @property
+    def likert_count(self) -> int:
+        """Questions in a block's questionnaire."""
+        return len(self.likert_items)
+
+    def likert_scale(self, question: int) -> str:
+        """The scale question `question` (1-based) counts towards."""
+        return self.likert_scales[question - 1]
 
     @model_validator(mode="after")
     def _labels_are_distinct(self) -> StudyConfig:

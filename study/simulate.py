@@ -17,10 +17,10 @@ import asyncio
 import hashlib
 import json
 import math
-import re
 import time
 import uuid
 from dataclasses import dataclass
+from html.parser import HTMLParser
 from pathlib import Path
 
 import httpx
@@ -33,10 +33,43 @@ from study.measures import Stroke, correct_time, time_ratio
 from study.observers import guess_strokes, load_predictor
 from study.protocol import resolve_guess
 
-VIEW_DATA = re.compile(r'<script type="application/json" id="view-data">(.*?)</script>', re.S)
-LIKERT_KEY = re.compile(r'name="key" value="([^"]+)"')
-END_MARK = 'id="end"'
-CLIP_NUMBER = re.compile(r"clip (\d+) of (\d+)")
+
+class _JsonScripts(HTMLParser):
+    """The `<script type="application/json" id=...>` blocks of a page, by id."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.found: dict[str, str] = {}
+        self._open: str | None = None
+
+    def handle_starttag(self, tag: str, attrs: list[tuple[str, str | None]]) -> None:
+        a = dict(attrs)
+        key = a.get("id")
+        if tag == "script" and a.get("type") == "application/json" and key:
+            self._open = key
+            self.found[key] = ""
+
+    def handle_data(self, data: str) -> None:
+        if self._open is not None:
+            self.found[self._open] += data
+
+    def handle_endtag(self, tag: str) -> None:
+        if tag == "script":
+            self._open = None
+
+
+def page_json(html: str) -> dict[str, dict]:
+    """A participant page's machine-readable data (templates/base.html): "page-data" (the
+    page's kind and what a program needs of it) and, on a clip page, "view-data" (what the
+    page's own script plays and draws on)."""
+    parser = _JsonScripts()
+    parser.feed(html)
+    return {key: json.loads(text) for key, text in parser.found.items()}
+
+
+def page_of(r: httpx.Response) -> dict:
+    """The page data of a response ({"page": "error"} for a page without any)."""
+    return page_json(r.text).get("page-data", {"page": "error"})
 
 
 class SimulationError(RuntimeError):
@@ -63,28 +96,35 @@ class Seen:
     straightness: float  # start–goal distance / tool path length
 
 
-def likert_answers(block: list[Seen], rng: np.random.Generator) -> dict[str, int]:
-    """The six Table I answers of a bot after a block: a stated rule, the same for every
-    method, from what the bot itself saw (README, "Simulated participants").
+#: What a bot's answer on each Table II scale rests on (README, "Simulated participants").
+SCALE_BASIS = {"legibility": "clarity", "learnability": "clarity late",
+               "naturalness": "straightness"}
 
-    clarity = (accuracy + 1 − mean time ratio) / 2 over the block's clips;
-    legibility (items 1–2) = 1 + 4 · clarity; learnability (3–4) = the same over the block's
-    second half (how readable the motion became after several trials); naturalness (5–6) =
-    1 + 4 · mean straightness. Each answer then moves by −1, 0 or +1 (probabilities ¼, ½, ¼:
-    people differ) and is rounded into 1–5."""
+
+def likert_answers(block: list[Seen], rng: np.random.Generator, scales: list[str],
+                   points: int = 5) -> dict[str, int]:
+    """A bot's answers to a block's questionnaire (one per item, by the item's scale, as
+    the page data names them): a stated rule, the same for every method, from what the bot
+    itself saw (README, "Simulated participants").
+
+    clarity = (accuracy + 1 − mean time ratio) / 2 over the block's clips; a legibility
+    item = 1 + (points − 1) · clarity; a learnability item the same over the block's second
+    half (how readable the motion became after several trials); a naturalness item
+    1 + (points − 1) · mean straightness. Each answer then moves by −1, 0 or +1
+    (probabilities ¼, ½, ¼: people differ) and is rounded into 1..points."""
     def clarity(seen: list[Seen]) -> float:
         if not seen:
             return 0.5
         accuracy = float(np.mean([s.correct for s in seen]))
         return (accuracy + 1 - float(np.mean([s.time_ratio for s in seen]))) / 2
 
-    late = block[len(block) // 2:]
-    base = {1: clarity(block), 2: clarity(block), 3: clarity(late), 4: clarity(late),
-            5: float(np.mean([s.straightness for s in block])) if block else 0.5}
-    base[6] = base[5]
-    return {f"q{item}": int(np.clip(round(1 + 4 * score + rng.choice([-1, 0, 1], p=[.25, .5, .25])),
-                                    1, 5))
-            for item, score in base.items()}
+    basis = {"clarity": clarity(block), "clarity late": clarity(block[len(block) // 2:]),
+             "straightness": float(np.mean([s.straightness for s in block])) if block else 0.5}
+    span = points - 1
+    return {f"q{item}": int(np.clip(round(1 + span * basis[SCALE_BASIS[scale]]
+                                          + rng.choice([-1, 0, 1], p=[.25, .5, .25])),
+                                    1, points))
+            for item, scale in enumerate(scales, start=1)}
 
 
 #: Bytes of a video a bot recognises it by: its head, which the server serves at once (the
@@ -154,28 +194,25 @@ async def run_bot(client: httpx.AsyncClient, study: str, bot: _Bot, library: Cli
     began = time.perf_counter()
     name = bot.name
     r = await client.get(f"/s/{study}", params={"PROLIFIC_PID": name})
-    if "I agree" in r.text:
+    if page_of(r)["page"] == "welcome":
         r = await client.post(f"/s/{study}/consent",
                               data={"decision": "agree", "PROLIFIC_PID": name})
-        _expect(r, "About you", name, "consent")
+        _expect(r, "demographics", name, "consent")
         r = await client.post(f"/s/{study}/demographics", data={
             "age_band": "25-34", "gender": "prefer not to say",
             "familiarity": str(int(bot.rng.integers(1, 6))), "prior_studies": "no"})
         r = await client.get(f"/s/{study}/step")
-    elif r.status_code != 200 or not (VIEW_DATA.search(r.text) or LIKERT_KEY.search(r.text)
-                                      or END_MARK in r.text):
-        _expect(r, "I agree", name, "welcome")
+    elif r.status_code != 200 or page_of(r)["page"] not in ("clip", "likert", "end"):
+        _expect(r, "welcome", name, "welcome")
     views = strokes = 0
     block: list[Seen] = []
-    while END_MARK not in r.text:
-        match = VIEW_DATA.search(r.text)
-        if match:
-            at = CLIP_NUMBER.search(r.text)  # "clip 4 of 30", as a person reads it
-            if bot.leaves_at is not None and at is not None and \
-                    int(at.group(1)) >= max(2, math.ceil(bot.leaves_at * int(at.group(2)))):
+    while (page := page_of(r))["page"] != "end":
+        if page["page"] == "clip":
+            if bot.leaves_at is not None and not page["practice"] and \
+                    page["number"] >= max(2, math.ceil(bot.leaves_at * page["total"])):
                 return BotResult(name, bot.observer, views, strokes,
                                  time.perf_counter() - began, finished=False)
-            view = json.loads(match.group(1))
+            view = page_json(r.text)["view-data"]
             n, seen = await _watch(client, view, library, bot, config, predictor)
             strokes += n
             done = await client.post(f"/api/views/{view['key']}/complete")
@@ -186,12 +223,12 @@ async def run_bot(client: httpx.AsyncClient, study: str, bot: _Bot, library: Cli
                         if "watch the video" in done.text else "")
                 raise SimulationError(f"{name}: completing a view failed: {done.text}{hint}")
             views += 1
-            if not view.get("practice"):
+            if not page["practice"]:
                 block.append(seen)
             r = await client.get(view["next"])
-        elif (key := LIKERT_KEY.search(r.text)) is not None:
-            answers = likert_answers(block, bot.rng)
-            r = await client.post(f"/s/{study}/likert", data={"key": key.group(1), **answers})
+        elif page["page"] == "likert":
+            answers = likert_answers(block, bot.rng, page["scales"], page["points"])
+            r = await client.post(f"/s/{study}/likert", data={"key": page["key"], **answers})
             block = []
         else:
             raise SimulationError(f"{name}: unexpected page ({r.status_code}): {r.text[:200]}")
@@ -272,8 +309,9 @@ async def _watch(client, view: dict, library: ClipLibrary, bot: _Bot, config: Bo
     return len(guesses), seen
 
 
-def _expect(r: httpx.Response, text: str, bot: str, page: str) -> None:
-    if r.status_code != 200 or text not in r.text:
+def _expect(r: httpx.Response, kind: str, bot: str, page: str) -> None:
+    """Refuse a response that is not the `kind` of page (page data) the bot expects."""
+    if r.status_code != 200 or page_of(r)["page"] != kind:
         raise SimulationError(f"{bot}: the {page} page did not come ({r.status_code}); is the "
                               f"study open? {r.text[:200]}")
 

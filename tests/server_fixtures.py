@@ -4,7 +4,6 @@ one is reachable — required when CI is set), a migrated schema and a study."""
 from __future__ import annotations
 
 import dataclasses
-import json
 import os
 import re
 import subprocess
@@ -24,7 +23,7 @@ from app.main import create_app
 from app.services.studies import create_study
 from app.serving import ServerDidNotStart, free_port, wait_healthy
 from study.protocol import StudyConfig
-from study.simulate import VIEW_DATA, circle_points
+from study.simulate import circle_points, page_json
 from training.clips import build_clip_set, build_practice_set, workspace_crop
 from training.config import EnvConfig, RenderConfig
 from training.sources import scripted_source
@@ -156,7 +155,7 @@ def client(settings) -> TestClient:
 
 
 def view_of(html: str) -> dict:
-    return json.loads(VIEW_DATA.search(html).group(1))
+    return page_json(html)["view-data"]
 
 
 def circle(cx, cy, r=12, n=16, t0=0.5, t1=1.0):

@@ -36,7 +36,8 @@ from app.models import (
     StudyClip,
 )
 from app.services.accounts import create_user
-from app.services.exports import CODEBOOK, KINDS, Exporter
+from app.services.exports import Exporter
+from contracts.exports import CODEBOOK, KINDS
 from legible.cli import main
 from study.config import PowerConfig
 from study.power import power_table

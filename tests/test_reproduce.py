@@ -21,6 +21,7 @@ from legible.policies import BUNDLED, BUNDLED_RECIPE, method_recipe
 from study.config import PowerConfig
 from study.paper import comparison, paper_results
 from study.power import cohen_d, noether_participants, power_table, superiority
+from study.protocol import StudyConfig
 from study.simulate import Seen, likert_answers
 from training.config import train_config
 from training.run_dir import latest_checkpoint, read_config
@@ -159,13 +160,22 @@ def test_the_likert_rule_follows_accuracy_timing_and_straightness():
 
     block = [Seen(True, 0.5, 1.0), Seen(True, 0.3, 0.5), Seen(False, 1.0, 0.75),
              Seen(True, 0.1, 0.75)]
-    answers = likert_answers(block, NoJitter())
+    table_i = StudyConfig.model_validate(study_definition()).likert_scales
+    answers = likert_answers(block, NoJitter(), table_i)
     # clarity = (3/4 + 1 - 0.475) / 2 = 0.6375 → 1 + 4·0.6375 = 3.55 → 4
     # second half: (1/2 + 1 - 0.55) / 2 = 0.475 → 2.9 → 3; straightness 0.75 → 4
     assert answers == {"q1": 4, "q2": 4, "q3": 3, "q4": 3, "q5": 4, "q6": 4}
     rng = np.random.default_rng(0)
-    many = [likert_answers(block, rng)["q1"] for _ in range(400)]
+    many = [likert_answers(block, rng, table_i)["q1"] for _ in range(400)]
     assert set(many) == {3, 4, 5} and 0.4 < many.count(4) / 400 < 0.6
+    # a study's own questionnaire: answers by each item's scale, on its own points
+    # (1 + 6·0.6375 = 4.83 → 5; naturalness 1 + 6·0.75 = 5.5 → 6)
+    assert likert_answers(block, NoJitter(), ["naturalness", "legibility"], points=7) == \
+        {"q1": 6, "q2": 5}
+
+
+def study_definition() -> dict:
+    return {"name": "x", "clip_sets": ["s"], "methods": ["fastapp"]}
 
 
 # -- power -----------------------------------------------------------------------------------

@@ -46,7 +46,10 @@ def scripted_source(method: str = "scripted", seed: int = 0,
 
 
 def clip_id(source: Source, sc_key: str, env: EnvConfig, render: RenderConfig) -> str:
-    text = json.dumps([source.identity, sc_key, env.config_hash(), render.identity()])
+    """A clip's id: a hash of every input, the method it is shown as included (one
+    controller may stand for two methods, e.g. the scripted reach in a test study)."""
+    text = json.dumps([source.method, source.identity, sc_key, env.config_hash(),
+                       render.identity()])
     return hashlib.sha256(text.encode()).hexdigest()[:20]
 
 

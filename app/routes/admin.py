@@ -38,7 +38,7 @@ from app.deps import (
 from app.models import AdminSession, AuditEntry, LikertAnswer, Stroke, Study
 from app.services import accounts, dashboard
 from app.services.assignment import enrol
-from app.services.exports import KINDS, Exporter, participant_code, view_counts
+from app.services.exports import Exporter, participant_code, view_counts
 from app.services.participants import client_key, new_credentials
 from app.services.studies import (
     FORM_FIELDS,
@@ -56,6 +56,7 @@ from app.services.withdrawal import (
     withdraw,
 )
 from app.statuses import StudyStatus
+from contracts.exports import KINDS
 from contracts.exports import MEASURE_LABELS as LABELS
 from contracts.exports import MEASURE_UNITS as UNITS
 from study.config import ALPHA, POWER

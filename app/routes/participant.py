@@ -36,7 +36,7 @@ from app.services.participants import (
 )
 from app.services.withdrawal import personal_code
 from app.statuses import StudyStatus
-from study.protocol import StudyConfig, estimated_minutes
+from study.protocol import ItemKind, StudyConfig, estimated_minutes
 
 router = APIRouter(prefix="/s/{study_name}", tags=["participant"])
 
@@ -45,7 +45,12 @@ GENDERS = ("female", "male", "non-binary", "another", "prefer not to say")
 
 
 def render(request: Request, template: str, status_code: int = 200, **context) -> HTMLResponse:
+    """A participant page. Each carries `page_data` as JSON (templates/base.html): its kind
+    (the template's name) and what a program driving the study needs, so the bots read
+    data, not markup."""
     context.setdefault("pilot", getattr(request.state, "pilot", False))
+    context["page_data"] = {"page": template.removesuffix(".html"),
+                            **context.get("page_data", {})}
     return request.app.state.templates.TemplateResponse(request, template, context,
                                                         status_code=status_code)
 
@@ -236,7 +241,8 @@ def demographics(request: Request, session: SessionDep, current: EnrolledDep,
 
 @router.get("/instructions", response_class=HTMLResponse)
 def instructions(request: Request, current: ParticipantDep) -> Response:
-    return render(request, "instructions.html", study=current.study)
+    return render(request, "instructions.html", study=current.study,
+                  questions=current.config.likert_count)
 
 
 @router.get("/step", response_class=HTMLResponse)
@@ -248,19 +254,22 @@ def step(request: Request, session: SessionDep, current: ParticipantDep) -> Resp
         return render(request, "end.html", study=study, code=config.completion_code,
                       redirect=config.redirect_url, contact=config.contact,
                       personal=personal_code(current.participant))
-    if item.kind == "likert":
+    if item.kind == ItemKind.LIKERT:
         return _likert_page(request, study, config, item)
     clip = item.clip
     assert clip is not None, "a view's item always has its clip"
-    return render(request, "clip.html", study=study, item=item, practice=item.kind == "practice",
+    practice = item.kind == ItemKind.PRACTICE
+    return render(request, "clip.html", study=study, item=item, practice=practice,
                   number=now.clip_number, total=now.clip_total,
+                  page_data={"number": now.clip_number, "total": now.clip_total,
+                             "practice": practice},
                   label=config.labels.get(item.method or "", ""),
                   view={"key": item.key, "video": f"/v/{item.key}", "width": clip.width,
                         "height": clip.height, "goals": clip.goals_px,
                         "min_stroke_px": config.min_stroke_px,
-                        "practice": item.kind == "practice",
+                        "practice": item.kind == ItemKind.PRACTICE,
                         # the answer only ever for a practice clip, shown after the guess
-                        **({"answer": clip.true_goal} if item.kind == "practice" else {}),
+                        **({"answer": clip.true_goal} if item.kind == ItemKind.PRACTICE else {}),
                         "next": f"/s/{study.name}/step"})
 
 
@@ -269,23 +278,25 @@ def _likert_page(request: Request, study: Study, config: StudyConfig, item,
     return render(request, "likert.html", status_code, study=study, item=item,
                   label=config.labels[item.method], error=error, block=item.block,
                   questions=list(enumerate(config.likert_items, start=1)),
-                  blocks=len(config.methods))
+                  points=config.likert_points, blocks=len(config.methods),
+                  page_data={"key": item.key, "questions": config.likert_count,
+                             "points": config.likert_points, "scales": config.likert_scales})
 
 
 @router.post("/likert", response_class=HTMLResponse)
 def likert(request: Request, session: SessionDep, current: EnrolledDep,
            form: FormDep) -> Response:
-    study, participant = current.study, current.participant
+    study, participant, config = current.study, current.participant, current.config
     key = str(form.get("key", ""))
     try:
-        answers = {q: int(form.get(f"q{q}", "")) for q in range(1, 7)}
-        flow.answer_likert(session, participant, key, answers)
+        answers = {q: int(form.get(f"q{q}", "")) for q in range(1, config.likert_count + 1)}
+        flow.answer_likert(session, participant, key, answers, config)
     except flow.AlreadyAnswered as exc:
         return _final(request, study, str(exc))
     except (ValueError, LookupError, flow.FlowError):
         now = flow.current_step(session, participant)
-        if now.item is None or now.item.kind != "likert":
+        if now.item is None or now.item.kind != ItemKind.LIKERT:
             return redirect(f"/s/{study.name}/step")
-        return _likert_page(request, study, current.config, now.item,
-                            "Please answer all six questions.", 422)
+        return _likert_page(request, study, config, now.item,
+                            f"Please answer all {config.likert_count} questions.", 422)
     return redirect(f"/s/{study.name}/step")

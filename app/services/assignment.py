@@ -24,7 +24,7 @@ from app.models import Participant, SessionItem, Study, StudyClip, now
 from app.services.participants import Credentials
 from app.services.studies import clips_by_method
 from app.statuses import ParticipantStatus
-from study.protocol import StudyConfig, balanced_latin_square, plan_blocks
+from study.protocol import ItemKind, StudyConfig, balanced_latin_square, plan_blocks
 
 ACTIVE = (ParticipantStatus.CONSENTED, ParticipantStatus.IN_PROGRESS)
 
@@ -59,7 +59,7 @@ def shown_counts(session: Session, study: Study, config: StudyConfig) -> dict[st
         select(StudyClip.clip_id, func.count(SessionItem.id))
         .join(SessionItem, SessionItem.study_clip_id == StudyClip.id)
         .join(Participant, Participant.id == SessionItem.participant_id)
-        .where(StudyClip.study_id == study.id, SessionItem.kind == "clip",
+        .where(StudyClip.study_id == study.id, SessionItem.kind == ItemKind.CLIP,
                active_filter(study, config))
         .group_by(StudyClip.clip_id)).all()
     return dict(rows)
@@ -77,7 +77,7 @@ def enrol(session: Session, study_id: int, recruitment: dict, external_id: str |
                                                           StudyClip.practice.is_(True))).all()
     rng = np.random.default_rng(secrets.randbits(64))
     for position, k in enumerate(rng.permutation(len(practice))[:config.practice_clips]):
-        participant.items.append(SessionItem(position=position, kind="practice", block=0,
+        participant.items.append(SessionItem(position=position, kind=ItemKind.PRACTICE, block=0,
                                              study_clip_id=practice[k]))
     session.add(participant)
     session.commit()
@@ -86,7 +86,7 @@ def enrol(session: Session, study_id: int, recruitment: dict, external_id: str |
 
 def is_planned(participant: Participant) -> bool:
     """Whether the blocks are in the sequence yet (every plan ends with a Likert block)."""
-    return any(item.kind == "likert" for item in participant.items)
+    return any(item.kind == ItemKind.LIKERT for item in participant.items)
 
 
 def plan_session(session: Session, participant: Participant) -> None:
@@ -108,10 +108,10 @@ def plan_session(session: Session, participant: Participant) -> None:
     position = len(participant.items)
     for b, (method, ids) in enumerate(zip(order, blocks), start=1):
         for cid in ids:
-            participant.items.append(SessionItem(position=position, kind="clip", block=b,
+            participant.items.append(SessionItem(position=position, kind=ItemKind.CLIP, block=b,
                                                  method=method, study_clip_id=by_id[cid].id))
             position += 1
-        participant.items.append(SessionItem(position=position, kind="likert", block=b,
+        participant.items.append(SessionItem(position=position, kind=ItemKind.LIKERT, block=b,
                                              method=method))
         position += 1
     session.flush()

@@ -30,7 +30,7 @@ from app.models import (
 from app.services.assignment import dropout_cutoff
 from app.services.exports import Exporter, participant_code, view_counts
 from app.statuses import ItemStatus, ParticipantStatus, StudyStatus
-from study.protocol import StudyConfig
+from study.protocol import ItemKind, StudyConfig
 
 STATUSES = tuple(StudyStatus)
 
@@ -114,7 +114,7 @@ def people_summary(session: Session, study: Study, config: StudyConfig, analysis
         accuracy, ratio = measures.get(code, (None, None))
         rows.append(PersonSummary(
             code, p, participant_state(p, config), counts["views_completed"],
-            sum(i.kind == "clip" for i in p.items), accuracy, ratio,
+            sum(i.kind == ItemKind.CLIP for i in p.items), accuracy, ratio,
             (end - aware(p.created_at)).total_seconds(), counts["views_interrupted"],
             counts["views_too_fast"]))
     keys = {"code": lambda x: x.code, "state": lambda x: x.state,
@@ -142,7 +142,7 @@ def progress(session: Session, study: Study) -> Progress:
              .join(SessionItem, SessionItem.study_clip_id == StudyClip.id)
              .join(Participant, Participant.id == SessionItem.participant_id)
              .where(StudyClip.study_id == study.id, Participant.pilot.is_(False),
-                    SessionItem.kind == "clip", SessionItem.status == ItemStatus.COMPLETED)
+                    SessionItem.kind == ItemKind.CLIP, SessionItem.status == ItemStatus.COMPLETED)
              .group_by(StudyClip.method, StudyClip.category))
     responses = {(m, c): n for m, c, n in session.execute(views)}
     exposure_q = (select(StudyClip.clip_id, StudyClip.scenario, StudyClip.method,
@@ -164,7 +164,7 @@ def progress(session: Session, study: Study) -> Progress:
         session,
         select(func.count()).select_from(SessionItem).join(Participant)
         .where(Participant.study_id == study.id, Participant.pilot.is_(False),
-               SessionItem.kind == "clip", SessionItem.status == ItemStatus.COMPLETED,
+               SessionItem.kind == ItemKind.CLIP, SessionItem.status == ItemStatus.COMPLETED,
                ~select(Stroke.id).where(Stroke.item_id == SessionItem.id).exists()))
     fast = _fast_sessions(session, study, real)
     fast_views = session.execute(

@@ -30,111 +30,12 @@ from sqlalchemy.orm import Session, selectinload
 
 from app.models import LikertAnswer, Participant, SessionItem, Stroke, Study, StudyClip, aware
 from app.statuses import ItemStatus
-from contracts.exports import (
-    LIKERT_COLUMNS,
-    LIKERT_SCALES,
-    PARTICIPANT_COLUMNS,
-    POINT_COLUMNS,
-    RESPONSE_COLUMNS,
-    STROKE_COLUMNS,
-)
+from contracts.exports import CODEBOOK, KINDS, STROKE_COLUMNS
 from study.manifest import ClipTrack, load_clips
-from study.protocol import StudyConfig
+from study.protocol import ItemKind, StudyConfig
 
 if TYPE_CHECKING:  # pandas is imported by the exports that use it, not by the server
     import pandas as pd
-
-KINDS = {"responses": RESPONSE_COLUMNS, "strokes": STROKE_COLUMNS, "likert": LIKERT_COLUMNS,
-         "points": POINT_COLUMNS, "participants": PARTICIPANT_COLUMNS}
-
-CODEBOOK = {
-    "responses": {
-        "participant": "pseudonymous participant code (P + database number)",
-        "block": "block number in the participant's order (1 = first method shown)",
-        "method": "planner that produced the clip (fastapp, effdist, trajdist, ...)",
-        "category": "same_side, different_side or middle (scenario category)",
-        "clip": "clip id in the clip set's manifest",
-        "view_status": "completed or interrupted (a reload cut the view off)",
-        "duration_s": "D: seconds from motion start to arrival (motion time: 0 = the robot "
-                      "starts moving)",
-        "first_stroke_s": "start of the first stroke, seconds of motion time",
-        "correct_s": "t_c: end of the stroke after which every guess names the true goal, "
-                     "seconds of motion time (blank when the final guess is wrong or missing)",
-        "final_goal": "goal index of the last stroke (blank: no guess)",
-        "true_goal": "goal index the robot reached (goals are numbered left to right)",
-        "idle_time_s": "idle time = first_stroke_s, seconds of motion time",
-        "time_ratio": "min(t_c, D) / D (both in motion time)",
-        "trajectory_ratio": "1 - L(min(t_c, D)) / L(D), L the cumulative path length",
-        "effective": "true for a completed view with a correct final guess",
-        "exclusion_reason": "why a response is not effective: interrupted, backdated (a stroke "
-                            "claimed a video time the server's clock rules out, see "
-                            "server_lag_s), no_guess, incorrect",
-    },
-    "strokes": {
-        "participant": "pseudonymous participant code",
-        "clip": "clip id",
-        "view": "position of the view in the participant's session",
-        "stroke": "stroke number within the view (1 = first, in order of its end time)",
-        "start_s": "motion time of the stroke's first point: its video time minus the "
-                   "clip's motion_start_s",
-        "end_s": "motion time of the stroke's last point (its guess time); the participant "
-                 "page and timeline show video time = end_s + motion_start_s",
-        "goal": "goal the server resolved the stroke to (enclosed, else nearest centroid)",
-        "n_points": "number of recorded points",
-        "display_w_px": "width of the video on the participant's screen as they drew, CSS px "
-                        "(blank for strokes stored before it was recorded)",
-        "display_h_px": "height of the video on the participant's screen as they drew, CSS px",
-        "server_lag_s": "seconds by which the stroke's claimed video time (its last point's) is "
-                        "behind the server's clock since the view's page was served (page "
-                        "load and the trip included); over the study's clock_tolerance_s the "
-                        "view is backdated",
-    },
-    "likert": {
-        "participant": "pseudonymous participant code",
-        "method": "method of the block the answers follow",
-        "item": "Table I item number (1-6)",
-        "scale": "legibility (1-2), learnability (3-4) or naturalness (5-6)",
-        "value": "answer on the 1-5 scale",
-    },
-    "points": {
-        "participant": "pseudonymous participant code",
-        "clip": "clip id",
-        "view": "position of the view in the participant's session",
-        "stroke": "stroke number within the view (as in strokes.csv)",
-        "point": "point number within the stroke (1 = first)",
-        "x_px": "x in video pixels (origin top-left, x right; the manifest's coordinates)",
-        "y_px": "y in video pixels (y down)",
-        "video_time_s": "video time of the point, seconds from the video's start",
-        "motion_time_s": "motion time of the point: video_time_s minus the clip's "
-                         "motion_start_s (the time base of strokes.csv and responses.csv)",
-        "wall_clock_ms": "the participant's clock, ms since 1970 (UTC)",
-    },
-    "participants": {
-        "participant": "pseudonymous participant code",
-        "latin_square_row": "row of the balanced Latin square (0-based; the method order); "
-                            "blank until the first study clip",
-        "status": "consented, in_progress or completed",
-        "started_at": "consent time, ISO 8601 UTC (server clock)",
-        "ended_at": "completion time, ISO 8601 UTC (server clock; blank: not finished)",
-        "session_s": "ended_at minus started_at, seconds (server clock; blank: not finished)",
-        "views_completed": "study clips completed",
-        "views_interrupted": "study clips cut off by a reload",
-        "views_too_fast": "study clips completed sooner than they run (fast_completion = flag)",
-        "age_band": "demographics: age band",
-        "gender": "demographics: gender",
-        "familiarity": "demographics: familiarity with robots, 1-5",
-        "prior_studies": "demographics: took part in robotics studies before (true/false)",
-        "screen": "device: screen size, CSS px (WIDTHxHEIGHT), as the browser reported it",
-        "viewport": "device: browser window size at the demographics page, CSS px",
-        "pointer": "device: primary pointer, fine (mouse, pen) or coarse (touch)",
-        "video_display": "device: the video's size on screen (CSS px, WIDTHxHEIGHT) that most "
-                         "of their strokes were drawn at (blank: no stroke recorded it)",
-    },
-    "notes": "UTF-8, header row; times in seconds of motion time (video time minus the "
-             "clip's motion_start_s) unless a column says video time. Practice views and "
-             "pilot sessions are not included.",
-}
-
 
 def participant_code(participant: Participant) -> str:
     return f"P{participant.id:05d}"
@@ -156,7 +57,8 @@ class Exporter:
     def __init__(self, session: Session, study: Study, clips_dir: Path,
                  include_pilot: bool = False):
         self.session, self.study, self.include_pilot = session, study, include_pilot
-        self.tolerance = StudyConfig.model_validate(study.config).clock_tolerance_s
+        self.config = StudyConfig.model_validate(study.config)
+        self.tolerance = self.config.clock_tolerance_s
         sets = session.scalars(select(StudyClip.clip_set).where(
             StudyClip.study_id == study.id, StudyClip.practice.is_(False)).distinct()).all()
         self.tracks: dict[str, ClipTrack] = {}
@@ -191,12 +93,12 @@ class Exporter:
         for a in answers:
             answers_of.setdefault(a.item_id, []).append(a)
         for item in participant.items:
-            if item.kind == "likert":
+            if item.kind == ItemKind.LIKERT:
                 likert.extend({"participant": code, "method": item.method, "item": a.question,
-                               "scale": LIKERT_SCALES[a.question], "value": a.value}
+                               "scale": self.config.likert_scale(a.question), "value": a.value}
                               for a in answers_of.get(item.id, []))
                 continue
-            if item.kind != "clip" or item.status not in (ItemStatus.COMPLETED,
+            if item.kind != ItemKind.CLIP or item.status not in (ItemStatus.COMPLETED,
                                                         ItemStatus.INTERRUPTED):
                 continue  # practice, and views not yet reached or still playing
             clip = item.clip
@@ -284,7 +186,7 @@ class Exporter:
 def view_counts(p: Participant) -> dict[str, int]:
     """A participant's study clips: completed, interrupted and too fast (participants.csv
     and the dashboard's participants list count them alike)."""
-    clips = [i for i in p.items if i.kind == "clip"]
+    clips = [i for i in p.items if i.kind == ItemKind.CLIP]
     return {"views_completed": sum(i.status == ItemStatus.COMPLETED for i in clips),
             "views_interrupted": sum(i.status == ItemStatus.INTERRUPTED for i in clips),
             "views_too_fast": sum(bool(i.too_fast) for i in clips)}

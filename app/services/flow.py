@@ -22,9 +22,8 @@ from sqlalchemy.orm import Session
 from app.models import LikertAnswer, Participant, SessionItem, Stroke, aware, now
 from app.services.assignment import is_planned, plan_session
 from app.statuses import ItemStatus, ParticipantStatus
-from study.protocol import StudyConfig, resolve_guess
+from study.protocol import VIEW_KINDS, ItemKind, StudyConfig, resolve_guess
 
-VIEW_KINDS = ("practice", "clip")
 #: The tap threshold of a stored study definition that predates the setting: the default
 #: its page is given too (StudyConfig), so page and server agree on what a tap is.
 MIN_STROKE_PX: float = StudyConfig.model_fields["min_stroke_px"].default
@@ -100,7 +99,7 @@ def current_step(session: Session, participant: Participant) -> Step:
         if participant.position >= len(items):
             break
         item = items[participant.position]
-        if item.kind == "practice" and item.status == ItemStatus.STARTED:
+        if item.kind == ItemKind.PRACTICE and item.status == ItemStatus.STARTED:
             # a reload during the practice shows it again from the start: it measures
             # nothing, and skipping it would leave the participant unpractised
             item.started_at = now()
@@ -122,9 +121,9 @@ def current_step(session: Session, participant: Participant) -> Step:
     session.commit()
     if participant.position >= len(items):
         return Step(None, 0, 0)
-    clips = [i for i in items if i.kind == "clip"]
+    clips = [i for i in items if i.kind == ItemKind.CLIP]
     item = items[participant.position]
-    number = clips.index(item) + 1 if item.kind == "clip" else 0
+    number = clips.index(item) + 1 if item.kind == ItemKind.CLIP else 0
     return Step(item, number, len(clips))
 
 
@@ -264,15 +263,18 @@ def complete_view(session: Session, participant: Participant, key: str,
 
 
 def answer_likert(session: Session, participant: Participant, key: str,
-                  answers: dict[int, int]) -> None:
-    """Store a block's six answers and move on; a submitted block is final."""
+                  answers: dict[int, int], config: StudyConfig) -> None:
+    """Store a block's answers (every question of the study's questionnaire, each on its
+    1..N scale) and move on; a submitted block is final."""
     item = item_of(participant, key)
-    if item.kind != "likert":
+    if item.kind != ItemKind.LIKERT:
         raise FlowError("these answers belong to a questionnaire")
     if item.status == ItemStatus.COMPLETED:
         raise AlreadyAnswered("you answered these questions already; your answers are kept")
-    if sorted(answers) != list(range(1, 7)) or not all(1 <= v <= 5 for v in answers.values()):
-        raise FlowError("answer all six questions on the 1-5 scale")
+    points = config.likert_points
+    if sorted(answers) != list(range(1, config.likert_count + 1)) or \
+            not all(1 <= v <= points for v in answers.values()):
+        raise FlowError(f"answer all {config.likert_count} questions on the 1-{points} scale")
     for question, value in answers.items():
         session.add(LikertAnswer(item_id=item.id, question=question, value=value))
     item.status = ItemStatus.COMPLETED
