@@ -19,10 +19,10 @@ import numpy as np
 import pandas as pd
 
 from contracts.manifest import Manifest
-from study.manifest import load_clips
-from study.report import analyse, write_report
+from study.analysis.manifest import load_clips
+from study.analysis.report import analyse, write_report
+from study.analysis.tidy import read_strokes, responses_from_strokes
 from study.synthetic import make_clips
-from study.tidy import read_strokes, responses_from_strokes
 
 
 def make_strokes(manifest: Manifest, responses: int, per: int,

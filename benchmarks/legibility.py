@@ -29,10 +29,10 @@ from pathlib import Path
 import pandas as pd
 from scipy import stats
 
+from study.analysis.legibility import episode_track, observer_measures
+from study.analysis.observers import OBSERVERS
+from study.analysis.stats import rank_sum
 from study.config import ObserverConfig
-from study.legibility import episode_track, observer_measures
-from study.observers import OBSERVERS
-from study.stats import rank_sum
 from training.config import EnvConfig
 from training.evaluate import evaluate
 from training.policy import TrainedPolicy
@@ -48,7 +48,7 @@ def _sources(runs: dict[str, Path]) -> list[Source]:
 
 def one_sided(a: pd.Series, b: pd.Series) -> dict:
     """Is `a` stochastically larger than `b`? Rank-sum p (normal approximation with tie and
-    continuity corrections, study.stats.rank_sum's z) and r."""
+    continuity corrections, study.analysis.stats.rank_sum's z) and r."""
     rs = rank_sum(a.to_numpy(float), b.to_numpy(float))
     p = float(stats.norm.sf(rs.z)) if not math.isnan(rs.z) else math.nan
     return {"p_one_sided": p, "r": rs.r, "n": [rs.n_a, rs.n_b]}

@@ -5,7 +5,7 @@ with (the paper's FastApp, EffDist, TrajDist), or, later, a planner. Everything 
 between methods is declared here, in one `MethodSpec`, and read everywhere else: the env's
 reward (training/env.py), ω in every run's config (training/config.py), whether the env runs
 the predictor's decoder, the training recipe (legible/policies.py, the Makefile, the
-sweep), the names tables and figures print (study/tables.py), the paper comparison (only
+sweep), the names tables and figures print (study/analysis/tables.py), the paper comparison (only
 the methods the paper has), the demo and reproduce (the default methods). A fourth method
 is one `register(...)` call (docs/architecture.md, "Adding a method").
 

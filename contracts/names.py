@@ -10,5 +10,5 @@ from typing import Literal
 CATEGORIES: tuple[str, ...] = ("same_side", "different_side", "middle")
 Category = Literal["same_side", "different_side", "middle"]
 
-#: The machine observers (study/observers.py) that play a person watching a clip.
+#: The machine observers (study/analysis/observers.py) that play a person watching a clip.
 OBSERVERS: tuple[str, ...] = ("nearest", "bayes", "seq2seq")

@@ -307,7 +307,7 @@ class Reproduction:
     def bots(self) -> None:
         import asyncio
 
-        from study.simulate import SimulationError, simulate
+        from study.bots import SimulationError, simulate
 
         todo = [o for o in self.config.observers
                 if not (self.out / "bots" / f"{o}.json").exists()]
@@ -355,9 +355,9 @@ class Reproduction:
     def analysis(self) -> None:
         from app.db import session_factory
         from app.services.exports import Exporter, find_study
+        from study.analysis.power import power_table
+        from study.analysis.report import write_report
         from study.config import PowerConfig
-        from study.power import power_table
-        from study.report import write_report
 
         for observer in self.config.observers:
             folder = self.out / "analysis" / observer
@@ -378,8 +378,8 @@ class Reproduction:
     @staticmethod
     def _analysed(export: Path):
         """The analysis of one exported study, read back as `legible analyze` reads it."""
-        from study import tidy
-        from study.report import analyse
+        from study.analysis import tidy
+        from study.analysis.report import analyse
 
         likert = tidy.read_likert(export / "likert.csv")
         return analyse(tidy.read_responses(export / "responses.csv"),

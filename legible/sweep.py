@@ -120,9 +120,9 @@ def _write_json(path: Path, data: Any) -> None:
 # -- one trial (runs in a Ray worker) ----------------------------------------------------------
 def _measure(sources: list, out: Path, spec: SweepSpec) -> None:
     """tracks.json and legibility.csv of `sources` on the study test set."""
+    from study.analysis.legibility import observer_measures
+    from study.analysis.manifest import track
     from study.config import ObserverConfig
-    from study.legibility import observer_measures
-    from study.manifest import track
     from training.clips import build_track_set
 
     tracks_file = out / "tracks.json"

@@ -9,7 +9,7 @@ trajectory and time ratio and Dragan's motion legibility, each against the poole
 seeds (one-sided rank-sum p that the trajectory ratio is higher). Across seeds: mean and
 IQM of each legible method's per-seed difference from FastApp with 95 % stratified
 bootstrap intervals, the probability of improvement, a performance profile and Fig. 7 with
-a band across seeds (study/across_seeds.py).
+a band across seeds (study/analysis/across_seeds.py).
 """
 
 from __future__ import annotations
@@ -24,12 +24,12 @@ import pandas as pd
 from scipy import stats
 
 from legible.sweep import BASELINE, SPEC_FILE, SweepSpec, trial_name
-from study.across_seeds import (
+from study.analysis.across_seeds import (
     difference_interval,
     performance_profile,
     probability_of_improvement,
 )
-from study.report import markdown_table
+from study.analysis.report import markdown_table
 
 CONTROL = "fastapp"
 

@@ -16,11 +16,11 @@ from jinja2 import Environment, PackageLoader, select_autoescape
 
 from contracts import methods as registry
 from contracts.exports import MEASURE_LABELS, OBJECTIVE
+from study.analysis.power import shown
+from study.analysis.report import Analysis, fmt_p, fmt_value, markdown_table
+from study.analysis.tables import display_name, pair_p
 from study.config import ALPHA
 from study.paper import comparison, length_ratios, paper_results
-from study.power import shown
-from study.report import Analysis, fmt_p, fmt_value, markdown_table
-from study.tables import display_name, pair_p
 
 #: The paper's own verdicts on its hypotheses (Section V-B).
 PAPER_VERDICTS = {"H1": "supported", "H2": "partially supported"}
@@ -33,7 +33,7 @@ class Run:
     facts: dict[str, object]  # what was run: seed, sizes, policies, stage times
     evaluations: dict[str, dict]  # method → `legible evaluate` summary
     analyses: dict[str, Analysis]  # observer → its bots' analysis
-    power: dict[str, pd.DataFrame]  # observer → study.power.power_table
+    power: dict[str, pd.DataFrame]  # observer → study.analysis.power.power_table
     figures: dict[str, list[str]] = field(default_factory=dict)  # section → image paths
 
 
@@ -190,7 +190,7 @@ def write(run: Run, out: Path) -> dict[str, Path]:
          _table3_side_by_side(run), "The paper prints its p without saying whether adjusted."),
         ("Power: participants needed for 80 % power at α = 0.05", _power_rows(run),
          "Rank-sum test, by the normal approximation (Noether) and by resampling the bots; "
-         "at the protocol's clips per participant and the exclusion rate seen (study.power)."),
+         "at the protocol's clips per participant and the exclusion rate seen (study.analysis.power)."),
     ]
     holds = findings(run)
     md = ["# Reproduction of Zhao, Fan et al., Section V", "", f"Paper: {paper.citation}", "",

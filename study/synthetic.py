@@ -16,7 +16,7 @@ import pandas as pd
 from contracts import methods as registry
 from contracts.manifest import Camera, Clip, ClipSet, Frame, Manifest
 from contracts.names import CATEGORIES
-from study.tidy import LIKERT_SCALES
+from study.analysis.tidy import LIKERT_SCALES
 
 #: Mean share of the motion elapsed before the right guess, per method (lower: more
 #: legible), and the mean Likert answer: the paper's ordering planted for its methods; any

@@ -22,8 +22,8 @@ from app.db import get_engine, session_factory, upgrade
 from app.main import create_app
 from app.services.studies import create_study
 from app.serving import ServerDidNotStart, free_port, wait_healthy
+from study.bots import circle_points, page_json
 from study.protocol import StudyConfig
-from study.simulate import circle_points, page_json
 from training.clips import build_clip_set, build_practice_set, workspace_crop
 from training.config import EnvConfig, RenderConfig
 from training.sources import scripted_source

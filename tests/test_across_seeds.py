@@ -1,10 +1,10 @@
-"""Across-seed statistics (study/across_seeds.py) on cases with a known answer."""
+"""Across-seed statistics (study/analysis/across_seeds.py) on cases with a known answer."""
 
 import numpy as np
 import pytest
 from scipy import stats
 
-from study.across_seeds import (
+from study.analysis.across_seeds import (
     difference_interval,
     iqm,
     performance_profile,

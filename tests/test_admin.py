@@ -39,10 +39,10 @@ from app.services.accounts import create_user
 from app.services.exports import Exporter
 from contracts.exports import CODEBOOK, KINDS
 from legible.cli import main
+from study.analysis.power import power_table
+from study.analysis.report import analyse
 from study.config import PowerConfig
-from study.power import power_table
 from study.protocol import StudyConfig
-from study.report import analyse
 
 
 def make_admin(settings, name="alice"):
@@ -136,7 +136,7 @@ def test_dashboard_pages_show_the_study(settings, study_id):
     results = c.get("/admin/studies/t1/results").text
     assert "Table II so far" in results and "User idle time" in results
     assert "User idle time <span class=\"hint\">(s of motion time)</span>" in results
-    # "at this rate you need N more participants", as study.power computes it on the export
+    # "at this rate you need N more participants", as study.analysis.power computes it on the export
     with session_factory(settings.database_url)() as s:
         exporter = Exporter(s, s.get(Study, study_id), settings.clips_dir)
         analysis = analyse(exporter.frame("responses"), exporter.frame("likert"))

@@ -10,8 +10,8 @@ from click.testing import CliRunner
 from scipy import stats as sps
 
 from legible.cli import main
-from study.manifest import ClipTrack, ManifestError, load_clips
-from study.observers import (
+from study.analysis.manifest import ClipTrack, ManifestError, load_clips
+from study.analysis.observers import (
     ObserverConfig,
     bayes_guesses,
     goal_posterior,
@@ -19,9 +19,9 @@ from study.observers import (
     load_predictor,
     observe,
 )
-from study.report import analyse, write_report
+from study.analysis.report import analyse, write_report
+from study.analysis.tidy import RESPONSE_COLUMNS, TidyError, read_strokes, responses_from_strokes
 from study.synthetic import make_clips, make_sessions
-from study.tidy import RESPONSE_COLUMNS, TidyError, read_strokes, responses_from_strokes
 
 
 @pytest.fixture(scope="module")
@@ -234,7 +234,7 @@ def test_garbled_old_and_foreign_manifests_are_refused_clearly(tmp_path, study):
 
 
 def test_latex_and_html_escape_every_special_character(study, tmp_path):
-    from study.report import _latex
+    from study.analysis.report import _latex
 
     frame = pd.DataFrame({"Measure": ["a_b & c 50% #1 {x} ~y ^z \\w $"], "p": [0.0004]})
     tex = _latex(frame, "Descriptive statistics.")

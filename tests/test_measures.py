@@ -2,7 +2,7 @@
 
 import pytest
 
-from study.measures import Stroke, correct_time, idle_time, response_measures
+from study.analysis.measures import Stroke, correct_time, idle_time, response_measures
 
 TIMES = [0.0, 1.0, 2.0, 3.0, 4.0]
 UNIFORM = [0.0, 0.1, 0.2, 0.3, 0.4]  # constant speed: 0.1 m/s

@@ -83,8 +83,8 @@ def test_the_env_rewards_a_registered_method_by_its_own_function(toy):
 
 @pytest.mark.slow
 def test_a_fourth_method_goes_from_training_to_the_analysis(toy, tmp_path):
+    from study.bots import simulate
     from study.config import BotConfig
-    from study.simulate import simulate
     from training.clips import build_clip_set, build_practice_set
     from training.config import RenderConfig, train_config
     from training.joint import train

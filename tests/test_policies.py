@@ -36,8 +36,8 @@ def legibility():
     Bayes observer with no reaction delay (benchmarks/legibility.py, at a tenth the size)."""
     import pandas as pd
 
+    from study.analysis.legibility import episode_track, observer_measures
     from study.config import ObserverConfig
-    from study.legibility import episode_track, observer_measures
     from training.config import EnvConfig
     from training.sources import Source, scripted_source, select
 

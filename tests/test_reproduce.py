@@ -18,11 +18,11 @@ from app.models import Participant, Study
 from contracts.methods import default_methods
 from legible.cli import main
 from legible.policies import BUNDLED, BUNDLED_RECIPE, method_recipe
+from study.analysis.power import cohen_d, noether_participants, power_table, superiority
+from study.bots import Seen, likert_answers
 from study.config import PowerConfig
 from study.paper import comparison, paper_results
-from study.power import cohen_d, noether_participants, power_table, superiority
 from study.protocol import StudyConfig
-from study.simulate import Seen, likert_answers
 from training.config import train_config
 from training.run_dir import latest_checkpoint, read_config
 

@@ -54,8 +54,8 @@ def test_careless_dropping_out_and_shaky_bots_exercise_the_exclusions(live):
     """A mix of observers, shaky hands, careless bots and dropouts, through the real API."""
     import asyncio
 
+    from study.bots import simulate
     from study.config import BotConfig
-    from study.simulate import simulate
 
     base, settings = live
     config = BotConfig(observers=("bayes", "nearest"), motor_noise_px=12.0, careless=0.5,

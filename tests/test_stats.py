@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from scipy import stats as sps
 
-from study.stats import describe, holm, normality, rank_sum
+from study.analysis.stats import describe, holm, normality, rank_sum
 
 
 def test_describe_uses_the_sample_sd():

@@ -1,7 +1,7 @@
 """The run directory: what a training run leaves on disk, and the one way to read it.
 
 Training (training/joint.py) writes it, and inference (training/policy.py), the
-observers (study/observers.py), the command line, the demo, reproduce and the sweep read it
+observers (study/analysis/observers.py), the command line, the demo, reproduce and the sweep read it
 through this module alone, so none of them imports the training loop.
 
 A run directory::

@@ -1,7 +1,7 @@
 """What the dashboard shows about a study: progress, balance, data quality, live results.
 
 Counting is done here with SQL; every statistic of the results page comes from the analysis
-module (study.report.analyse) on the same tidy tables as the exports, never from arithmetic
+module (study.analysis.report.analyse) on the same tidy tables as the exports, never from arithmetic
 of its own.
 """
 
@@ -98,7 +98,7 @@ def people_summary(session: Session, study: Study, config: StudyConfig, analysis
                              .order_by(Participant.id)).all()
     measures: dict[str, tuple[float | None, float | None]] = {}
     if analysis is not None:
-        from study.tables import accuracy_of
+        from study.analysis.tables import accuracy_of
 
         r = analysis.responses
         for code, mine in r.groupby(r["participant"].astype(str)):
@@ -300,7 +300,7 @@ def pilot_count(session: Session, study: Study) -> int:
 def live_results(session: Session, study: Study, clips_dir: Path, include_pilot: bool = False):
     """The analysis of everything stored so far, pilot sessions too if asked (None while
     there is nothing to analyse)."""
-    from study.report import analyse
+    from study.analysis.report import analyse
 
     exporter = Exporter(session, study, clips_dir, include_pilot)
     responses = exporter.frame("responses")
@@ -319,8 +319,8 @@ def power_now(analysis, config: StudyConfig):
     measure and pair of methods, at the effect and the responses per participant seen so
     far (normal approximation: cheap enough for every page view; `legible power` also
     simulates)."""
+    from study.analysis.power import more_needed, power_table
     from study.config import PowerConfig
-    from study.power import more_needed, power_table
 
     obs = analysis.observations[analysis.observations.measure.isin(POWER_MEASURES)]
     table = power_table(obs, analysis.methods, PowerConfig(
@@ -329,7 +329,7 @@ def power_now(analysis, config: StudyConfig):
 
 
 def box_png(analysis, measure: str) -> bytes:
-    from study.plots import box_strip_figure
+    from study.analysis.plots import box_strip_figure
 
     return _png(box_strip_figure(analysis.observations, measure, analysis.methods))
 

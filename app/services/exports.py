@@ -4,7 +4,7 @@ docs/architecture.md, "Contracts").
 One mapping serves the dashboard's downloads, `legible export` and `legible analyze --db`,
 so the CSV files and the database can never disagree. `responses` is not stored: it is
 recomputed per participant from the strokes and the clips' manifests by the analysis
-module's own function (`study.tidy.responses_from_strokes`), exactly as `legible analyze
+module's own function (`study.analysis.tidy.responses_from_strokes`), exactly as `legible analyze
 --strokes` would. Rows are produced one participant at a time, so a download streams (the ZIP through a
 spooled temporary file).
 
@@ -31,7 +31,7 @@ from sqlalchemy.orm import Session, selectinload
 from app.models import LikertAnswer, Participant, SessionItem, Stroke, Study, StudyClip, aware
 from app.statuses import ItemStatus
 from contracts.exports import CODEBOOK, KINDS, STROKE_COLUMNS
-from study.manifest import ClipTrack, load_clips
+from study.analysis.manifest import ClipTrack, load_clips
 from study.protocol import ItemKind, StudyConfig
 
 if TYPE_CHECKING:  # pandas is imported by the exports that use it, not by the server
@@ -139,7 +139,7 @@ class Exporter:
             elif p.views:
                 import pandas as pd
 
-                from study.tidy import responses_from_strokes
+                from study.analysis.tidy import responses_from_strokes
 
                 strokes = pd.DataFrame(p.strokes, columns=STROKE_COLUMNS)
                 table = responses_from_strokes(strokes, self.tracks, pd.DataFrame(p.views))

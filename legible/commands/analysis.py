@@ -76,10 +76,10 @@ def _response_sources(command):
 def _load_responses(responses, strokes, views, observer, clips, likert, db_url, study_name,
                     delay, beta, threshold, predictor):
     """(responses, likert or None) from the one source given (RESPONSE_SOURCES)."""
-    from study import tidy
+    from study.analysis import tidy
+    from study.analysis.manifest import ManifestError, load_clips
+    from study.analysis.observers import observe
     from study.config import ObserverConfig
-    from study.manifest import ManifestError, load_clips
-    from study.observers import observe
 
     sources = [responses is not None, strokes is not None, observer is not None,
                db_url is not None]
@@ -123,7 +123,7 @@ def analyze(out, alpha, title, likert_unit, **source) -> None:
     Give exactly one source: --responses, --strokes with --clips, --observer with --clips,
     or --db with --study.
     """
-    from study.report import analyse, write_report
+    from study.analysis.report import analyse, write_report
 
     table, answers = _load_responses(**source)
     if table.empty:
@@ -161,9 +161,9 @@ def power(alpha, target, simulations, clips_per_method, seed, out, likert_unit, 
     Takes its responses as `legible analyze` does: machine observers, a pilot's export,
     or the study's own database so far.
     """
+    from study.analysis.power import power_table, shown
+    from study.analysis.tables import display_name, method_order, observations
     from study.config import PowerConfig
-    from study.power import power_table, shown
-    from study.tables import display_name, method_order, observations
 
     table, answers = _load_responses(**source)
     methods = method_order(table["method"].astype(str))
@@ -219,9 +219,9 @@ def simulate(url, study_name, participants, clips, observers, noise, motor_noise
     import httpx
     from tqdm import tqdm
 
+    from study.bots import SimulationError
+    from study.bots import simulate as run
     from study.config import BotConfig, ObserverConfig
-    from study.simulate import SimulationError
-    from study.simulate import simulate as run
 
     try:
         config = BotConfig(observers, ObserverConfig(reaction_delay_s=delay, predictor=predictor),

@@ -207,7 +207,7 @@ def export(study_name: str, out: str, include_pilot: bool, clips_dir: str | None
 
     from app.config import get_settings
     from app.services.exports import Exporter, find_study
-    from study.manifest import ManifestError
+    from study.analysis.manifest import ManifestError
 
     with database_session(db_url) as session:
         try:

@@ -16,8 +16,8 @@ import pandas as pd
 
 from contracts import methods as registry
 from contracts.exports import MEASURE_LABELS, OBJECTIVE
+from study.analysis.stats import describe, holm, normality, rank_sum
 from study.config import ALPHA
-from study.stats import describe, holm, normality, rank_sum
 
 LABELS = MEASURE_LABELS
 

@@ -15,9 +15,8 @@ from pathlib import Path
 import pandas as pd
 from jinja2 import Environment, PackageLoader, select_autoescape
 
-from study import plots
-from study.config import ALPHA
-from study.tables import (
+from study.analysis import plots
+from study.analysis.tables import (
     LABELS,
     OBJECTIVE,
     Hypothesis,
@@ -31,6 +30,7 @@ from study.tables import (
     table2,
     table3,
 )
+from study.config import ALPHA
 
 
 @dataclass

@@ -28,9 +28,9 @@ import pandas as pd
 from numpy.typing import NDArray
 
 from contracts.names import OBSERVERS
+from study.analysis.manifest import ClipTrack
+from study.analysis.measures import COMPLETED
 from study.config import ObserverConfig
-from study.manifest import ClipTrack
-from study.measures import COMPLETED
 
 
 def _motion_frames(track: ClipTrack) -> NDArray[np.bool_]:

@@ -1,7 +1,7 @@
 """Legibility of recorded motions measured by a machine observer, without rendering.
 
-The same measures as a study's (trajectory ratio, time ratio, study/measures.py) with a
-machine observer in the participant's place (study/observers.py), on episodes straight from
+The same measures as a study's (trajectory ratio, time ratio, study/analysis/measures.py) with a
+machine observer in the participant's place (study/analysis/observers.py), on episodes straight from
 the simulator: the tool tip's track at every control step instead of a clip's frames. This
 is what `benchmarks/legibility.py` and the policy tests use to tell whether the methods
 differ, before anyone renders a clip.
@@ -14,10 +14,10 @@ from collections.abc import Iterable
 import numpy as np
 import pandas as pd
 
+from study.analysis.manifest import ClipTrack
+from study.analysis.measures import Stroke, response_measures
+from study.analysis.observers import goal_posterior, guess_strokes, load_predictor
 from study.config import ObserverConfig
-from study.manifest import ClipTrack
-from study.measures import Stroke, response_measures
-from study.observers import goal_posterior, guess_strokes, load_predictor
 
 
 def episode_track(episode, method: str, control_period: float, clip_id: str = "") -> ClipTrack:

@@ -27,10 +27,10 @@ import httpx
 import numpy as np
 
 from contracts.manifest import manifests_under
+from study.analysis.manifest import ClipTrack, track
+from study.analysis.measures import Stroke, correct_time, time_ratio
+from study.analysis.observers import guess_strokes, load_predictor
 from study.config import BotConfig
-from study.manifest import ClipTrack, track
-from study.measures import Stroke, correct_time, time_ratio
-from study.observers import guess_strokes, load_predictor
 from study.protocol import resolve_guess
 
 

@@ -20,8 +20,8 @@ from contracts.exports import (
     STROKE_COLUMNS,
     STROKE_DISPLAY_COLUMNS,
 )
-from study.manifest import ClipTrack
-from study.measures import COMPLETED, Stroke, response_measures
+from study.analysis.manifest import ClipTrack
+from study.analysis.measures import COMPLETED, Stroke, response_measures
 
 __all__ = ["LIKERT_COLUMNS", "LIKERT_SCALES", "RESPONSE_COLUMNS", "STROKE_COLUMNS", "TidyError",
            "read_csv", "read_likert", "read_responses", "read_strokes", "responses_from_strokes"]

@@ -27,8 +27,8 @@ import numpy as np
 import pandas as pd
 from scipy import stats
 
+from study.analysis.stats import rank_sum
 from study.config import PowerConfig
-from study.stats import rank_sum
 
 #: Neither method of estimation looks past this many participants ("more than").
 MAX_PARTICIPANTS = 2000
@@ -114,7 +114,7 @@ def power_table(obs: pd.DataFrame, methods: list[str], config: PowerConfig = Pow
     """Per measure and pair of methods: effect sizes, the power the data at hand has now,
     and the participants needed, by the normal approximation and by simulation.
 
-    `obs`: long form (measure, method, participant, value), as `study.tables.observations`.
+    `obs`: long form (measure, method, participant, value), as `study.analysis.tables.observations`.
     With fewer than two participants (a machine observer), `participants` counts the
     pseudo-participants of `clips_per_method` responses the data would fill.
     """
