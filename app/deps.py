@@ -17,8 +17,10 @@ from fastapi import Depends, HTTPException, Request
 from sqlalchemy import Row, bindparam, select
 from sqlalchemy.orm import Session, selectinload
 
+from app.cookies import ADMIN_COOKIE, participant_cookie
 from app.models import AdminSession, Participant, SessionItem, Study, StudyClip
 from app.services import accounts
+from app.services.studies import find_study
 from study.protocol import StudyConfig
 
 
@@ -49,19 +51,16 @@ async def reads_only(request: Request) -> None:
         request.state.read_only = True
 
 
-def cookie_name(study_name: str) -> str:
-    return f"legible_{study_name}"
-
-
 def get_study(session: Session, name: str) -> Study:
-    study = session.scalar(select(Study).where(Study.name == name))
+    """The study called `name`, or the participant's 404."""
+    study = find_study(session, name)
     if study is None:
         raise HTTPException(404, "There is no study at this address.")
     return study
 
 
 def participant_from_cookie(request: Request, session: Session, study: Study) -> Participant | None:
-    token = request.cookies.get(cookie_name(study.name))
+    token = request.cookies.get(participant_cookie(study.name))
     if not token:
         return None
     return session.scalar(select(Participant).options(selectinload(Participant.items))
@@ -136,7 +135,7 @@ StudyDep = Annotated[Study, Depends(study_of_path)]
 
 
 def config_of(study: StudyDep) -> StudyConfig:
-    return StudyConfig.model_validate(study.config)
+    return study.definition
 
 
 StudyConfigDep = Annotated[StudyConfig, Depends(config_of)]
@@ -176,7 +175,6 @@ ParticipantDep = Annotated[CurrentParticipant, Depends(with_demographics)]
 
 
 # -- admins -----------------------------------------------------------------------------------
-ADMIN_COOKIE = "legible_admin"
 
 
 class LoginRequired(Exception):
@@ -201,14 +199,25 @@ def tokens_match(given: str, expected: str) -> bool:
     return secrets.compare_digest(given.encode(), expected.encode())
 
 
-def require_csrf(admin: AdminDep, form: FormDep) -> AdminSession:
+def _checked(admin: AdminSession, form: dict[str, str]) -> AdminSession:
+    """The one CSRF check of the dashboard: the form's token is the admin session's."""
     if not tokens_match(form.get("csrf", ""), admin.csrf_token):
         raise HTTPException(403, "the form is missing its security token; reload the page "
                                  "and try again")
     return admin
 
 
+def require_csrf(admin: AdminDep, form: FormDep) -> AdminSession:
+    return _checked(admin, form)
+
+
+def require_csrf_long(admin: AdminDep, form: LongFormDep) -> AdminSession:
+    """The same check for the forms with long fields (a study's definition)."""
+    return _checked(admin, form)
+
+
 CsrfDep = Annotated[AdminSession, Depends(require_csrf)]
+LongCsrfDep = Annotated[AdminSession, Depends(require_csrf_long)]
 
 
 #: The look-up of a view key for the stroke and video paths, built once: building the
@@ -229,7 +238,7 @@ UNKNOWN_VIEW = "unknown view"
 
 
 def _holds(cookies: Mapping[str, str], study: str, token_hash: str) -> bool:
-    token = cookies.get(cookie_name(study))
+    token = cookies.get(participant_cookie(study))
     return token is not None and tokens_match(accounts.hash_token(token), token_hash)
 
 

@@ -21,8 +21,9 @@ from fastapi.templating import Jinja2Templates
 from starlette.exceptions import HTTPException
 
 from app.config import Settings, get_settings
+from app.cookies import ADMIN_COOKIE, LOGIN_COOKIE
 from app.db import check_migrated, read_session_factory, session_factory
-from app.deps import ADMIN_COOKIE, LoginRequired, Redirect
+from app.deps import LoginRequired, Redirect
 from app.limits import BodyLimit, ConcurrencyLimit
 from app.routes import admin, api, media, participant
 from app.services.dashboard import ResultsCache
@@ -83,7 +84,7 @@ def create_app(settings: Settings | None = None, check_schema: bool = True) -> F
     def error_page(request: Request, status: int, message: str, json_message: str | None = None):
         if wants_html(request):
             # "your answers are saved" only to someone who has a session to have answers in
-            answering = any(name.startswith("legible_") and name not in (ADMIN_COOKIE, admin.LOGIN_COOKIE)
+            answering = any(name.startswith("legible_") and name not in (ADMIN_COOKIE, LOGIN_COOKIE)
                             for name in request.cookies)
             return app.state.templates.TemplateResponse(
                 request, "error.html", {"message": message, "answering": answering},

@@ -11,6 +11,7 @@ from sqlalchemy import false as sa_false
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column, relationship
 
 from app.statuses import ItemStatus, StudyStatus
+from study.protocol import StudyConfig
 
 
 def now() -> dt.datetime:
@@ -39,6 +40,11 @@ class Study(Base):
     config: Mapped[dict] = mapped_column(JSON)
     created_at: Mapped[dt.datetime] = mapped_column(DateTime(timezone=True), default=now)
     clips: Mapped[list[StudyClip]] = relationship(back_populates="study")
+
+    @property
+    def definition(self) -> StudyConfig:
+        """The stored definition, parsed: the one way the server reads a study's config."""
+        return StudyConfig.model_validate(self.config)
 
 
 class StudyClip(Base):

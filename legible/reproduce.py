@@ -354,7 +354,7 @@ class Reproduction:
 
     def analysis(self) -> None:
         from app.db import session_factory
-        from app.services.exports import Exporter, find_study
+        from app.services.exports import Exporter, study_named
         from study.analysis.power import power_table
         from study.analysis.report import write_report
         from study.config import PowerConfig
@@ -364,7 +364,7 @@ class Reproduction:
             if (folder / "power.csv").exists():
                 continue
             with session_factory(self.db_url)() as session:
-                exporter = Exporter(session, find_study(session, self.study_name(observer)),
+                exporter = Exporter(session, study_named(session, self.study_name(observer)),
                                     self.clips)
                 exporter.write(folder / "export")
             result = self._analysed(folder / "export")

@@ -576,3 +576,41 @@ def test_an_empty_study_s_timeline_shows_no_dates(settings, study_id):
     with session_factory(settings.database_url)() as s:
         one = labels(timeline_figure(s, s.get_one(Study, study_id)))
     assert "1970" not in one and str(dt.datetime.now(dt.UTC).year) in one
+
+
+def test_the_dashboard_pages_query_the_same_for_more_participants(settings, study_id):
+    """No N+1: the studies list, a study's page, the participants list and a participant's
+    page issue as many SQL statements with five finished participants as with two (each
+    list is read in a fixed number of queries, whatever its length)."""
+    from sqlalchemy import event
+    from sqlalchemy.engine import Engine
+
+    make_admin(settings)
+    admin = client(settings)
+    login(admin)
+    pages = ["/admin", "/admin/studies/t1", "/admin/studies/t1/participants",
+             "/admin/studies/t1/participants/P00001"]
+    statements: list[str] = []
+
+    def counted(conn, cursor, statement, *args):
+        statements.append(statement)
+
+    def queries() -> dict[str, int]:
+        counts = {}
+        for page in pages:
+            admin.get(page)  # warm: the first request also reads the session's admin row
+            statements.clear()
+            event.listen(Engine, "before_cursor_execute", counted)
+            try:
+                assert admin.get(page).status_code == 200, page
+            finally:
+                event.remove(Engine, "before_cursor_execute", counted)
+            counts[page] = len(statements)
+        return counts
+
+    for k in range(2):
+        complete_session(client(settings), f"N{k}")
+    few = queries()
+    for k in range(2, 5):
+        complete_session(client(settings), f"N{k}")
+    assert queries() == few

@@ -19,17 +19,17 @@ from fastapi.responses import HTMLResponse, RedirectResponse, Response, Streamin
 from pydantic import ValidationError
 from sqlalchemy import func, select
 
+from app.cookies import ADMIN_COOKIE, LOGIN_COOKIE, set_cookie, set_participant_cookie
 from app.deps import (
-    ADMIN_COOKIE,
     AdminDep,
     CsrfDep,
     FormDep,
+    LongCsrfDep,
     LongFormDep,
     SessionDep,
     StudyConfigDep,
     StudyDep,
     client_address,
-    cookie_name,
     end_read,
     get_study,
     reads_only,
@@ -37,6 +37,7 @@ from app.deps import (
 )
 from app.models import AdminSession, AuditEntry, LikertAnswer, Stroke, Study
 from app.services import accounts, dashboard
+from app.services import audit as audit_log
 from app.services.assignment import enrol
 from app.services.exports import Exporter, participant_code, view_counts
 from app.services.participants import client_key, new_credentials
@@ -65,25 +66,9 @@ from study.protocol import StudyConfig
 router = APIRouter(prefix="/admin", tags=["admin"], include_in_schema=False,
                    dependencies=[Depends(reads_only)])
 
-LOGIN_COOKIE = "legible_login_csrf"
-
-
 def _render(request: Request, template: str, status_code: int = 200, **context) -> HTMLResponse:
     return request.app.state.templates.TemplateResponse(request, f"admin/{template}", context,
                                                         status_code=status_code)
-
-
-def _secure(request: Request) -> bool:
-    return request.app.state.settings.cookies_secure or request.url.scheme == "https"
-
-
-def _audit(session, admin: AdminSession | str, action: str, study: Study | None = None,
-           code: str | None = None, detail: str | None = None) -> None:
-    """An audit entry; `admin` is the signed-in admin, or the user name a login gave."""
-    actor = admin if isinstance(admin, str) else admin.user.username
-    session.add(AuditEntry(actor=actor[:64], action=action,
-                           study_id=study.id if study else None, participant_code=code,
-                           detail=detail))
 
 
 # -- login ------------------------------------------------------------------------------------
@@ -95,8 +80,8 @@ def login_form(request: Request) -> Response:
 def _login_page(request: Request, error: str | None = None, status_code: int = 200) -> Response:
     token = request.cookies.get(LOGIN_COOKIE) or secrets.token_urlsafe(24)
     response = _render(request, "login.html", status_code, login_csrf=token, error=error)
-    response.set_cookie(LOGIN_COOKIE, token, httponly=True, samesite="strict",
-                        secure=_secure(request), path="/admin", max_age=3600)
+    set_cookie(request, response, LOGIN_COOKIE, token, samesite="strict", path="/admin",
+               max_age=3600)
     return response
 
 
@@ -118,15 +103,14 @@ def login(request: Request, session: SessionDep, form: FormDep) -> Response:
                                     f"{math.ceil(wait.seconds)} s.", 429)
     user = accounts.authenticate(session, username, password, client)
     if user is None:
-        _audit(session, username, "login_failed")
+        audit_log.record(session, username, "login_failed")
         session.commit()
         return _login_page(request, "Wrong user name or password.", 401)
-    _audit(session, user.username, "login")
+    audit_log.record(session, user.username, "login")
     raw, _ = accounts.open_session(session, user, settings.admin_session_hours)
     response = RedirectResponse("/admin", status_code=303)
-    response.set_cookie(ADMIN_COOKIE, raw, httponly=True, samesite="strict",
-                        secure=_secure(request), path="/",
-                        max_age=int(settings.admin_session_hours * 3600))
+    set_cookie(request, response, ADMIN_COOKIE, raw, samesite="strict",
+               max_age=int(settings.admin_session_hours * 3600))
     response.delete_cookie(LOGIN_COOKIE, path="/admin")
     return response
 
@@ -155,7 +139,7 @@ def set_status(session: SessionDep, admin: CsrfDep, study: StudyDep, form: FormD
     status = form.get("status", "")
     if status not in dashboard.STATUSES:
         raise HTTPException(400, f"status must be one of {', '.join(dashboard.STATUSES)}")
-    _audit(session, admin, "status", study, detail=f"{study.status} -> {status}")
+    audit_log.record(session, admin, "status", study, detail=f"{study.status} -> {status}")
     study.status = status
     session.commit()
     return RedirectResponse("/admin", status_code=303)
@@ -204,10 +188,8 @@ def new_study_form(request: Request, admin: AdminDep) -> Response:
 
 
 @router.post("/studies/new", response_class=HTMLResponse)
-def new_study(request: Request, session: SessionDep, admin: AdminDep,
+def new_study(request: Request, session: SessionDep, admin: LongCsrfDep,
               form: LongFormDep) -> Response:
-    if not tokens_match(form.get("csrf", ""), admin.csrf_token):
-        raise HTTPException(403, "the form is missing its security token; reload the page")
     try:
         config = _definition(request, form)
         study = create_study(session, config, request.app.state.settings.clips_dir,
@@ -215,7 +197,7 @@ def new_study(request: Request, session: SessionDep, admin: AdminDep,
     except StudyError as exc:  # shown with everything typed kept
         session.rollback()
         return _definition_page(request, admin, form, [str(exc)], status_code=422)
-    _audit(session, admin, "study_created", study, detail=f"{len(study.clips)} clips")
+    audit_log.record(session, admin, "study_created", study, detail=f"{len(study.clips)} clips")
     session.commit()
     return RedirectResponse(f"/admin/studies/{study.name}/edit?saved=1", status_code=303)
 
@@ -227,17 +209,15 @@ def edit_study_form(request: Request, admin: AdminDep, study: StudyDep,
 
 
 @router.post("/studies/{study_name}/edit", response_class=HTMLResponse)
-def edit_study(request: Request, session: SessionDep, admin: AdminDep, study: StudyDep,
+def edit_study(request: Request, session: SessionDep, admin: LongCsrfDep, study: StudyDep,
                form: LongFormDep) -> Response:
-    if not tokens_match(form.get("csrf", ""), admin.csrf_token):
-        raise HTTPException(403, "the form is missing its security token; reload the page")
     try:
         config = _definition(request, {**form, "name": study.name}, kept=study.config)
         pilots = update_draft(session, study, config, request.app.state.settings.clips_dir)
     except StudyError as exc:
         session.rollback()
         return _definition_page(request, admin, form, [str(exc)], study, status_code=422)
-    _audit(session, admin, "study_edited", study,
+    audit_log.record(session, admin, "study_edited", study,
            detail=f"{len(study.clips)} clips; {pilots} pilot session(s) discarded")
     session.commit()
     return RedirectResponse(f"/admin/studies/{study.name}/edit?saved=1", status_code=303)
@@ -372,7 +352,7 @@ def withdraw_participant(request: Request, session: SessionDep, admin: CsrfDep,
                        personal=personal_code(p), state=state,
                        views=view_counts(p)["views_completed"])
     withdraw(session, p)
-    _audit(session, admin, "withdraw", study, code)
+    audit_log.record(session, admin, "withdraw", study, code)
     session.commit()
     return RedirectResponse(f"/admin/studies/{study.name}/participants?withdrawn={code}",
                             status_code=303)
@@ -383,11 +363,10 @@ def preview(request: Request, session: SessionDep, admin: CsrfDep, study: StudyD
     """A pilot session for the researcher: flagged, outside the Latin square and the exports."""
     credentials = new_credentials(request.app.state.settings.ensure_secret_key())
     p = enrol(session, study.id, {}, None, credentials, pilot=True)
-    _audit(session, admin, "pilot", study, participant_code(p))
+    audit_log.record(session, admin, "pilot", study, participant_code(p))
     session.commit()
     response = RedirectResponse(f"/s/{study.name}/demographics", status_code=303)
-    response.set_cookie(cookie_name(study.name), credentials.token, httponly=True, samesite="lax",
-                        secure=_secure(request), path="/")
+    set_participant_cookie(request, response, study.name, credentials.token)
     return response
 
 
@@ -406,7 +385,7 @@ def _export(request: Request, admin: AdminSession, study: Study, include_pilot: 
     """An export: its audit entry in a short write of its own (the one write of a dashboard
     GET), then the chunks streamed from a read-only session, which holds no lock."""
     with request.app.state.sessions() as writer:
-        _audit(writer, admin, "export", study,
+        audit_log.record(writer, admin, "export", study,
                detail=detail + (" with pilots" if include_pilot else ""))
         writer.commit()
     return StreamingResponse(_streamed(request, study.name, include_pilot, produce),

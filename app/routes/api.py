@@ -11,7 +11,6 @@ from sqlalchemy.orm import Session
 from app.deps import SessionDep, participant_of_item, view_of_cookie
 from app.models import Study
 from app.services import flow
-from study.protocol import StudyConfig
 
 router = APIRouter(prefix="/api", tags=["api"])
 
@@ -105,7 +104,7 @@ class Done(BaseModel):
 @router.post("/views/{key}/complete", response_model=Done)
 def complete(key: str, request: Request, session: SessionDep) -> Done:
     participant, _ = participant_of_item(request, session, key)
-    config = StudyConfig.model_validate(session.get_one(Study, participant.study_id).config)
+    config = session.get_one(Study, participant.study_id).definition
     try:
         flow.complete_view(session, participant, key, config.fast_completion)
     except flow.FlowError as exc:

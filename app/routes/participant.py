@@ -13,6 +13,7 @@ from fastapi.responses import HTMLResponse, RedirectResponse, Response
 from pydantic import BaseModel, Field, ValidationError
 from sqlalchemy import func, select
 
+from app.cookies import set_participant_cookie
 from app.deps import (
     EnrolledDep,
     FormDep,
@@ -21,7 +22,6 @@ from app.deps import (
     StudyConfigDep,
     StudyDep,
     client_address,
-    cookie_name,
     participant_from_cookie,
 )
 from app.models import Decline, Participant, Study, StudyClip
@@ -96,12 +96,6 @@ def welcome(request: Request, session: SessionDep, study: StudyDep,
                   minutes=f"{minutes:g}")
 
 
-def _set_cookie(request: Request, response: Response, study_name: str, token: str) -> None:
-    response.set_cookie(cookie_name(study_name), token, httponly=True, samesite="lax",
-                        secure=request.app.state.settings.cookies_secure,
-                        max_age=14 * 24 * 3600, path="/")
-
-
 def _resume_by_recruitment_id(request: Request, session, study: Study, config: StudyConfig,
                               params: dict[str, str]) -> Response | None:
     """A returning recruitment ID (e.g. PROLIFIC_PID) goes back to its own session, in a new
@@ -134,7 +128,7 @@ def _resume_by_recruitment_id(request: Request, session, study: Study, config: S
             "Please continue in the browser where you started the study; if that does not "
             "work, contact the researcher."))
     response = redirect(f"/s/{study.name}/step")
-    _set_cookie(request, response, study.name, credentials.token)
+    set_participant_cookie(request, response, study.name, credentials.token)
     return response
 
 
@@ -177,7 +171,7 @@ def consent(request: Request, session: SessionDep, study: StudyDep, config: Stud
     credentials = new_credentials(settings.ensure_secret_key())
     enrol(session, study.id, params, params.get(config.identity_param), credentials)
     response = redirect(f"/s/{study.name}/demographics")
-    _set_cookie(request, response, study.name, credentials.token)
+    set_participant_cookie(request, response, study.name, credentials.token)
     return response
 
 

@@ -69,7 +69,7 @@ def enrol(session: Session, study_id: int, recruitment: dict, external_id: str |
           credentials: Credentials, pilot: bool = False) -> Participant:
     """Create a consented participant with their practice items (commits)."""
     study = session.get_one(Study, study_id)
-    config = StudyConfig.model_validate(study.config)
+    config = study.definition
     participant = Participant(study_id=study.id, external_id=external_id, recruitment=recruitment,
                               status=ParticipantStatus.CONSENTED, pilot=pilot,
                               token_hash=credentials.token_hash, token_salt=credentials.salt)
@@ -94,7 +94,7 @@ def plan_session(session: Session, participant: Participant) -> None:
     (not committed; the caller's transaction holds the study row's lock)."""
     study = session.scalars(select(Study).where(Study.id == participant.study_id)
                             .with_for_update()).one()
-    config = StudyConfig.model_validate(study.config)
+    config = study.definition
     slot = None if participant.pilot else next_slot(session, study, config)
     square = balanced_latin_square(len(config.methods))
     order = [config.methods[i] for i in square[slot if slot is not None else 0]]

@@ -127,7 +127,7 @@ def people_summary(session: Session, study: Study, config: StudyConfig, analysis
 
 
 def progress(session: Session, study: Study) -> Progress:
-    config = StudyConfig.model_validate(study.config)
+    config = study.definition
     people = session.scalars(select(Participant).where(Participant.study_id == study.id)).all()
     real = [p for p in people if not p.pilot]
     states = Counter(participant_state(p, config) for p in real)

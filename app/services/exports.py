@@ -29,10 +29,11 @@ from sqlalchemy import select
 from sqlalchemy.orm import Session, selectinload
 
 from app.models import LikertAnswer, Participant, SessionItem, Stroke, Study, StudyClip, aware
+from app.services.studies import find_study
 from app.statuses import ItemStatus
 from contracts.exports import CODEBOOK, KINDS, STROKE_COLUMNS
 from study.analysis.manifest import ClipTrack, load_clips
-from study.protocol import ItemKind, StudyConfig
+from study.protocol import ItemKind
 
 if TYPE_CHECKING:  # pandas is imported by the exports that use it, not by the server
     import pandas as pd
@@ -57,7 +58,7 @@ class Exporter:
     def __init__(self, session: Session, study: Study, clips_dir: Path,
                  include_pilot: bool = False):
         self.session, self.study, self.include_pilot = session, study, include_pilot
-        self.config = StudyConfig.model_validate(study.config)
+        self.config = study.definition
         self.tolerance = self.config.clock_tolerance_s
         sets = session.scalars(select(StudyClip.clip_set).where(
             StudyClip.study_id == study.id, StudyClip.practice.is_(False)).distinct()).all()
@@ -244,8 +245,9 @@ def _cell(value):
     return value
 
 
-def find_study(session: Session, name: str) -> Study:
-    study = session.scalar(select(Study).where(Study.name == name))
+def study_named(session: Session, name: str) -> Study:
+    """The study called `name`, or a LookupError that lists the studies there are."""
+    study = find_study(session, name)
     if study is None:
         names = ", ".join(session.scalars(select(Study.name))) or "none"
         raise LookupError(f"no study named {name!r} (studies: {names})")

@@ -39,11 +39,17 @@ def clips_by_method(clips: Iterable[StudyClip]) -> dict[str, list[dict]]:
     return by_method
 
 
+def find_study(session: Session, name: str) -> Study | None:
+    """The study called `name`, if there is one: the one look-up by name (the pages' 404,
+    the commands' error listing the studies)."""
+    return session.scalar(select(Study).where(Study.name == name))
+
+
 def create_study(session: Session, config: StudyConfig, clips_dir: Path,
                  status: StudyStatus = StudyStatus.OPEN) -> Study:
     """A study and its clips, checked to be runnable (the CLI opens it at once; the
     dashboard creates a draft, to be edited and piloted first)."""
-    if session.scalar(select(Study).where(Study.name == config.name)):
+    if find_study(session, config.name) is not None:
         raise StudyError(f"a study named {config.name!r} exists already")
     study = Study(name=config.name, title=config.title, status=status,
                   config=config.model_dump(mode="json"))

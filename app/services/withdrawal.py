@@ -8,7 +8,6 @@ from sqlalchemy.orm import Session
 
 from app.models import LikertAnswer, Participant, SessionItem, Stroke, Study
 from app.services.accounts import hash_token
-from study.protocol import StudyConfig
 
 #: Database ids are 64-bit; a longer "P…" code cannot name anyone (and would overflow).
 _MAX_ID = 2**63 - 1
@@ -48,7 +47,7 @@ def participant_by_code(session: Session, study: Study, code: str) -> Participan
 def find_participant(session: Session, study: Study, who: str) -> Participant | None:
     """By personal code, pseudonymous code (P00042), session token or recruitment ID."""
     who = who.strip()
-    config = StudyConfig.model_validate(study.config)
+    config = study.definition
     external = config.normalised_id(config.identity_param, who)  # stored normalised
     return participant_by_personal_code(session, study, who) or participant_by_code(
         session, study, who) or session.scalar(select(Participant).where(

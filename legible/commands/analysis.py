@@ -245,10 +245,10 @@ def _from_database(db_url: str, study_name: str, clips: str | None):
     from pathlib import Path
 
     from app.config import get_settings
-    from app.services.exports import Exporter, find_study
+    from app.services.exports import Exporter, study_named
 
     with database_session(db_url) as session:
-        exporter = Exporter(session, find_study(session, study_name),
+        exporter = Exporter(session, study_named(session, study_name),
                             Path(clips or get_settings().clips_dir))
         responses, likert = exporter.frame("responses"), exporter.frame("likert")
     return responses, (likert if len(likert) else None)

@@ -206,12 +206,12 @@ def export(study_name: str, out: str, include_pilot: bool, clips_dir: str | None
     from pathlib import Path
 
     from app.config import get_settings
-    from app.services.exports import Exporter, find_study
+    from app.services.exports import Exporter, study_named
     from study.analysis.manifest import ManifestError
 
     with database_session(db_url) as session:
         try:
-            study = find_study(session, study_name)
+            study = study_named(session, study_name)
             exporter = Exporter(session, study, Path(clips_dir or get_settings().clips_dir),
                                 include_pilot)
             paths = exporter.write(Path(out))

@@ -1,0 +1,35 @@
+"""The server's cookies, named and set in one place: every one is HttpOnly, and Secure
+whenever the server is configured so (`LEGIBLE_COOKIES_SECURE`, behind an HTTPS proxy) or
+the request came over HTTPS."""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from fastapi import Request, Response
+
+#: The dashboard's session, and the login form's double-submit token.
+ADMIN_COOKIE = "legible_admin"
+LOGIN_COOKIE = "legible_login_csrf"
+#: How long a participant's session cookie lasts: a session can be resumed for two weeks.
+PARTICIPANT_COOKIE_S = 14 * 24 * 3600
+
+
+def participant_cookie(study_name: str) -> str:
+    """The cookie that holds a participant's session token in one study."""
+    return f"legible_{study_name}"
+
+
+def set_cookie(request: Request, response: Response, name: str, value: str, *,
+               samesite: Literal["lax", "strict"], max_age: int, path: str = "/") -> None:
+    secure = request.app.state.settings.cookies_secure or request.url.scheme == "https"
+    response.set_cookie(name, value, httponly=True, samesite=samesite, secure=secure,
+                        path=path, max_age=max_age)
+
+
+def set_participant_cookie(request: Request, response: Response, study_name: str,
+                           token: str) -> None:
+    """The participant's session (SameSite=Lax: a recruitment platform's link opens the
+    study from another site)."""
+    set_cookie(request, response, participant_cookie(study_name), token, samesite="lax",
+               max_age=PARTICIPANT_COOKIE_S)
