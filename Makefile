@@ -8,7 +8,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed-$(shell sha1sum pyproject.toml | cut -c1-12)
 
 
-.PHONY: install demo test lint bench clean browser policies
+.PHONY: install demo test lint bench clean browser policies readme
 
 $(STAMP): pyproject.toml
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -47,6 +47,10 @@ lint: install
 # policies.new/* to policies/ to bundle them.
 policies: install
 	$(BIN)/legible sweep --out sweeps/bundled --bundle policies.new
+
+# The README's marked tables and figures from the files that hold them.
+readme: install
+	$(BIN)/python -m legible.readme_figures
 
 bench: install
 	$(BIN)/python benchmarks/env_step.py

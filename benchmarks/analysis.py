@@ -10,13 +10,13 @@ total to that floor and to the target.
 from __future__ import annotations
 
 import argparse
-import json
 import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
+from record import emit  # benchmarks/record.py
 
 from contracts.manifest import Manifest
 from study.analysis.manifest import load_clips
@@ -77,14 +77,14 @@ def main() -> None:
         write_report(result, tmp / "out")
         t_report = time.perf_counter() - t0
     total = t_read + t_measures + t_tables
-    print(json.dumps({
+    emit({
         "benchmark": "analysis", "strokes": len(baseline), "responses": len(responses),
         "read_s": round(t_read, 3), "measures_s": round(t_measures, 3),
         "tables_s": round(t_tables, 3), "total_s": round(total, 3),
         "report_and_plots_s": round(t_report, 3), "baseline_csv_read_s": round(t_floor, 3),
         "ratio_total_to_csv_read": round(total / t_floor, 2), "target_s": 10.0,
         "ratio_total_to_target": round(total / 10.0, 3),
-    }))
+    })
 
 
 if __name__ == "__main__":

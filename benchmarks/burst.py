@@ -18,7 +18,6 @@ import argparse
 import asyncio
 import collections
 import concurrent.futures
-import json
 import multiprocessing
 import tempfile
 import time
@@ -26,6 +25,7 @@ from pathlib import Path
 
 import httpx
 import numpy as np
+from record import emit  # benchmarks/record.py
 from server_load import bench_database, prepare
 
 from app.serving import child_server
@@ -110,7 +110,7 @@ def main() -> None:
             alone, alone_codes = asyncio.run(_bystander(base, args.bystander))
             loaded = asyncio.run(_burst(base, video, size * 3 // 4, cookies, args))
     times, codes = loaded["bystander"]
-    print(json.dumps({
+    emit({
         "benchmark": "burst", "database": "postgresql" if args.postgres else "sqlite",
         "workers": args.workers, "pages": dict(loaded["pages"]),
         "videos": dict(loaded["videos"]),
@@ -119,7 +119,7 @@ def main() -> None:
         "bystander_p50_ms": _ms(times, 0.5), "bystander_p99_ms": _ms(times, 0.99),
         "ratio": round(float(np.quantile(times, 0.99) / np.quantile(alone, 0.99)), 2),
         "errors_500": loaded["pages"].get(500, 0) + loaded["videos"].get(500, 0)
-        + (alone_codes + codes).count(500)}))
+        + (alone_codes + codes).count(500)})
 
 
 if __name__ == "__main__":

@@ -21,6 +21,7 @@ import venv
 from pathlib import Path
 
 import numpy as np
+from record import emit  # benchmarks/record.py
 
 FETCH_VENV = Path(__file__).resolve().parent / ".venv-fetch"
 FETCH_PINS = ["mujoco==3.3.0", "gymnasium==1.4.0", "gymnasium-robotics==1.4.2"]
@@ -98,7 +99,7 @@ def main() -> None:
     single = measure_single(args.seconds)
     batched = measure_batched(args.seconds, args.envs)
     physics = PhysicsConfig()
-    print(json.dumps({
+    emit({
         "benchmark": "env_step",
         "ours_single_sim_s_per_s": round(single["sim_s_per_s"], 1),
         "ours_single_steps_per_s": round(single["steps_per_s"], 1),
@@ -112,7 +113,7 @@ def main() -> None:
         "timestep_s": physics.timestep,
         "substeps": physics.substeps,
         "control_period_s": physics.control_period,
-    }))
+    })
 
 
 if __name__ == "__main__":

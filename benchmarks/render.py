@@ -13,10 +13,11 @@ renders a full-size set (3 method labels x 3 categories x 30 scripted clips = 27
 from __future__ import annotations
 
 import argparse
-import json
 import tempfile
 import time
 from pathlib import Path
+
+from record import emit  # benchmarks/record.py
 
 from training.video import select_gl_backend
 
@@ -102,7 +103,7 @@ def main() -> None:
             result.update(full_set_clips=len(manifest.clips), full_set_workers=args.workers,
                           full_set_minutes=round((time.perf_counter() - start) / 60, 2),
                           target_minutes=15)
-    print(json.dumps(result))
+    emit(result)
 
 
 if __name__ == "__main__":

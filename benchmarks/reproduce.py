@@ -20,6 +20,7 @@ import time
 from pathlib import Path
 
 from click.testing import CliRunner
+from record import emit  # benchmarks/record.py
 
 from legible.cli import main as legible
 
@@ -45,10 +46,10 @@ def main() -> None:
             sys.exit(f"legible reproduce failed:\n{result.output}")
         stages = json.loads((out / "reproduce.json").read_text())["stage_seconds"]
     target = 3600 if args.full else 180
-    print(json.dumps({"benchmark": "reproduce", "run": "full" if args.full else "small",
+    emit({"benchmark": "reproduce", "run": "full" if args.full else "small",
                       "workers": args.workers, "stage_seconds": stages,
                       "total_s": round(total, 1), "target_s": target,
-                      "ratio_to_target": round(total / target, 3)}))
+                      "ratio_to_target": round(total / target, 3)})
 
 
 if __name__ == "__main__":

@@ -20,7 +20,6 @@ from __future__ import annotations
 import argparse
 import asyncio
 import gc
-import json
 import os
 import random
 import re
@@ -33,6 +32,7 @@ from pathlib import Path
 
 import httpx
 import numpy as np
+from record import emit  # benchmarks/record.py
 from sqlalchemy.engine import make_url
 
 os.environ.setdefault("MUJOCO_GL", "egl")  # the demo clips are rendered off-screen
@@ -214,7 +214,7 @@ def main() -> None:
     args = parser.parse_args()
     tmp = Path(tempfile.mkdtemp(prefix="legible-bench-"))
     with bench_database(tmp, args.postgres) as db_url:
-        print(json.dumps(asyncio.run(run_load(args, tmp, db_url))))
+        emit(asyncio.run(run_load(args, tmp, db_url)))
 
 
 if __name__ == "__main__":

@@ -14,10 +14,11 @@ checkpoint at ≥ 95 %, and the policy's success as a ratio of the baseline's.
 from __future__ import annotations
 
 import argparse
-import json
 import tempfile
 import time
 from pathlib import Path
+
+from record import emit  # benchmarks/record.py
 
 from training.config import TrainConfig
 from training.controllers import ScriptedController
@@ -57,14 +58,14 @@ def main() -> None:
                        seed=0)
     reached = [c["wall_min"] for c in curve if c["success_rate"] >= TARGET]
     final = curve[-1]["success_rate"]
-    print(json.dumps({
+    emit({
         "benchmark": "train_fastapp", "envs": config.envs, "episodes": args.episodes,
         "curve": curve, "minutes_to_95": reached[0] if reached else None,
         "final_success_rate": final, "baseline": "scripted reach (the residual's base)",
         "baseline_success_rate": base["success_rate"],
         "ratio_success_to_baseline": round(final / base["success_rate"], 3),
         "targets": {"success_rate": TARGET, "minutes": 20},
-    }))
+    })
 
 
 if __name__ == "__main__":

@@ -29,6 +29,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from record import emit  # benchmarks/record.py
 
 from training import controllers, env, residual, sb3_env, sim
 from training.config import EnvConfig, TrainConfig
@@ -99,7 +100,7 @@ def main() -> None:
         train(run, progress=False)
         train_wall = time.perf_counter() - start
         state = json.loads((run / "checkpoints" / "iter-0001" / "state.json").read_text())
-    print(json.dumps({
+    emit({
         "benchmark": "train_speed", "envs": config.envs,
         "physics_steps_per_s": round(physics_rate), "raw_env_steps_per_s": round(raw_steps / raw_wall),
         "raw_env_ms_per_step": round(1000 * raw_wall / raw_steps, 3),
@@ -107,7 +108,7 @@ def main() -> None:
         "train_steps_per_s": round(state["env_steps"] / train_wall),
         "train_wall_s": round(train_wall, 1), "train_env_steps": state["env_steps"],
         "ratio": round(state["env_steps"] / train_wall / (raw_steps / raw_wall), 3),
-        "physics_ratio": round(raw_steps / raw_wall / physics_rate, 3)}))
+        "physics_ratio": round(raw_steps / raw_wall / physics_rate, 3)})
 
 
 if __name__ == "__main__":

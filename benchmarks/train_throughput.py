@@ -17,10 +17,10 @@ Prints one JSON line.
 from __future__ import annotations
 
 import argparse
-import json
 import time
 
 import torch
+from record import emit  # benchmarks/record.py
 from stable_baselines3 import PPO
 from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
@@ -54,10 +54,10 @@ def main() -> None:
                        args.updates, args.envs)
     base = timed_learn(DummyVecEnv([lambda: ReachEnv(config, predictor=predictor)
                                     for _ in range(args.envs)]), ppo, args.updates, args.envs)
-    print(json.dumps({"benchmark": "train_throughput", "envs": args.envs,
+    emit({"benchmark": "train_throughput", "envs": args.envs,
                       "batched_steps_per_s": round(ours["steps_per_s"], 1),
                       "dummyvecenv_steps_per_s": round(base["steps_per_s"], 1),
-                      "ratio": round(ours["steps_per_s"] / base["steps_per_s"], 2)}))
+                      "ratio": round(ours["steps_per_s"] / base["steps_per_s"], 2)})
 
 
 if __name__ == "__main__":

@@ -1,0 +1,173 @@
+"""The README's figures, from the files that hold them.
+
+A README figure is written once, by the program that measured it, into a committed file:
+the bundled policies' `evaluation.json` and checkpoint state, the sweep's `trials.csv` and
+`summary.json`, the benchmarks' `results/benchmarks/NAME.json`, `results/*.json`. The
+README marks where each one stands, and this module fills it in:
+
+- a table between `<!-- table:NAME -->` and `<!-- /table -->`, built by `TABLES[NAME]`;
+- a figure in the prose written as `VALUE<!-- fig:NAME -->`, VALUE being `FIGURES[NAME]`.
+
+`python -m legible.readme_figures` rewrites README.md from the files; `--check` (what
+tests/test_readme.py runs) fails, naming each place, where the README and a file differ.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import re
+import sys
+from collections.abc import Callable
+from functools import cache
+from pathlib import Path
+
+import pandas as pd
+
+from contracts import methods as registry
+
+ROOT = Path(__file__).resolve().parent.parent
+README = ROOT / "README.md"
+RESULTS = ROOT / "results"
+POLICIES = ROOT / "policies"
+SWEEP = ROOT / "sweeps" / "bundled"
+
+TABLE = re.compile(r"(<!-- table:(\w+) -->\n)(.*?)(<!-- /table -->)", re.S)
+FIGURE = re.compile(r"([^\s(]+)<!-- fig:(\w+) -->")
+
+
+def _json(path: Path) -> dict:
+    return json.loads(path.read_text())
+
+
+def _pct(x: float) -> str:
+    return "0 %" if x == 0 else f"{100 * x:.1f} %"
+
+
+def _policy_state(method: str) -> dict:
+    from training.run_dir import latest_checkpoint, read_state
+
+    return read_state(latest_checkpoint(POLICIES / method))
+
+
+# -- tables --------------------------------------------------------------------------------
+def policies_table() -> str:
+    """The bundled policies' `legible evaluate` (1,000 scenarios, seed 0) and the scripted
+    reach's, from their evaluation files."""
+    rows = [(registry.display_name(m), _json(POLICIES / m / "evaluation.json"))
+            for m in registry.default_methods() if (POLICIES / m / "evaluation.json").exists()]
+    rows.append(("scripted reach (the base)", _json(RESULTS / "scripted_evaluation.json")))
+    lines = ["| policy | success | collisions | timeouts | duration (s) | path / start–goal |",
+             "|---|---|---|---|---|---|"]
+    for name, e in rows:
+        lines.append(f"| {name} | {_pct(e['success_rate'])} | {_pct(e['collision_rate'])} | "
+                     f"{_pct(e['timeout_rate'])} | {e['duration_s_mean']:.2f} ± "
+                     f"{e['duration_s_sd']:.2f} | {e['length_ratio_mean']:.3f} ± "
+                     f"{e['length_ratio_sd']:.3f} |")
+    return "\n".join(lines) + "\n"
+
+
+@cache
+def _trials() -> pd.DataFrame:
+    return pd.read_csv(SWEEP / "trials.csv")
+
+
+def sweep_table() -> str:
+    """Every finished trial of the bundled sweep (its trials.csv, as `legible sweep` wrote
+    it)."""
+    lines = ["| trial | success | collisions (101 / 102) | path ×FastApp | Bayes trajectory "
+             "ratio | − FastApp (one-sided p) | Dragan's L | targets |",
+             "|---|---|---|---|---|---|---|---|"]
+    for t in _trials().itertuples():
+        by_seed = " / ".join(f"{100 * float(x):.1f}" for x in str(t.collision_by_seed).split(" / "))
+        if t.vs == "scripted":
+            path, diff = "–", f"{t.trajectory_diff:+.3f} vs scripted"
+        else:
+            p = "p < 0.001" if t.p < 0.001 else f"p = {t.p:.3f}"
+            path, diff = f"{t.path_x:.2f}", f"{t.trajectory_diff:+.3f} ({p})"
+        lines.append(f"| {t.trial} | {_pct(t.success_rate)} | {_pct(t.collision_rate)} "
+                     f"({by_seed}) | {path} | {t.trajectory_ratio:.3f} | {diff} | "
+                     f"{t.motion_legibility:.3f} | {'met' if t.meets else 'missed'} |")
+    return "\n".join(lines) + "\n"
+
+
+TABLES: dict[str, Callable[[], str]] = {"policies": policies_table, "sweep": sweep_table}
+
+
+# -- figures in the prose ------------------------------------------------------------------
+def _interval(method: str) -> str:
+    rows = [r for r in _json(SWEEP / "summary.json")["across_seeds"]
+            if r["method"] == method and r["measure"] == "trajectory_ratio"]
+    if not rows:
+        return "–"
+    r = rows[0]
+    return f"{r['iqm_diff']:+.3f}&nbsp;[{r['iqm_low']:+.3f},&nbsp;{r['iqm_high']:+.3f}]"
+
+
+def _trials_done() -> str:
+    summary = _json(SWEEP / "summary.json")
+    return f"{summary['trials_done']}&nbsp;of&nbsp;{summary['trials_done'] + summary['trials_missing']}"
+
+
+def _bench(name: str, key: str, fmt: str = "{}") -> Callable[[], str]:
+    """A figure of a benchmark's last run (results/benchmarks/NAME.json)."""
+    return lambda: fmt.format(_json(RESULTS / "benchmarks" / f"{name}.json")[key])
+
+
+FIGURES: dict[str, Callable[[], str]] = {
+    "env_step_ratio_single": _bench("env_step", "ratio_single", "{:.1f}×"),
+    "env_step_ratio_batched": _bench("env_step", "ratio_batched", "{:.1f}×"),
+    "env_step_steps_per_s": _bench("env_step", "ours_single_steps_per_s", "{:.0f}"),
+    "env_step_fetch_steps_per_s": _bench("env_step", "fetchreach_v4_steps_per_s", "{:.0f}"),
+    "fastapp_env_steps": lambda: f"{_policy_state('fastapp')['env_steps']:,}",
+    "effdist_env_steps": lambda: f"{_policy_state('effdist')['env_steps']:,}",
+    "trajdist_env_steps": lambda: f"{_policy_state('trajdist')['env_steps']:,}",
+    "sweep_trials_done": _trials_done,
+    "effdist_iqm": lambda: _interval("effdist"),
+    "trajdist_iqm": lambda: _interval("trajdist"),
+}
+
+
+# -- the README ----------------------------------------------------------------------------
+def rendered(text: str) -> str:
+    """`text` with every marked table and figure as the files give it."""
+    def table(m: re.Match) -> str:
+        return m.group(1) + TABLES[m.group(2)]() + m.group(4)
+
+    def figure(m: re.Match) -> str:
+        return f"{FIGURES[m.group(2)]()}<!-- fig:{m.group(2)} -->"
+
+    return FIGURE.sub(figure, TABLE.sub(table, text))
+
+
+def differences(text: str) -> list[str]:
+    """Where the README says otherwise than the files, one line per place."""
+    out = []
+    for m in TABLE.finditer(text):
+        want = TABLES[m.group(2)]()
+        if m.group(3) != want:
+            out.append(f"table {m.group(2)}: the README's differs from its files")
+    for m in FIGURE.finditer(text):
+        want = FIGURES[m.group(2)]()
+        if m.group(1) != want:
+            out.append(f"figure {m.group(2)}: README {m.group(1)!r}, files {want!r}")
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--check", action="store_true",
+                        help="say where the README differs from the files; write nothing")
+    args = parser.parse_args(argv)
+    text = README.read_text()
+    if args.check:
+        found = differences(text)
+        for line in found:
+            print(line, file=sys.stderr)
+        return 1 if found else 0
+    README.write_text(rendered(text))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
