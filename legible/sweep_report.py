@@ -23,6 +23,7 @@ import numpy as np
 import pandas as pd
 from scipy import stats
 
+from contracts import methods as registry
 from legible.sweep import BASELINE, SPEC_FILE, SweepSpec, trial_name
 from study.analysis.across_seeds import (
     difference_interval,
@@ -31,7 +32,7 @@ from study.analysis.across_seeds import (
 )
 from study.analysis.report import markdown_table
 
-CONTROL = "fastapp"
+CONTROL = registry.CONTROL
 
 
 @dataclass(frozen=True)
@@ -228,8 +229,9 @@ def _plot_profile(table: pd.DataFrame, path: Path) -> None:
     taus = np.linspace(-0.05, max(0.3, float(np.nanmax(legible.trajectory_diff, initial=0.0)) + 0.02), 200)
     for method, rows in legible.groupby("method", sort=False):
         ax.step(taus, performance_profile(rows.trajectory_diff, taus), where="post",
-                label=f"{method} ({len(rows)} seeds)")
-    ax.axvline(Targets().trajectory_gain, color="grey", ls=":", label="target +0.10")
+                label=f"{registry.display_name(method)} ({len(rows)} seeds)")
+    gain = Targets().trajectory_gain
+    ax.axvline(gain, color="grey", ls=":", label=f"target {gain:+.2f}")
     ax.set(xlabel="Bayes trajectory ratio − FastApp (τ)", ylabel="share of seeds above τ",
            title="Performance profile across training seeds", ylim=(-0.02, 1.02))
     ax.legend(frameon=False, fontsize=8)
@@ -256,7 +258,8 @@ def _plot_fig7(folder: Path, table: pd.DataFrame, path: Path) -> None:
         frame = pd.concat(curves, axis=1, keys=range(len(curves)))
         for ax, col in zip(axes, ("legible_reward", "success_rate")):
             values = frame.xs(col, axis=1, level=1)
-            line = ax.plot(values.index, values.median(axis=1), label=f"{method} (median)")[0]
+            line = ax.plot(values.index, values.median(axis=1),
+                           label=f"{registry.display_name(method)} (median)")[0]
             ax.fill_between(values.index, values.min(axis=1), values.max(axis=1),
                             color=line.get_color(), alpha=0.2)
     axes[0].set(xlabel="PPO update", ylabel="legible reward per episode",
