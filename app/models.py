@@ -165,6 +165,17 @@ class Decline(Base):
     at: Mapped[dt.datetime] = mapped_column(DateTime(timezone=True), default=now)
 
 
+class ScreenOut(Base):
+    """Someone whose device did not meet the study's requirements when they agreed:
+    the reason and the time, nothing about them."""
+
+    __tablename__ = "screen_outs"
+    id: Mapped[int] = mapped_column(primary_key=True)
+    study_id: Mapped[int] = mapped_column(ForeignKey("studies.id", ondelete="CASCADE"), index=True)
+    reason: Mapped[str] = mapped_column(String(32))
+    at: Mapped[dt.datetime] = mapped_column(DateTime(timezone=True), default=now)
+
+
 class AdminUser(Base):
     """A researcher who may use the dashboard; the password is stored as an argon2id hash."""
 

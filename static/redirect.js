@@ -1,6 +1,7 @@
 "use strict";
-// The declined page: on to the recruitment platform's address after a moment to read it.
+// A page for someone who does not take part (declined, screened out): on to the
+// recruitment platform's address after a moment to read it.
 (() => {
-  const target = document.getElementById("declined").dataset.redirect;
+  const target = document.getElementById("send-on").dataset.redirect;
   if (target) setTimeout(() => window.location.assign(target), 1500);
 })();

@@ -103,6 +103,15 @@ class StudyConfig(BaseModel):
     #: the page sends them on to.
     no_consent_code: str | None = Field(None, max_length=100)
     no_consent_redirect_url: str | None = None
+    #: Device requirements, checked when someone agrees, before anything of theirs is
+    #: stored: the width (CSS px) the clip page's layout gives the video in their window,
+    #: and a fine pointer (mouse or pen, not touch). Unset: every device takes part.
+    min_video_px: int | None = Field(None, ge=100, le=1920)
+    require_fine_pointer: bool = False
+    #: What someone whose device does not meet them is given (as for no consent), so the
+    #: platform's submission does not hang.
+    screened_out_code: str | None = Field(None, max_length=100)
+    screened_out_redirect_url: str | None = None
     target_participants: int = Field(15, ge=1)
     recruitment_params: list[str] = ["PROLIFIC_PID", "STUDY_ID", "SESSION_ID"]
     #: The recruitment parameter that identifies a returning participant.
@@ -148,7 +157,7 @@ class StudyConfig(BaseModel):
         rest = {k: v for k, v in data.items() if k != "methods"}
         return {**rest, "labels": {m: f"Robot {chr(65 + k)}" for m, k in zip(methods, order)}}
 
-    @field_validator("redirect_url", "no_consent_redirect_url")
+    @field_validator("redirect_url", "no_consent_redirect_url", "screened_out_redirect_url")
     @classmethod
     def _web_address(cls, url: str | None) -> str | None:
         """Only http(s): the end pages send the browser there (a `javascript:` address
@@ -170,6 +179,15 @@ class StudyConfig(BaseModel):
             raise ValueError(f"likert_scales: {', '.join(unknown)} is not a Table II scale "
                              f"({', '.join(SUBJECTIVE)})")
         return self
+
+    def device_shortfall(self, video_px: int | None, pointer: str | None) -> str | None:
+        """Why a device does not meet the requirements ("video_size", "pointer"), or None.
+        A device that did not report (no script ran) does not meet a requirement."""
+        if self.min_video_px is not None and (video_px is None or video_px < self.min_video_px):
+            return "video_size"
+        if self.require_fine_pointer and pointer != "fine":
+            return "pointer"
+        return None
 
     @property
     def likert_count(self) -> int:

@@ -74,9 +74,9 @@ def draw_touch(page, cdp, goal):
     cdp.send("Input.dispatchTouchEvent", {"type": "touchEnd", "touchPoints": []})
 
 
-def begin(page, base: str, pid: str) -> None:
+def begin(page, base: str, pid: str, study: str = "t1") -> None:
     """Consent, demographics and instructions, up to the practice clip."""
-    page.goto(f"{base}/s/t1?PROLIFIC_PID={pid}")
+    page.goto(f"{base}/s/{study}?PROLIFIC_PID={pid}")
     page.click("text=I agree, start")
     page.select_option("select[name=age_band]", "25-34")
     page.select_option("select[name=gender]", "prefer not to say")
@@ -442,3 +442,51 @@ def test_the_clip_and_next_fit_the_screen(live, width, height):
     # the video takes all the room there is: the page's width, or the height left over
     assert stage["width"] >= min(width - 34, 960) or stage["height"] >= height - 15 * 16 - 2
     assert rotate == (width == 844)  # a phone held sideways is asked to turn upright
+
+
+@on("sqlite")
+def test_a_phone_is_screened_out_of_a_study_that_needs_a_larger_video(settings, study_id):
+    """A study that needs its videos 500 px wide and a mouse: upright on a phone the page
+    says so before consent and, on agreeing, shows the screen-out code; on a laptop it
+    says nothing and the study starts. What the welcome page measures is the width the
+    clip page then gives the video (checked on the laptop)."""
+    from playwright.sync_api import sync_playwright
+    from server_fixtures import study_config
+
+    from app.services.studies import create_study
+
+    with session_factory(settings.database_url)() as s:
+        create_study(s, study_config(name="dev", min_video_px=500, require_fine_pointer=True,
+                                     screened_out_code="SCREEN-7"), settings.clips_dir)
+        s.commit()
+    port = free_port()
+    base = f"http://127.0.0.1:{port}"
+    proc = start_server(settings, port)
+    try:
+        with sync_playwright() as pw:
+            browser = launch(pw)
+            phone = browser.new_page(viewport={"width": 390, "height": 844}, has_touch=True,
+                                     is_mobile=True, bypass_csp=True)
+            phone.goto(f"{base}/s/dev?PROLIFIC_PID=PH1")
+            assert phone.locator("#device-notice").is_visible()
+            measured = int(phone.locator("input[name=video_px]").input_value())
+            assert 300 <= measured < 390 and "pixels" in phone.locator("#device-px").inner_text()
+            phone.screenshot(path=str(artifact("screen-out-notice-phone.png")), full_page=True)
+            phone.click("text=I agree, start")
+            phone.wait_for_selector("#code")
+            assert phone.locator("#code").inner_text() == "SCREEN-7"
+            phone.screenshot(path=str(artifact("screened-out-phone.png")))
+            laptop = browser.new_page(viewport={"width": 1366, "height": 768}, bypass_csp=True)
+            laptop.goto(f"{base}/s/dev?PROLIFIC_PID=LT1")
+            assert not laptop.locator("#device-notice").is_visible()
+            welcome_px = int(laptop.locator("input[name=video_px]").input_value())
+            begin(laptop, base, "LT1", "dev")
+            laptop.wait_for_selector("#stage")
+            stage_px = laptop.locator("#stage").bounding_box()["width"]
+            browser.close()
+    finally:
+        proc.kill()
+        proc.wait(10)
+    assert abs(stage_px - welcome_px) <= 16, (stage_px, welcome_px)  # a scrollbar at most
+    with session_factory(settings.database_url)() as s:
+        assert s.scalars(select(Participant.external_id)).all() == ["lt1"]  # case-folded

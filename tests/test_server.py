@@ -53,7 +53,7 @@ def test_a_whole_session(settings, study_id):
             assert "How did Robot" in r.text
             key = re.search(r'name="key" value="([^"]+)"', r.text).group(1)
             bad = c.post("/s/t1/likert", data={"key": key, "q1": "9"})
-            assert bad.status_code == 422 and "all six" in bad.text
+            assert bad.status_code == 422 and "all 6 questions" in bad.text
             r = c.post("/s/t1/likert", data={"key": key, **{f"q{i}": str(i % 5 + 1) for i in range(1, 7)}})
         seen_pages.append(r.text)
     assert "DONE-42" in r.text

@@ -24,7 +24,7 @@ from app.deps import (
     client_address,
     participant_from_cookie,
 )
-from app.models import Decline, Participant, Study, StudyClip
+from app.models import Decline, Participant, ScreenOut, Study, StudyClip
 from app.services import flow
 from app.services.assignment import enrol
 from app.services.participants import (
@@ -92,8 +92,11 @@ def welcome(request: Request, session: SessionDep, study: StudyDep,
         mean_clip_s = session.scalar(select(func.avg(StudyClip.video_s)).where(
             StudyClip.study_id == study.id, StudyClip.practice.is_(False))) or 0.0
         minutes = estimated_minutes(config.clips_per_session, len(config.methods), mean_clip_s)
+    # the clips' shape, for the page's check of the video size this window would give
+    shape = session.execute(select(StudyClip.width, StudyClip.height).where(
+        StudyClip.study_id == study.id, StudyClip.practice.is_(False)).limit(1)).first()
     return render(request, "welcome.html", study=study, config=config, params=params,
-                  minutes=f"{minutes:g}")
+                  minutes=f"{minutes:g}", shape=tuple(shape) if shape else (4, 3))
 
 
 def _resume_by_recruitment_id(request: Request, session, study: Study, config: StudyConfig,
@@ -150,6 +153,16 @@ def consent(request: Request, session: SessionDep, study: StudyDep, config: Stud
         raise HTTPException(400, "Please choose whether you agree to take part.")
     if study.status != StudyStatus.OPEN:
         return render(request, "closed.html", 503, study=study)
+    shortfall = config.device_shortfall(_reported_int(form.get("video_px")), form.get("pointer"))
+    if shortfall is not None:
+        # stored before the page sends them on; counted under the enrolment limit, as a
+        # decline is, so that a script cannot inflate the dashboard's count
+        if enrolment_allowed(session, client, settings.enrol_max_per_client, window):
+            record_enrolment(session, client)
+            session.add(ScreenOut(study_id=study.id, reason=shortfall))
+        session.commit()
+        return render(request, "screened_out.html", study=study, config=config,
+                      reason=shortfall)
     if participant_from_cookie(request, session, study) is not None:
         return redirect(f"/s/{study.name}/step")
     params = recruitment_of(form, config)
@@ -173,6 +186,14 @@ def consent(request: Request, session: SessionDep, study: StudyDep, config: Stud
     response = redirect(f"/s/{study.name}/demographics")
     set_participant_cookie(request, response, study.name, credentials.token)
     return response
+
+
+def _reported_int(value: str | None) -> int | None:
+    """A number the page's script reported (a form field), or None if it did not."""
+    try:
+        return int(float(value)) if value else None
+    except ValueError:
+        return None
 
 
 class Demographics(BaseModel):

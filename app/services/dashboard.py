@@ -21,6 +21,7 @@ from app.models import (
     Decline,
     LikertAnswer,
     Participant,
+    ScreenOut,
     SessionItem,
     Stroke,
     Study,
@@ -137,7 +138,9 @@ def progress(session: Session, study: Study) -> Progress:
               "withdrawn": _count(session, select(func.count()).select_from(AuditEntry).where(
                   AuditEntry.study_id == study.id, AuditEntry.action == "withdraw")),
               "declined": _count(session, select(func.count()).select_from(Decline)
-                                 .where(Decline.study_id == study.id))}
+                                 .where(Decline.study_id == study.id)),
+              "screened_out": _count(session, select(func.count()).select_from(ScreenOut)
+                                     .where(ScreenOut.study_id == study.id))}
     views = (select(StudyClip.method, StudyClip.category, func.count(SessionItem.id))
              .join(SessionItem, SessionItem.study_clip_id == StudyClip.id)
              .join(Participant, Participant.id == SessionItem.participant_id)

@@ -176,7 +176,8 @@ def definition_from_form(fields: dict[str, str], methods_of: dict[str, list[str]
 FORM_FIELDS = ("name", "title", "practice_set", "practice_clips", "clips_per_category",
                "consent_text", "duration_minutes", "contact", "withdrawal_text",
                "completion_code", "redirect_url", "no_consent_code", "no_consent_redirect_url",
-               "target_participants", "dropout_minutes",
+               "min_video_px", "require_fine_pointer", "screened_out_code",
+               "screened_out_redirect_url", "target_participants", "dropout_minutes",
                "min_stroke_px", "fast_completion")
 
 
