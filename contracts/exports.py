@@ -18,7 +18,8 @@ POINT_COLUMNS = ["participant", "clip", "view", "stroke", "point", "x_px", "y_px
                  "video_time_s", "motion_time_s", "wall_clock_ms"]
 #: One row per participant: their session and their demographics answers.
 PARTICIPANT_COLUMNS = [
-    "participant", "latin_square_row", "status", "started_at", "ended_at", "session_s",
+    "participant", "latin_square_row", "status", "outcome", "started_at", "ended_at",
+    "session_s",
     "views_completed", "views_interrupted", "views_too_fast",
     "age_band", "gender", "familiarity", "prior_studies", "screen", "viewport", "pointer",
     "video_display",
@@ -40,6 +41,11 @@ MEASURE_UNITS = {"trajectory_ratio": "share of the path, 0-1",
                  "time_ratio": "share of the motion time, 0-1",
                  "idle_time_s": "s of motion time",
                  **{scale: "mean of its items, 1-5" for scale in SUBJECTIVE}}
+
+#: submissions.csv: each participant's recruitment ID with their outcome, for the
+#: platform's bulk approval (a download of its own, not in the analysis ZIP: it holds the
+#: platform's IDs, which the tidy files never do).
+SUBMISSION_COLUMNS = ["recruitment_id", "participant", "outcome"]
 
 #: The tidy files by name, and each column's meaning (written as codebook.json beside
 #: every export): declared with the columns, so a new column gets its entry here too.
@@ -115,6 +121,7 @@ CODEBOOK = {
         "latin_square_row": "row of the balanced Latin square (0-based; the method order); "
                             "blank until the first study clip",
         "status": "consented, in_progress or completed",
+        "outcome": "completed, in_progress, or dropped (idle past the study's dropout_minutes)",
         "started_at": "consent time, ISO 8601 UTC (server clock)",
         "ended_at": "completion time, ISO 8601 UTC (server clock; blank: not finished)",
         "session_s": "ended_at minus started_at, seconds (server clock; blank: not finished)",
@@ -130,6 +137,13 @@ CODEBOOK = {
         "pointer": "device: primary pointer, fine (mouse, pen) or coarse (touch)",
         "video_display": "device: the video's size on screen (CSS px, WIDTHxHEIGHT) that most "
                          "of their strokes were drawn at (blank: no stroke recorded it)",
+    },
+    "submissions": {
+        "recruitment_id": "the study's identity parameter (identity_param, e.g. PROLIFIC_PID) "
+                          "as the link gave it, trimmed and, where case-insensitive, "
+                          "case-folded; blank for a plain link",
+        "participant": "pseudonymous participant code (as in the tidy files)",
+        "outcome": "completed, in_progress or dropped (as in participants.csv)",
     },
     "notes": "UTF-8, header row; times in seconds of motion time (video time minus the "
              "clip's motion_start_s) unless a column says video time. Practice views and "

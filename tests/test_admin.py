@@ -6,6 +6,7 @@ import io
 import json
 import re
 import zipfile
+from pathlib import Path
 
 import pandas as pd
 import pytest
@@ -614,3 +615,39 @@ def test_the_dashboard_pages_query_the_same_for_more_participants(settings, stud
     for k in range(2, 5):
         complete_session(client(settings), f"N{k}")
     assert queries() == few
+
+
+def test_submissions_for_bulk_approval_and_outcomes_in_participants_csv(settings, study_id):
+    """submissions.csv: each participant's recruitment ID and outcome, a download of its own
+    (the analysis ZIP holds no platform ID); participants.csv says the same outcome."""
+    import csv
+
+    make_admin(settings)
+    complete_session(client(settings), "DONE1")
+    start(client(settings), "HALF1")  # consented, in the middle of it
+    admin = client(settings)
+    login(admin)
+    r = admin.get("/admin/studies/t1/submissions.csv")
+    assert r.status_code == 200 and r.headers["content-type"].startswith("text/csv")
+    assert "t1-submissions.csv" in r.headers["content-disposition"]
+    rows = list(csv.DictReader(io.StringIO(r.text)))
+    assert [(row["recruitment_id"], row["outcome"]) for row in rows] == \
+        [("done1", "completed"), ("half1", "in_progress")]
+    people = list(csv.DictReader(io.StringIO(admin.get("/admin/studies/t1/export/"
+                                                       "participants.csv").text)))
+    assert {p["participant"]: p["outcome"] for p in people} == \
+        {row["participant"]: row["outcome"] for row in rows}
+    with zipfile.ZipFile(io.BytesIO(admin.get("/admin/studies/t1/export.zip").content)) as z:
+        assert not any("done1" in z.read(name).decode() for name in z.namelist())
+    assert "submissions.csv" in admin.get("/admin/audit").text
+    from click.testing import CliRunner
+
+    from legible.cli import main
+
+    out, file = Path(settings.data_dir) / "export", Path(settings.data_dir) / "subs.csv"
+    r = CliRunner().invoke(main, ["export", "--db", settings.database_url, "--study", "t1",
+                                  "--clips", str(settings.clips_dir), "--out", str(out),
+                                  "--submissions", str(file)])
+    assert r.exit_code == 0, r.output
+    assert file.read_text() == admin.get("/admin/studies/t1/submissions.csv").text
+    assert not (out / "submissions.csv").exists()

@@ -38,7 +38,7 @@ from app.deps import (
 from app.models import AdminSession, AuditEntry, LikertAnswer, Stroke, Study
 from app.services import accounts, dashboard
 from app.services import audit as audit_log
-from app.services.assignment import enrol
+from app.services.assignment import enrol, participant_state
 from app.services.exports import Exporter, participant_code, view_counts
 from app.services.participants import client_key, new_credentials
 from app.services.studies import (
@@ -327,7 +327,7 @@ def participant_page(code: str, request: Request, session: SessionDep, admin: Ad
                                   .order_by(LikertAnswer.question)):
         answers[answer.item_id].append(answer)
     views = [(item, strokes[item.id], answers[item.id]) for item in shown]
-    state = dashboard.participant_state(p, config)
+    state = participant_state(p, config)
     end_read(session)
     return _render(request, "participant.html", admin=admin, study=study, config=config,
                    p=p, code=participant_code(p), views=views, state=state, page=page,
@@ -346,7 +346,7 @@ def withdraw_participant(request: Request, session: SessionDep, admin: CsrfDep,
                                  "token or recruitment ID")
     code = participant_code(p)
     if form.get("confirm") != code:
-        state = dashboard.participant_state(p, config)
+        state = participant_state(p, config)
         end_read(session)
         return _render(request, "withdraw.html", admin=admin, study=study, p=p, code=code,
                        personal=personal_code(p), state=state,
@@ -401,6 +401,13 @@ def export_csv(kind: str, request: Request, admin: AdminDep, study: StudyDep,
         raise HTTPException(404, f"exports are {', '.join(KINDS)}")
     return _export(request, admin, study, include_pilot, f"{kind}.csv",
                    lambda e: e.csv_chunks(kind), "text/csv; charset=utf-8", f"{kind}.csv")
+
+
+@router.get("/studies/{study_name}/submissions.csv")
+def export_submissions(request: Request, admin: AdminDep, study: StudyDep) -> Response:
+    """Recruitment IDs with their outcomes, for the platform's bulk approval."""
+    return _export(request, admin, study, False, "submissions.csv", lambda e: e.submissions(),
+                   "text/csv; charset=utf-8", f"{study.name}-submissions.csv")
 
 
 @router.get("/studies/{study_name}/export.zip")

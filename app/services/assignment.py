@@ -20,7 +20,7 @@ import numpy as np
 from sqlalchemy import func, or_, select
 from sqlalchemy.orm import Session
 
-from app.models import Participant, SessionItem, Study, StudyClip, now
+from app.models import Participant, SessionItem, Study, StudyClip, aware, now
 from app.services.participants import Credentials
 from app.services.studies import clips_by_method
 from app.statuses import ParticipantStatus
@@ -32,6 +32,14 @@ ACTIVE = (ParticipantStatus.CONSENTED, ParticipantStatus.IN_PROGRESS)
 def dropout_cutoff(config: StudyConfig) -> dt.datetime:
     """Participants not seen since this moment (and not finished) have dropped out."""
     return now() - dt.timedelta(minutes=config.dropout_minutes)
+
+
+def participant_state(p: Participant, config: StudyConfig) -> str:
+    """A participant's outcome so far: completed / in_progress / dropped (idle past the
+    dropout window); the dashboard, participants.csv and submissions.csv say it alike."""
+    if p.status == ParticipantStatus.COMPLETED:
+        return p.status
+    return "dropped" if aware(p.last_seen_at) < dropout_cutoff(config) else "in_progress"
 
 
 def active_filter(study: Study, config: StudyConfig):

@@ -28,7 +28,7 @@ from app.models import (
     StudyClip,
     aware,
 )
-from app.services.assignment import dropout_cutoff
+from app.services.assignment import participant_state
 from app.services.exports import Exporter, participant_code, view_counts
 from app.statuses import ItemStatus, ParticipantStatus, StudyStatus
 from study.protocol import ItemKind, StudyConfig
@@ -55,13 +55,6 @@ class Progress:
     fast_sessions: list[str] = field(default_factory=list)
     #: Participants with views completed sooner than their clip runs (fast_completion "flag")
     fast_views: list[str] = field(default_factory=list)
-
-
-def participant_state(p: Participant, config: StudyConfig) -> str:
-    """completed / in_progress / dropped (dropped: idle past the dropout window)."""
-    if p.status == ParticipantStatus.COMPLETED:
-        return p.status
-    return "dropped" if aware(p.last_seen_at) < dropout_cutoff(config) else "in_progress"
 
 
 @dataclass(frozen=True)

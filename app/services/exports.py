@@ -29,11 +29,12 @@ from sqlalchemy import select
 from sqlalchemy.orm import Session, selectinload
 
 from app.models import LikertAnswer, Participant, SessionItem, Stroke, Study, StudyClip, aware
+from app.services.assignment import participant_state
 from app.services.studies import find_study
 from app.statuses import ItemStatus
-from contracts.exports import CODEBOOK, KINDS, STROKE_COLUMNS
+from contracts.exports import CODEBOOK, KINDS, STROKE_COLUMNS, SUBMISSION_COLUMNS
 from study.analysis.manifest import ClipTrack, load_clips
-from study.protocol import ItemKind
+from study.protocol import ItemKind, StudyConfig
 
 if TYPE_CHECKING:  # pandas is imported by the exports that use it, not by the server
     import pandas as pd
@@ -123,7 +124,7 @@ class Exporter:
                                "wall_clock_ms": wall}
                               for j, (x, y, t, wall) in enumerate(s.points, start=1))
         return _Participant(code, views, strokes, likert, points,
-                            _summary(code, participant, stroke_rows))
+                            _summary(code, participant, stroke_rows, self.config))
 
     def rows(self, kind: str) -> Iterator[dict]:
         if kind not in KINDS:
@@ -145,6 +146,17 @@ class Exporter:
                 strokes = pd.DataFrame(p.strokes, columns=STROKE_COLUMNS)
                 table = responses_from_strokes(strokes, self.tracks, pd.DataFrame(p.views))
                 yield from table.to_dict("records")
+
+    def submissions(self) -> Iterator[str]:
+        """submissions.csv (contracts/exports.py SUBMISSION_COLUMNS): every participant's
+        recruitment ID and outcome, pilots left out."""
+        query = (select(Participant).where(Participant.study_id == self.study.id,
+                                           Participant.pilot.is_(False))
+                 .order_by(Participant.id))
+        rows = ({"recruitment_id": p.external_id, "participant": participant_code(p),
+                 "outcome": participant_state(p, self.config)}
+                for p in self.session.scalars(query))
+        yield from _csv_chunks(rows, SUBMISSION_COLUMNS)
 
     def frame(self, kind: str) -> pd.DataFrame:
         import pandas as pd
@@ -202,11 +214,12 @@ def _server_lag(item: SessionItem, stroke: Stroke) -> float | None:
     return elapsed - stroke.end_s
 
 
-def _summary(code: str, p: Participant, strokes: Iterable[Stroke]) -> dict:
+def _summary(code: str, p: Participant, strokes: Iterable[Stroke], config: StudyConfig) -> dict:
     """The participants.csv row: the session, the demographics answers and the video's
     usual size on their screen (from their strokes)."""
     started, ended = aware(p.created_at), aware(p.completed_at) if p.completed_at else None
     return {"participant": code, "latin_square_row": p.slot, "status": p.status,
+            "outcome": participant_state(p, config),
             "started_at": started.isoformat(), "ended_at": ended.isoformat() if ended else None,
             "session_s": (ended - started).total_seconds() if ended else None,
             **view_counts(p),

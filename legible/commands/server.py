@@ -199,10 +199,15 @@ def admin_list(db_url: str | None) -> None:
 @click.option("--include-pilot", is_flag=True, help="Also export pilot (preview) sessions.")
 @click.option("--clips", "clips_dir", type=click.Path(file_okay=False),
               help="Clips folder (default: LEGIBLE_CLIPS_DIR): the manifests give the measures.")
+@click.option("--submissions", "submissions_file", type=click.Path(dir_okay=False),
+              help="Also write each participant's recruitment ID and outcome to this file, "
+                   "for the platform's bulk approval (kept out of --out: it holds platform "
+                   "IDs, which the tidy files never do).")
 @DB_OPTION
 def export(study_name: str, out: str, include_pilot: bool, clips_dir: str | None,
-           db_url: str | None) -> None:
-    """Write responses.csv, strokes.csv, likert.csv and codebook.json of a study."""
+           submissions_file: str | None, db_url: str | None) -> None:
+    """Write the tidy files (responses, strokes, likert, points, participants) and
+    codebook.json of a study."""
     from pathlib import Path
 
     from app.config import get_settings
@@ -215,6 +220,10 @@ def export(study_name: str, out: str, include_pilot: bool, clips_dir: str | None
             exporter = Exporter(session, study, Path(clips_dir or get_settings().clips_dir),
                                 include_pilot)
             paths = exporter.write(Path(out))
+            if submissions_file:
+                Path(submissions_file).write_text("".join(exporter.submissions()),
+                                                  encoding="utf-8")
+                paths["submissions"] = Path(submissions_file)
         except (LookupError, ManifestError) as exc:
             raise click.ClickException(str(exc)) from exc
     click.echo("wrote " + ", ".join(str(p) for p in paths.values()))
