@@ -53,8 +53,8 @@ class Settings(BaseSettings):
     trusted_proxies: str = ""
     #: Videos stream no faster than they play (app/services/streaming.py): the file's head
     #: (bytes) at once, then up to this many seconds ahead of real-time playback.
-    video_head_bytes: int = 65_536
-    video_lead_s: float = 1.5
+    video_head_bytes: int = StreamPolicy.head_bytes
+    video_lead_s: float = StreamPolicy.lead_s
     #: Requests in flight (app/limits.py ConcurrencyLimit): per client address at once and
     #: waiting beyond that (then 429), videos apart; per process, the database's requests at
     #: once (fewer than the connection pool's connections and the thread pool's threads).
