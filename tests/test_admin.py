@@ -580,9 +580,10 @@ def test_an_empty_study_s_timeline_shows_no_dates(settings, study_id):
 
 
 def test_the_dashboard_pages_query_the_same_for_more_participants(settings, study_id):
-    """No N+1: the studies list, a study's page, the participants list and a participant's
-    page issue as many SQL statements with five finished participants as with two (each
-    list is read in a fixed number of queries, whatever its length)."""
+    """No N+1: the studies list, a study's page, the participants list, a participant's
+    page and the exports issue as many SQL statements with five finished participants as
+    with two (each list is read in a fixed number of queries, whatever its length; the
+    exports in batches of Exporter.BATCH people)."""
     from sqlalchemy import event
     from sqlalchemy.engine import Engine
 
@@ -590,7 +591,8 @@ def test_the_dashboard_pages_query_the_same_for_more_participants(settings, stud
     admin = client(settings)
     login(admin)
     pages = ["/admin", "/admin/studies/t1", "/admin/studies/t1/participants",
-             "/admin/studies/t1/participants/P00001"]
+             "/admin/studies/t1/participants/P00001", "/admin/studies/t1/export/strokes.csv",
+             "/admin/studies/t1/submissions.csv"]
     statements: list[str] = []
 
     def counted(conn, cursor, statement, *args):

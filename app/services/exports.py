@@ -67,33 +67,41 @@ class Exporter:
         for clip_set in sets:
             self.tracks.update(load_clips(Path(clips_dir) / clip_set))
 
+    #: Participants whose strokes and answers are read in one query each: the export
+    #: streams in batches of this many people, in bounded memory, with no query per person.
+    BATCH = 100
+
     def _participants(self) -> Iterator[_Participant]:
         query = (select(Participant).where(Participant.study_id == self.study.id)
                  .options(selectinload(Participant.items).selectinload(SessionItem.clip))
                  .order_by(Participant.id))
         if not self.include_pilot:
             query = query.where(Participant.pilot.is_(False))
-        for participant in self.session.scalars(query):
-            yield self._rows(participant)
+        people = self.session.scalars(query).all()
+        for first in range(0, len(people), self.BATCH):
+            batch = people[first:first + self.BATCH]
+            item_ids = [i.id for p in batch for i in p.items]
+            by_item: dict[int, list[Stroke]] = {}
+            answers_of: dict[int, list[LikertAnswer]] = {}
+            if item_ids:
+                for s in self.session.scalars(select(Stroke).where(Stroke.item_id.in_(item_ids))
+                                              .order_by(Stroke.end_s, Stroke.id)):
+                    by_item.setdefault(s.item_id, []).append(s)
+                for a in self.session.scalars(select(LikertAnswer).where(
+                        LikertAnswer.item_id.in_(item_ids)).order_by(LikertAnswer.item_id,
+                                                                     LikertAnswer.question)):
+                    answers_of.setdefault(a.item_id, []).append(a)
+            for participant in batch:
+                yield self._rows(participant, by_item, answers_of)
 
-    def _rows(self, participant: Participant) -> _Participant:
+    def _rows(self, participant: Participant, by_item: dict[int, list[Stroke]],
+              answers_of: dict[int, list[LikertAnswer]]) -> _Participant:
         code = participant_code(participant)
         views: list[dict] = []
         strokes: list[dict] = []
         likert: list[dict] = []
         points: list[dict] = []
-        item_ids = [i.id for i in participant.items]
-        stroke_rows = self.session.scalars(select(Stroke).where(Stroke.item_id.in_(item_ids))
-                                           .order_by(Stroke.end_s, Stroke.id)).all() if item_ids else []
-        by_item: dict[int, list[Stroke]] = {}
-        for s in stroke_rows:
-            by_item.setdefault(s.item_id, []).append(s)
-        answers = self.session.scalars(select(LikertAnswer).where(
-            LikertAnswer.item_id.in_(item_ids)).order_by(LikertAnswer.item_id,
-                                                         LikertAnswer.question)).all() if item_ids else []
-        answers_of: dict[int, list[LikertAnswer]] = {}
-        for a in answers:
-            answers_of.setdefault(a.item_id, []).append(a)
+        stroke_rows = [s for i in participant.items for s in by_item.get(i.id, [])]
         for item in participant.items:
             if item.kind == ItemKind.LIKERT:
                 likert.extend({"participant": code, "method": item.method, "item": a.question,
