@@ -12,3 +12,7 @@ Category = Literal["same_side", "different_side", "middle"]
 
 #: The machine observers (study/analysis/observers.py) that play a person watching a clip.
 OBSERVERS: tuple[str, ...] = ("nearest", "bayes", "seq2seq")
+
+#: The method name of practice clips (`legible render`'s practice sets): a practice set is
+#: a study's practice, never one of its methods.
+PRACTICE = "practice"

@@ -653,3 +653,23 @@ def test_submissions_for_bulk_approval_and_outcomes_in_participants_csv(settings
     assert r.exit_code == 0, r.output
     assert file.read_text() == admin.get("/admin/studies/t1/submissions.csv").text
     assert not (out / "submissions.csv").exists()
+
+
+def test_a_practice_set_is_offered_as_the_practice_not_as_a_study_set(settings, study_id):
+    """The new-study form lists a practice set (its clips' method is "practice") only as
+    the practice choice; a definition that names it as a study set is refused, saying why
+    (it would have become a method of its own, with a label)."""
+    from server_fixtures import study_config
+
+    from app.services.studies import StudyError, create_study
+
+    make_admin(settings)
+    admin = client(settings)
+    login(admin)
+    form = admin.get("/admin/studies/new").text
+    assert 'name="clip_set:main"' in form and 'name="clip_set:practice"' not in form
+    assert re.search(r'<select name="practice_set">.*<option\s*>practice</option>', form, re.S)
+    with session_factory(settings.database_url)() as s, \
+            pytest.raises(StudyError, match="'practice' holds practice clips"):
+        create_study(s, study_config(name="t2", clip_sets=["main", "practice"]),
+                     settings.clips_dir)

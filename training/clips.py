@@ -30,13 +30,11 @@ import numpy as np
 
 from contracts import methods
 from contracts.manifest import Camera, Clip, ClipSet, Manifest, Skipped
+from contracts.names import PRACTICE
 from contracts.resources import write_private
 from training.config import CATEGORIES, EnvConfig, RenderConfig
 from training.recording import Episode
 from training.sources import Source, clip_id, scripted_source, select
-
-#: The practice clips' method name (and their clip set's).
-PRACTICE = "practice"
 
 
 def build_practice_set(folder: Path, seed: int, render: RenderConfig | None = None,

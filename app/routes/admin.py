@@ -48,6 +48,7 @@ from app.services.studies import (
     create_study,
     definition_from_form,
     definition_toml,
+    study_sets,
     update_draft,
 )
 from app.services.withdrawal import (
@@ -151,7 +152,8 @@ def _definition_page(request: Request, admin: AdminSession, values: dict[str, st
                      status_code: int = 200) -> HTMLResponse:
     sets = clip_set_methods(request.app.state.settings.clips_dir)
     return _render(request, "definition.html", status_code, admin=admin, values=values,
-                   errors=errors, sets=sets, study=study, defaults=StudyConfig.model_fields)
+                   errors=errors, sets=study_sets(sets), all_sets=sets, study=study,
+                   defaults=StudyConfig.model_fields)
 
 
 def _values_of(config: StudyConfig) -> dict[str, str]:

@@ -15,6 +15,7 @@ from app.models import Participant, Study, StudyClip
 from app.services.withdrawal import withdraw
 from app.statuses import StudyStatus
 from contracts.manifest import Manifest, ManifestError
+from contracts.names import PRACTICE
 from study.protocol import StudyConfig, plan_blocks
 
 
@@ -91,6 +92,9 @@ def _add_clips(study: Study, config: StudyConfig, clips_dir: Path) -> None:
     for clip_set, practice in sets:
         manifest = _manifest(clips_dir, clip_set)
         for clip in manifest.clips:
+            if not practice and clip.method == PRACTICE:
+                raise StudyError(f"clip set {clip_set!r} holds practice clips: choose it as "
+                                 "the practice set, not as a study set")
             if not practice and clip.method not in config.labels:
                 continue
             if not (clips_dir / clip_set / clip.file).is_file():
@@ -142,6 +146,11 @@ def clip_set_methods(clips_dir: Path) -> dict[str, list[str]]:
 
     return {folder.name: sorted({c.method for c in m.clips})
             for folder, m in manifests_under(clips_dir)}
+
+
+def study_sets(methods_of: dict[str, list[str]]) -> dict[str, list[str]]:
+    """The clip sets a study can show as its methods: all but the practice sets."""
+    return {name: methods for name, methods in methods_of.items() if methods != [PRACTICE]}
 
 
 def definition_from_form(fields: dict[str, str], methods_of: dict[str, list[str]]) -> dict:
