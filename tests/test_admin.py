@@ -476,7 +476,7 @@ def test_a_study_is_set_up_edited_and_downloaded_on_the_dashboard(settings):
     c = client(settings)
     login(c)
     page = c.get("/admin/studies/new").text
-    assert 'name="clip_set:main"' in page and 'name="clip_set:practice"' in page
+    assert 'name="clip_set:main"' in page and 'name="clip_set:practice"' not in page
     consent = "Please read this. " * 200  # longer than a plain form field may be
     fields = {"csrf": csrf_of(page), "name": "t2", "title": "Second study",
               "practice_set": "practice", "practice_clips": "1", "clips_per_category": "1",
