@@ -36,6 +36,7 @@ import pandas as pd
 from tqdm import tqdm
 
 from contracts import methods as registry
+from contracts.exports import MEASURE_LABELS
 from contracts.names import CATEGORIES
 from legible.policies import (
     BUNDLED,
@@ -425,10 +426,16 @@ class Reproduction:
                  "evaluation episodes per method": self.config.episodes,
                  **{f"stage {k} (s)": stage[k] for k in STAGES if k in stage}}
         figures = {
-            "Fig. 6: one scenario per category": [f"figures/fig6_{c}.png" for c in CATEGORIES],
-            "Fig. 7: training curves": [f"figures/fig7_{m}.png" for m in self.config.methods
-                                        if (self.out / "figures" / f"fig7_{m}.png").exists()],
-            "Box plots": [f"analysis/{o}/box_{m}.png" for o in self.config.observers
-                          for m in ("trajectory_ratio", "time_ratio", "legibility")
-                          if (self.out / "analysis" / o / f"box_{m}.png").exists()]}
+            "Fig. 6: one scenario per category": [
+                (f"figures/fig6_{c}.png", f"Fig. 6, {c.replace('_', ' ')}: each method's path "
+                                          "on one evaluation scenario") for c in CATEGORIES],
+            "Fig. 7: training curves": [
+                (f"figures/fig7_{m}.png", f"Fig. 7, {registry.display_name(m)}: training curves")
+                for m in self.config.methods
+                if (self.out / "figures" / f"fig7_{m}.png").exists()],
+            "Box plots": [
+                (f"analysis/{o}/box_{m}.png", f"{o} bots: {MEASURE_LABELS[m]} per method")
+                for o in self.config.observers
+                for m in ("trajectory_ratio", "time_ratio", "legibility")
+                if (self.out / "analysis" / o / f"box_{m}.png").exists()]}
         return write(Run(facts, evaluations, analyses, power, figures), self.out)

@@ -34,7 +34,9 @@ class Run:
     evaluations: dict[str, dict]  # method → `legible evaluate` summary
     analyses: dict[str, Analysis]  # observer → its bots' analysis
     power: dict[str, pd.DataFrame]  # observer → study.analysis.power.power_table
-    figures: dict[str, list[str]] = field(default_factory=dict)  # section → image paths
+    #: section → (image path, caption): the caption says what the image shows (which
+    #: observer's bots, which measure), as its alt text and under it
+    figures: dict[str, list[tuple[str, str]]] = field(default_factory=dict)
 
 
 def comparison_table(run: Run) -> pd.DataFrame:
@@ -198,7 +200,9 @@ def write(run: Run, out: Path) -> dict[str, Path]:
     for heading, frame, note in sections:
         md += [f"## {heading}", ""] + ([note, ""] if note else []) + [markdown_table(frame), ""]
     for heading, images in run.figures.items():
-        md += [f"## {heading}", ""] + [f"![{Path(i).stem}]({i})" for i in images] + [""]
+        md += [f"## {heading}", ""]
+        for src, caption in images:
+            md += [f"![{caption}]({src})", "", f"*{caption}*", ""]
     files["report.md"] = out / "report.md"
     files["report.md"].write_text("\n".join(md), encoding="utf-8")
     page = _TEMPLATES.get_template("reproduce.html.j2").render(

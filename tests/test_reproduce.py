@@ -80,8 +80,14 @@ def test_the_small_run_reports_every_figure_beside_the_papers(small_run):
                     "Table II beside the paper's", "Table III beside the paper's",
                     "Power: participants needed", "Fig. 6", "Fig. 7", "Box plots"):
         assert f"## {heading}" in report
-    for image in re.findall(r"!\[[^]]*\]\(([^)]+)\)", report):
+    images = re.findall(r"!\[([^]]*)\]\(([^)]+)\)", report)
+    for caption, image in images:
         assert (out / image).is_file(), image
+    # each box plot says whose it is: the observer's bots and the measure
+    boxes = {caption for caption, image in images if "/box_" in image}
+    assert "seq2seq bots: Trajectory ratio per method" in boxes and len(boxes) >= 6
+    assert '<figcaption>bayes bots: Time ratio per method</figcaption>' in \
+        (out / "report.html").read_text()
     assert "×" in report and "paper ×1.41" in report  # the length ratios beside the paper's
     assert (out / "report.html").read_text().count("<table") == 5
 
