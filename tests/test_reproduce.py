@@ -81,7 +81,7 @@ def test_the_small_run_reports_every_figure_beside_the_papers(small_run):
                     "Power: participants needed", "Fig. 6", "Fig. 7", "Box plots"):
         assert f"## {heading}" in report
     images = re.findall(r"!\[([^]]*)\]\(([^)]+)\)", report)
-    for caption, image in images:
+    for _, image in images:
         assert (out / image).is_file(), image
     # each box plot says whose it is: the observer's bots and the measure
     boxes = {caption for caption, image in images if "/box_" in image}
