@@ -592,7 +592,7 @@ def test_the_dashboard_pages_query_the_same_for_more_participants(settings, stud
     login(admin)
     pages = ["/admin", "/admin/studies/t1", "/admin/studies/t1/participants",
              "/admin/studies/t1/participants/P00001", "/admin/studies/t1/export/strokes.csv",
-             "/admin/studies/t1/submissions.csv"]
+             "/admin/studies/t1/export/submissions.csv"]
     statements: list[str] = []
 
     def counted(conn, cursor, statement, *args):
@@ -629,7 +629,7 @@ def test_submissions_for_bulk_approval_and_outcomes_in_participants_csv(settings
     start(client(settings), "HALF1")  # consented, in the middle of it
     admin = client(settings)
     login(admin)
-    r = admin.get("/admin/studies/t1/submissions.csv")
+    r = admin.get("/admin/studies/t1/export/submissions.csv")
     assert r.status_code == 200 and r.headers["content-type"].startswith("text/csv")
     assert "t1-submissions.csv" in r.headers["content-disposition"]
     rows = list(csv.DictReader(io.StringIO(r.text)))
@@ -651,7 +651,7 @@ def test_submissions_for_bulk_approval_and_outcomes_in_participants_csv(settings
                                   "--clips", str(settings.clips_dir), "--out", str(out),
                                   "--submissions", str(file)])
     assert r.exit_code == 0, r.output
-    assert file.read_text() == admin.get("/admin/studies/t1/submissions.csv").text
+    assert file.read_text() == admin.get("/admin/studies/t1/export/submissions.csv").text
     assert not (out / "submissions.csv").exists()
 
 

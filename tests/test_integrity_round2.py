@@ -403,7 +403,7 @@ def test_every_dashboard_page_reads_while_a_writer_holds_the_lock(server, settin
             assert admin.get(export).status_code == 200, export
     with session_factory(settings.database_url)() as s:
         assert s.scalar(select(func.count()).select_from(AuditEntry)
-                        .where(AuditEntry.action == "export")) == 2
+                        .where(AuditEntry.action == "export")) == len([g for g in gets if "/export" in g])
 
 
 @pytest.mark.server_env(LEGIBLE_ADMIN_AUDIT_PER_PAGE="3")

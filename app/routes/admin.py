@@ -395,6 +395,14 @@ def _export(request: Request, admin: AdminSession, study: Study, include_pilot: 
                              headers={"Content-Disposition": f'attachment; filename="{filename}"'})
 
 
+@router.get("/studies/{study_name}/export/submissions.csv")
+def export_submissions(request: Request, admin: AdminDep, study: StudyDep) -> Response:
+    """Recruitment IDs with their outcomes, for the platform's bulk approval (before
+    `export/{kind}.csv`, whose pattern it would match)."""
+    return _export(request, admin, study, False, "submissions.csv", lambda e: e.submissions(),
+                   "text/csv; charset=utf-8", f"{study.name}-submissions.csv")
+
+
 @router.get("/studies/{study_name}/export/{kind}.csv")
 def export_csv(kind: str, request: Request, admin: AdminDep, study: StudyDep,
                include_pilot: bool = False) -> Response:
@@ -403,13 +411,6 @@ def export_csv(kind: str, request: Request, admin: AdminDep, study: StudyDep,
         raise HTTPException(404, f"exports are {', '.join(KINDS)}")
     return _export(request, admin, study, include_pilot, f"{kind}.csv",
                    lambda e: e.csv_chunks(kind), "text/csv; charset=utf-8", f"{kind}.csv")
-
-
-@router.get("/studies/{study_name}/submissions.csv")
-def export_submissions(request: Request, admin: AdminDep, study: StudyDep) -> Response:
-    """Recruitment IDs with their outcomes, for the platform's bulk approval."""
-    return _export(request, admin, study, False, "submissions.csv", lambda e: e.submissions(),
-                   "text/csv; charset=utf-8", f"{study.name}-submissions.csv")
 
 
 @router.get("/studies/{study_name}/export.zip")
