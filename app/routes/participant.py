@@ -141,26 +141,25 @@ def consent(request: Request, session: SessionDep, study: StudyDep, config: Stud
     settings = request.app.state.settings
     client = client_key(settings.ensure_secret_key(), client_address(request))
     window = dt.timedelta(minutes=settings.enrol_window_minutes)
-    if decision == "decline":
-        # Counted under the same per-address limit as enrolments: a script cannot inflate
-        # the dashboard's declines. Over it, the page is the same and nothing is counted.
+    def counted(row: Decline | ScreenOut) -> None:
+        """Store someone who does not take part, under the same per-address limit as
+        enrolments: a script cannot inflate the dashboard's counts. Over it, the page is
+        the same and nothing is counted."""
         if enrolment_allowed(session, client, settings.enrol_max_per_client, window):
             record_enrolment(session, client)
-            session.add(Decline(study_id=study.id))
+            session.add(row)
         session.commit()
+
+    if decision == "decline":
+        counted(Decline(study_id=study.id))
         return render(request, "declined.html", study=study, config=config)
     if decision != "agree":
         raise HTTPException(400, "Please choose whether you agree to take part.")
     if study.status != StudyStatus.OPEN:
         return render(request, "closed.html", 503, study=study)
     shortfall = config.device_shortfall(_reported_int(form.get("video_px")), form.get("pointer"))
-    if shortfall is not None:
-        # stored before the page sends them on; counted under the enrolment limit, as a
-        # decline is, so that a script cannot inflate the dashboard's count
-        if enrolment_allowed(session, client, settings.enrol_max_per_client, window):
-            record_enrolment(session, client)
-            session.add(ScreenOut(study_id=study.id, reason=shortfall))
-        session.commit()
+    if shortfall is not None:  # stored before the page sends them on
+        counted(ScreenOut(study_id=study.id, reason=shortfall))
         return render(request, "screened_out.html", study=study, config=config,
                       reason=shortfall)
     if participant_from_cookie(request, session, study) is not None:
@@ -282,9 +281,9 @@ def step(request: Request, session: SessionDep, current: ParticipantDep) -> Resp
                   view={"key": item.key, "video": f"/v/{item.key}", "width": clip.width,
                         "height": clip.height, "goals": clip.goals_px,
                         "min_stroke_px": config.min_stroke_px,
-                        "practice": item.kind == ItemKind.PRACTICE,
+                        "practice": practice,
                         # the answer only ever for a practice clip, shown after the guess
-                        **({"answer": clip.true_goal} if item.kind == ItemKind.PRACTICE else {}),
+                        **({"answer": clip.true_goal} if practice else {}),
                         "next": f"/s/{study.name}/step"})
 
 
