@@ -92,6 +92,10 @@ class Participant(Base):
     demographics: Mapped[dict | None] = mapped_column(JSON, nullable=True)
     position: Mapped[int] = mapped_column(Integer, default=0)
     pilot: Mapped[bool] = mapped_column(Boolean, default=False)
+    #: Answered the study's attention checks otherwise than instructed (by its rule): set
+    #: when the questionnaire holding the deciding check is stored.
+    failed_attention: Mapped[bool] = mapped_column(Boolean, default=False,
+                                                   server_default=sa_false())
     created_at: Mapped[dt.datetime] = mapped_column(DateTime(timezone=True), default=now)
     last_seen_at: Mapped[dt.datetime] = mapped_column(DateTime(timezone=True), default=now)
     completed_at: Mapped[dt.datetime | None] = mapped_column(DateTime(timezone=True), nullable=True)

@@ -10,7 +10,8 @@ control steps instead of video frames), and runs `legible evaluate`'s code on
 mean trajectory and time ratio and the share of correct final guesses) and one per pair of
 a legible method against FastApp and against the baseline (per observer: the difference
 of the mean trajectory ratio, the one-sided Wilcoxon rank-sum p that it is higher, and the
-effect size r = z / √N; the path ratio as a multiple of FastApp's).
+effect size r = z / √N; the path ratio as a multiple of FastApp's), then all of them as
+one object, kept in results/benchmarks/legibility_SEED.json (the README's tables of it).
 
     python benchmarks/legibility.py --run fastapp=policies/fastapp --run effdist=policies/effdist \
         --run trajdist=policies/trajdist [--seed 2027] [--per-category 30] [--episodes 1000]
@@ -27,6 +28,7 @@ import math
 from pathlib import Path
 
 import pandas as pd
+from record import emit  # benchmarks/record.py
 from scipy import stats
 
 from study.analysis.legibility import episode_track, observer_measures
@@ -70,7 +72,7 @@ def main() -> None:
     predictor = args.predictor or (str(runs["trajdist"]) if "trajdist" in runs else None)
     observers = [o for o in OBSERVERS if o != "seq2seq" or predictor]
 
-    measures, summaries = [], {}
+    measures, summaries, lines = [], {}, []
     for source in _sources(runs):
         episodes, skipped = select(source, env, args.seed, args.per_category)
         tracks = [episode_track(e, source.method, env.physics.control_period) for e in episodes]
@@ -101,6 +103,7 @@ def main() -> None:
                               "time_ratio": float(o.time_ratio.mean()),
                               "correct": float(o.correct.mean())}
         print(json.dumps(line), flush=True)
+        lines.append(line)
 
     legible = [m for m in runs if m != "fastapp"]
     against = [m for m in ("fastapp", BASELINE) if m in summaries]
@@ -121,6 +124,12 @@ def main() -> None:
                 "time_ratio_diff": float(x.time_ratio.mean() - y.time_ratio.mean()),
                 **one_sided(x.trajectory_ratio, y.trajectory_ratio)}
         print(json.dumps(line), flush=True)
+        lines.append(line)
+    emit({"benchmark": "legibility", "seed": args.seed, "per_category": args.per_category,
+          "episodes": args.episodes, "runs": {m: str(r) for m, r in runs.items()},
+          "methods": {x["method"]: x for x in lines if "method" in x},
+          "pairs": {x["pair"]: x for x in lines if "pair" in x}},
+         name=f"legibility_{args.seed}")
 
 
 if __name__ == "__main__":

@@ -49,7 +49,8 @@ def main() -> None:
     emit({"benchmark": "reproduce", "run": "full" if args.full else "small",
                       "workers": args.workers, "stage_seconds": stages,
                       "total_s": round(total, 1), "target_s": target,
-                      "ratio_to_target": round(total / target, 3)})
+                      "ratio_to_target": round(total / target, 3)},
+         name="reproduce_full" if args.full else "reproduce_small")
 
 
 if __name__ == "__main__":

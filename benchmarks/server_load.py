@@ -214,7 +214,8 @@ def main() -> None:
     args = parser.parse_args()
     tmp = Path(tempfile.mkdtemp(prefix="legible-bench-"))
     with bench_database(tmp, args.postgres) as db_url:
-        emit(asyncio.run(run_load(args, tmp, db_url)))
+        result = asyncio.run(run_load(args, tmp, db_url))
+    emit(result, name=f"server_load_{result['database']}_w{args.workers}")
 
 
 if __name__ == "__main__":

@@ -25,6 +25,9 @@ PARTICIPANT_COLUMNS = [
     "video_display",
 ]
 
+#: One row per answer to an attention check (the study's attention_checks).
+ATTENTION_COLUMNS = ["participant", "block", "check", "instructed", "answer", "passed"]
+
 #: Table I: item number → scale.
 LIKERT_SCALES = {1: "legibility", 2: "legibility", 3: "learnability", 4: "learnability",
                  5: "naturalness", 6: "naturalness"}
@@ -50,7 +53,8 @@ SUBMISSION_COLUMNS = ["recruitment_id", "participant", "outcome"]
 #: The tidy files by name, and each column's meaning (written as codebook.json beside
 #: every export): declared with the columns, so a new column gets its entry here too.
 KINDS = {"responses": RESPONSE_COLUMNS, "strokes": STROKE_COLUMNS, "likert": LIKERT_COLUMNS,
-         "points": POINT_COLUMNS, "participants": PARTICIPANT_COLUMNS}
+         "points": POINT_COLUMNS, "participants": PARTICIPANT_COLUMNS,
+         "attention": ATTENTION_COLUMNS}
 
 CODEBOOK = {
     "responses": {
@@ -71,8 +75,10 @@ CODEBOOK = {
         "time_ratio": "min(t_c, D) / D (both in motion time)",
         "trajectory_ratio": "1 - L(min(t_c, D)) / L(D), L the cumulative path length",
         "effective": "true for a completed view with a correct final guess",
-        "exclusion_reason": "why a response is not effective: interrupted, backdated (a stroke "
-                            "claimed a video time the server's clock rules out, see "
+        "exclusion_reason": "why a response is not effective: failed_attention (the participant "
+                            "failed the study's attention checks by its attention_rule; their "
+                            "Likert answers are left out too), interrupted, backdated (a "
+                            "stroke claimed a video time the server's clock rules out, see "
                             "server_lag_s), no_guess, incorrect",
     },
     "strokes": {
@@ -121,7 +127,9 @@ CODEBOOK = {
         "latin_square_row": "row of the balanced Latin square (0-based; the method order); "
                             "blank until the first study clip",
         "status": "consented, in_progress or completed",
-        "outcome": "completed, in_progress, or dropped (idle past the study's dropout_minutes)",
+        "outcome": "completed, failed_attention (finished, but failed the study's attention "
+                   "checks by its attention_rule), in_progress, or dropped (idle past the "
+                   "study's dropout_minutes)",
         "started_at": "consent time, ISO 8601 UTC (server clock)",
         "ended_at": "completion time, ISO 8601 UTC (server clock; blank: not finished)",
         "session_s": "ended_at minus started_at, seconds (server clock; blank: not finished)",
@@ -143,7 +151,16 @@ CODEBOOK = {
                           "as the link gave it, trimmed and, where case-insensitive, "
                           "case-folded; blank for a plain link",
         "participant": "pseudonymous participant code (as in the tidy files)",
-        "outcome": "completed, in_progress or dropped (as in participants.csv)",
+        "outcome": "completed, failed_attention, in_progress or dropped (as in "
+                   "participants.csv)",
+    },
+    "attention": {
+        "participant": "pseudonymous participant code",
+        "block": "the block whose questionnaire held the check",
+        "check": "the check's number in the study's attention_checks (1 = first)",
+        "instructed": "the answer the check's text asked for",
+        "answer": "the answer given",
+        "passed": "true when the answer is the instructed one",
     },
     "notes": "UTF-8, header row; times in seconds of motion time (video time minus the "
              "clip's motion_start_s) unless a column says video time. Practice views and "

@@ -1,7 +1,8 @@
 """The method registry: a study's methods, each declared once.
 
 A method is what produced a clip: a legibility reward that a residual policy is trained
-with (the paper's FastApp, EffDist, TrajDist), or, later, a planner. Everything that differs
+with (the paper's FastApp, EffDist, TrajDist), or a planner that needs no training (Dragan
+& Srinivasa's legible trajectory optimisation, `dragan`). Everything that differs
 between methods is declared here, in one `MethodSpec`, and read everywhere else: the env's
 reward (training/env.py), ω in every run's config (training/config.py), whether the env runs
 the predictor's decoder, the training recipe (legible/policies.py, the Makefile, the
@@ -26,7 +27,7 @@ from importlib.metadata import entry_points
 from typing import Any
 
 __all__ = ["CONTROL", "MethodError", "MethodSpec", "adopt", "default_methods", "display_name",
-           "extras", "get", "names", "order", "paper_methods", "register", "resolve",
+           "extras", "get", "names", "order", "paper_methods", "planner_methods", "register", "resolve",
            "trained_methods", "unregister"]
 
 #: The method every other is compared with (Tables II–III, H1, the sweep's differences),
@@ -61,10 +62,17 @@ class MethodSpec:
     paper: bool = False
     #: In the commands' default set (`--methods`, the demo, reproduce, `make policies`).
     default: bool = True
+    #: A method that is not trained (a planner): an entry point ("module:function") or a
+    #: callable that makes its clip source, `factory(method_name, **settings)` returning a
+    #: `training.sources.Source` (the settings are its config's fields).
+    source: str | Callable[..., Any] | None = None
 
     def __post_init__(self) -> None:
         if not self.name or not self.name.isidentifier() or self.name != self.name.lower():
             raise MethodError(f"a method name is a lower-case identifier, not {self.name!r}")
+        if (self.reward is None) == (self.source is None):
+            raise MethodError(f"method {self.name!r} needs a reward (a trained policy) or a "
+                              "source (a planner), not both or neither")
 
     @property
     def trained(self) -> bool:
@@ -82,6 +90,9 @@ _BUILTIN = (
     MethodSpec("trajdist", "TrajDist", "training.rewards:traj_dist_step", omega=30.0,
                needs_predictions=True, recipe={"iterations": 5, "shield_lookahead": 1.2},
                paper=True),
+    # Dragan & Srinivasa's legible trajectory optimisation (RSS 2013): the field's classic,
+    # planned per scenario, not learned; not in the paper, so not in the default set.
+    MethodSpec("dragan", "Dragan", source="training.dragan:dragan_source", default=False),
 )
 _REGISTRY: dict[str, MethodSpec] = {m.name: m for m in _BUILTIN}
 _plugins_loaded = False
@@ -128,6 +139,11 @@ def names() -> tuple[str, ...]:
     """Every registered method, the paper's first, in the paper's order."""
     _load_plugins()
     return tuple(_REGISTRY)
+
+
+def planner_methods() -> tuple[str, ...]:
+    """The methods that are planners (a clip source without a trained run)."""
+    return tuple(n for n in names() if not _REGISTRY[n].trained)
 
 
 def trained_methods() -> tuple[str, ...]:
@@ -178,7 +194,8 @@ def adopt(specs: Iterable[MethodSpec]) -> None:
 def resolve(target: str | Callable[..., Any] | None) -> Callable[..., Any]:
     """An entry point "module:attribute" → the attribute (a callable passes through)."""
     if target is None:
-        raise MethodError("this method has no reward: it is not trained")
+        raise MethodError("this method has no such entry point (a planner has no reward, "
+                          "a trained method no source)")
     if callable(target):
         return target
     module, _, attribute = target.partition(":")

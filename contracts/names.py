@@ -13,6 +13,12 @@ Category = Literal["same_side", "different_side", "middle"]
 #: The machine observers (study/analysis/observers.py) that play a person watching a clip.
 OBSERVERS: tuple[str, ...] = ("nearest", "bayes", "seq2seq")
 
+#: The goal-inference rationality β (1/m) of the `bayes` observer, the motion-legibility
+#: measure and the `dragan` planner unless one sets its own (training/goal_inference.py):
+#: how sharply a path's extra length tells the goals apart. One default, so that the
+#: planner optimises the legibility the observers measure.
+OBSERVER_BETA = 10.0
+
 #: The method name of practice clips (`legible render`'s practice sets): a practice set is
 #: a study's practice, never one of its methods.
 PRACTICE = "practice"

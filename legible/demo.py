@@ -23,7 +23,8 @@ from app.db import session_factory, upgrade
 from app.models import AdminUser, Study
 from app.services.accounts import create_user, reset_password
 from app.services.studies import create_study
-from legible.policies import BUNDLED, missing, policy_sources, trained_defaults
+from contracts import methods as registry
+from legible.policies import BUNDLED, missing, policy_sources
 from study.protocol import StudyConfig
 
 ADMIN_USER = "admin"
@@ -38,13 +39,15 @@ DEMO = {
 }
 
 
-def demo_sources(warn=lambda text: None) -> list:
-    """The bundled policy of every default method that has one; the scripted controller
-    when none has. `warn` is told which methods are left out, and why."""
+def demo_sources(methods: tuple[str, ...] | None = None, warn=lambda text: None) -> list:
+    """Every method's source (the default methods unless named): a trained one's bundled
+    policy where it has one, a planner's own; the scripted controller when none is left.
+    `warn` is told which methods are left out, and why."""
     from training.sources import scripted_source
 
-    absent = missing(BUNDLED)
-    present = [m for m in trained_defaults() if m not in absent]
+    methods = methods or registry.default_methods()
+    absent = missing(BUNDLED, methods)
+    present = [m for m in methods if m not in absent]
     if absent:
         warn(f"no bundled policy for {', '.join(absent)} in {BUNDLED} (train one: README "
              f"\"Bundled policies\"); " + ("the demo shows the others" if present else
@@ -75,25 +78,38 @@ def demo_admin(url: str, data: Path) -> tuple[str, str]:
     return ADMIN_USER, password
 
 
-def prepare_demo(data_dir: str | Path, progress: bool = False,
-                 warn=lambda text: None) -> tuple[str, tuple[str, str]]:
+class DemoError(RuntimeError):
+    """A demo folder set up otherwise than asked."""
+
+
+def prepare_demo(data_dir: str | Path, progress: bool = False, warn=lambda text: None,
+                 methods: tuple[str, ...] | None = None) -> tuple[str, tuple[str, str]]:
     """Render the demo clips (once), migrate the database, create the study and the admin;
-    returns the database URL and the admin's (name, password). Call
-    `training.video.select_gl_backend` first, before anything imports mujoco."""
+    returns the database URL and the admin's (name, password). `methods`: the study's
+    (default: the registry's default set). Call `training.video.select_gl_backend` first,
+    before anything imports mujoco."""
     from training.clips import build_clip_set, build_practice_set
 
     data = Path(data_dir)
     clips = data / "clips"
-    sources = demo_sources(warn)
+    sources = demo_sources(methods, warn)
+    methods = tuple(s.method for s in sources)  # blinded labels drawn at random, stored
+    url = f"sqlite:///{(data / 'demo.db').resolve()}"
+    if (data / "demo.db").exists():
+        upgrade(url)
+        with session_factory(url)() as session:
+            study = session.scalar(select(Study).where(Study.name == "demo"))
+            if study is not None and tuple(study.definition.methods) != methods:
+                raise DemoError(f"{data} holds a demo of {', '.join(study.definition.methods)};"
+                                f" for {', '.join(methods)} give another --data")
     bar = tqdm if progress else None
     build_clip_set(sources, "demo", clips, per_category=scenes_per_category(len(sources)),
                    seed=0, workers=2, progress=bar)
     build_practice_set(clips, seed=1000, progress=bar)
-    url = f"sqlite:///{(data / 'demo.db').resolve()}"
     upgrade(url)
-    methods = [s.method for s in sources]  # blinded labels drawn at random, stored
     with session_factory(url)() as session:
         if session.scalar(select(Study).where(Study.name == "demo")) is None:
-            create_study(session, StudyConfig.model_validate({**DEMO, "methods": methods}), clips)
+            create_study(session, StudyConfig.model_validate({**DEMO, "methods": list(methods)}),
+                         clips)
             session.commit()
     return url, demo_admin(url, data)

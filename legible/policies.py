@@ -28,9 +28,11 @@ def method_recipe(names: tuple[str, ...] | None = None) -> dict[str, dict[str, A
             if methods.get(m).trained}
 
 
-def missing(root: Path) -> list[str]:
-    """The default methods without a trained run in `root`."""
-    return [m for m in trained_defaults() if not (root / m / "config.json").exists()]
+def missing(root: Path, names: tuple[str, ...] | None = None) -> list[str]:
+    """The trained methods among `names` (default: the default ones) without a run in
+    `root` (a planner needs none)."""
+    wanted = [m for m in (names or trained_defaults()) if methods.get(m).trained]
+    return [m for m in wanted if not (root / m / "config.json").exists()]
 
 
 def trained_defaults() -> tuple[str, ...]:
@@ -39,7 +41,14 @@ def trained_defaults() -> tuple[str, ...]:
 
 
 def policy_sources(root: Path, names: tuple[str, ...] | None = None) -> list:
-    """One clip source per method (the trained defaults unless named), from root/<method>."""
+    """One clip source per method (the trained defaults unless named): a trained method's
+    run from root/<method>, a planner's from its registered factory (no run needed)."""
     from training.run_dir import run_source
 
-    return [run_source(root / m, m) for m in (names or trained_defaults())]
+    return [run_source(root / m, m) if methods.get(m).trained else planner_source(m)
+            for m in (names or trained_defaults())]
+
+
+def planner_source(method: str, **settings: Any):
+    """A planner method's clip source, its config's fields set by `settings`."""
+    return methods.resolve(methods.get(method).source)(method, **settings)

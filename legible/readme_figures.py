@@ -25,6 +25,7 @@ from pathlib import Path
 import pandas as pd
 
 from contracts import methods as registry
+from study.analysis.report import markdown_table
 
 ROOT = Path(__file__).resolve().parent.parent
 README = ROOT / "README.md"
@@ -57,14 +58,16 @@ def policies_table() -> str:
     rows = [(registry.display_name(m), _json(POLICIES / m / "evaluation.json"))
             for m in registry.default_methods() if (POLICIES / m / "evaluation.json").exists()]
     rows.append(("scripted reach (the base)", _json(RESULTS / "scripted_evaluation.json")))
-    lines = ["| policy | success | collisions | timeouts | duration (s) | path / start–goal |",
-             "|---|---|---|---|---|---|"]
-    for name, e in rows:
-        lines.append(f"| {name} | {_pct(e['success_rate'])} | {_pct(e['collision_rate'])} | "
-                     f"{_pct(e['timeout_rate'])} | {e['duration_s_mean']:.2f} ± "
-                     f"{e['duration_s_sd']:.2f} | {e['length_ratio_mean']:.3f} ± "
-                     f"{e['length_ratio_sd']:.3f} |")
-    return "\n".join(lines) + "\n"
+    return _markdown([{
+        "policy": name, "success": _pct(e["success_rate"]),
+        "collisions": _pct(e["collision_rate"]), "timeouts": _pct(e["timeout_rate"]),
+        "duration (s)": f"{e['duration_s_mean']:.2f} ± {e['duration_s_sd']:.2f}",
+        "path / start–goal": f"{e['length_ratio_mean']:.3f} ± {e['length_ratio_sd']:.3f}"}
+        for name, e in rows])
+
+
+def _markdown(rows: list[dict]) -> str:
+    return markdown_table(pd.DataFrame(rows)) + "\n"
 
 
 @cache
@@ -72,26 +75,97 @@ def _trials() -> pd.DataFrame:
     return pd.read_csv(SWEEP / "trials.csv")
 
 
+def _p(p: float) -> str:
+    return "p < 0.001" if p < 0.001 else f"p = {p:.3f}"
+
+
 def sweep_table() -> str:
     """Every finished trial of the bundled sweep (its trials.csv, as `legible sweep` wrote
     it)."""
-    lines = ["| trial | success | collisions (101 / 102) | path ×FastApp | Bayes trajectory "
-             "ratio | − FastApp (one-sided p) | Dragan's L | targets |",
-             "|---|---|---|---|---|---|---|---|"]
+    rows = []
     for t in _trials().itertuples():
         by_seed = " / ".join(f"{100 * float(x):.1f}" for x in str(t.collision_by_seed).split(" / "))
-        if t.vs == "scripted":
-            path, diff = "–", f"{t.trajectory_diff:+.3f} vs scripted"
-        else:
-            p = "p < 0.001" if t.p < 0.001 else f"p = {t.p:.3f}"
-            path, diff = f"{t.path_x:.2f}", f"{t.trajectory_diff:+.3f} ({p})"
-        lines.append(f"| {t.trial} | {_pct(t.success_rate)} | {_pct(t.collision_rate)} "
-                     f"({by_seed}) | {path} | {t.trajectory_ratio:.3f} | {diff} | "
-                     f"{t.motion_legibility:.3f} | {'met' if t.meets else 'missed'} |")
-    return "\n".join(lines) + "\n"
+        scripted = t.vs == "scripted"
+        rows.append({
+            "trial": t.trial, "success": _pct(t.success_rate),
+            "collisions (101 / 102)": f"{_pct(t.collision_rate)} ({by_seed})",
+            "path ×FastApp": "–" if scripted else f"{t.path_x:.2f}",
+            "Bayes trajectory ratio": f"{t.trajectory_ratio:.3f}",
+            "− FastApp (one-sided p)": (f"{t.trajectory_diff:+.3f} vs scripted" if scripted
+                                        else f"{t.trajectory_diff:+.3f} ({_p(t.p)})"),
+            "Dragan's L": f"{t.motion_legibility:.3f}",
+            "targets": "met" if t.meets else "missed"})
+    return _markdown(rows)
 
 
-TABLES: dict[str, Callable[[], str]] = {"policies": policies_table, "sweep": sweep_table}
+def legibility_table(seed: int) -> Callable[[], str]:
+    """`benchmarks/legibility.py --seed SEED` on the bundled policies: per method the study
+    test set's path ratio, the Bayes observer's ratios, and against FastApp the difference
+    with its one-sided p for the Bayes and the seq2seq observer."""
+    def table() -> str:
+        bench = _json(RESULTS / "benchmarks" / f"legibility_{seed}.json")
+        fastapp = bench["methods"].get("fastapp")
+        rows = []
+        for method, m in bench["methods"].items():
+            pair = bench["pairs"].get(f"{method}-fastapp")
+            name = "scripted reach" if method == "scripted" else registry.display_name(method)
+            path = f"{m['path_ratio']:.3f}"
+            if pair:
+                path += f" (×{m['path_ratio'] / fastapp['path_ratio']:.2f})"
+            rows.append({
+                f"seed {seed}": name, "path / start–goal": path,
+                "Bayes trajectory ratio": f"{m['bayes']['trajectory_ratio']:.3f}",
+                "Bayes time ratio": f"{m['bayes']['time_ratio']:.3f}",
+                "− FastApp (p)": _diff(pair, "bayes"),
+                "seq2seq observer − FastApp (p)": _diff(pair, "seq2seq"),
+                "render skips": _pct(m["skip_rate"])})
+        return _markdown(rows)
+    return table
+
+
+def dragan_table() -> str:
+    """`benchmarks/dragan.py`: the planner per trust region κ beside the bundled policies on
+    one study test set."""
+    bench = _json(RESULTS / "benchmarks" / "dragan.json")
+    rows = []
+    for key, r in bench["rows"].items():
+        planner = key.startswith("kappa_")
+        name = (f"Dragan, κ = {r['kappa']:g}" + (" (default)" if r["default"] else "")
+                if planner else registry.display_name(key))
+        diff = ""
+        if planner:
+            p = r["vs_fastapp"]["p_one_sided"]
+            diff = f"{r['trajectory_diff']:+.3f} ({'< 0.001' if p < 0.001 else f'{p:.3f}'})"
+        outcomes = (f"{_pct(r['success_rate'])} / {_pct(r['collision_rate'])} "
+                    f"({r['episodes']:,})" if "episodes" in r else "")
+        rows.append({
+            "method": name, "Dragan's L": f"{r['motion_legibility']:.3f}",
+            "Bayes trajectory ratio": f"{r['trajectory_ratio']:.3f}",
+            "− FastApp (p)": diff, "time ratio": f"{r['time_ratio']:.3f}",
+            "path / start–goal": f"{r['path_ratio']:.3f}",
+            "duration (s)": f"{r['duration_s']:.1f}",
+            "success / collisions (scenarios)": outcomes,
+            "C / C₀ executed: median (max)": (f"{r['executed_cost_ratio_median']:.2f} "
+                                              f"({r['executed_cost_ratio_max']:.2f})"
+                                              if planner else ""),
+            "bend kept": f"{r['bend_kept_mean']:.2f}" if planner else "",
+            "plan (s): mean (max)": (f"{r['plan_s_mean']:.2f} ({r['plan_s_max']:.2f})"
+                                     if planner else "")})
+    return _markdown(rows)
+
+
+def _diff(pair: dict | None, observer: str) -> str:
+    if not pair or observer not in pair:
+        return ""
+    o = pair[observer]
+    p = o["p_one_sided"]
+    return f"{o['trajectory_ratio_diff']:+.3f} ({'< 0.001' if p < 0.001 else f'{p:.3f}'})"
+
+
+TABLES: dict[str, Callable[[], str]] = {
+    "policies": policies_table, "sweep": sweep_table,
+    "legibility_4242": legibility_table(4242), "legibility_2027": legibility_table(2027),
+    "dragan": dragan_table}
 
 
 # -- figures in the prose ------------------------------------------------------------------

@@ -59,14 +59,15 @@ FIG6_TRIES = 10
 STAGES = ("policies", "evaluate", "clips", "study", "bots", "analysis")
 
 
-def _evaluate(run: Path, episodes: int, position: int, progress: bool) -> dict:
-    """`legible evaluate RUN` without writing into RUN (a worker process's job)."""
+def _evaluate(source, episodes: int, position: int, progress: bool) -> dict:
+    """`legible evaluate` of one method's source without writing into its run (a worker
+    process's job)."""
     from training.evaluate import evaluate
-    from training.policy import TrainedPolicy
+    from training.sources import source_env
 
-    agent = TrainedPolicy(run)
-    summary, _ = evaluate(agent, agent.config, episodes, EVALUATION_SEED, progress,
-                          label=f"evaluate {run.name}", position=position)
+    agent = source.make_controller()
+    summary, _ = evaluate(agent, source_env(agent), episodes, EVALUATION_SEED, progress,
+                          label=f"evaluate {source.method}", position=position)
     return summary
 
 
@@ -101,8 +102,7 @@ class ReproduceConfig:
         if registry.CONTROL not in self.methods:
             raise ReproduceError(f"--methods must include {registry.CONTROL}, the reference")
         for method in self.methods:
-            if not registry.get(method).trained:
-                raise ReproduceError(f"{method} is not a trained method")
+            registry.get(method)  # an unknown name is refused, with the known ones
         if self.per_category < len(self.methods):
             raise ReproduceError(f"--per-category must be at least {len(self.methods)}: a session "
                                  "shows no scene twice, so each block needs scenes of its own")
@@ -188,12 +188,20 @@ class Reproduction:
                 self.check_policies()
         return self.report()
 
+    @property
+    def trained(self) -> tuple[str, ...]:
+        """The methods that are trained policies (a planner has no run to train or load)."""
+        return tuple(m for m in self.config.methods if registry.get(m).trained)
+
+    def sources(self) -> list:
+        """Every method's clip source: a trained one's run in runs/, a planner's own."""
+        return policy_sources(self.runs, self.config.methods)
+
     def check_policies(self) -> None:
         """Every later stage rests on the policies: a folder made with others is refused
-        (its evaluations, clips and bots would silently mix two sets)."""
-        from training.run_dir import run_identity
-
-        runs = {m: run_identity(self.runs / m) for m in self.config.methods}
+        (its evaluations, clips and bots would silently mix two sets). A planner's
+        identity names its settings."""
+        runs = {s.method: s.identity for s in self.sources()}
         if self.state.setdefault("policies", runs) != runs:
             raise ReproduceError(f"{self.out} was made with other policies than "
                                  f"{self.runs}; reproduce into another --out")
@@ -201,7 +209,7 @@ class Reproduction:
 
     def policies(self) -> None:
         if not self.config.train:
-            absent = [m for m in missing(BUNDLED) if m in self.config.methods]
+            absent = [m for m in missing(BUNDLED) if m in self.trained]
             if absent:
                 raise ReproduceError(f"no bundled policy for {', '.join(absent)} in {BUNDLED};"
                                      " retrain with --train")
@@ -209,10 +217,10 @@ class Reproduction:
         from legible.sweep import SweepSpec, run_sweep
         from legible.sweep_report import bundle, write_report
 
-        spec = SweepSpec(methods=self.config.methods,
+        spec = SweepSpec(methods=self.trained,
                          seeds=tuple(range(1, self.config.seeds + 1)),
                          recipe=dict(BUNDLED_RECIPE),
-                         method_recipe=method_recipe(self.config.methods),
+                         method_recipe=method_recipe(self.trained),
                          episodes=max(1, self.config.episodes // 2),
                          per_category=self.config.per_category)
         errors = run_sweep(self.sweep, spec, max_cpus=self.config.workers,
@@ -252,9 +260,10 @@ class Reproduction:
         todo = [m for m in self.config.methods if not done(folder / f"{m}.json")]
         if not todo:
             return
+        sources = {s.method: s for s in self.sources()}
         with ProcessPoolExecutor(min(len(todo), self.config.workers),
                                  mp_context=multiprocessing.get_context("spawn")) as pool:
-            jobs = {m: pool.submit(_evaluate, self.runs / m, self.config.episodes, k,
+            jobs = {m: pool.submit(_evaluate, sources[m], self.config.episodes, k,
                                    self.config.progress) for k, m in enumerate(todo)}
             for method, job in jobs.items():
                 (folder / f"{method}.json").write_text(
@@ -264,7 +273,7 @@ class Reproduction:
         from training.clips import build_clip_set, build_practice_set
 
         bar = tqdm if self.config.progress else None
-        build_clip_set(policy_sources(self.runs, self.config.methods),
+        build_clip_set(self.sources(),
                        "study", self.clips, per_category=self.config.per_category, seed=seed,
                        workers=self.config.workers, progress=bar)
         build_practice_set(self.clips, seed + PRACTICE_SEED_OFFSET, progress=bar)
@@ -302,8 +311,8 @@ class Reproduction:
     def _predictor_run(self) -> Path:
         """The run whose motion predictor the seq2seq observer uses: that of a method whose
         reward reads the forecast (TrajDist), which trained it hardest; else the first's."""
-        reads = [m for m in self.config.methods if registry.get(m).needs_predictions]
-        return self.runs / (reads or list(self.config.methods))[0]
+        reads = [m for m in self.trained if registry.get(m).needs_predictions]
+        return self.runs / (reads or list(self.trained))[0]
 
     def bots(self) -> None:
         import asyncio
@@ -387,20 +396,19 @@ class Reproduction:
                        likert if len(likert) else None)
 
     def figures(self) -> None:
-        """Fig. 6 (the three policies on one evaluation scenario per category) and Fig. 7
+        """Fig. 6 (every method on one evaluation scenario per category) and Fig. 7
         (each policy's training curves, as `legible train` drew them)."""
+        from training.config import EnvConfig
         from training.plots import fig6
-        from training.policy import TrainedPolicy
         from training.scenarios import scenario
 
         folder = self.out / "figures"
         folder.mkdir(exist_ok=True)
-        agents = [TrainedPolicy(self.runs / m) for m in self.config.methods]
         for category in CATEGORIES:
             path = folder / f"fig6_{category}.png"
             if not path.exists():
-                fig6(agents, (scenario(EVALUATION_SEED, category, index, agents[0].config)
-                              for index in range(FIG6_TRIES)), path)
+                fig6(self.sources(), (scenario(EVALUATION_SEED, category, index, EnvConfig())
+                                      for index in range(FIG6_TRIES)), path)
         for method in self.config.methods:
             curves = self.runs / method / "training.png"
             if curves.exists():
@@ -438,4 +446,8 @@ class Reproduction:
                 for o in self.config.observers
                 for m in ("trajectory_ratio", "time_ratio", "legibility")
                 if (self.out / "analysis" / o / f"box_{m}.png").exists()]}
-        return write(Run(facts, evaluations, analyses, power, figures), self.out)
+        from study.analysis.manifest import load_clips
+        from study.reproduction import motion_rows
+
+        motions = motion_rows(load_clips(self.clips / "study").values())
+        return write(Run(facts, evaluations, analyses, power, figures, motions), self.out)

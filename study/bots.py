@@ -228,12 +228,21 @@ async def run_bot(client: httpx.AsyncClient, study: str, bot: _Bot, library: Cli
             r = await client.get(view["next"])
         elif page["page"] == "likert":
             answers = likert_answers(block, bot.rng, page["scales"], page["points"])
+            answers |= attention_answers(page.get("attention", []), bot, page["points"])
             r = await client.post(f"/s/{study}/likert", data={"key": page["key"], **answers})
             block = []
         else:
             raise SimulationError(f"{name}: unexpected page ({r.status_code}): {r.text[:200]}")
     return BotResult(name, bot.observer, views, strokes, time.perf_counter() - began,
                      finished=True)
+
+
+def attention_answers(checks: list[dict], bot: _Bot, points: int) -> dict[str, int]:
+    """The questionnaire's attention checks (their question and the answer their text asks
+    for, from the page's data): a careful bot gives the instructed answer, a careless one
+    any answer on the scale, as a person not reading would."""
+    return {f"q{c['question']}": (int(bot.rng.integers(1, points + 1)) if bot.careless
+                                  else int(c["instructed"])) for c in checks}
 
 
 def _straightness(track: ClipTrack) -> float:

@@ -7,6 +7,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from contracts.names import OBSERVER_BETA
+
 #: The significance level of every test the analysis reports (Tables III, H1/H2, power).
 ALPHA = 0.05
 
@@ -14,7 +16,7 @@ ALPHA = 0.05
 @dataclass(frozen=True)
 class ObserverConfig:
     reaction_delay_s: float = 0.3
-    beta: float = 10.0  # rationality (1/m): how sharply path length tells goals apart
+    beta: float = OBSERVER_BETA  # rationality (1/m): contracts/names.py
     threshold: float = 0.6  # bayes: the probability at which it commits to a guess
     #: seq2seq: a training run directory (its latest predictor) or a predictor.pt file.
     predictor: str | None = None

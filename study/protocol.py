@@ -70,6 +70,19 @@ def estimated_minutes(clips: int, blocks: int, mean_clip_s: float) -> int:
     return int(-(-seconds // 300) * 5)
 
 
+class AttentionCheck(BaseModel):
+    """An instructed-response item (Prolific's rule for attention checks: an explicit
+    instruction, not a trick): a row of one block's questionnaire that tells the
+    participant which answer to give."""
+
+    #: The row's text, e.g. "To show that you read this, please choose 1 here."
+    text: str = Field(min_length=10, max_length=500)
+    #: The point (1..likert_points) the text asks for.
+    answer: int = Field(ge=1)
+    #: The block (1-based) whose questionnaire holds it.
+    block: int = Field(1, ge=1)
+
+
 class StudyConfig(BaseModel):
     """A study definition (`legible study create study.toml`)."""
 
@@ -96,6 +109,15 @@ class StudyConfig(BaseModel):
     likert_items: list[str] = list(TABLE_I)
     likert_scales: list[str] = [LIKERT_SCALES[k] for k in sorted(LIKERT_SCALES)]
     likert_points: int = Field(5, ge=2, le=11)
+    #: Attention checks in the questionnaires (none by default). A participant fails when
+    #: `attention_rule` says so: "any" check answered otherwise than instructed, or "all" of
+    #: them. One who fails is sent on with `failed_attention_code` (and its redirect) when
+    #: one is given, is exported with the outcome "failed_attention", and is left out of
+    #: the analysis (its report says how many, and by which rule).
+    attention_checks: list[AttentionCheck] = []
+    attention_rule: Literal["any", "all"] = "any"
+    failed_attention_code: str | None = Field(None, max_length=100)
+    failed_attention_redirect_url: str | None = None
     completion_code: str | None = None
     redirect_url: str | None = None
     #: What someone who declines consent is given, so a recruitment platform's submission
@@ -157,7 +179,8 @@ class StudyConfig(BaseModel):
         rest = {k: v for k, v in data.items() if k != "methods"}
         return {**rest, "labels": {m: f"Robot {chr(65 + k)}" for m, k in zip(methods, order)}}
 
-    @field_validator("redirect_url", "no_consent_redirect_url", "screened_out_redirect_url")
+    @field_validator("redirect_url", "no_consent_redirect_url", "screened_out_redirect_url",
+                     "failed_attention_redirect_url")
     @classmethod
     def _web_address(cls, url: str | None) -> str | None:
         """Only http(s): the end pages send the browser there (a `javascript:` address
@@ -178,6 +201,13 @@ class StudyConfig(BaseModel):
         if unknown:
             raise ValueError(f"likert_scales: {', '.join(unknown)} is not a Table II scale "
                              f"({', '.join(SUBJECTIVE)})")
+        for k, check in enumerate(self.attention_checks, start=1):
+            if check.answer > self.likert_points:
+                raise ValueError(f"attention check {k} asks for {check.answer}, beyond the "
+                                 f"1-{self.likert_points} scale")
+            if check.block > len(self.labels):
+                raise ValueError(f"attention check {k} is in block {check.block}; the study "
+                                 f"has {len(self.labels)} blocks")
         return self
 
     def device_shortfall(self, video_px: int | None, pointer: str | None) -> str | None:
@@ -191,8 +221,33 @@ class StudyConfig(BaseModel):
 
     @property
     def likert_count(self) -> int:
-        """Questions in a block's questionnaire."""
+        """Likert items in a block's questionnaire (its attention checks not counted)."""
         return len(self.likert_items)
+
+    def questionnaire(self, block: int) -> list[tuple[int, str]]:
+        """The rows of block `block`'s questionnaire as (question number, text): the Likert
+        items 1..N, and this block's attention checks (numbered N + k, k their place in
+        `attention_checks`) in the middle of them, where a skimming eye lands."""
+        rows = list(enumerate(self.likert_items, start=1))
+        checks = [(self.likert_count + k, c.text)
+                  for k, c in enumerate(self.attention_checks, start=1) if c.block == block]
+        middle = (len(rows) + 1) // 2
+        return rows[:middle] + checks + rows[middle:]
+
+    def attention_check(self, question: int) -> AttentionCheck | None:
+        """The attention check a question number stands for (None: a Likert item)."""
+        k = question - self.likert_count
+        return self.attention_checks[k - 1] if 1 <= k <= len(self.attention_checks) else None
+
+    def fails_attention(self, answers: dict[int, int]) -> bool:
+        """Whether a participant's answers to the attention checks (question → value, the
+        checks answered so far) fail them by `attention_rule`."""
+        wrong = [self.attention_check(q).answer != v  # type: ignore[union-attr]
+                 for q, v in answers.items() if self.attention_check(q) is not None]
+        if not wrong:
+            return False
+        return any(wrong) if self.attention_rule == "any" else (
+            all(wrong) and len(wrong) == len(self.attention_checks))
 
     def likert_scale(self, question: int) -> str:
         """The scale question `question` (1-based) counts towards."""

@@ -37,6 +37,33 @@ class Run:
     #: section → (image path, caption): the caption says what the image shows (which
     #: observer's bots, which measure), as its alt text and under it
     figures: dict[str, list[tuple[str, str]]] = field(default_factory=dict)
+    #: the study clip set's motions, one row per clip: method, motion_legibility
+    motions: pd.DataFrame | None = None
+
+
+def motion_rows(tracks) -> pd.DataFrame:
+    """Dragan & Srinivasa's legibility of every clip's motion (study/analysis/legibility.py):
+    a property of the motion itself, beside what the observers read from it."""
+    from study.analysis.legibility import motion_legibility
+
+    return pd.DataFrame([{"clip": t.id, "method": t.method,
+                          "motion_legibility": motion_legibility(t)} for t in tracks])
+
+
+def _motion_table(run: Run) -> pd.DataFrame:
+    """Per method: the clips' motion legibility (M, SD) and each observer's bots' mean
+    trajectory ratio on the same clips."""
+    assert run.motions is not None
+    rows = []
+    for method in registry.order(run.motions.method):
+        m = run.motions[run.motions.method == method].motion_legibility
+        row: dict[str, object] = {"Method": display_name(method), "clips": len(m),
+                                  "motion legibility (Dragan's L)": f"{m.mean():.3f} ({m.std(ddof=1):.3f})"}
+        for observer, a in run.analyses.items():
+            t2 = a.table2[(a.table2.measure == "trajectory_ratio") & (a.table2.method == method)]
+            row[f"{observer}: trajectory ratio"] = float(t2.M.iloc[0]) if len(t2) else math.nan
+        rows.append(row)
+    return pd.DataFrame(rows)
 
 
 def comparison_table(run: Run) -> pd.DataFrame:
@@ -190,6 +217,11 @@ def write(run: Run, out: Path) -> dict[str, Path]:
                      for o, a in run.analyses.items()) + ")."),
         ("Table III beside the paper's: Holm-adjusted p (Wilcoxon rank-sum)",
          _table3_side_by_side(run), "The paper prints its p without saying whether adjusted."),
+        *([("Motion legibility of the study's clips", _motion_table(run),
+            "Dragan & Srinivasa's L (RSS 2013): the true goal's posterior over the motion, "
+            "early confidence weighted most (β as the bayes observer's); a property of the "
+            "motion, beside the trajectory ratio each observer's bots read from it.")]
+          if run.motions is not None and len(run.motions) else []),
         ("Power: participants needed for 80 % power at α = 0.05", _power_rows(run),
          "Rank-sum test, by the normal approximation (Noether) and by resampling the bots; "
          "at the protocol's clips per participant and the exclusion rate seen (study.analysis.power)."),

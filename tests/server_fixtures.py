@@ -249,3 +249,46 @@ def admin_routes(app):
                     yield method, route.path.format(**PATH_VALUES)
 
 
+
+
+# -- a whole study of a clip set: bots on a live server, the export, the analysis -------------
+def bot_study(tmp_path: Path, clips: Path, clip_set: str, methods: list[str], bots: int,
+              seed: int) -> tuple[str, StudyConfig, Path, Path]:
+    """A study of `clip_set` (one clip per category and block, so a block per method) taken
+    by `bots` Bayes bots through a live server, exported and analysed with the CLI; returns
+    (database URL, definition, export folder, analysis folder). The tests of a study with
+    more methods than the paper's use it."""
+    import asyncio
+
+    from click.testing import CliRunner
+
+    from app.serving import child_server
+    from legible.cli import main
+    from study.bots import simulate
+    from study.config import BotConfig
+
+    url = f"sqlite:///{tmp_path / 'study.db'}"
+    upgrade(url)
+    config = StudyConfig.model_validate({
+        "name": "four", "title": "Four methods", "clip_sets": [clip_set],
+        "practice_set": "practice", "practice_clips": 1, "clips_per_category": 1,
+        "methods": methods, "fast_completion": "flag"})
+    with session_factory(url)() as session:
+        create_study(session, config, clips)
+        session.commit()
+    env = {"LEGIBLE_DATABASE_URL": url, "LEGIBLE_CLIPS_DIR": str(clips),
+           "LEGIBLE_DATA_DIR": str(tmp_path), "LEGIBLE_SECRET_KEY": "test"}
+    with child_server(env) as base:
+        results = asyncio.run(simulate(base, config.name, bots, clips,
+                                       BotConfig(("bayes",), seed=seed), concurrency=2))
+    assert all(r.finished for r in results)
+    runner = CliRunner()
+    export, out = tmp_path / "export", tmp_path / "analysis"
+    r = runner.invoke(main, ["export", "--db", url, "--study", config.name, "--clips",
+                             str(clips), "--out", str(export)])
+    assert r.exit_code == 0, r.output
+    r = runner.invoke(main, ["analyze", "--responses", str(export / "responses.csv"),
+                             "--likert", str(export / "likert.csv"), "--out", str(out)])
+    assert r.exit_code == 0, r.output
+    assert "H1: not evaluated" not in r.output  # the paper's hypotheses, on its methods
+    return url, config, export, out

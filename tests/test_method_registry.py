@@ -3,24 +3,19 @@ reads it. The proof is a toy fourth method declared in this file alone, taken th
 training, rendering, a four-method study with bots on a live server, the export and the
 analysis; no other file knows it."""
 
-import asyncio
 import dataclasses
 import json
 
 import numpy as np
 import pandas as pd
 import pytest
-from click.testing import CliRunner
+from server_fixtures import bot_study
 from sqlalchemy import select
 
-from app.db import session_factory, upgrade
+from app.db import session_factory
 from app.models import Participant
-from app.services.studies import create_study
-from app.serving import child_server
 from contracts import methods
-from legible.cli import main
 from legible.policies import BUNDLED, policy_sources
-from study.protocol import StudyConfig
 
 TOY = "sidestep"
 
@@ -83,8 +78,6 @@ def test_the_env_rewards_a_registered_method_by_its_own_function(toy):
 
 @pytest.mark.slow
 def test_a_fourth_method_goes_from_training_to_the_analysis(toy, tmp_path):
-    from study.bots import simulate
-    from study.config import BotConfig
     from training.clips import build_clip_set, build_practice_set
     from training.config import RenderConfig, train_config
     from training.joint import train
@@ -115,46 +108,20 @@ def test_a_fourth_method_goes_from_training_to_the_analysis(toy, tmp_path):
     build_practice_set(clips, seed=1000, render=small)
 
     # a four-method study: its definition names the methods, nothing else changes
-    url = f"sqlite:///{tmp_path / 'study.db'}"
-    upgrade(url)
-    config = StudyConfig.model_validate({
-        "name": "four", "title": "Four methods", "clip_sets": ["four"],
-        "practice_set": "practice", "practice_clips": 1, "clips_per_category": 1,
-        "methods": list(manifest.clip_set.methods), "fast_completion": "flag"})
-    with session_factory(url)() as session:
-        create_study(session, config, clips)
-        session.commit()
-    env = {"LEGIBLE_DATABASE_URL": url, "LEGIBLE_CLIPS_DIR": str(clips),
-           "LEGIBLE_DATA_DIR": str(tmp_path), "LEGIBLE_SECRET_KEY": "test"}
-    with child_server(env) as base:
-        results = asyncio.run(simulate(base, "four", 4, clips, BotConfig(("bayes",), seed=4),
-                                       concurrency=2))
-    assert all(r.finished for r in results)
+    url, _, export, out = bot_study(tmp_path, clips, "four", list(manifest.clip_set.methods),
+                                    bots=4, seed=4)
     with session_factory(url)() as session:
         people = session.scalars(select(Participant)).all()
         # the Latin square over four blocks: each of its four rows used once
         assert sorted(p.slot for p in people) == [0, 1, 2, 3]
-
-    # export and analysis
-    runner = CliRunner()
-    export = tmp_path / "export"
-    r = runner.invoke(main, ["export", "--db", url, "--study", "four", "--clips", str(clips),
-                             "--out", str(export)])
-    assert r.exit_code == 0, r.output
     responses = pd.read_csv(export / "responses.csv")
     assert set(responses.method) == set(manifest.clip_set.methods)
-    out = tmp_path / "analysis"
-    r = runner.invoke(main, ["analyze", "--responses", str(export / "responses.csv"),
-                             "--likert", str(export / "likert.csv"), "--out", str(out)])
-    assert r.exit_code == 0, r.output
     t2 = pd.read_csv(out / "table2.csv")
     assert list(dict.fromkeys(t2.method)) == [*methods.paper_methods(), TOY]
     t3 = pd.read_csv(out / "table3.csv")
     per_measure = t3.groupby("measure").size()
     assert (per_measure == 6).all(), per_measure  # every pair of four methods
     assert "SideStep" in (out / "report.md").read_text()
-    # the paper's hypotheses are still judged, on the paper's methods
-    assert "H1: not evaluated" not in r.output
 
 
 def test_an_unregistered_reward_is_refused_with_the_known_names():

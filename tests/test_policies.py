@@ -27,6 +27,27 @@ def test_the_demo_renders_from_the_bundled_policies():
     sources = demo_sources()
     assert [s.method for s in sources] == list(METHODS)
     assert all(s.identity == run_identity(BUNDLED / s.method) for s in sources)
+    # a planner joins by name, with no run of its own
+    four = demo_sources((*METHODS, "dragan"))
+    assert [s.method for s in four] == [*METHODS, "dragan"]
+    assert four[-1].identity.startswith("planner:dragan:")
+
+
+def test_a_demo_folder_keeps_the_methods_it_was_set_up_with(demo_run):
+    """`legible demo --methods ...,dragan` on a folder set up for three: refused before
+    anything is rendered or changed, saying what the folder holds."""
+    from click.testing import CliRunner
+
+    from legible.cli import main
+
+    data, _ = demo_run
+    before = sorted(p.name for p in (data / "clips" / "demo").iterdir())
+    r = CliRunner().invoke(main, ["demo", "--no-serve", "--data", str(data), "--methods",
+                                  "fastapp,effdist,trajdist,dragan"])
+    assert r.exit_code == 1
+    assert "holds a demo of fastapp, effdist, trajdist; for fastapp, effdist, trajdist, " \
+           "dragan give another --data" in r.output
+    assert sorted(p.name for p in (data / "clips" / "demo").iterdir()) == before
 
 
 @pytest.fixture(scope="module")

@@ -78,6 +78,7 @@ def test_the_small_run_reports_every_figure_beside_the_papers(small_run):
     report = (out / "report.md").read_text()
     for heading in ("What holds and what does not", "Section V: path length",
                     "Table II beside the paper's", "Table III beside the paper's",
+                    "Motion legibility of the study's clips",
                     "Power: participants needed", "Fig. 6", "Fig. 7", "Box plots"):
         assert f"## {heading}" in report
     images = re.findall(r"!\[([^]]*)\]\(([^)]+)\)", report)
@@ -89,7 +90,14 @@ def test_the_small_run_reports_every_figure_beside_the_papers(small_run):
     assert '<figcaption>bayes bots: Time ratio per method</figcaption>' in \
         (out / "report.html").read_text()
     assert "×" in report and "paper ×1.41" in report  # the length ratios beside the paper's
-    assert (out / "report.html").read_text().count("<table") == 5
+    assert (out / "report.html").read_text().count("<table") == 6
+    # each method's motion legibility, from the study clips' tracks (Dragan's L)
+    from study.analysis.legibility import motion_legibility
+    from study.analysis.manifest import load_clips
+
+    tracks = load_clips(out / "clips" / "study").values()
+    fastapp = np.mean([motion_legibility(t) for t in tracks if t.method == "fastapp"])
+    assert f"| FastApp  | 9       | {fastapp:.3f}" in report
 
 
 def test_a_rerun_resumes_and_regenerates_the_report_byte_for_byte(small_run):

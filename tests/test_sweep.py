@@ -160,6 +160,17 @@ def test_evaluate_tracks_matches_the_rendered_clip_ids(tmp_path):
     assert [c.id for c in got.clips] == [c.id for c in rendered.clips]
     for a, b in zip(got.clips, rendered.clips):
         assert a.frames == b.frames and a.goals_px == b.goals_px and a.n_frames == b.n_frames
+    # beside it, each motion's legibility, as the analysis measures it from the tracks
+    from study.analysis.legibility import motion_legibility
+    from study.analysis.manifest import load_clips
+
+    measured = pd.read_csv(tmp_path / "tracks.legibility.csv")
+    by_clip = load_clips(tracks)
+    assert list(measured["clip"]) == [c.id for c in got.clips]
+    for row in measured.itertuples():
+        assert row.motion_legibility == pytest.approx(motion_legibility(by_clip[row.clip]))
+        assert 1 / 3 <= row.motion_legibility <= 1
+    assert "motion legibility" in result.output
 
 
 def test_a_sweep_still_running_reports_what_it_has(sweep):

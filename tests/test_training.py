@@ -64,6 +64,14 @@ def test_a_short_run_goes_through_every_part_of_the_loop(trajdist_run):
     assert pred.predictor_val_loss.notna().all() and (pred.predictor_train_loss > 0).all()
     assert ppo.env_steps.is_monotonic_increasing
     assert ((ppo.success_rate >= 0) & (ppo.success_rate <= 1)).all()
+    # PPO's own diagnostics (SB3's logger), each row those of the update made on its
+    # rollout: the first row has them too, and no row repeats the one before it
+    for name in ("approx_kl", "clip_fraction", "entropy_loss", "explained_variance",
+                 "value_loss", "policy_gradient_loss", "std"):
+        assert ppo[f"ppo_{name}"].notna().all(), name
+    assert (ppo.ppo_approx_kl >= 0).all() and ppo.ppo_clip_fraction.between(0, 1).all()
+    assert ppo.ppo_value_loss.diff().iloc[1:].ne(0).all()
+    assert pred[[c for c in df.columns if c.startswith("ppo_")]].isna().all().all()
     assert (run / "training.png").stat().st_size > 10_000
 
 

@@ -17,7 +17,7 @@ from typing import Any, Self
 from pydantic import ConfigDict, TypeAdapter
 
 from contracts import methods
-from contracts.names import CATEGORIES
+from contracts.names import CATEGORIES, OBSERVER_BETA
 
 __all__ = ["ARM_JOINTS", "BASES", "CATEGORIES", "TRAIN_FIELDS", "get_field",
            "train_config", "with_field", "CurriculumConfig", "EnvConfig",
@@ -376,6 +376,38 @@ class ScriptedConfig:
     #: little inside its envelope so that the feedback has room to act.
     speed_fraction: float = 0.9
     accel_fraction: float = 0.9
+
+
+@dataclass(frozen=True)
+class DraganConfig:
+    """The `dragan` planner (training/dragan.py, training/trajopt.py): Dragan & Srinivasa's
+    legible trajectory optimisation of the tool tip's path over the scripted reach, which it
+    bends and then follows through the residual policies' control path. All of it is part
+    of the planner's clip identity (training/sources.py)."""
+
+    #: The trust region: the bent path's squared-velocity cost is at most (1 + κ) times
+    #: the scripted reach's. The default is the README's table's choice ("The dragan
+    #: method").
+    kappa: float = 1.0
+    #: Sine terms per axis (the path's degrees of freedom: 3 × terms).
+    terms: int = 3
+    #: The largest weight of a term (m): the bend stays within reach of the arm.
+    max_offset: float = 0.25
+    #: The goal inference whose legibility is maximised (contracts/names.py).
+    beta: float = OBSERVER_BETA
+    #: How close (m) the smooth joint path's tip must pass each waypoint of the optimised
+    #: tip path.
+    ik_tolerance: float = 0.01
+    #: Where the bent path touches the padded scene or a joint limit, the bend is scaled by
+    #: `shrink` up to `shrinks` times before the planner falls back to the scripted reach.
+    shrink: float = 0.75
+    shrinks: int = 6
+    scripted: ScriptedConfig = field(default_factory=ScriptedConfig)
+    residual: ResidualConfig = field(default_factory=ResidualConfig)
+
+    def __post_init__(self) -> None:
+        if self.kappa < 0 or self.terms < 1 or self.max_offset <= 0 or not 0 < self.shrink < 1:
+            raise ValueError("dragan: kappa >= 0, terms >= 1, max_offset > 0, 0 < shrink < 1")
 
 
 @dataclass(frozen=True)

@@ -50,13 +50,30 @@ class _Planner:
         mujoco.mj_collision(self.model, self.data)
         return self.data.ncon > 0
 
-    def ik(self, q: NDArray[np.float64], target: NDArray[np.float64]) -> NDArray | None:
+    def tip(self, q: NDArray[np.float64]) -> NDArray[np.float64]:
+        """The tool tip's position at `q`."""
+        self._pose(q)
+        return self.data.site_xpos[self.index.tool_tip].copy()
+
+    def jacobian(self, q: NDArray[np.float64]) -> NDArray[np.float64]:
+        """(3, 7) the tool tip's positional Jacobian over the arm joints at `q`."""
+        self._pose(q)
+        mujoco.mj_comPos(self.model, self.data)
+        mujoco.mj_jacSite(self.model, self.data, self.jac, None, self.index.tool_tip)
+        return self.jac[:, self.index.dof_adr].copy()
+
+    def ik(self, q: NDArray[np.float64], target: NDArray[np.float64],
+           tolerance: float | None = None) -> NDArray | None:
+        """Damped least squares from `q` to a configuration whose tip is within
+        `tolerance` (default the reach's) of `target`, inside the joint limits; None if
+        it does not converge."""
         c, m, d, idx = self.config, self.model, self.data, self.index
+        tolerance = c.ik_tolerance if tolerance is None else tolerance
         q = q.copy()
         for _ in range(c.ik_iterations):
             self._pose(q)
             error = target - d.site_xpos[idx.tool_tip]
-            if np.linalg.norm(error) < c.ik_tolerance:
+            if np.linalg.norm(error) < tolerance:
                 return q
             mujoco.mj_comPos(m, d)
             mujoco.mj_jacSite(m, d, self.jac, None, idx.tool_tip)

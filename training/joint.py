@@ -46,11 +46,17 @@ from training.run_dir import (
 )
 from training.sb3_env import EpisodeStats, SB3ReachEnv
 
+# What PPO's own update records in SB3's logger (`train/...`), kept per update: a run's
+# health (a KL that blows up, an entropy that collapses) is read from these, not guessed.
+PPO_DIAGNOSTICS = ("approx_kl", "clip_fraction", "entropy_loss", "explained_variance",
+                   "value_loss", "policy_gradient_loss", "std")
+
 METRIC_COLUMNS = (
     "kind", "iteration", "update", "env_steps", "reward", "arrival_distance", "episodes",
     "success_rate",
     "collision_rate", "episode_length", "task_reward", "legible_reward",
     "predictor_train_loss", "predictor_val_loss", "predictor_val_l2",
+    *(f"ppo_{k}" for k in PPO_DIAGNOSTICS),
 )
 
 
@@ -142,7 +148,12 @@ def summarize(episodes: list[EpisodeStats]) -> dict[str, float]:
 
 
 class _UpdateLogger(BaseCallback):
-    """After each rollout: one metrics row, one tick of the progress bar."""
+    """One metrics row and one tick of the progress bar per PPO update.
+
+    A rollout's row is written once PPO has updated on it, with the update's diagnostics
+    from SB3's logger: SB3 records them in `train()`, after the rollout ends and before the
+    next one starts (`_on_rollout_start`), and the last update's when `learn` returns
+    (`flush`)."""
 
     def __init__(self, env: SB3ReachEnv, log: _MetricsLog, bar: tqdm, iteration: int,
                  env_config: EnvConfig, first_update: int, curriculum: Curriculum):
@@ -151,16 +162,29 @@ class _UpdateLogger(BaseCallback):
         self.iteration, self.env_config = iteration, env_config
         self.update = first_update
         self.curriculum = curriculum
+        self.pending: dict | None = None
 
     def _on_step(self) -> bool:
         return True
 
+    def _on_rollout_start(self) -> None:
+        self.flush()
+
+    def flush(self) -> None:
+        """Write the pending rollout's row with the diagnostics of the update made on it."""
+        if self.pending is None:
+            return
+        recorded = self.model.logger.name_to_value
+        self.log.write({**self.pending, **{f"ppo_{k}": float(recorded[f"train/{k}"])
+                                           for k in PPO_DIAGNOSTICS if f"train/{k}" in recorded}})
+        self.pending = None
+
     def _on_rollout_end(self) -> None:
         self.update += 1
         stats = summarize(self.env.drain())
-        self.log.write({"kind": "ppo", "iteration": self.iteration, "update": self.update,
+        self.pending = {"kind": "ppo", "iteration": self.iteration, "update": self.update,
                         "env_steps": self.env.env_steps, "reward": self.env_config.reward,
-                        "arrival_distance": self.curriculum.radius, **stats})
+                        "arrival_distance": self.curriculum.radius, **stats}
         if stats["episodes"]:
             if self.curriculum.update(stats["success_rate"]):
                 self.env.batch.config = self.curriculum.apply(self.env_config)
@@ -249,6 +273,7 @@ def _run_iteration(config: TrainConfig, iteration: int, model: PPO, venv: VecNor
     callback = _UpdateLogger(raw, log, bar, iteration, env_config, first, curriculum)
     model.learn(config.updates_per_iteration * config.ppo.n_steps * config.envs,
                 callback=callback, reset_num_timesteps=False, progress_bar=False)
+    callback.flush()
     paths = raw.take_paths()
     raw.record_paths = False
     # A buffer without one episode longer than the horizon (only in tiny runs) leaves the

@@ -12,8 +12,9 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
-from training.recording import Controller, Episode, record  # noqa: E402
+from training.recording import Episode, record  # noqa: E402
 from training.scenarios import Scenario  # noqa: E402
+from training.sources import Source, source_env  # noqa: E402
 
 
 def plot_training(metrics_csv: Path, out: Path) -> None:
@@ -88,15 +89,16 @@ def plot_paths(episodes: Mapping[str, Episode], out: Path) -> None:
     plt.close(fig)
 
 
-def fig6(agents: Sequence[Controller], candidates: Iterable[Scenario],
+def fig6(sources: Sequence[Source], candidates: Iterable[Scenario],
          out: Path) -> dict[str, Episode]:
-    """The paper's Fig. 6: every agent's path on one scenario, drawn into `out`. The first
+    """The paper's Fig. 6: every source's path on one scenario, drawn into `out`. The first
     candidate on which all of them succeed is drawn (an example, as the paper's), else the
-    last one tried; returns the drawn episodes by method. Each agent brings its own env
-    config (`agent.config`)."""
+    last one tried; returns the drawn episodes by method. Each controller runs in its own
+    env config (a trained policy's run's)."""
+    agents = [(s.method, s.make_controller()) for s in sources]
     episodes: dict[str, Episode] = {}
     for sc in candidates:
-        episodes = {a.method: record([sc], a, a.config)[0] for a in agents}  # type: ignore[attr-defined]
+        episodes = {m: record([sc], a, source_env(a))[0] for m, a in agents}
         if all(e.outcome == "success" for e in episodes.values()):
             break
     if not episodes:

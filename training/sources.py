@@ -45,6 +45,13 @@ def scripted_source(method: str = "scripted", seed: int = 0,
                   partial(ScriptedController, config, seed))
 
 
+def source_env(controller: Controller) -> EnvConfig:
+    """The env a source's controller runs in: a trained policy's own (its run's config),
+    the default scene's for a scripted or planned one."""
+    config = getattr(controller, "config", None)
+    return config if isinstance(config, EnvConfig) else EnvConfig()
+
+
 def clip_id(source: Source, sc_key: str, env: EnvConfig, render: RenderConfig) -> str:
     """A clip's id: a hash of every input, the method it is shown as included (one
     controller may stand for two methods, e.g. the scripted reach in a test study)."""

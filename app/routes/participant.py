@@ -265,9 +265,12 @@ def step(request: Request, session: SessionDep, current: ParticipantDep) -> Resp
     now = flow.current_step(session, current.participant)
     item = now.item
     if item is None:
-        return render(request, "end.html", study=study, code=config.completion_code,
-                      redirect=config.redirect_url, contact=config.contact,
-                      personal=personal_code(current.participant))
+        failed = current.participant.failed_attention and config.failed_attention_code
+        return render(request, "end.html", study=study,
+                      code=config.failed_attention_code if failed else config.completion_code,
+                      redirect=(config.failed_attention_redirect_url if failed
+                                else config.redirect_url),
+                      contact=config.contact, personal=personal_code(current.participant))
     if item.kind == ItemKind.LIKERT:
         return _likert_page(request, study, config, item)
     clip = item.clip
@@ -289,12 +292,17 @@ def step(request: Request, session: SessionDep, current: ParticipantDep) -> Resp
 
 def _likert_page(request: Request, study: Study, config: StudyConfig, item,
                  error: str | None = None, status_code: int = 200) -> HTMLResponse:
+    rows = config.questionnaire(item.block)
+    # the attention checks' instructed answers are in their visible text anyway; the page
+    # data names them for the bots (study/bots.py), the way a reader takes them in
+    checks = [{"question": q, "instructed": check.answer} for q, _ in rows
+              if (check := config.attention_check(q)) is not None]
     return render(request, "likert.html", status_code, study=study, item=item,
                   label=config.labels[item.method], error=error, block=item.block,
-                  questions=list(enumerate(config.likert_items, start=1)),
-                  points=config.likert_points, blocks=len(config.methods),
+                  questions=rows, points=config.likert_points, blocks=len(config.methods),
                   page_data={"key": item.key, "questions": config.likert_count,
-                             "points": config.likert_points, "scales": config.likert_scales})
+                             "points": config.likert_points, "scales": config.likert_scales,
+                             "attention": checks})
 
 
 @router.post("/likert", response_class=HTMLResponse)
@@ -303,7 +311,8 @@ def likert(request: Request, session: SessionDep, current: EnrolledDep,
     study, participant, config = current.study, current.participant, current.config
     key = str(form.get("key", ""))
     try:
-        answers = {q: int(form.get(f"q{q}", "")) for q in range(1, config.likert_count + 1)}
+        block = flow.item_of(participant, key).block
+        answers = {q: int(form.get(f"q{q}", "")) for q, _ in config.questionnaire(block)}
         flow.answer_likert(session, participant, key, answers, config)
     except flow.AlreadyAnswered as exc:
         return _final(request, study, str(exc))
@@ -311,6 +320,7 @@ def likert(request: Request, session: SessionDep, current: EnrolledDep,
         now = flow.current_step(session, participant)
         if now.item is None or now.item.kind != ItemKind.LIKERT:
             return redirect(f"/s/{study.name}/step")
+        count = len(config.questionnaire(now.item.block))
         return _likert_page(request, study, config, now.item,
-                            f"Please answer all {config.likert_count} questions.", 422)
+                            f"Please answer all {count} questions.", 422)
     return redirect(f"/s/{study.name}/step")

@@ -35,16 +35,20 @@ def dropout_cutoff(config: StudyConfig) -> dt.datetime:
 
 
 def participant_state(p: Participant, config: StudyConfig) -> str:
-    """A participant's outcome so far: completed / in_progress / dropped (idle past the
-    dropout window); the dashboard, participants.csv and submissions.csv say it alike."""
+    """A participant's outcome so far: completed / failed_attention (finished, failed the
+    attention checks) / in_progress / dropped (idle past the dropout window); the
+    dashboard, participants.csv and submissions.csv say it alike."""
     if p.status == ParticipantStatus.COMPLETED:
-        return p.status
+        return "failed_attention" if p.failed_attention else p.status
     return "dropped" if aware(p.last_seen_at) < dropout_cutoff(config) else "in_progress"
 
 
 def active_filter(study: Study, config: StudyConfig):
     cutoff = dropout_cutoff(config)
-    return (Participant.study_id == study.id) & (Participant.pilot.is_(False)) & or_(
+    # one who failed the attention checks is left out of the analysis, so their Latin
+    # square row goes to the next newcomer, as a dropout's does
+    return (Participant.study_id == study.id) & (Participant.pilot.is_(False)) & (
+        Participant.failed_attention.is_(False)) & or_(
         Participant.status == ParticipantStatus.COMPLETED,
         (Participant.status.in_(ACTIVE)) & (Participant.last_seen_at >= cutoff))
 

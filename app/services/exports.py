@@ -51,6 +51,7 @@ class _Participant:
     likert: list[dict]
     points: list[dict]
     row: dict
+    attention: list[dict]
 
 
 class Exporter:
@@ -100,13 +101,22 @@ class Exporter:
         views: list[dict] = []
         strokes: list[dict] = []
         likert: list[dict] = []
+        attention: list[dict] = []
         points: list[dict] = []
         stroke_rows = [s for i in participant.items for s in by_item.get(i.id, [])]
         for item in participant.items:
             if item.kind == ItemKind.LIKERT:
-                likert.extend({"participant": code, "method": item.method, "item": a.question,
-                               "scale": self.config.likert_scale(a.question), "value": a.value}
-                              for a in answers_of.get(item.id, []))
+                for a in answers_of.get(item.id, []):
+                    check = self.config.attention_check(a.question)
+                    if check is None:
+                        likert.append({"participant": code, "method": item.method,
+                                       "item": a.question, "value": a.value,
+                                       "scale": self.config.likert_scale(a.question)})
+                    else:
+                        attention.append({"participant": code, "block": item.block,
+                                          "check": a.question - self.config.likert_count,
+                                          "instructed": check.answer, "answer": a.value,
+                                          "passed": a.value == check.answer})
                 continue
             if item.kind != ItemKind.CLIP or item.status not in (ItemStatus.COMPLETED,
                                                         ItemStatus.INTERRUPTED):
@@ -117,6 +127,7 @@ class Exporter:
             lags = [_server_lag(item, s) for s in by_item.get(item.id, [])]
             views.append({"participant": code, "clip": clip.clip_id, "view": item.position,
                           "block": item.block, "view_status": item.status,
+                          "failed_attention": bool(participant.failed_attention),
                           "backdated": any(lag is not None and lag > self.tolerance
                                            for lag in lags)})
             for k, (s, lag) in enumerate(zip(by_item.get(item.id, []), lags), start=1):
@@ -132,7 +143,7 @@ class Exporter:
                                "wall_clock_ms": wall}
                               for j, (x, y, t, wall) in enumerate(s.points, start=1))
         return _Participant(code, views, strokes, likert, points,
-                            _summary(code, participant, stroke_rows, self.config))
+                            _summary(code, participant, stroke_rows, self.config), attention)
 
     def rows(self, kind: str) -> Iterator[dict]:
         if kind not in KINDS:
@@ -142,6 +153,8 @@ class Exporter:
                 yield from p.strokes
             elif kind == "likert":
                 yield from p.likert
+            elif kind == "attention":
+                yield from p.attention
             elif kind == "points":
                 yield from p.points
             elif kind == "participants":

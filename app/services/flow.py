@@ -262,6 +262,15 @@ def complete_view(session: Session, participant: Participant, key: str,
     session.commit()
 
 
+def attention_answers(session: Session, participant: Participant,
+                      config: StudyConfig) -> dict[int, int]:
+    """The participant's stored answers to attention checks (question → value)."""
+    items = [it.id for it in participant.items if it.kind == ItemKind.LIKERT]
+    return {a.question: a.value for a in session.scalars(
+        select(LikertAnswer).where(LikertAnswer.item_id.in_(items),
+                                   LikertAnswer.question > config.likert_count))}
+
+
 def answer_likert(session: Session, participant: Participant, key: str,
                   answers: dict[int, int], config: StudyConfig) -> None:
     """Store a block's answers (every question of the study's questionnaire, each on its
@@ -272,11 +281,14 @@ def answer_likert(session: Session, participant: Participant, key: str,
     if item.status == ItemStatus.COMPLETED:
         raise AlreadyAnswered("you answered these questions already; your answers are kept")
     points = config.likert_points
-    if sorted(answers) != list(range(1, config.likert_count + 1)) or \
-            not all(1 <= v <= points for v in answers.values()):
-        raise FlowError(f"answer all {config.likert_count} questions on the 1-{points} scale")
+    rows = [q for q, _ in config.questionnaire(item.block)]
+    if sorted(answers) != sorted(rows) or not all(1 <= v <= points for v in answers.values()):
+        raise FlowError(f"answer all {len(rows)} questions on the 1-{points} scale")
     for question, value in answers.items():
         session.add(LikertAnswer(item_id=item.id, question=question, value=value))
+    if config.attention_checks:
+        participant.failed_attention = config.fails_attention(
+            attention_answers(session, participant, config) | answers)
     item.status = ItemStatus.COMPLETED
     item.completed_at = now()
     if participant.items[participant.position] is item:

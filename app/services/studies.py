@@ -186,7 +186,8 @@ FORM_FIELDS = ("name", "title", "practice_set", "practice_clips", "clips_per_cat
                "consent_text", "duration_minutes", "contact", "withdrawal_text",
                "completion_code", "redirect_url", "no_consent_code", "no_consent_redirect_url",
                "min_video_px", "require_fine_pointer", "screened_out_code",
-               "screened_out_redirect_url", "target_participants", "dropout_minutes",
+               "screened_out_redirect_url", "attention_rule", "failed_attention_code",
+               "failed_attention_redirect_url", "target_participants", "dropout_minutes",
                "min_stroke_px", "fast_completion")
 
 

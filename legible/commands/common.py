@@ -57,25 +57,27 @@ def database_session(url: str | None):
     return session_factory(url)()
 
 
-def method_list(ctx, param, value: str) -> tuple[str, ...]:
-    """--methods a,b: trained methods from the registry (contracts/methods.py), the
-    reference among them."""
-    names = tuple(dict.fromkeys(v.strip() for v in value.split(",") if v.strip()))
-    known = registry.trained_methods()
-    unknown = [n for n in names if n not in known]
-    if unknown or registry.CONTROL not in names:
-        raise click.BadParameter(
-            (f"unknown: {', '.join(unknown)}; " if unknown else "")
-            + f"the methods come from {', '.join(known)} and include {registry.CONTROL} "
-              "(the reference)", param_hint="--methods")
-    return names
+def method_list(trained_only: bool):
+    """The --methods callback: names from the registry (contracts/methods.py; only the
+    trained ones where `trained_only`, e.g. for a sweep), the reference among them."""
+    def parse(ctx, param, value: str) -> tuple[str, ...]:
+        names = tuple(dict.fromkeys(v.strip() for v in value.split(",") if v.strip()))
+        known = registry.trained_methods() if trained_only else registry.names()
+        unknown = [n for n in names if n not in known]
+        if unknown or registry.CONTROL not in names:
+            raise click.BadParameter(
+                (f"unknown: {', '.join(unknown)}; " if unknown else "")
+                + f"the methods come from {', '.join(known)} and include {registry.CONTROL} "
+                  "(the reference)", param_hint="--methods")
+        return names
+    return parse
 
 
-def methods_option(help_text: str):
-    """The --methods option of the commands that compare methods; default: the registry's."""
-    return click.option("--methods", default=",".join(
-        m for m in registry.default_methods() if registry.get(m).trained), show_default=True,
-        callback=method_list, help=help_text)
+def methods_option(help_text: str, trained_only: bool = False):
+    """The --methods option of the commands that compare methods; default: the registry's
+    default set (the paper's three)."""
+    return click.option("--methods", default=",".join(registry.default_methods()),
+                        show_default=True, callback=method_list(trained_only), help=help_text)
 
 
 def observer_list(ctx, param, value: str) -> tuple[str, ...]:

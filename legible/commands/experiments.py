@@ -23,7 +23,8 @@ from study.config import BotConfig, ObserverConfig
 @main.command()
 @click.option("--out", required=True, type=click.Path(file_okay=False),
               help="Output folder: every stage's results, and report.md / report.html.")
-@methods_option("Methods to compare, comma-separated (FastApp is the reference).")
+@methods_option("Methods to compare, comma-separated (FastApp is the reference; a planner "
+                "such as dragan needs no training).")
 @click.option("--train", is_flag=True,
               help="Retrain the policies first: a sweep of --seeds seeds per method "
                    "(the bundled recipe, OUT/sweep/), each method's median seed in OUT/runs/.")
@@ -109,7 +110,8 @@ def _option_value(text: str):
 @main.command()
 @click.option("--out", required=True, type=click.Path(file_okay=False),
               help="Sweep folder: runs/, sweep.json, report.md / report.html, summary.json.")
-@methods_option("Methods to train, comma-separated (FastApp is the reference).")
+@methods_option("Methods to train, comma-separated (FastApp is the reference).",
+                trained_only=True)
 @click.option("--seeds", default="1-5", show_default=True, help="Training seeds: 1-5 or 1,2,7.")
 @click.option("--recipe", "recipe_file", type=click.Path(exists=True, dir_okay=False),
               help="JSON file {\"recipe\": {...}, \"method_recipe\": {METHOD: {...}}} of "

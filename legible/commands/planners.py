@@ -115,8 +115,9 @@ def train(out: str, resume: bool, quiet: bool, **options) -> None:
 
 @main.command()
 @click.argument("run", required=False)
-@click.option("--controller", type=click.Choice(["scripted"]),
-              help="Evaluate the scripted controller instead of a trained run.")
+@click.option("--controller", metavar="scripted|PLANNER[:FIELD=VALUE,...]",
+              help="Evaluate the scripted reach or a planner method (e.g. dragan, "
+                   "dragan:kappa=0.5) instead of a trained run.")
 @click.option("--episodes", default=8000, show_default=True, help="Random scenarios to run.")
 @click.option("--seed", default=0, show_default=True, help="Scenario seed.")
 @click.option("--json", "as_json", is_flag=True, help="Print only the JSON line.")
@@ -149,25 +150,17 @@ def evaluate(run, controller, episodes, seed, as_json, compare, figure, scenario
             _compare(compare, figure, scenario_key)
             return
         if bool(run) == bool(controller):
-            raise click.UsageError("give a RUN directory or --controller scripted")
+            raise click.UsageError("give a RUN directory or --controller scripted (or a "
+                                   "planner)")
+        [source] = _sources((controller,) if controller else (), (run,) if run else ())
         if tracks_file:
-            _tracks(run, tracks_file, per_category, set_seed)
+            _tracks(source, tracks_file, per_category, set_seed)
             return
         from training.evaluate import evaluate as run_eval
+        from training.sources import source_env
 
-        if controller:
-            from training.config import EnvConfig
-            from training.controllers import ScriptedController
-            from training.recording import Controller
-
-            agent: Controller = ScriptedController()
-            config = EnvConfig()
-        else:
-            from training.policy import TrainedPolicy
-
-            policy = TrainedPolicy(Path(run))
-            agent, config = policy, policy.config
-        summary, _ = run_eval(agent, config, episodes, seed, progress=not as_json)
+        agent = source.make_controller()
+        summary, _ = run_eval(agent, source_env(agent), episodes, seed, progress=not as_json)
     except RunError as exc:
         raise click.ClickException(str(exc)) from exc
     summary = {"run": run or f"controller:{controller}", "seed": seed, **summary}
@@ -180,38 +173,45 @@ def evaluate(run, controller, episodes, seed, as_json, compare, figure, scenario
     click.echo(json.dumps(summary))
 
 
-def _tracks(run: str | None, out: str, per_category: int, seed: int) -> None:
+def _tracks(source, out: str, per_category: int, seed: int) -> None:
     """`legible evaluate --tracks`: one method's study test set as a tracks-only manifest,
     with the clip ids `legible render` would give the same source (its --run / --controller
-    identity)."""
+    identity), and beside it each motion's legibility (Dragan & Srinivasa's L) as CSV."""
+    from pathlib import Path
+
+    from study.analysis.manifest import track
+    from study.reproduction import motion_rows
     from training.clips import build_track_set
     from training.sources import SelectionError
 
-    [source] = _sources(() if run else ("scripted",), (run,) if run else ())
     try:
         manifest = build_track_set([source], out, per_category, seed)
     except SelectionError as exc:
         raise click.ClickException(str(exc)) from exc
+    motions = motion_rows(track(c) for c in manifest.clips)
+    measures = Path(out).with_suffix(".legibility.csv")
+    motions.to_csv(measures, index=False)
     click.echo(f"{out}: {len(manifest.clips)} tracks of {source.method} "
-               f"({len(manifest.skipped)} scenarios skipped)")
+               f"({len(manifest.skipped)} scenarios skipped); motion legibility "
+               f"{motions.motion_legibility.mean():.3f} (per clip: {measures})")
 
 
 def _compare(runs: tuple[str, str, str], figure: str | None, scenario_key: str) -> None:
     from pathlib import Path
 
+    from training.config import EnvConfig
     from training.plots import fig6
-    from training.policy import TrainedPolicy
     from training.scenarios import scenario
 
     if not figure:
         raise click.UsageError("--compare needs --figure out.png")
+    sources = [_run_source(r) for r in runs]
     try:
         seed, category, index = scenario_key.split("/")
-        agents = [TrainedPolicy(Path(r)) for r in runs]
-        sc = scenario(int(seed), category, int(index), agents[0].config)
+        sc = scenario(int(seed), category, int(index), EnvConfig())
     except ValueError as exc:
         raise click.UsageError(f"--scenario: {exc}") from exc
-    episodes = fig6(agents, [sc], Path(figure))
+    episodes = fig6(sources, [sc], Path(figure))
     click.echo(f"{figure}: " + ", ".join(f"{m} {e.outcome}" for m, e in episodes.items()))
 
 
@@ -229,20 +229,59 @@ def _run_source(spec: str):
         raise click.BadParameter(str(exc), param_hint="--run") from exc
 
 
-def _sources(controllers: tuple[str, ...], runs: tuple[str, ...]):
+def _controller_source(spec: str):
+    """--controller [NAME=]KIND[:FIELD=VALUE,...]: the scripted reach, or a planner method
+    of the registry with its config's fields set (e.g. dragan:kappa=0.5)."""
+    from legible.policies import planner_source
     from training.sources import scripted_source
 
-    sources = []
-    for spec in controllers:
-        name, _, kind = spec.rpartition("=")
-        if kind != "scripted":
-            raise click.BadParameter(f"unknown controller {kind!r} (known: scripted)",
+    name, _, rest = spec.partition("=") if "=" in spec.split(":")[0] else ("", "", spec)
+    kind, _, settings = rest.partition(":")
+    known = ("scripted", *registry.planner_methods())
+    if kind not in known:
+        raise click.BadParameter(f"unknown controller {kind!r} (known: {', '.join(known)})",
+                                 param_hint="--controller")
+    if kind == "scripted":
+        if settings:
+            raise click.BadParameter("the scripted reach takes no settings",
                                      param_hint="--controller")
-        sources.append(scripted_source(name or kind))
-    for spec in runs:
-        sources.append(_run_source(spec))
+        return scripted_source(name or kind)
+    try:
+        fields = {k.strip(): _number(v) for k, v in
+                  (item.split("=", 1) for item in settings.split(",") if item.strip())}
+        return planner_source(kind, **fields) if not name else dataclasses.replace(
+            planner_source(kind, **fields), method=name)
+    except (TypeError, ValueError) as exc:
+        raise click.BadParameter(f"{spec!r}: {exc}", param_hint="--controller") from exc
+
+
+def _number(text: str) -> float | int:
+    value = float(text)
+    return int(value) if value.is_integer() and "." not in text else value
+
+
+def _named_sources(text: str | None) -> list:
+    """--methods a,b: each method's bundled policy or planner (legible/policies.py)."""
+    from legible.policies import BUNDLED, missing, policy_sources
+
+    names = tuple(dict.fromkeys(n.strip() for n in (text or "").split(",") if n.strip()))
+    try:
+        for name in names:
+            registry.get(name)
+    except registry.MethodError as exc:
+        raise click.BadParameter(str(exc), param_hint="--methods") from exc
+    absent = missing(BUNDLED, names) if names else []
+    if absent:
+        raise click.BadParameter(f"no bundled policy for {', '.join(absent)} in {BUNDLED}; "
+                                 "give its run with --run NAME=RUN", param_hint="--methods")
+    return policy_sources(BUNDLED, names) if names else []
+
+
+def _sources(controllers: tuple[str, ...], runs: tuple[str, ...]):
+    sources = [_controller_source(spec) for spec in controllers]
+    sources += [_run_source(spec) for spec in runs]
     if not sources:
-        raise click.UsageError("give --controller scripted or --run NAME=RUN")
+        raise click.UsageError("give --controller scripted (or a planner) or --run NAME=RUN")
     if len({s.method for s in sources}) != len(sources):
         raise click.UsageError("each method needs its own name: --controller NAME=scripted")
     return sources
@@ -270,8 +309,13 @@ def _render_config(width: int, height: int, fps: int, crop: str) -> RenderConfig
 @main.command()
 @click.option("--run", "runs", multiple=True, metavar="[NAME=]RUN",
               help="A trained run directory (repeat for several methods in one set).")
-@click.option("--controller", "controllers", multiple=True, metavar="[NAME=]scripted",
-              help="A scripted controller as a method (repeatable; NAME labels it).")
+@click.option("--controller", "controllers", multiple=True,
+              metavar="[NAME=]scripted|PLANNER[:FIELD=VALUE,...]",
+              help="The scripted reach or a planner method (e.g. dragan, dragan:kappa=0.5) as "
+                   "a method (repeatable; NAME labels it).")
+@click.option("--methods", "method_names", metavar="A,B,...",
+              help="Methods by name: a trained one's bundled policy, a planner's own (e.g. "
+                   "fastapp,effdist,trajdist,dragan); with --run / --controller or alone.")
 @click.option("--set", "set_name", required=True, help="Clip-set name (a folder under --out).")
 @click.option("--per-category", default=30, show_default=True,
               help="Successful scenarios per category and method.")
@@ -290,8 +334,8 @@ def _render_config(width: int, height: int, fps: int, crop: str) -> RenderConfig
 @click.option("--workers", default=max(1, (os.cpu_count() or 1)), show_default=True,
               help="Rendering processes.")
 @click.option("--out", default="clips", show_default=True, type=click.Path(file_okay=False))
-def render(runs, controllers, set_name, per_category, seed, width, height, fps, crop, workers,
-           out) -> None:
+def render(runs, controllers, method_names, set_name, per_category, seed, width, height, fps,
+           crop, workers, out) -> None:
     """Render a clip set: H.264 clips of the seeded test set and their manifest.
 
     Takes the first --per-category scenarios of each category on which each method
@@ -307,7 +351,12 @@ def render(runs, controllers, set_name, per_category, seed, width, height, fps, 
     from training.clips import build_clip_set, clip_set_seed
     from training.sources import SelectionError
 
-    sources = _sources(controllers, runs)
+    sources = _named_sources(method_names) + (_sources(controllers, runs)
+                                               if controllers or runs else [])
+    if not sources:
+        raise click.UsageError("give --methods, --run NAME=RUN or --controller scripted")
+    if len({s.method for s in sources}) != len(sources):
+        raise click.UsageError("each method once: a name in --methods and in --run/--controller")
     settings = _render_config(width, height, fps, crop)
     if seed is None:
         seed = clip_set_seed(os.path.join(out, set_name))

@@ -14,6 +14,7 @@ from legible.commands.common import (
     choose_gl_backend,
     database_session,
     main,
+    methods_option,
 )
 
 
@@ -99,7 +100,9 @@ def serve(host: str, port: int, workers: int, db_url: str | None) -> None:
 @click.option("--data", "data_dir", default="demo-data", show_default=True,
               type=click.Path(file_okay=False), help="Where the demo keeps clips and its database.")
 @click.option("--no-serve", is_flag=True, help="Set everything up, print the addresses, exit.")
-def demo(host: str, port: int, data_dir: str, no_serve: bool) -> None:
+@methods_option("The study's methods, comma-separated (FastApp is the reference; e.g. add "
+                "dragan, the planner).")
+def demo(host: str, port: int, data_dir: str, no_serve: bool, methods: tuple[str, ...]) -> None:
     """The demo study on SQLite: renders a small clip set from the bundled policies (once),
     creates the study and an admin account, and serves it (Ctrl-C stops it)."""
     from app.serving import PortTaken, check_port
@@ -110,10 +113,13 @@ def demo(host: str, port: int, data_dir: str, no_serve: bool) -> None:
         except PortTaken as exc:
             raise click.ClickException(str(exc)) from exc
     choose_gl_backend()
-    from legible.demo import prepare_demo
+    from legible.demo import DemoError, prepare_demo
 
-    url, (user, password) = prepare_demo(data_dir, progress=True,
-                                         warn=lambda t: click.echo(f"note: {t}", err=True))
+    try:
+        url, (user, password) = prepare_demo(data_dir, progress=True, methods=methods,
+                                             warn=lambda t: click.echo(f"note: {t}", err=True))
+    except DemoError as exc:
+        raise click.ClickException(str(exc)) from exc
     click.echo(f"participant: http://{host}:{port}/s/demo")
     click.echo(f"admin:       http://{host}:{port}/admin  (user {user}, password {password})")
     if no_serve:

@@ -18,6 +18,7 @@ from study.analysis.manifest import ClipTrack
 from study.analysis.measures import Stroke, response_measures
 from study.analysis.observers import goal_posterior, guess_strokes, load_predictor
 from study.config import ObserverConfig
+from training.goal_inference import legibility_score
 
 
 def episode_track(episode, method: str, control_period: float, clip_id: str = "") -> ClipTrack:
@@ -34,20 +35,13 @@ def episode_track(episode, method: str, control_period: float, clip_id: str = ""
 
 
 def motion_legibility(track: ClipTrack, beta: float = ObserverConfig.beta) -> float:
-    """Dragan & Srinivasa's legibility score of a motion (RSS 2013, eq. 6):
-
-        L[ξ] = ∫ P(G* | ξ_S→ξ(t)) f(t) dt / ∫ f(t) dt,   f(t) = T − t,
-
-    the true goal's posterior under the same goal inference as the `bayes` observer
-    (path-length cost, rationality β), weighted so that early confidence counts most. A
-    property of the motion alone (no commitment threshold, no reaction delay), in [0, 1];
-    1/N for a motion that never tells the N goals apart. Trapezoidal rule over the frames."""
+    """Dragan & Srinivasa's legibility score of a motion (RSS 2013, eq. 6;
+    training/goal_inference.py): the true goal's posterior under the `bayes` observer's goal
+    inference, weighted so that early confidence counts most. A property of the motion
+    alone (no commitment threshold, no reaction delay), in [0, 1]."""
     motion = (track.times >= 0) & (track.times <= track.duration_s)
-    t = track.times[motion]
     p = goal_posterior(track, beta)[:, track.true_goal]
-    f = t[-1] - t
-    den = np.trapezoid(f, t)
-    return float(np.trapezoid(p * f, t) / den) if den > 0 else float(p[0])
+    return legibility_score(p, track.times[motion])
 
 
 def observer_measures(tracks: Iterable[ClipTrack], observer: str,

@@ -93,18 +93,28 @@ def trajectory_ratio(t_c: float, times: ArrayLike, path_length: ArrayLike,
     return 1.0 - at / total
 
 
+#: Why a response is not effective, in the order `response_measures` decides it (the
+#: accuracy table counts each; contracts/exports.py's codebook explains them).
+EXCLUSION_REASONS = ("practice", "failed_attention", "interrupted", "backdated", "no_guess",
+                     "incorrect")
+
+
 def response_measures(strokes: Sequence[Stroke], true_goal: int, duration: float,
                       times: ArrayLike, path_length: ArrayLike,
                       view_status: str = COMPLETED, practice: bool = False,
-                      backdated: bool = False) -> ResponseMeasures:
+                      backdated: bool = False,
+                      failed_attention: bool = False) -> ResponseMeasures:
     """Every measure of one response, from its strokes and its clip's manifest entries.
     `backdated`: a stroke claimed a video time the server's clock rules out (protocol's
-    clock_tolerance_s), so the view's times cannot be trusted."""
+    clock_tolerance_s), so the view's times cannot be trusted. `failed_attention`: the
+    participant failed the study's attention checks, so none of their responses counts."""
     guesses = ordered_guesses(strokes)
     final = guesses[-1].goal if guesses else None
     t_c = correct_time(strokes, true_goal)
     if practice:
         reason = "practice"
+    elif failed_attention:
+        reason = "failed_attention"
     elif view_status != COMPLETED:
         reason = "interrupted"
     elif backdated:

@@ -31,6 +31,7 @@ from contracts.names import OBSERVERS
 from study.analysis.manifest import ClipTrack
 from study.analysis.measures import COMPLETED
 from study.config import ObserverConfig
+from training.goal_inference import goal_posterior as posterior
 
 
 def _motion_frames(track: ClipTrack) -> NDArray[np.bool_]:
@@ -44,16 +45,11 @@ def nearest_guesses(track: ClipTrack) -> NDArray[np.int64]:
 
 
 def goal_posterior(track: ClipTrack, beta: float) -> NDArray[np.float64]:
-    """Per motion frame, P(G | path so far) over the goals, (F, N)."""
+    """Per motion frame, P(G | path so far) over the goals, (F, N): the goal inference of
+    training/goal_inference.py on the clip's frames, with its measured path length."""
     motion = _motion_frames(track)
-    ee, path = track.ee_world[motion], track.path_length[motion]
-    start = ee[0]
-    to_goal = np.linalg.norm(ee[:, None] - track.goals_world[None], axis=-1)  # C*(Q→G)
-    from_start = np.linalg.norm(track.goals_world - start, axis=-1)  # C*(S→G)
-    logit = -beta * (path[:, None] - path[0] + to_goal) + beta * from_start[None]
-    logit -= logit.max(axis=1, keepdims=True)
-    p = np.exp(logit)
-    return p / p.sum(axis=1, keepdims=True)
+    return posterior(track.ee_world[motion], track.goals_world, beta,
+                     path=track.path_length[motion])
 
 
 def bayes_guesses(track: ClipTrack, beta: float, threshold: float) -> NDArray[np.int64]:

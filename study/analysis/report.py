@@ -58,6 +58,11 @@ class Analysis:
 def analyse(responses: pd.DataFrame, likert: pd.DataFrame | None = None,
             alpha: float = ALPHA, likert_unit: str = "participant") -> Analysis:
     methods = method_order(responses["method"].astype(str))
+    if likert is not None:
+        # a participant who failed the attention checks is left out whole: their responses
+        # by their exclusion reason, their questionnaires here
+        failed = set(responses.participant[responses.exclusion_reason == "failed_attention"])
+        likert = likert[~likert.participant.isin(failed)]
     obs = observations(responses, likert, likert_unit)
     t2, t3 = table2(obs, methods), table3(obs, methods)
     return Analysis(methods, t2, t3, normality_table(obs, methods), by_category(obs, methods),
@@ -82,10 +87,9 @@ def fmt_p(p: float) -> str:
 
 
 def markdown_table(frame: pd.DataFrame) -> str:
-    head = "| " + " | ".join(map(str, frame.columns)) + " |"
-    rule = "|" + "---|" * len(frame.columns)
-    body = ["| " + " | ".join(fmt_value(v) for v in row) + " |" for row in frame.itertuples(index=False)]
-    return "\n".join([head, rule, *body])
+    """`frame` as a Markdown table (pandas' `to_markdown`, i.e. tabulate), every cell written
+    by `fmt_value` first so that a report's figures have one format wherever they appear."""
+    return frame.map(fmt_value).to_markdown(index=False, disable_numparse=True)
 
 
 def _table2_wide(a: Analysis) -> pd.DataFrame:

@@ -16,6 +16,7 @@ import pandas as pd
 
 from contracts import methods as registry
 from contracts.exports import MEASURE_LABELS, OBJECTIVE
+from study.analysis.measures import EXCLUSION_REASONS
 from study.analysis.stats import describe, holm, normality, rank_sum
 from study.config import ALPHA
 
@@ -136,7 +137,7 @@ def accuracy(responses: pd.DataFrame, methods: list[str]) -> pd.DataFrame:
                      "effective": int(r["effective"].astype(bool).sum()),
                      "accuracy": accuracy_of(r),
                      **{f"excluded_{k}": int(reasons.get(k, 0))
-                        for k in ("practice", "interrupted", "no_guess", "incorrect")}})
+                        for k in EXCLUSION_REASONS}})
     return pd.DataFrame(rows)
 
 

@@ -74,8 +74,8 @@ def responses_from_strokes(strokes: pd.DataFrame, clips: Mapping[str, ClipTrack]
                            views: pd.DataFrame | None = None) -> pd.DataFrame:
     """One row per view (participant × clip × view) with every measure recomputed.
 
-    `views` (columns participant, clip, view, block, view_status, and optionally practice
-    and backdated)
+    `views` (columns participant, clip, view, block, view_status, and optionally practice,
+    backdated and failed_attention)
     adds what strokes alone cannot say: views without any stroke, interrupted views and
     blocks. Without it every view that has strokes counts as completed.
     """
@@ -98,7 +98,8 @@ def responses_from_strokes(strokes: pd.DataFrame, clips: Mapping[str, ClipTrack]
         m = response_measures(stroke_list, clip.true_goal, clip.duration_s, clip.times,
                               clip.path_length, view_status=v.view_status,
                               practice=bool(getattr(v, "practice", False)),
-                              backdated=bool(getattr(v, "backdated", False)))
+                              backdated=bool(getattr(v, "backdated", False)),
+                              failed_attention=_as_bool(getattr(v, "failed_attention", False)))
         rows.append({
             "participant": v.participant, "block": v.block, "method": clip.method,
             "category": clip.category, "clip": clip.id, "view_status": v.view_status,
