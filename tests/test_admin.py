@@ -263,8 +263,9 @@ def test_exports_equal_the_database_row_by_row(settings, study_id, tmp_path):
     assert set(people.video_display) == {"320x240"}
     # The ZIP holds the same files and a codebook of every column
     z = zipfile.ZipFile(io.BytesIO(c.get("/admin/studies/t1/export.zip").content))
-    assert sorted(z.namelist()) == ["codebook.json", "likert.csv", "participants.csv",
-                                    "points.csv", "responses.csv", "strokes.csv"]
+    assert sorted(z.namelist()) == ["attention.csv", "codebook.json", "likert.csv",
+                                    "participants.csv", "points.csv", "responses.csv",
+                                    "strokes.csv"]
     assert z.read("strokes.csv").decode() == c.get("/admin/studies/t1/export/strokes.csv").text
     book = json.loads(z.read("codebook.json"))
     for kind, columns in KINDS.items():
