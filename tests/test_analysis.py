@@ -248,3 +248,21 @@ def test_latex_and_html_escape_every_special_character(study, tmp_path):
     page = (out / "report.html").read_text()
     assert "<script>" not in page and "&lt;script&gt;alert(1)&lt;/script&gt; &amp; co" in page
     assert page.count("<table") >= 5 and "<img src=\"box_trajectory_ratio.svg\"" in page
+
+
+def test_likert_files_read_on_the_studys_own_scale_and_bad_values_are_named(tmp_path):
+    """A 7-point questionnaire (likert_points = 7) reads; a value that is no whole point
+    from 1 is refused with its row (the reader once allowed 1-5 only)."""
+    from study.analysis.tidy import read_likert
+
+    path = tmp_path / "likert.csv"
+    path.write_text("participant,method,item,scale,value\nP1,fastapp,1,legibility,7\n"
+                    "P1,fastapp,2,legibility,1\n")
+    assert list(read_likert(path).value) == [7, 1]
+    path.write_text("participant,method,item,scale,value\nP1,fastapp,1,legibility,3\n"
+                    "P1,fastapp,2,legibility,2.5\n")
+    with pytest.raises(TidyError, match=r"whole points from 1 \(row 3: 2.5\)"):
+        read_likert(path)
+    path.write_text("participant,method,item,scale,value\nP1,fastapp,1,legibility,0\n")
+    with pytest.raises(TidyError, match=r"row 2: 0"):
+        read_likert(path)

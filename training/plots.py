@@ -12,6 +12,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
+from contracts.methods import display_name  # noqa: E402
 from training.recording import Episode, record  # noqa: E402
 from training.scenarios import Scenario  # noqa: E402
 from training.sources import Source, source_env  # noqa: E402
@@ -60,7 +61,7 @@ def plot_paths(episodes: Mapping[str, Episode], out: Path) -> None:
     fig = plt.figure(figsize=(12, 5))
     ax = fig.add_subplot(1, 2, 1, projection="3d")
     for method, ep in episodes.items():
-        ax.plot(*ep.ee.T, lw=2, label=f"{method} ({ep.outcome})")
+        ax.plot(*ep.ee.T, lw=2, label=f"{display_name(method)} ({ep.outcome})")
     for g, pos in enumerate(goals):
         true = g == first.true_goal
         ax.scatter(*pos, s=160 if true else 80, c="green", marker="*" if true else "o",
@@ -72,7 +73,7 @@ def plot_paths(episodes: Mapping[str, Episode], out: Path) -> None:
                              axis=0) + 1e-3)
     top = fig.add_subplot(1, 2, 2)
     for method, ep in episodes.items():
-        top.plot(ep.ee[:, 1], ep.ee[:, 0], lw=2, label=method)
+        top.plot(ep.ee[:, 1], ep.ee[:, 0], lw=2, label=display_name(method))
     for g, pos in enumerate(goals):
         true = g == first.true_goal
         top.scatter(pos[1], pos[0], s=220 if true else 110, c="green",

@@ -152,7 +152,12 @@ def evaluate(run, controller, episodes, seed, as_json, compare, figure, scenario
         if bool(run) == bool(controller):
             raise click.UsageError("give a RUN directory or --controller scripted (or a "
                                    "planner)")
-        [source] = _sources((controller,) if controller else (), (run,) if run else ())
+        if run:
+            from training.run_dir import run_source
+
+            source = run_source(Path(run))  # a RunError says what is wrong with RUN
+        else:
+            source = _controller_source(controller)
         if tracks_file:
             _tracks(source, tracks_file, per_category, set_seed)
             return

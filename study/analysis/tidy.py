@@ -57,11 +57,16 @@ def read_strokes(path: str | Path) -> pd.DataFrame:
 
 
 def read_likert(path: str | Path) -> pd.DataFrame:
+    """likert.csv; its values are whole points from 1 (a study sets its own top point,
+    `likert_points`, so a 7-point questionnaire reads as well as the default 5)."""
     frame = read_csv(path, LIKERT_COLUMNS)
-    bad = ~frame["value"].between(1, 5)
+    value = pd.to_numeric(frame["value"], errors="coerce")
+    bad = (~((value >= 1) & (value == value.round()))).to_numpy()
     if bad.any():
-        raise TidyError(f"{path}: Likert values must be 1-5 (row {int(bad.idxmax()) + 2})")
-    return frame
+        row = int(bad.argmax())
+        raise TidyError(f"{path}: Likert values must be whole points from 1 (row {row + 2}: "
+                        f"{frame['value'].iloc[row]})")
+    return frame.assign(value=value.astype(int))
 
 
 def _as_bool(value) -> bool:
