@@ -68,7 +68,9 @@ def _through_the_questionnaire(c, pid: str, value: int) -> str:
         for check in data["attention"]:
             answers[f"q{check['question']}"] = value
         if data["attention"]:
-            assert CHECK in r.text  # the instruction is on the page, as the bots read it
+            # the instruction is on the page, as the bots read it, numbered by its place
+            # (4th of 7), not by its stored number: nothing marks it as the extra row
+            assert f"4. {CHECK}" in r.text and "7. " in r.text and "7. To show" not in r.text
             incomplete = c.post("/s/t1/likert", data={"key": data["key"], **{
                 k: v for k, v in answers.items() if k != "q7"}})
             # the check must be answered like any row
