@@ -19,6 +19,8 @@ from app.db import session_factory
 from app.models import LikertAnswer, Participant, SessionItem, Stroke
 
 CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
+#: axe-core, vendored (tests/vendor/README.md): every page is checked for accessibility.
+AXE = Path(__file__).resolve().parent / "vendor" / "axe-4.14.1.min.js"
 ARTIFACTS = Path(__file__).resolve().parent.parent / "test-artifacts"
 if os.environ.get("CI") and not Path(CHROMIUM).exists():  # CI must not pass without them
     raise RuntimeError(f"CI needs Debian's chromium at {CHROMIUM} for the browser tests "
@@ -74,22 +76,51 @@ def draw_touch(page, cdp, goal):
     cdp.send("Input.dispatchTouchEvent", {"type": "touchEnd", "touchPoints": []})
 
 
-def begin(page, base: str, pid: str, study: str = "t1") -> None:
+class Audit:
+    """axe-core over the pages a test passes through, each kind of page once: the critical
+    and serious violations found (rule, impact, the first element), by page. The page's
+    context needs `bypass_csp` (axe is injected as a script)."""
+
+    def __init__(self) -> None:
+        self.checked: list[str] = []
+        self.violations: dict[str, list[str]] = {}
+
+    def __call__(self, page, name: str) -> None:
+        if name in self.checked:
+            return
+        self.checked.append(name)
+        page.add_script_tag(path=str(AXE))
+        found = page.evaluate("""async () => (await axe.run(document, {resultTypes: ["violations"]}))
+            .violations.filter(v => v.impact === "critical" || v.impact === "serious")
+            .map(v => `${v.id} (${v.impact}): ${v.nodes[0].target.join(" ")}`)""")
+        if found:
+            self.violations[name] = found
+
+
+def begin(page, base: str, pid: str, study: str = "t1", audit=None) -> None:
     """Consent, demographics and instructions, up to the practice clip."""
+    audit = audit or (lambda page, name: None)
     page.goto(f"{base}/s/{study}?PROLIFIC_PID={pid}")
+    audit(page, "welcome")
     page.click("text=I agree, start")
+    audit(page, "demographics")
     page.select_option("select[name=age_band]", "25-34")
     page.select_option("select[name=gender]", "prefer not to say")
     page.check("input[name=familiarity][value='4']")
     page.check("input[name=prior_studies][value='no']")
     page.click("text=Continue")
+    page.locator("text=Start the practice").wait_for()
+    audit(page, "instructions")
     with page.expect_navigation():
         page.click("text=Start the practice")
 
 
-def run_participant(page, base: str, pid: str, draw, tap_to_start: bool, shot: Path) -> list[tuple[str, int]]:
-    """Walk the whole study; returns the (view key, goal) of every stroke drawn."""
-    begin(page, base, pid)
+def run_participant(page, base: str, pid: str, draw, tap_to_start: bool, shot: Path,
+                    audit=None) -> list[tuple[str, int]]:
+    """Walk the whole study; returns the (view key, goal) of every stroke drawn. `audit`
+    (an Audit) checks each kind of page it passes."""
+    audit = audit or (lambda page, name: None)
+    begin(page, base, pid, audit=audit)
     drawn, clips = [], 0
     while True:
         if page.locator("#view-data").count():
@@ -109,6 +140,7 @@ def run_participant(page, base: str, pid: str, draw, tap_to_start: bool, shot: P
                 page.screenshot(path=str(shot))
             page.wait_for_function("!document.getElementById('next').disabled", timeout=30000)
             hint = page.locator("#hint").inner_text()
+            audit(page, "practice clip" if clips == 0 else "clip")
             if clips == 0:  # the practice shows its answer once guessed and played
                 assert "The robot was reaching for the ball in the green dashed ring" in hint
                 page.screenshot(path=str(shot.with_name(shot.stem + "-practice-answer.png")))
@@ -123,6 +155,7 @@ def run_participant(page, base: str, pid: str, draw, tap_to_start: bool, shot: P
             assert all(b["width"] >= 44 and b["height"] >= 44 for b in boxes), boxes  # targets
             assert len({round(b["y"]) for b in boxes}) == 1  # one row: no option wraps
             page.screenshot(path=str(shot.with_name(shot.stem + "-likert.png")), full_page=True)
+            audit(page, "questionnaire")
             for q in range(1, 7):
                 page.check(f"input[name=q{q}][value='{(q % 5) + 1}']")
             with page.expect_navigation():
@@ -130,6 +163,7 @@ def run_participant(page, base: str, pid: str, draw, tap_to_start: bool, shot: P
         else:
             page.locator("#code").wait_for(state="visible")
             assert page.locator("#code").inner_text() == "DONE-42"
+            audit(page, "end")
             return drawn
 
 
@@ -169,9 +203,14 @@ def test_participant_on_a_laptop(live):
         browser = launch(pw)
         # bypass_csp: Playwright evaluates its waits as strings, which our CSP (rightly) forbids
         page = browser.new_page(viewport={"width": 1280, "height": 900}, bypass_csp=True)
-        drawn = run_participant(page, base, "LAPTOP", draw_mouse, False, shot)
+        audit = Audit()
+        drawn = run_participant(page, base, "LAPTOP", draw_mouse, False, shot, audit)
         browser.close()
     assert len(drawn) == 8 and shot.stat().st_size > 0
+    # axe-core on every participant page: no critical or serious violation
+    assert audit.checked == ["welcome", "demographics", "instructions", "practice clip",
+                             "clip", "questionnaire", "end"]
+    assert audit.violations == {}
     check_database(settings, "LAPTOP", drawn, 1280)
     with session_factory(settings.database_url)() as s:  # the device, as the page saw it
         device = s.scalar(select(Participant).where(Participant.external_id == "laptop")).demographics
@@ -199,9 +238,12 @@ def test_participant_on_a_phone_with_touch(live):
             };""")
         page = context.new_page()
         cdp = context.new_cdp_session(page)
-        drawn = run_participant(page, base, "PHONE", lambda p, g: draw_touch(p, cdp, g), True, shot)
+        audit = Audit()
+        drawn = run_participant(page, base, "PHONE", lambda p, g: draw_touch(p, cdp, g), True,
+                                shot, audit)
         browser.close()
     check_database(settings, "PHONE", drawn, 390)
+    assert len(audit.checked) == 7 and audit.violations == {}  # axe-core, on the phone too
 
 
 def test_taps_refused_strokes_and_streamed_playback(settings, study_id):
@@ -367,13 +409,15 @@ def test_every_dashboard_page_renders_in_the_browser(live):
              "new-study": "/admin/studies/new"}
     with sync_playwright() as pw:
         browser = launch(pw)
-        ctx = browser.new_context(viewport={"width": 1280, "height": 900})
+        ctx = browser.new_context(viewport={"width": 1280, "height": 900}, bypass_csp=True)
         page = ctx.new_page()
+        audit = Audit()
         errors: list[str] = []
         page.on("console", lambda m: errors.append(m.text) if m.type == "error" else None)
         page.on("response", lambda r: errors.append(f"{r.status} {r.url}") if r.status >= 400 else None)
         page.goto(f"{base}/admin/studies/t1")
         assert page.url.endswith("/admin/login")  # anonymous: sent to the login page
+        audit(page, "login")
         page.fill("input[name=username]", "alice")
         page.fill("input[name=password]", "correct horse battery")
         with page.expect_navigation():
@@ -385,6 +429,7 @@ def test_every_dashboard_page_renders_in_the_browser(live):
             broken = page.evaluate("[...document.images].filter(i => !i.naturalWidth).length")
             assert broken == 0, f"{name}: {broken} image(s) did not load"
             page.screenshot(path=str(artifact(f"admin-{name}.png")), full_page=True)
+            audit(page, name)
         # a study set up in the form, then piloted with its banner
         page.goto(f"{base}/admin/studies/new")
         page.fill("input[name=name]", "t2")
@@ -397,12 +442,14 @@ def test_every_dashboard_page_renders_in_the_browser(live):
         assert page.url.endswith("/admin/studies/t2/edit?saved=1")
         assert page.locator("text=Saved as a draft").count() == 1
         page.screenshot(path=str(artifact("admin-study-draft.png")), full_page=True)
+        audit(page, "draft")
         page.goto(f"{base}/admin")
         with page.expect_navigation():
             page.locator("section", has_text="Set up in the browser").locator(
                 "text=Run through it (pilot)").click()
         assert page.locator(".pilot-banner").is_visible()
         page.screenshot(path=str(artifact("pilot-banner.png")), full_page=True)
+        audit(page, "pilot")
         page.goto(f"{base}/admin/audit")
         assert page.locator("td:text-is('login')").count() == 1  # the audit page: this login
         phone = browser.new_context(viewport={"width": 390, "height": 844}, is_mobile=True,
@@ -413,6 +460,8 @@ def test_every_dashboard_page_renders_in_the_browser(live):
         assert small.evaluate("document.documentElement.scrollWidth") <= 400  # no sideways scroll
         browser.close()
     assert errors == [], errors
+    # axe-core on every dashboard page: no critical or serious violation
+    assert len(audit.checked) == len(pages) + 3 and audit.violations == {}
 
 
 @on("sqlite")
@@ -472,10 +521,16 @@ def test_a_phone_is_screened_out_of_a_study_that_needs_a_larger_video(settings, 
             measured = int(phone.locator("input[name=video_px]").input_value())
             assert 300 <= measured < 390 and "pixels" in phone.locator("#device-px").inner_text()
             phone.screenshot(path=str(artifact("screen-out-notice-phone.png")), full_page=True)
+            audit = Audit()
+            audit(phone, "welcome with the device notice")
             phone.click("text=I agree, start")
             phone.wait_for_selector("#code")
             assert phone.locator("#code").inner_text() == "SCREEN-7"
             phone.screenshot(path=str(artifact("screened-out-phone.png")))
+            audit(phone, "screened out")
+            phone.goto(f"{base}/s/dev/no-such-page")
+            audit(phone, "not found")
+            assert audit.violations == {}
             laptop = browser.new_page(viewport={"width": 1366, "height": 768}, bypass_csp=True)
             laptop.goto(f"{base}/s/dev?PROLIFIC_PID=LT1")
             assert not laptop.locator("#device-notice").is_visible()
@@ -490,3 +545,21 @@ def test_a_phone_is_screened_out_of_a_study_that_needs_a_larger_video(settings, 
     assert abs(stage_px - welcome_px) <= 16, (stage_px, welcome_px)  # a scrollbar at most
     with session_factory(settings.database_url)() as s:
         assert s.scalars(select(Participant.external_id)).all() == ["lt1"]  # case-folded
+
+
+def test_the_accessibility_audit_finds_what_it_should():
+    """The audit that the page tests rely on does fail: an image without alt text and a
+    form field without a label are critical violations to axe-core."""
+    from playwright.sync_api import sync_playwright
+
+    with sync_playwright() as pw:
+        browser = launch(pw)
+        page = browser.new_page(bypass_csp=True)
+        page.set_content('<html lang="en"><head><title>t</title></head><body><main><h1>t</h1>'
+                         '<img src="data:image/gif;base64,R0lGODlhAQABAAAAACw="><input type="text">'
+                         "</main></body></html>")
+        audit = Audit()
+        audit(page, "broken")
+        browser.close()
+    found = " ".join(audit.violations["broken"])
+    assert "image-alt (critical)" in found and "label (critical)" in found
