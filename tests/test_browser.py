@@ -468,7 +468,8 @@ def test_every_dashboard_page_renders_in_the_browser(live):
 @pytest.mark.parametrize("width, height", [(1366, 657), (1280, 720), (844, 390), (390, 844)])
 def test_the_clip_and_next_fit_the_screen(live, width, height):
     """Laptop screens and a phone either way up: the whole video and Next are visible
-    without scrolling (screenshots kept)."""
+    without scrolling (screenshots kept). A phone sideways puts Next beside the video, which
+    then takes the height: larger than upright, which asks to be turned."""
     from playwright.sync_api import sync_playwright
 
     base, _ = live
@@ -489,8 +490,11 @@ def test_the_clip_and_next_fit_the_screen(live, width, height):
     assert button["y"] + button["height"] <= height and not scrolls, (stage, button)
     assert stage["width"] / stage["height"] == pytest.approx(160 / 120, rel=0.02)
     # the video takes all the room there is: the page's width, or the height left over
+    # (sideways on a phone, with the hint and Next beside it: nearly the whole height)
     assert stage["width"] >= min(width - 34, 960) or stage["height"] >= height - 15 * 16 - 2
-    assert rotate == (width == 844)  # a phone held sideways is asked to turn upright
+    if (width, height) == (844, 390):
+        assert stage["height"] >= height - 4 * 16 and button["x"] > stage["x"] + stage["width"]
+    assert rotate == (width == 390)  # a phone held upright is asked to turn sideways
 
 
 @on("sqlite")
