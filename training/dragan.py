@@ -39,7 +39,7 @@ from training.config import DraganConfig, LimitsConfig, ScriptedConfig
 from training.controllers import ScriptedController, _Planner
 from training.env import ReachBatch
 from training.goal_inference import squared_velocity_cost
-from training.residual import shield
+from training.residual import joint_offsets, shield
 from training.sources import Source
 from training.trajopt import arc_parameter, motion_legibility, optimise, sine_basis
 
@@ -134,26 +134,19 @@ def _follow(planner: _Planner, base: NDArray[np.float64], targets: NDArray[np.fl
     under the 0.1 rad/s² acceleration limit costs more time than the bend itself. None if
     the fit stays further than `tolerance` from a target or goes past a joint limit."""
     q = base.copy()
-    for _ in range(iterations):
-        error = targets - np.array([planner.tip(x) for x in q])
+    for step in range(iterations + 1):
+        error = targets - _tips(planner, q)
         if np.linalg.norm(error, axis=1).max() < tolerance:
             break
-        step = np.array([_dls(planner.jacobian(x), e) for x, e in zip(q, error, strict=True)])
-        coef, *_ = np.linalg.lstsq(basis, step, rcond=None)
-        q = q + basis @ coef
-    else:
-        error = targets - np.array([planner.tip(x) for x in q])
-        if np.linalg.norm(error, axis=1).max() >= tolerance:
+        if step == iterations:
             return None
+        jacobians = np.array([planner.jacobian(x) for x in q])
+        coef, *_ = np.linalg.lstsq(basis, joint_offsets(jacobians, error, 0.01), rcond=None)
+        q = q + basis @ coef
     # out of the joint limits (with the planner's margin) where the reach itself is not:
     # a start sampled near a limit may sit inside the margin, and that is the reach's
     beyond = ((q < planner.low) & (q < base)) | ((q > planner.high) & (q > base))
     return None if beyond.any() else q
-
-
-def _dls(jacobian: NDArray[np.float64], error: NDArray[np.float64],
-         damping: float = 0.01) -> NDArray[np.float64]:
-    return jacobian.T @ np.linalg.solve(jacobian @ jacobian.T + damping**2 * np.eye(3), error)
 
 
 def _clear(planner: _Planner, joints: NDArray[np.float64]) -> bool:
