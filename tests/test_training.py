@@ -1,6 +1,7 @@
 """The joint actor-critic loop (Algorithm 1): short runs, checkpoints, resume, learning."""
 
 import json
+import re
 import shutil
 
 import numpy as np
@@ -9,6 +10,7 @@ import pytest
 import torch
 from click.testing import CliRunner
 
+from contracts.manifest import MANIFEST_FILE
 from legible.cli import main
 from training.config import EnvConfig, PPOConfig, PredictorTrainingConfig, RewardConfig, TrainConfig
 from training.env import ReachBatch
@@ -204,10 +206,17 @@ def test_ppo_learns_an_easy_reach(tmp_path):
 
 
 def test_render_takes_runs_and_says_when_a_policy_cannot_fill_a_set(tmp_path):
-    alone = tiny_run(tmp_path / "alone", base=None)  # untrained, without the scripted base
+    # Untrained and without the scripted base, the policy drifts into a goal now and then
+    # (3 of 900 scenarios over three seeds): three per category in 80 tries is out of its
+    # reach on any seed. The seed is fixed so that the test is the same on every run (a
+    # drawn seed once filled one clip per category).
+    alone = tiny_run(tmp_path / "alone", base=None)
     result = CliRunner().invoke(main, ["render", "--run", f"td={alone}", "--set", "t",
-                                       "--per-category", "1", "--out", str(tmp_path)])
-    assert result.exit_code == 1 and "td succeeded on only 0 of" in result.output
+                                       "--seed", "11", "--per-category", "3",
+                                       "--out", str(tmp_path)])
+    assert result.exit_code == 1, result.output
+    assert re.search(r"td succeeded on only [0-2] of 80 \w+ scenarios; wanted 3", result.output)
+    assert not (tmp_path / "t" / MANIFEST_FILE).exists()  # nothing half-built is left
     bad = CliRunner().invoke(main, ["render", "--run", str(tmp_path / "none"), "--set", "t",
                                     "--out", str(tmp_path)])
     assert bad.exit_code == 2 and "not a training run" in bad.output
