@@ -16,9 +16,11 @@ from contracts.resources import shipped_folder
 #: The bundled policies (README "Bundled policies"), in the checkout or the installed wheel.
 BUNDLED = shipped_folder("legible", "policies")
 
-#: How the bundled policies were trained: the `legible train` options every method shares
-#: (60 PPO updates per iteration of Algorithm 1, 32 envs, seed 1); each method adds its own
-#: (`MethodSpec.recipe`, contracts/methods.py).
+#: The bundled recipe: the `legible train` options every method shares (60 PPO updates per
+#: iteration of Algorithm 1, 32 envs, seed 1 unless a sweep sets another); each method adds
+#: its own (`MethodSpec.recipe`, contracts/methods.py). The bundled runs are the median
+#: seeds of a five-seed sweep of it (policies/bundled-from.json, README "Across training
+#: seeds").
 BUNDLED_RECIPE: dict[str, Any] = {"updates_per_iteration": 60, "envs": 32, "seed": 1}
 
 

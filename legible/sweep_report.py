@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -202,8 +203,9 @@ def bundle(folder: Path, dest: Path) -> dict[str, int]:
         raise NotComplete(f"{missing} trial(s) of the sweep are not done: the median of a "
                           "method's seeds needs all of them")
     chosen = median_seeds(per_seed_table(trials, clips))
-    record = {"sweep": str(folder.resolve()), "rule": "median seed of the trajectory-ratio "
-              "difference", "seeds": chosen}
+    # The sweep's place relative to the bundle, so that a committed marker holds on any clone.
+    record = {"sweep": os.path.relpath(folder.resolve(), dest.resolve()),
+              "rule": "median seed of the trajectory-ratio difference", "seeds": chosen}
     marker = dest / "bundled-from.json"
     if (marker.exists() and json.loads(marker.read_text()) == record
             and all((dest / m).is_dir() for m in chosen)):

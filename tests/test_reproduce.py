@@ -1,7 +1,6 @@
 """`legible reproduce` end to end (the issue's small run), its resumption, and its parts:
 the paper's figures, the comparison, the bots' Likert rule and the power analysis."""
 
-import dataclasses
 import json
 import math
 import re
@@ -131,15 +130,24 @@ def test_reproduce_refuses_a_set_too_small_for_three_blocks(tmp_path):
     assert r.exit_code == 1 and "--per-category must be at least 3" in r.output
 
 
-def test_the_bundled_policies_were_trained_by_the_registry_recipe():
-    """Each bundled run's config.json is what the recipe (the shared options and the
-    method's own, contracts/methods.py) gives today, field for field, so `make policies`
-    and `legible reproduce --train`, which train by it, retrain the same thing."""
+def test_the_bundled_policies_are_the_sweeps_median_seeds_of_the_registry_recipe():
+    """Each bundled run is the median seed of the committed sweep (the rule, applied to its
+    trials.csv here again) and its config.json is what the recipe (the shared options and
+    the method's own, contracts/methods.py) gives today at that seed, field for field, so
+    `make policies`, `legible sweep` and `legible reproduce --train`, which train by it,
+    retrain the same thing."""
+    import pandas as pd
+
+    from legible.sweep_report import median_seeds
+
+    marker = json.loads((BUNDLED / "bundled-from.json").read_text())
+    sweep = (BUNDLED / marker["sweep"]).resolve()
+    assert marker["seeds"] == median_seeds(pd.read_csv(sweep / "trials.csv"))
     for method, own in method_recipe().items():
         stored = read_config(BUNDLED / method)
-        fresh = train_config({**BUNDLED_RECIPE, **own, "reward": method})
-        # the bundled TrajDist was begun as a 4-iteration run and continued to a fifth
-        assert dataclasses.replace(stored, iterations=fresh.iterations) == fresh, method
+        fresh = train_config({**BUNDLED_RECIPE, **own, "reward": method,
+                              "seed": marker["seeds"][method]})
+        assert stored == fresh, method
         assert latest_checkpoint(BUNDLED / method).iteration == fresh.iterations
 
 
