@@ -8,9 +8,14 @@ from typing import Literal
 
 from fastapi import Request, Response
 
+from contracts.languages import SOURCE_LANGUAGE
+
 #: The dashboard's session, and the login form's double-submit token.
 ADMIN_COOKIE = "legible_admin"
 LOGIN_COOKIE = "legible_login_csrf"
+#: The language of the study a participant was last in, for the pages of no study's route
+#: (the server's error pages); outside the "legible_" names, which mean "has a session".
+LANGUAGE_COOKIE = "study_language"
 #: How long a participant's session cookie lasts: a session can be resumed for two weeks.
 PARTICIPANT_COOKIE_S = 14 * 24 * 3600
 
@@ -33,3 +38,17 @@ def set_participant_cookie(request: Request, response: Response, study_name: str
     study from another site)."""
     set_cookie(request, response, participant_cookie(study_name), token, samesite="lax",
                max_age=PARTICIPANT_COOKIE_S)
+
+
+def set_language_cookie(request: Request, response: Response, language: str) -> None:
+    """The participant pages' language (app/i18n.py), set by every participant page of a
+    study in another language than the source's; a page of a source-language study takes
+    away the cookie an earlier study left (so no cookie at all where every study is in
+    the source language)."""
+    held = request.cookies.get(LANGUAGE_COOKIE)
+    if language == SOURCE_LANGUAGE:
+        if held is not None:
+            response.delete_cookie(LANGUAGE_COOKIE, path="/")
+    elif held != language:
+        set_cookie(request, response, LANGUAGE_COOKIE, language, samesite="lax",
+                   max_age=PARTICIPANT_COOKIE_S)

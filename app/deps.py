@@ -21,6 +21,7 @@ from app.cookies import ADMIN_COOKIE, participant_cookie
 from app.models import AdminSession, Participant, SessionItem, Study, StudyClip
 from app.services import accounts
 from app.services.studies import find_study
+from contracts.languages import N_
 from study.protocol import StudyConfig
 
 
@@ -55,7 +56,7 @@ def get_study(session: Session, name: str) -> Study:
     """The study called `name`, or the participant's 404."""
     study = find_study(session, name)
     if study is None:
-        raise HTTPException(404, "There is no study at this address.")
+        raise HTTPException(404, N_("There is no study at this address."))
     return study
 
 
@@ -90,7 +91,7 @@ async def form_fields(request: Request) -> dict[str, str]:
     form = await request.form()
     fields = {k: str(v)[:500] for k, v in form.items()}
     if any("\x00" in k or "\x00" in v for k, v in fields.items()):
-        raise HTTPException(400, "The form holds a character that is not allowed (NUL).")
+        raise HTTPException(400, N_("The form holds a character that is not allowed (NUL)."))
     return fields
 
 
@@ -106,7 +107,7 @@ async def long_form_fields(request: Request) -> dict[str, str]:
     form = await request.form()
     fields = {k: str(v) for k, v in form.items()}
     if any("\x00" in k or "\x00" in v for k, v in fields.items()):
-        raise HTTPException(400, "The form holds a character that is not allowed (NUL).")
+        raise HTTPException(400, N_("The form holds a character that is not allowed (NUL)."))
     if any(len(v) > LONG_FIELD_CHARS for v in fields.values()):
         raise HTTPException(413, f"A field is longer than {LONG_FIELD_CHARS} characters.")
     return fields
@@ -124,10 +125,12 @@ def end_read(session: Session) -> None:
     session.commit()
 
 
-def study_of_path(study_name: str, session: SessionDep) -> Study:
-    """The study named in the path (/s/{study_name}, /admin/studies/{study_name}), or 404."""
+def study_of_path(request: Request, study_name: str, session: SessionDep) -> Study:
+    """The study named in the path (/s/{study_name}, /admin/studies/{study_name}), or 404.
+    Its pages are in its language (app/i18n.py)."""
     study = get_study(session, study_name)
     end_read(session)
+    request.state.language = study.definition.language
     return study
 
 

@@ -18,16 +18,19 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse, RedirectResponse
 from fastapi.staticfiles import StaticFiles
 from fastapi.templating import Jinja2Templates
+from jinja2 import Environment, FileSystemLoader
 from starlette.exceptions import HTTPException
 
 from app.config import Settings, get_settings
 from app.cookies import ADMIN_COOKIE, LOGIN_COOKIE
 from app.db import check_migrated, read_session_factory, session_factory
 from app.deps import LoginRequired, Redirect
+from app.i18n import request_translator, template_context
 from app.limits import BodyLimit, ConcurrencyLimit
 from app.routes import admin, api, media, participant
 from app.services.dashboard import ResultsCache
 from app.writer import BatchWriter
+from contracts.languages import N_
 from contracts.resources import shipped_folder
 
 SECURITY_HEADERS = {
@@ -69,7 +72,10 @@ def create_app(settings: Settings | None = None, check_schema: bool = True) -> F
     app.state.read_sessions = read_session_factory(settings.database_url)
     app.state.writer = writer
     app.state.results = ResultsCache()
-    app.state.templates = Jinja2Templates(directory=str(shipped_folder("app", "templates")))
+    app.state.templates = Jinja2Templates(
+        env=Environment(loader=FileSystemLoader(shipped_folder("app", "templates")),
+                        autoescape=True, extensions=["jinja2.ext.i18n"]),
+        context_processors=[template_context])
     app.mount("/static", StaticFiles(directory=str(shipped_folder("app", "static"))),
               name="static")
     for router in (participant.router, api.router, media.router, admin.router):
@@ -82,6 +88,11 @@ def create_app(settings: Settings | None = None, check_schema: bool = True) -> F
         return request.url.path.startswith(("/s/", "/admin"))
 
     def error_page(request: Request, status: int, message: str, json_message: str | None = None):
+        """The error as a page (participant and dashboard paths) or as JSON `detail` (the
+        pages' scripts show it), in the participant's language where the message is a
+        catalog entry (the constant messages are; one with details filled in shows as is)."""
+        gettext = request_translator(request).gettext
+        message = gettext(message)
         if wants_html(request):
             # "your answers are saved" only to someone who has a session to have answers in
             answering = any(name.startswith("legible_") and name not in (ADMIN_COOKIE, LOGIN_COOKIE)
@@ -89,7 +100,8 @@ def create_app(settings: Settings | None = None, check_schema: bool = True) -> F
             return app.state.templates.TemplateResponse(
                 request, "error.html", {"message": message, "answering": answering},
                 status_code=status)
-        return JSONResponse({"detail": json_message or message}, status)
+        return JSONResponse({"detail": gettext(json_message) if json_message else message},
+                            status)
 
     @app.middleware("http")
     async def guard(request: Request, call_next):
@@ -100,14 +112,15 @@ def create_app(settings: Settings | None = None, check_schema: bool = True) -> F
         next request on the keep-alive connection failed too."""
         if "\x00" in unquote(request.url.path) or "%00" in request.url.query \
                 or "\x00" in request.url.query:
-            response = error_page(request, 400, "This address is not valid.")
+            response = error_page(request, 400, N_("This address is not valid."))
         else:
             try:
                 response = await call_next(request)
             except Exception:
                 logging.getLogger("legible").exception("unhandled error on %s", request.url.path)
-                response = error_page(request, 500, "Something went wrong on our side. Your "
-                                      "answers so far are saved; please reload the page.",
+                response = error_page(request, 500, N_("Something went wrong on our side. "
+                                      "Your answers so far are saved; please reload the "
+                                      "page."),
                                       "internal error; please retry")
         for name, value in SECURITY_HEADERS.items():
             response.headers.setdefault(name, value)

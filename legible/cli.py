@@ -6,7 +6,13 @@ optional part only affects its own command.
 
 from __future__ import annotations
 
-from legible.commands import analysis, experiments, planners, server  # noqa: F401 (they register)
+from legible.commands import (  # noqa: F401 (they register)
+    analysis,
+    experiments,
+    languages,
+    planners,
+    server,
+)
 from legible.commands.common import main
 
 __all__ = ["main"]

@@ -37,7 +37,7 @@
   video.addEventListener("seeking", () => { if (Math.abs(video.currentTime - lastTime) > 0.3) video.currentTime = lastTime; });
   video.addEventListener("ended", () => { ended = true; update(); });
   video.addEventListener("contextmenu", (e) => e.preventDefault());
-  video.addEventListener("error", () => { status.textContent = "The video could not be loaded; please reload the page."; });
+  video.addEventListener("error", () => { status.textContent = t("The video could not be loaded; please reload the page."); });
 
   function resize() {
     const r = window.devicePixelRatio || 1;
@@ -97,11 +97,12 @@
 
   function update() {
     next.disabled = !(guess !== null && ended);
-    if (guess === null) hint.textContent = "Draw a circle around the ball you think the robot is reaching for.";
-    else if (!ended) hint.textContent = "You can change your guess by drawing again. Next unlocks when the video ends.";
-    else if (revealed()) hint.textContent = "The robot was reaching for the ball in the green dashed ring"
-      + (guess === data.answer ? ": you got it. " : ", not the one you chose. ") + "Press Next to begin the study.";
-    else hint.textContent = "Happy with your guess? Press Next (or draw again to change it).";
+    if (guess === null) hint.textContent = t("Draw a circle around the ball you think the robot is reaching for.");
+    else if (!ended) hint.textContent = t("You can change your guess by drawing again. Next unlocks when the video ends.");
+    else if (revealed()) hint.textContent = guess === data.answer
+      ? t("The robot was reaching for the ball in the green dashed ring: you got it. Press Next to begin the study.")
+      : t("The robot was reaching for the ball in the green dashed ring, not the one you chose. Press Next to begin the study.");
+    else hint.textContent = t("Happy with your guess? Press Next (or draw again to change it).");
     draw();
   }
 
@@ -151,12 +152,12 @@
     const points = thin(stroke);
     stroke = null;
     const display = [canvas.clientWidth, canvas.clientHeight];
-    if (display[0] < 1 || display[1] < 1) { notSaved("Not saved: the video is not visible. Please draw again."); return; }
+    if (display[0] < 1 || display[1] < 1) { notSaved(t("Not saved: the video is not visible. Please draw again.")); return; }
     const uuid = newUuid();
     const tap = span(points) < data.min_stroke_px;
     if (tap) {
       draw();
-      hint.textContent = "That was a tap. Draw a circle around the ball you think the robot is reaching for.";
+      hint.textContent = t("That was a tap. Draw a circle around the ball you think the robot is reaching for.");
     } else {
       lastStroke = points; guess = resolve(points); guessUuid = uuid;
       status.textContent = "";
@@ -171,16 +172,19 @@
 
   Outbox.onChange((state, left, ev, code) => {
     if (state === "refused" && ev && ev.url === strokeUrl) {
-      if (ev.body.uuid === guessUuid) notSaved("Your drawing was not saved (" + code + "). Please draw your guess again.");
+      if (ev.body.uuid === guessUuid) notSaved(t("Your drawing was not saved (%(code)s). Please draw your guess again.", { code }));
       return;
     }
-    if (state === "retrying") status.textContent = "Connection problem: your drawing is kept and will be sent (" + left + " waiting)…";
-    else if (state === "sent" || state === "idle") { if (status.textContent.startsWith("Connection")) status.textContent = ""; }
+    if (state === "retrying") {
+      status.textContent = t("Connection problem: your drawing is kept and will be sent (%(left)s waiting)…", { left });
+      status.dataset.connection = "1";  // cleared once the queue is through, whatever the language
+    }
+    else if (state === "sent" || state === "idle") { if (status.dataset.connection) { status.textContent = ""; delete status.dataset.connection; } }
   });
 
   next.addEventListener("click", async () => {
     next.disabled = true;
-    status.textContent = "Saving…";
+    status.textContent = t("Saving…");
     await Outbox.drained();
     for (let wait = 1000; ; wait = Math.min(wait * 2, 30000)) {
       try {
@@ -188,12 +192,12 @@
         if (r.ok) { window.location.assign(data.next); return; }
         if (r.status >= 400 && r.status < 500) {
           const body = await r.json().catch(() => ({}));
-          status.textContent = body.detail || "Please draw your guess again.";
+          status.textContent = body.detail || t("Please draw your guess again.");
           next.disabled = false;
           return;
         }
       } catch (e) { /* offline: retry */ }
-      status.textContent = "Connection problem: retrying…";
+      status.textContent = t("Connection problem: retrying…"); status.dataset.connection = "1";
       await new Promise((res) => setTimeout(res, wait));
     }
   });

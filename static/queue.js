@@ -5,6 +5,14 @@
 // the page can say "not saved" for its own view (a 409 for an earlier, finished view is
 // an answer that is final already and is dropped quietly).
 "use strict";
+// The page's language: the messages the scripts show, as the server translated them
+// (templates/base.html, #messages; app/i18n.py). A message without an entry shows as
+// written; %(name)s takes values[name].
+const MESSAGES = (() => {
+  try { return JSON.parse(document.getElementById("messages").textContent) || {}; } catch (e) { return {}; }
+})();
+const t = (message, values = {}) =>
+  (MESSAGES[message] || message).replace(/%\((\w+)\)s/g, (_, k) => String(values[k]));
 const Outbox = (() => {
   const KEY = "legible-outbox";
   const load = () => { try { return JSON.parse(localStorage.getItem(KEY) || "[]"); } catch (e) { return []; } };

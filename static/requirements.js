@@ -18,7 +18,7 @@
     form.elements.video_px.value = String(px);
     form.elements.pointer.value = pointer();
     const shown = document.getElementById("device-px");
-    if (shown) shown.textContent = `${px} pixels`;
+    if (shown) shown.textContent = t("%(px)s pixels", { px });
     if (notice) notice.hidden = !((minPx && px < minPx) || (needsFine && pointer() !== "fine"));
   };
   update();

@@ -21,6 +21,7 @@ import numpy as np
 from pydantic import BaseModel, Field, field_validator, model_validator
 
 from contracts.exports import LIKERT_SCALES, SUBJECTIVE
+from contracts.languages import N_, languages
 from contracts.names import CATEGORIES
 
 
@@ -37,15 +38,15 @@ class ItemKind(StrEnum):
 VIEW_KINDS = (ItemKind.PRACTICE, ItemKind.CLIP)
 
 TABLE_I = (
-    "The robot motion clearly conveys its target to me.",
-    "It was easy to predict which goal the robot wants to reach.",
-    "I can learn to well predict the robot's motion after several trials.",
-    "It was easier to guess the target of robot after several tests.",
-    "The robot's motion looked natural to me.",
-    "The robot moved in a human-like way.",
+    N_("The robot motion clearly conveys its target to me."),
+    N_("It was easy to predict which goal the robot wants to reach."),
+    N_("I can learn to well predict the robot's motion after several trials."),
+    N_("It was easier to guess the target of robot after several tests."),
+    N_("The robot's motion looked natural to me."),
+    N_("The robot moved in a human-like way."),
 )
 
-DEFAULT_CONSENT = (
+DEFAULT_CONSENT = N_(
     "You will watch short videos of a robot arm reaching for one of several green balls and "
     "draw, as early as you can, a circle around the ball you think it is reaching for. After "
     "each group of videos you answer a few short questions. Taking part is voluntary; you may "
@@ -53,7 +54,7 @@ DEFAULT_CONSENT = (
 )
 
 
-DEFAULT_WITHDRAWAL = (
+DEFAULT_WITHDRAWAL = N_(
     "You may stop at any time without giving a reason. To have your answers deleted "
     "afterwards, write to the researcher with the personal code the last page gives you."
 )
@@ -87,7 +88,11 @@ class StudyConfig(BaseModel):
     """A study definition (`legible study create study.toml`)."""
 
     name: str = Field(pattern=r"^[A-Za-z0-9_-]{1,64}$")
-    title: str = "Robot motion study"
+    title: str = N_("Robot motion study")
+    #: The participant pages' language: "en" or a catalog's (contracts/languages.py). The
+    #: texts given here (title, consent, items, labels) are shown as written, so a study in
+    #: another language writes them in it; the defaults are translated.
+    language: str = "en"
     clip_sets: list[str]  # clip-set folders (relative to the clips directory)
     practice_set: str | None = None
     practice_clips: int = Field(1, ge=0, le=5)
@@ -178,6 +183,13 @@ class StudyConfig(BaseModel):
         order = secrets.SystemRandom().sample(range(len(methods)), len(methods))
         rest = {k: v for k, v in data.items() if k != "methods"}
         return {**rest, "labels": {m: f"Robot {chr(65 + k)}" for m, k in zip(methods, order)}}
+
+    @field_validator("language")
+    @classmethod
+    def _known_language(cls, value: str) -> str:
+        if value not in languages():
+            raise ValueError(f"no catalog for language {value!r}; known: {', '.join(languages())}")
+        return value
 
     @field_validator("redirect_url", "no_consent_redirect_url", "screened_out_redirect_url",
                      "failed_attention_redirect_url")

@@ -503,7 +503,8 @@ def test_a_study_is_set_up_edited_and_downloaded_on_the_dashboard(settings):
     c.post("/admin/studies/t2/preview", data={"csrf": csrf_of(c.get("/admin").text)})
     edit = c.get("/admin/studies/t2/edit").text
     assert 'value="Second study"' in edit and "fastapp = Robot" in edit
-    form = {**fields, "csrf": csrf_of(edit), "title": "Second study, v2",
+    assert '<option value="de" >de</option>' in edit and '<option value="en" selected>' in edit
+    form = {**fields, "csrf": csrf_of(edit), "title": "Second study, v2", "language": "de",
             "labels": "fastapp = Robot X\neffdist = Robot Y", "clip_set:main": "on"}
     assert c.post("/admin/studies/t2/edit", data=form, follow_redirects=False).status_code == 303
     with session_factory(settings.database_url)() as s:
@@ -511,6 +512,7 @@ def test_a_study_is_set_up_edited_and_downloaded_on_the_dashboard(settings):
         assert study.title == "Second study, v2"
         assert study.config["labels"] == {"fastapp": "Robot X", "effdist": "Robot Y"}
         assert study.config["recruitment_params"] == ["PROLIFIC_PID"]  # kept by the edit
+        assert study.config["language"] == "de"  # the participants' language, from the form
         assert s.scalar(select(func.count()).select_from(Participant)) == 0
         entry = s.scalar(select(AuditEntry).where(AuditEntry.action == "study_edited"))
         assert "1 pilot session(s) discarded" in entry.detail

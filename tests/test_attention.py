@@ -78,6 +78,19 @@ def _through_the_questionnaire(c, pid: str, value: int) -> str:
         r = c.post("/s/t1/likert", data={"key": data["key"], **answers})
 
 
+def test_the_instructions_promise_no_count_that_a_check_would_break(settings):
+    """Block 1's questionnaire has seven rows with the check, the others six: the
+    instructions say "a few short questions" instead of a number one block breaks."""
+    with session_factory(settings.database_url)() as session:
+        create_study(session, attention_study(), settings.clips_dir)
+        session.commit()
+    c = client(settings)
+    c.post("/s/t1/consent", data={"decision": "agree"})
+    r = c.post("/s/t1/demographics", data={"age_band": "25-34", "gender": "female",
+                                          "familiarity": "3", "prior_studies": "no"})
+    assert "you answer a few short questions" in r.text and "6 short questions" not in r.text
+
+
 def test_failing_the_check_gives_its_code_and_outcome_and_frees_the_slot(settings):
     with session_factory(settings.database_url)() as session:
         create_study(session, attention_study(), settings.clips_dir)

@@ -97,30 +97,50 @@ class Audit:
             self.violations[name] = found
 
 
-def begin(page, base: str, pid: str, study: str = "t1", audit=None) -> None:
-    """Consent, demographics and instructions, up to the practice clip."""
+def same(message: str) -> str:
+    """The pages' own language (English): a message is what it says."""
+    return message
+
+
+def page_kind(page) -> str:
+    """What the page is, as its data says (templates/base.html), in any language."""
+    return page.evaluate("JSON.parse(document.getElementById('page-data').textContent).page")
+
+
+def begin(page, base: str, pid: str, study: str = "t1", audit=None, tr=same) -> None:
+    """Consent, demographics and instructions, up to the practice clip; `tr` gives a
+    button's text in the study's language."""
     audit = audit or (lambda page, name: None)
     page.goto(f"{base}/s/{study}?PROLIFIC_PID={pid}")
     audit(page, "welcome")
-    page.click("text=I agree, start")
+    page.click(f"text={tr('I agree, start')}")
     audit(page, "demographics")
     page.select_option("select[name=age_band]", "25-34")
     page.select_option("select[name=gender]", "prefer not to say")
     page.check("input[name=familiarity][value='4']")
     page.check("input[name=prior_studies][value='no']")
-    page.click("text=Continue")
-    page.locator("text=Start the practice").wait_for()
+    page.click(f"text={tr('Continue')}")
+    page.locator(f"text={tr('Start the practice')}").wait_for()
     audit(page, "instructions")
     with page.expect_navigation():
-        page.click("text=Start the practice")
+        page.click(f"text={tr('Start the practice')}")
+
+
+#: The practice clip's hint once it shows the answer (static/draw.js), right or wrong.
+ANSWER_HINTS = ("The robot was reaching for the ball in the green dashed ring: you got it. "
+                "Press Next to begin the study.",
+                "The robot was reaching for the ball in the green dashed ring, not the one you "
+                "chose. Press Next to begin the study.")
+DONE_HINT = "Happy with your guess? Press Next (or draw again to change it)."
 
 
 def run_participant(page, base: str, pid: str, draw, tap_to_start: bool, shot: Path,
-                    audit=None) -> list[tuple[str, int]]:
+                    audit=None, study: str = "t1", tr=same) -> list[tuple[str, int]]:
     """Walk the whole study; returns the (view key, goal) of every stroke drawn. `audit`
-    (an Audit) checks each kind of page it passes."""
+    (an Audit) checks each kind of page it passes; `tr` gives a text in the study's
+    language."""
     audit = audit or (lambda page, name: None)
-    begin(page, base, pid, audit=audit)
+    begin(page, base, pid, study=study, audit=audit, tr=tr)
     drawn, clips = [], 0
     while True:
         if page.locator("#view-data").count():
@@ -142,14 +162,14 @@ def run_participant(page, base: str, pid: str, draw, tap_to_start: bool, shot: P
             hint = page.locator("#hint").inner_text()
             audit(page, "practice clip" if clips == 0 else "clip")
             if clips == 0:  # the practice shows its answer once guessed and played
-                assert "The robot was reaching for the ball in the green dashed ring" in hint
+                assert hint in [tr(h) for h in ANSWER_HINTS], hint
                 page.screenshot(path=str(shot.with_name(shot.stem + "-practice-answer.png")))
             else:  # a study clip never does
-                assert "reaching for the ball in" not in hint and "Happy with your guess" in hint
+                assert hint == tr(DONE_HINT), hint
             with page.expect_navigation():
                 page.click("#next")
             clips += 1
-        elif page.locator("text=How did Robot").count():
+        elif page_kind(page) == "likert":
             boxes = [page.locator(f"input[name=q1][value='{v}']").locator("xpath=..").bounding_box()
                      for v in range(1, 6)]
             assert all(b["width"] >= 44 and b["height"] >= 44 for b in boxes), boxes  # targets
@@ -159,7 +179,7 @@ def run_participant(page, base: str, pid: str, draw, tap_to_start: bool, shot: P
             for q in range(1, 7):
                 page.check(f"input[name=q{q}][value='{(q % 5) + 1}']")
             with page.expect_navigation():
-                page.click("text=Continue")
+                page.click(f"text={tr('Continue')}")
         else:
             page.locator("#code").wait_for(state="visible")
             assert page.locator("#code").inner_text() == "DONE-42"
@@ -244,6 +264,85 @@ def test_participant_on_a_phone_with_touch(live):
         browser.close()
     check_database(settings, "PHONE", drawn, 390)
     assert len(audit.checked) == 7 and audit.violations == {}  # axe-core, on the phone too
+
+
+#: Words of English that no German sentence of the pages holds: one of them on a German
+#: page is a string the catalog misses or a page never marked.
+ENGLISH_WORDS = {"the", "and", "you", "your", "please", "this", "with", "what", "which",
+                 "of", "to", "is", "are", "was", "for", "next", "continue", "thank", "draw"}
+
+
+@on("sqlite")
+def test_a_participant_session_in_german_shows_no_untranslated_string(settings, study_id):
+    """A study in German (`language = "de"`, its own texts written in German), walked in
+    the browser from consent to the end page, plus an error page outside any study route:
+    every page says lang="de", shows no English string of the catalog and no English word,
+    and the scripts' hints (the practice answer, the "happy with your guess" hint) come
+    from the catalog too. That the catalog covers every marked string of the sources is
+    `legible i18n check` (tests/test_languages.py)."""
+    import re
+
+    from playwright.sync_api import sync_playwright
+    from server_fixtures import study_config
+
+    from app.i18n import translator
+    from app.services.studies import create_study
+    from legible.catalogs import template
+
+    with session_factory(settings.database_url)() as s:
+        create_study(s, study_config(name="de1", language="de", title="Teststudie",
+                                     labels={"fastapp": "Roboter A", "effdist": "Roboter B"},
+                                     contact="studie@example.org"), settings.clips_dir)
+        s.commit()
+    tr = translator("de").gettext
+    seen: list[tuple[str, str, str]] = []
+    audit = Audit()
+
+    def look(page, name: str) -> None:
+        codes = [page.locator(c).inner_text() for c in ("#code", "#personal")
+                 if page.locator(c).count()]
+        text = page.inner_text("body")
+        for code in codes:  # the completion and personal codes are no words
+            text = text.replace(code, "")
+        seen.append((name, text, page.evaluate("document.documentElement.lang")))
+        audit(page, name)
+
+    port = free_port()
+    base = f"http://127.0.0.1:{port}"
+    proc = start_server(settings, port)
+    shot = artifact("drawing-german.png")
+    try:
+        with sync_playwright() as pw:
+            browser = launch(pw)
+            page = browser.new_page(viewport={"width": 1280, "height": 900}, bypass_csp=True)
+            drawn = run_participant(page, base, "DEUTSCH", draw_mouse, False, shot, look,
+                                    study="de1", tr=tr)
+            # a page of no study's route speaks the language of the study just taken part in
+            assert page.goto(f"{base}/s/keine-studie").status == 404
+            look(page, "error")
+            browser.close()
+    finally:
+        proc.terminate()
+        proc.wait(10)
+    check_database(settings, "DEUTSCH", drawn, 1280)
+    assert [name for name, _, _ in seen] == ["welcome", "demographics", "instructions",
+                                             "practice clip", "clip", "clip", "clip",
+                                             "questionnaire", "clip", "clip", "clip",
+                                             "questionnaire", "end", "error"]
+    english = set()
+    for message in template():
+        for text in ([message.id] if isinstance(message.id, str) else message.id or ()):
+            if text and "%(" not in text and "<" not in text and tr(text) != text:
+                english.add(text)
+    for name, text, lang in seen:
+        assert lang == "de", name
+        left = sorted(m for m in english if re.search(rf"(?<!\w){re.escape(m)}(?!\w)", text))
+        assert not left, (name, left)
+        words = set(re.findall(r"[a-z]+", text.lower())) & ENGLISH_WORDS
+        assert not words, (name, words, text)
+    assert "Es dauert etwa" in seen[0][1]  # the welcome page's own sentence, in German
+    assert tr("There is no study at this address.") in seen[-1][1]
+    assert audit.violations == {}
 
 
 def test_taps_refused_strokes_and_streamed_playback(settings, study_id):

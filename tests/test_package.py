@@ -1,5 +1,6 @@
-"""A real package: the wheel carries templates/, static/, migrations/ and policies/, so a
-plain (non-editable) install sets up the demo and serves it from an empty folder.
+"""A real package: the wheel carries templates/, static/, migrations/, translations/ and
+policies/, so a plain (non-editable) install sets up the demo and serves it from an empty
+folder.
 
 The fresh virtual environment gets the project only from the wheel; its dependencies come
 from the test environment's site-packages through a path file (a path listed there is put
@@ -61,6 +62,11 @@ def test_the_wheel_sets_up_and_serves_the_demo_from_an_empty_folder(installed, t
                             "print(paper_results().participants)"],
                            cwd=empty, env=env, capture_output=True, text=True)
     assert paper.stdout.strip() == "15", paper.stderr  # the paper's figures ship in the wheel
+    german = subprocess.run([installed / "python", "-c", "from app.i18n import translator; "
+                             "from contracts.languages import languages; "
+                             "print(languages(), translator('de').gettext('Next'))"],
+                            cwd=empty, env=env, capture_output=True, text=True)
+    assert german.stdout.strip() == "('en', 'de') Weiter", german.stderr  # and the catalogs
 
     setup = subprocess.run([installed / "legible", "demo", "--no-serve", "--data", "demo"],
                            cwd=empty, env=env, capture_output=True, text=True, timeout=900)

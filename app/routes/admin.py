@@ -61,6 +61,7 @@ from app.statuses import StudyStatus
 from contracts.exports import KINDS
 from contracts.exports import MEASURE_LABELS as LABELS
 from contracts.exports import MEASURE_UNITS as UNITS
+from contracts.languages import languages
 from study.config import ALPHA, POWER
 from study.protocol import StudyConfig
 
@@ -153,7 +154,7 @@ def _definition_page(request: Request, admin: AdminSession, values: dict[str, st
     sets = clip_set_methods(request.app.state.settings.clips_dir)
     return _render(request, "definition.html", status_code, admin=admin, values=values,
                    errors=errors, sets=study_sets(sets), all_sets=sets, study=study,
-                   defaults=StudyConfig.model_fields)
+                   defaults=StudyConfig.model_fields, languages=languages())
 
 
 def _values_of(config: StudyConfig) -> dict[str, str]:

@@ -13,7 +13,7 @@ from fastapi.responses import HTMLResponse, RedirectResponse, Response
 from pydantic import BaseModel, Field, ValidationError
 from sqlalchemy import func, select
 
-from app.cookies import set_participant_cookie
+from app.cookies import set_language_cookie, set_participant_cookie
 from app.deps import (
     EnrolledDep,
     FormDep,
@@ -24,6 +24,7 @@ from app.deps import (
     client_address,
     participant_from_cookie,
 )
+from app.i18n import request_translator, translator
 from app.models import Decline, Participant, ScreenOut, Study, StudyClip
 from app.services import flow
 from app.services.assignment import enrol
@@ -36,12 +37,14 @@ from app.services.participants import (
 )
 from app.services.withdrawal import personal_code
 from app.statuses import StudyStatus
+from contracts.languages import N_
 from study.protocol import ItemKind, StudyConfig, estimated_minutes
 
 router = APIRouter(prefix="/s/{study_name}", tags=["participant"])
 
-AGE_BANDS = ("18-24", "25-34", "35-44", "45-54", "55-64", "65+", "prefer not to say")
-GENDERS = ("female", "male", "non-binary", "another", "prefer not to say")
+#: The answers as stored (English); the form shows them in the study's language.
+AGE_BANDS = ("18-24", "25-34", "35-44", "45-54", "55-64", "65+", N_("prefer not to say"))
+GENDERS = (N_("female"), N_("male"), N_("non-binary"), N_("another"), N_("prefer not to say"))
 
 
 def render(request: Request, template: str, status_code: int = 200, **context) -> HTMLResponse:
@@ -51,8 +54,17 @@ def render(request: Request, template: str, status_code: int = 200, **context) -
     context.setdefault("pilot", getattr(request.state, "pilot", False))
     context["page_data"] = {"page": template.removesuffix(".html"),
                             **context.get("page_data", {})}
-    return request.app.state.templates.TemplateResponse(request, template, context,
-                                                        status_code=status_code)
+    response = request.app.state.templates.TemplateResponse(request, template, context,
+                                                            status_code=status_code)
+    set_language_cookie(request, response, request_translator(request).language)
+    return response
+
+
+def _t(request: Request, message: str, **values: object) -> str:
+    """`message` in the page's language (app/i18n.py), its %(name)s filled from `values`.
+    A catalog keyword: `legible i18n update` collects its second argument."""
+    text = request_translator(request).gettext(message)
+    return text % values if values else text
 
 
 def redirect(url: str) -> RedirectResponse:
@@ -70,9 +82,10 @@ def recruitment_of(source: Mapping[str, str], config: StudyConfig) -> dict[str, 
               if source.get(k) and str(source[k]).strip()}
     for name, value in params.items():
         if len(value) > MAX_RECRUITMENT_VALUE or not value.isprintable():
-            raise HTTPException(400, f"The link's {name} is not a valid ID (at most "
-                                     f"{MAX_RECRUITMENT_VALUE} printable characters). Please "
-                                     "use the link you were given.")
+            raise HTTPException(400, translator(config.language).gettext(
+                "The link's %(name)s is not a valid ID (at most %(chars)s printable "
+                "characters). Please use the link you were given.")
+                % {"name": name, "chars": MAX_RECRUITMENT_VALUE})
     return params
 
 
@@ -117,19 +130,19 @@ def _resume_by_recruitment_id(request: Request, session, study: Study, config: S
         return None
     stored = participant.recruitment or {}
     if any(stored.get(k) != params.get(k) for k in config.recruitment_params):
-        return render(request, "error.html", 409, message=(
-            "This study link was already used with your ID in another session, with other "
-            "details. Please continue in the browser where you started, or use the link "
-            "you were given; if that does not work, contact the researcher."))
+        return render(request, "error.html", 409, message=_t(
+            request, "This study link was already used with your ID in another session, with "
+            "other details. Please continue in the browser where you started, or use the "
+            "link you were given; if that does not work, contact the researcher."))
     credentials = None
     if participant.token_salt is not None:
         credentials = credentials_for(request.app.state.settings.ensure_secret_key(),
                                       participant.token_salt)
     if credentials is None or credentials.token_hash != participant.token_hash:
         # Enrolled before tokens were derived from the key, or under another secret key.
-        return render(request, "error.html", 409, message=(
-            "Please continue in the browser where you started the study; if that does not "
-            "work, contact the researcher."))
+        return render(request, "error.html", 409, message=_t(
+            request, "Please continue in the browser where you started the study; if that "
+            "does not work, contact the researcher."))
     response = redirect(f"/s/{study.name}/step")
     set_participant_cookie(request, response, study.name, credentials.token)
     return response
@@ -154,7 +167,7 @@ def consent(request: Request, session: SessionDep, study: StudyDep, config: Stud
         counted(Decline(study_id=study.id))
         return render(request, "declined.html", study=study, config=config)
     if decision != "agree":
-        raise HTTPException(400, "Please choose whether you agree to take part.")
+        raise HTTPException(400, N_("Please choose whether you agree to take part."))
     if study.status != StudyStatus.OPEN:
         return render(request, "closed.html", 503, study=study)
     shortfall = config.device_shortfall(_reported_int(form.get("video_px")), form.get("pointer"))
@@ -167,18 +180,18 @@ def consent(request: Request, session: SessionDep, study: StudyDep, config: Stud
     params = recruitment_of(form, config)
     missing = [k for k in config.required_params if k not in params]
     if missing:
-        return render(request, "error.html", 400, message=(
-            "This study must be opened from the link on the recruitment platform; this link "
-            f"lacks {', '.join(missing)}. Please go back to the platform and open the study "
-            "from there."))
+        return render(request, "error.html", 400, message=_t(
+            request, "This study must be opened from the link on the recruitment platform; "
+            "this link lacks %(missing)s. Please go back to the platform and open the study "
+            "from there.", missing=", ".join(missing)))
     resumed = _resume_by_recruitment_id(request, session, study, config, params)
     if resumed is not None:
         return resumed
     if not enrolment_allowed(session, client, settings.enrol_max_per_client, window):
         session.rollback()
-        return render(request, "error.html", 429, message=(
-            "Many people have just started this study from your network. Please try again "
-            "in a few minutes."))
+        return render(request, "error.html", 429, message=_t(
+            request, "Many people have just started this study from your network. Please "
+            "try again in a few minutes."))
     record_enrolment(session, client)
     credentials = new_credentials(settings.ensure_secret_key())
     enrol(session, study.id, params, params.get(config.identity_param), credentials)
@@ -231,6 +244,7 @@ def demographics_form(request: Request, current: EnrolledDep) -> Response:
 
 def _final(request: Request, study: Study, message: str) -> HTMLResponse:
     """409: what was submitted is final (stored answers stay as they are)."""
+    message = _t(request, message)  # a flow error's message, a catalog entry
     return render(request, "error.html", 409, message=f"{message[:1].upper()}{message[1:]}.",
                   continue_url=f"/s/{study.name}/step")
 
@@ -244,7 +258,8 @@ def demographics(request: Request, session: SessionDep, current: EnrolledDep,
     try:
         data = Demographics.model_validate({k: form.get(k) for k in Demographics.model_fields})
     except ValidationError:
-        return _demographics_page(request, current.study, "Please answer every question.", 422)
+        return _demographics_page(request, current.study,
+                                  _t(request, "Please answer every question."), 422)
     participant = current.participant
     participant.demographics = {**data.model_dump(), "prior_studies": data.prior_studies == "yes",
                                 **device_of(form)}
@@ -255,8 +270,11 @@ def demographics(request: Request, session: SessionDep, current: EnrolledDep,
 
 @router.get("/instructions", response_class=HTMLResponse)
 def instructions(request: Request, current: ParticipantDep) -> Response:
+    config = current.config
+    # the count holds for every block only without attention checks (a block with one has
+    # a row more); with them the page says "a few"
     return render(request, "instructions.html", study=current.study,
-                  questions=current.config.likert_count)
+                  questions=None if config.attention_checks else config.likert_count)
 
 
 @router.get("/step", response_class=HTMLResponse)
@@ -322,5 +340,6 @@ def likert(request: Request, session: SessionDep, current: EnrolledDep,
             return redirect(f"/s/{study.name}/step")
         count = len(config.questionnaire(now.item.block))
         return _likert_page(request, study, config, now.item,
-                            f"Please answer all {count} questions.", 422)
+                            _t(request, "Please answer all %(count)s questions.",
+                               count=count), 422)
     return redirect(f"/s/{study.name}/step")

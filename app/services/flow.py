@@ -22,6 +22,7 @@ from sqlalchemy.orm import Session
 from app.models import LikertAnswer, Participant, SessionItem, Stroke, aware, now
 from app.services.assignment import is_planned, plan_session
 from app.statuses import ItemStatus, ParticipantStatus
+from contracts.languages import N_
 from study.protocol import VIEW_KINDS, ItemKind, StudyConfig, resolve_guess
 
 #: The tap threshold of a stored study definition that predates the setting: the default
@@ -131,7 +132,7 @@ def item_of(participant: Participant, key: str) -> SessionItem:
     for item in participant.items:
         if item.key == key:
             return item
-    raise LookupError("no such view in this session")
+    raise LookupError(N_("no such view in this session"))
 
 
 @dataclass(frozen=True)
@@ -166,8 +167,8 @@ def _check_caps(session: Session, view: Row, n_points: int, limits: StrokeLimits
     strokes, points = connection.execute(_PARTICIPANT_TOTALS,
                                          {"pid": view.participant_id}).one()
     if strokes >= limits.participant_strokes or points + n_points > limits.participant_points:
-        raise TooMuch("this session already holds as many strokes as a session can take; "
-                      "your earlier ones are kept. Please contact the researcher")
+        raise TooMuch(N_("this session already holds as many strokes as a session can take; "
+                      "your earlier ones are kept. Please contact the researcher"))
 
 
 def _closed(view: Row, interrupted_grace_s: float) -> bool:
@@ -190,7 +191,7 @@ def add_stroke(session: Session, view: Row, uuid: str, points: list[list[float]]
     app.deps.view_of_cookie's row. The caller commits (app.writer batches many strokes per
     transaction)."""
     if view.kind not in VIEW_KINDS:
-        raise FlowError("strokes belong to clip views")
+        raise FlowError(N_("strokes belong to clip views"))
     if _closed(view, limits.interrupted_grace_s):
         # A completed view's guess is final: only a retry of a stroke it already holds is
         # answered (an interrupted view takes the strokes its page had queued for
@@ -198,7 +199,7 @@ def add_stroke(session: Session, view: Row, uuid: str, points: list[list[float]]
         stored = session.execute(select(Stroke.item_id, Stroke.goal)
                                  .where(Stroke.uuid == uuid)).first()
         if stored is None or stored.item_id != view.id:
-            raise AlreadyAnswered("this video is finished; its guess can no longer change")
+            raise AlreadyAnswered(N_("this video is finished; its guess can no longer change"))
         return stored.goal, False
     check_stroke(view, points, client_goal)
     if session.execute(select(Stroke.id).where(Stroke.uuid == uuid)).first() is None:
@@ -220,7 +221,7 @@ def add_stroke(session: Session, view: Row, uuid: str, points: list[list[float]]
         existing = session.execute(select(Stroke.item_id, Stroke.goal)
                                    .where(Stroke.uuid == uuid)).one()
         if existing.item_id != view.id:  # the same words whoever's view it is
-            raise FlowError("this stroke id is taken; send the stroke under a new one")
+            raise FlowError(N_("this stroke id is taken; send the stroke under a new one"))
         goal = existing.goal
     connection.execute(_TOUCH, {"pid": view.participant_id, "seen": now()})
     return goal, created
@@ -242,18 +243,18 @@ def complete_view(session: Session, participant: Participant, key: str,
     if item.status in (ItemStatus.COMPLETED, ItemStatus.INTERRUPTED):
         return
     if item.kind not in VIEW_KINDS:
-        raise FlowError("only clip views are completed this way")
+        raise FlowError(N_("only clip views are completed this way"))
     items = participant.items
     current = items[participant.position] if participant.position < len(items) else None
     if current is not item:
-        raise FlowError("this is not the current view")
+        raise FlowError(N_("this is not the current view"))
     if not has_guess(session, item):
-        raise FlowError("draw your guess on the video first")
+        raise FlowError(N_("draw your guess on the video first"))
     assert item.clip is not None and item.started_at is not None, "a started view has its clip"
     watched = (now() - aware(item.started_at)).total_seconds()
     if watched < item.clip.video_s - COMPLETION_SLACK_S:
         if fast_completion == "refuse":
-            raise FlowError("please watch the video to its end first")
+            raise FlowError(N_("please watch the video to its end first"))
         item.too_fast = True
     item.status = ItemStatus.COMPLETED
     item.completed_at = now()
@@ -277,9 +278,9 @@ def answer_likert(session: Session, participant: Participant, key: str,
     1..N scale) and move on; a submitted block is final."""
     item = item_of(participant, key)
     if item.kind != ItemKind.LIKERT:
-        raise FlowError("these answers belong to a questionnaire")
+        raise FlowError(N_("these answers belong to a questionnaire"))
     if item.status == ItemStatus.COMPLETED:
-        raise AlreadyAnswered("you answered these questions already; your answers are kept")
+        raise AlreadyAnswered(N_("you answered these questions already; your answers are kept"))
     points = config.likert_points
     rows = [q for q, _ in config.questionnaire(item.block)]
     if sorted(answers) != sorted(rows) or not all(1 <= v <= points for v in answers.values()):

@@ -182,7 +182,7 @@ def definition_from_form(fields: dict[str, str], methods_of: dict[str, list[str]
 
 
 #: The dashboard form's plain fields (StudyConfig's names; clip sets and labels apart).
-FORM_FIELDS = ("name", "title", "practice_set", "practice_clips", "clips_per_category",
+FORM_FIELDS = ("name", "title", "language", "practice_set", "practice_clips", "clips_per_category",
                "consent_text", "duration_minutes", "contact", "withdrawal_text",
                "completion_code", "redirect_url", "no_consent_code", "no_consent_redirect_url",
                "min_video_px", "require_fine_pointer", "screened_out_code",
