@@ -206,7 +206,10 @@ def write(run: Run, out: Path) -> dict[str, Path]:
     sections = [
         ("What was run", facts, ""),
         ("Section V: path length / start–goal distance", shown_ratios,
-         f"{int(ratios.episodes.max())} random motions per method (the paper: 8000)."),
+         f"{int(ratios.episodes.max())} random motions per method (the paper: 8000). Compare "
+         "the multiples of FastApp's, not the values: our policies are residuals over a "
+         "scripted, nearly straight reach, so FastApp's path is about the start–goal "
+         "distance; the paper's bare policy wandered (its FastApp 2.56 ± 2.40)."),
         ("Table II beside the paper's: M (SD)", _table2_side_by_side(run),
          f"Columns: the paper ({paper.participants} people; "
          + ", ".join(f"{display_name(m)} {n} effective responses"
@@ -214,7 +217,10 @@ def write(run: Run, out: Path) -> dict[str, Path]:
          + ") and each observer's bots ("
          + ", ".join(f"{o}: {a.responses.participant.nunique()} bots, "
                      f"{int(a.responses.effective.astype(bool).sum())} effective responses"
-                     for o, a in run.analyses.items()) + ")."),
+                     for o, a in run.analyses.items()) + "). An observer that names a goal "
+         "from the motion's first frame (nearest, seq2seq) has its reaction delay as its idle "
+         "time on every clip (SD 0); the bayes observer waits until its posterior passes its "
+         "threshold, so its idle time varies with the motion."),
         ("Table III beside the paper's: Holm-adjusted p (Wilcoxon rank-sum)",
          _table3_side_by_side(run), "The paper prints its p without saying whether adjusted."),
         *([("Motion legibility of the study's clips", _motion_table(run),

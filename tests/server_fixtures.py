@@ -263,6 +263,7 @@ def bot_study(tmp_path: Path, clips: Path, clip_set: str, methods: list[str], bo
     from click.testing import CliRunner
 
     from app.serving import child_server
+    from contracts.methods import paper_methods
     from legible.cli import main
     from study.bots import simulate
     from study.config import BotConfig
@@ -290,5 +291,6 @@ def bot_study(tmp_path: Path, clips: Path, clip_set: str, methods: list[str], bo
     r = runner.invoke(main, ["analyze", "--responses", str(export / "responses.csv"),
                              "--likert", str(export / "likert.csv"), "--out", str(out)])
     assert r.exit_code == 0, r.output
-    assert "H1: not evaluated" not in r.output  # the paper's hypotheses, on its methods
+    if set(paper_methods()) <= set(methods):  # the paper's hypotheses, on its methods
+        assert "H1: not evaluated" not in r.output
     return url, config, export, out

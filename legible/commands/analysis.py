@@ -116,23 +116,42 @@ def _load_responses(responses, strokes, views, observer, clips, likert, db_url, 
 @click.option("--alpha", default=POWER.alpha, show_default=True,
               help="Significance level for H1/H2.")
 @click.option("--title", default="Legibility study", show_default=True)
+@click.option("--agree-with", "agree_with", default="", metavar="OBSERVER,...",
+              callback=lambda ctx, param, value: observer_list(ctx, param, value)
+              if value else (),
+              help="Compare people's strokes (--strokes, with the export's --responses "
+                   "or alone, and --clips) with these machine observers on the same clips: "
+                   "agreement.csv, agreement_over_time.csv, agreement.png and a report "
+                   "section.")
 @LIKERT_UNIT
-def analyze(out, alpha, title, likert_unit, **source) -> None:
+def analyze(out, alpha, title, likert_unit, agree_with, **source) -> None:
     """Tables II-III, normality, per-category tables, plots and report (md, html, tex).
 
     Give exactly one source: --responses, --strokes with --clips, --observer with --clips,
-    or --db with --study.
+    or --db with --study. With --agree-with, people's strokes (--strokes with --clips; with
+    --responses too, whose exclusions then hold) are compared with machine observers
+    watching the same clips, moment by moment and clip by clip.
     """
     from study.analysis.report import analyse, write_report
 
+    people = source["strokes"] if agree_with else None
+    if people and source["responses"]:  # the export's responses (its exclusions), and its
+        source = {**source, "strokes": None}  # strokes for the agreement alone
     table, answers = _load_responses(**source)
+    agreements = _agreements(table, agree_with, people, source["clips"], source["delay"],
+                             source["beta"], source["threshold"], source["predictor"]) \
+        if agree_with else []
     if table.empty:
         raise click.ClickException(
             "no responses to analyse. Pilot sessions are left out of exports by default: "
             "to analyse a pilot, export it with `legible export --include-pilot` (or the "
             "dashboard's ZIP with pilots) and analyse that")
     result = analyse(table, answers, alpha, likert_unit)
-    files = write_report(result, out, title)
+    files = write_report(result, out, title, agreements)
+    for r in agreements:
+        click.echo(f"people against {r.observer}: {r.share:.0%} of moments agree, "
+                   f"κ = {r.kappa:.2f}; per clip ρ = {r.rho:.2f} [{r.rho_low:.2f}, "
+                   f"{r.rho_high:.2f}] over {len(r.per_clip)} clips")
     click.echo(f"analysed {len(table)} responses of {', '.join(result.methods)}: "
                f"{int(table['effective'].astype(bool).sum())} effective")
     for h in result.hypotheses:
@@ -238,6 +257,26 @@ def simulate(url, study_name, participants, clips, observers, noise, motor_noise
     click.echo(json.dumps({"participants": len(results), "views": views, "strokes": strokes,
                            "finished": sum(r.finished for r in results),
                            "mean_session_s": round(sum(r.seconds for r in results) / len(results), 2)}))
+
+
+def _agreements(table, observers: tuple[str, ...], strokes, clips, delay, beta, threshold,
+                predictor) -> list:
+    """--agree-with: people's strokes against each observer on the clips they watched."""
+    from study.analysis import tidy
+    from study.analysis.agreement import agreement
+    from study.analysis.manifest import load_clips
+
+    if strokes is None or clips is None:
+        raise click.UsageError("--agree-with compares people's strokes with the observers: "
+                               "give --strokes (an export's strokes.csv, with its "
+                               "--responses or alone) and --clips")
+    config = ObserverConfig(reaction_delay_s=delay, beta=beta, threshold=threshold,
+                            predictor=predictor)
+    tracks, people = load_clips(clips), tidy.read_strokes(strokes)
+    try:
+        return [agreement(people, table, tracks, o, config) for o in observers]
+    except (ValueError, KeyError) as exc:
+        raise click.ClickException(f"--agree-with: {exc}") from exc
 
 
 def _from_database(db_url: str, study_name: str, clips: str | None):

@@ -4,7 +4,9 @@
   measure, optionally one panel per scenario category;
 - `correct_over_time`: the share of views whose participant has settled on the right goal
   by each point of normalised time (time ratio ≤ τ) and of normalised path travelled
-  (1 − trajectory ratio ≤ τ), per method: the paper's legibility seen as a curve.
+  (1 − trajectory ratio ≤ τ), per method: the paper's legibility seen as a curve;
+- `agreement_over_time`: people against machine observers, moment by moment and clip by
+  clip (study/analysis/agreement.py).
 """
 
 from __future__ import annotations
@@ -86,4 +88,31 @@ def correct_over_time(responses: pd.DataFrame, methods: list[str], stem: Path) -
         ax.set_ylim(0, 1)
         ax.grid(alpha=0.3)
     axes[1].legend(loc="lower right", fontsize=8)
+    return _save(fig, stem)
+
+
+def agreement_over_time(results, stem: Path) -> list[Path]:
+    """Per observer (study/analysis/agreement.py), the share of views in which the person
+    names the observer's goal at each moment of normalised time (left), and per clip the
+    people's median trajectory ratio against the observer's (right)."""
+    fig, (time_ax, clip_ax) = plt.subplots(1, 2, figsize=(9.5, 3.8))
+    for k, a in enumerate(results):
+        color = COLORS[k % len(COLORS)]
+        time_ax.plot(a.over_time.u, a.over_time.share, color=color, marker="o", ms=3,
+                     label=f"{a.observer}: κ = {a.kappa:.2f} ({a.views} views)")
+        clip_ax.scatter(a.per_clip.observer_ratio, a.per_clip.people_ratio, s=14, color=color,
+                        alpha=0.7, label=f"{a.observer}: ρ = {a.rho:.2f}")
+    time_ax.set_xlabel("normalised time of the motion")
+    time_ax.set_ylabel("views naming the observer's goal")
+    time_ax.set_xlim(0, 1)
+    time_ax.set_ylim(0, 1.02)
+    time_ax.legend(loc="lower right", fontsize=8)
+    clip_ax.plot([0, 1], [0, 1], color="grey", lw=0.8, ls=":")
+    clip_ax.set_xlabel("observer's trajectory ratio (per clip)")
+    clip_ax.set_ylabel("people's median trajectory ratio")
+    clip_ax.set_xlim(0, 1)
+    clip_ax.set_ylim(0, 1)
+    clip_ax.legend(loc="upper left", fontsize=8)
+    for ax in (time_ax, clip_ax):
+        ax.grid(alpha=0.3)
     return _save(fig, stem)

@@ -9,6 +9,7 @@ figures (PNG + SVG).
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -16,6 +17,8 @@ import pandas as pd
 from jinja2 import Environment, PackageLoader, select_autoescape
 
 from study.analysis import plots
+from study.analysis.agreement import Agreement
+from study.analysis.agreement import summary as agreement_summary
 from study.analysis.tables import (
     LABELS,
     OBJECTIVE,
@@ -139,8 +142,10 @@ LIKERT_NOTES = {
 }
 
 
-def write_report(a: Analysis, out: str | Path, title: str = "Legibility study") -> dict[str, Path]:
-    """Write every output; returns name → path."""
+def write_report(a: Analysis, out: str | Path, title: str = "Legibility study",
+                 agreements: Sequence[Agreement] = ()) -> dict[str, Path]:
+    """Write every output; returns name → path. `agreements`: people against machine
+    observers (study/analysis/agreement.py), a section, two tables and a figure more."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     files: dict[str, Path] = {}
@@ -161,6 +166,22 @@ def write_report(a: Analysis, out: str | Path, title: str = "Legibility study") 
             figures += plots.box_strip(a.observations, measure, a.methods,
                                        out / f"box_{measure}_by_category", by_category=True)
     figures += plots.correct_over_time(a.responses, a.methods, out / "correct_over_time")
+    agreed: list[tuple[str, pd.DataFrame]] = []
+    if agreements:
+        files["agreement"] = out / "agreement.csv"
+        pd.concat([r.per_clip.assign(observer=r.observer) for r in agreements]).to_csv(
+            files["agreement"], index=False)
+        files["agreement_over_time"] = out / "agreement_over_time.csv"
+        pd.concat([r.over_time.assign(observer=r.observer) for r in agreements]).to_csv(
+            files["agreement_over_time"], index=False)
+        figures += plots.agreement_over_time(agreements, out / "agreement")
+        files["agreement_summary"] = out / "agreement_summary.csv"
+        overall = agreement_summary(agreements)
+        overall.to_csv(files["agreement_summary"], index=False)
+        agreed.append(("Agreement with machine observers (moments of each view; clips)",
+                       overall))
+        agreed += [(f"Clips where people and {r.observer} disagree most", r.worst())
+                   for r in agreements]
     pngs = [f for f in figures if f.suffix == ".png"]
 
     sections = [
@@ -169,6 +190,7 @@ def write_report(a: Analysis, out: str | Path, title: str = "Legibility study") 
         ("Normality (Shapiro–Wilk)", a.normality),
         ("Responses, accuracy and exclusions", a.accuracy),
         ("Objective measures by category", a.by_category),
+        *agreed,
     ]
     hyp_md = [f"- **{h.name}** ({h.verdict}): {h.claim} {h.reason}." for h in a.hypotheses]
     md = [f"# {title}", "", a.method_note, "", "## Hypotheses", "", *hyp_md, ""]
