@@ -5,18 +5,22 @@ Target (issue): the pipeline at >= 0.8x the bare renderer per worker. With `--fu
 renders a full-size set (3 method labels x 3 categories x 30 scripted clips = 270 clips at
 640x480) with the given workers and reports the wall time (target <= 15 min on 2 cores).
 
-    python benchmarks/render.py [--clips 3] [--workers 2] [--full] [--crop]
+    python benchmarks/render.py [--clips 3] [--workers 2] [--full] [--crop] [--shadows]
 
-`--crop` renders the workspace crop (`legible render --crop workspace`) in both loops.
+`--crop` renders the workspace crop (`legible render --crop workspace`) in both loops,
+`--shadows` with the key light's shadows (`legible render --shadows`); each way keeps its
+own file (results/benchmarks/render[_crop][_shadows].json).
 """
 
 from __future__ import annotations
 
 import argparse
+import itertools
 import tempfile
 import time
 from pathlib import Path
 
+import numpy as np
 from record import emit  # benchmarks/record.py
 
 from training.video import select_gl_backend
@@ -71,17 +75,29 @@ def main() -> None:
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--full", action="store_true")
     parser.add_argument("--crop", action="store_true", help="render the workspace crop")
+    parser.add_argument("--shadows", action="store_true", help="render with shadows")
+    parser.add_argument("--frame", type=Path, metavar="PNG",
+                        help="also save the first clip's frame at 80 %% of its motion (the "
+                             "tool near its goal), for the README's frames")
     args = parser.parse_args()
-    env, render = EnvConfig(), RenderConfig()
+    env, render = EnvConfig(), RenderConfig(shadows=args.shadows)
     if args.crop:
-        render = RenderConfig(crop=workspace_crop(env, render))
+        render = RenderConfig(crop=workspace_crop(env, render), shadows=args.shadows)
     source = scripted_source()
     episodes, _ = select(source, env, seed=0, per_category=max(1, args.clips // 3 + 1))
     episodes = episodes[:args.clips]
     result = {"benchmark": "render", "width": render.width, "height": render.height,
               "shadows": render.shadows, "crop": render.crop}
     with tempfile.TemporaryDirectory() as tmp:
-        next(clip_frames(make_job(source, episodes[0], env, render, Path(tmp)))[-1])  # warm up
+        t, duration, _, _, frames = clip_frames(make_job(source, episodes[0], env, render,
+                                                         Path(tmp)))
+        if args.frame:  # the frame at 80 % of the motion (t in video time)
+            from matplotlib.image import imsave
+
+            at = int(np.searchsorted(t, render.hold_start_s + 0.8 * duration))
+            imsave(args.frame, next(itertools.islice(frames, at, None)))
+        else:
+            next(frames)  # warm up
         bare = BareLoop(env, render)
         bare.seconds(episodes[0])
         # Interleaved, clip by clip, so that both see the same machine load.
@@ -99,11 +115,13 @@ def main() -> None:
         if args.full:
             sources = [scripted_source(m) for m in ("a", "b", "c")]
             start = time.perf_counter()
-            manifest = build_clip_set(sources, "full", tmp, per_category=30, workers=args.workers)
+            manifest = build_clip_set(sources, "full", tmp, per_category=30, render=render,
+                                      workers=args.workers)
             result.update(full_set_clips=len(manifest.clips), full_set_workers=args.workers,
                           full_set_minutes=round((time.perf_counter() - start) / 60, 2),
                           target_minutes=15)
-    emit(result)
+    emit(result, name="render" + ("_crop" if args.crop else "") + ("_shadows" if args.shadows
+                                                                    else ""))
 
 
 if __name__ == "__main__":

@@ -14,13 +14,15 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
+import shutil
 import sys
 import tempfile
 import time
 from pathlib import Path
 
 from click.testing import CliRunner
-from record import emit  # benchmarks/record.py
+from record import FOLDER, emit  # benchmarks/record.py
 
 from legible.cli import main as legible
 
@@ -35,6 +37,8 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=2027)
     parser.add_argument("--keep", type=Path, help="run in this folder and keep it")
     args = parser.parse_args()
+    name = "reproduce_full" if args.full else "reproduce_small"
+    load_before = round(os.getloadavg()[0], 2)  # what else ran at the start (emit: the end)
     with tempfile.TemporaryDirectory() as tmp:
         out = args.keep or Path(tmp) / "run"
         options = ([] if args.full else SMALL) + ["--seed", str(args.seed), "--workers",
@@ -45,12 +49,16 @@ def main() -> None:
         if result.exit_code != 0:
             sys.exit(f"legible reproduce failed:\n{result.output}")
         stages = json.loads((out / "reproduce.json").read_text())["stage_seconds"]
+        if args.full:  # the report beside the figures: the README quotes its sections
+            FOLDER.mkdir(parents=True, exist_ok=True)
+            shutil.copyfile(out / "report.md", FOLDER / f"{name}_report.md")
     target = 3600 if args.full else 180
     emit({"benchmark": "reproduce", "run": "full" if args.full else "small",
                       "workers": args.workers, "stage_seconds": stages,
                       "total_s": round(total, 1), "target_s": target,
-                      "ratio_to_target": round(total / target, 3)},
-         name="reproduce_full" if args.full else "reproduce_small")
+                      "ratio_to_target": round(total / target, 3),
+                      "load_average_1min_at_start": load_before},
+         name=name)
 
 
 if __name__ == "__main__":

@@ -154,6 +154,57 @@ def dragan_table() -> str:
     return _markdown(rows)
 
 
+def _duration(seconds: float) -> str:
+    return f"{seconds:.0f} s" if seconds < 90 else f"{seconds / 60:.1f} min"
+
+
+def reproduce_table(run: str) -> Callable[[], str]:
+    """`benchmarks/reproduce.py` (`--full` for "full"): each stage's time and the whole,
+    with the load the machine had when it began (what else ran beside it)."""
+    def table() -> str:
+        from legible.reproduce import STAGES
+
+        bench = _json(RESULTS / "benchmarks" / f"reproduce_{run}.json")
+        row = {"run": f"{bench['measured'][:10]}, load {bench['load_average_1min_at_start']:.2f}"}
+        row |= {stage: _duration(bench["stage_seconds"][stage]) for stage in STAGES}
+        row["in all"] = f"**{_duration(bench['total_s'])}** (target {_duration(bench['target_s'])})"
+        return _markdown([row])
+    return table
+
+
+def server_load_table() -> str:
+    """`benchmarks/server_load.py`, one row per database and worker count it last ran
+    with (results/benchmarks/server_load_DB_wN.json)."""
+    rows = []
+    for path in sorted((RESULTS / "benchmarks").glob("server_load_*_w*.json"),
+                       key=lambda p: (p.stem.split("_")[2] != "sqlite", p.stem)):
+        b = _json(path)
+        rows.append({
+            "database": b["database"], "workers": b["workers"],
+            "participants": b["participants"],
+            "stroke p50 / p99 (ms)": f"{b['stroke_p50_ms']:.1f} / {b['stroke_p99_ms']:.1f}",
+            "/api/health p99 (ms)": f"{b['trivial_realistic_p99_ms']:.1f}",
+            "full speed (strokes/s)": f"{b['full_speed_strokes_per_s']:.0f}",
+            "× /api/health's rate": f"{b['ratio_ingestion_to_trivial']:.2f}",
+            "lost / duplicated": f"{b['lost_events']} / {b['duplicate_events']}",
+            "load at the end": f"{b['machine']['load_average_1min']:.2f}"})
+    return _markdown(rows)
+
+
+#: The sections of the full run's report that the README quotes.
+REPORT_SECTIONS = ("What holds and what does not", "Section V: path length",
+                   "Table II beside the paper's", "Table III beside the paper's")
+
+
+def report_excerpt() -> str:
+    """Those sections of `reproduce --full`'s report (kept by benchmarks/reproduce.py),
+    their headings two levels down to sit inside the README's section."""
+    text = (RESULTS / "benchmarks" / "reproduce_full_report.md").read_text()
+    parts = re.split(r"^## ", text, flags=re.M)[1:]
+    kept = [p for p in parts if p.startswith(REPORT_SECTIONS)]
+    return "".join("#### " + p.rstrip("\n") + "\n\n" for p in kept)
+
+
 def _diff(pair: dict | None, observer: str) -> str:
     if not pair or observer not in pair:
         return ""
@@ -165,7 +216,9 @@ def _diff(pair: dict | None, observer: str) -> str:
 TABLES: dict[str, Callable[[], str]] = {
     "policies": policies_table, "sweep": sweep_table,
     "legibility_4242": legibility_table(4242), "legibility_2027": legibility_table(2027),
-    "dragan": dragan_table}
+    "dragan": dragan_table, "reproduce_full": reproduce_table("full"),
+    "reproduce_small": reproduce_table("small"), "reproduce_report": report_excerpt,
+    "server_load": server_load_table}
 
 
 # -- figures in the prose ------------------------------------------------------------------
@@ -183,6 +236,22 @@ def _trials_done() -> str:
     return f"{summary['trials_done']}&nbsp;of&nbsp;{summary['trials_done'] + summary['trials_missing']}"
 
 
+def _train_min(method: str) -> str:
+    """The bundled run's training time (its sweep trial's `trial.json`)."""
+    return f"{_json(POLICIES / method / 'trial.json')['train_wall_s'] / 60:.1f}"
+
+
+def _bundled_seeds() -> str:
+    seeds = _json(POLICIES / "bundled-from.json")["seeds"]
+    return ",&nbsp;".join(f"{registry.display_name(m)}&nbsp;{s}" for m, s in seeds.items())
+
+
+def _policies_mb() -> str:
+    """What the bundled policies add to the repository (every file under policies/)."""
+    size = sum(f.stat().st_size for f in POLICIES.rglob("*") if f.is_file())
+    return f"{size / 1e6:.1f}&nbsp;MB"
+
+
 def _bench(name: str, key: str, fmt: str = "{}") -> Callable[[], str]:
     """A figure of a benchmark's last run (results/benchmarks/NAME.json)."""
     return lambda: fmt.format(_json(RESULTS / "benchmarks" / f"{name}.json")[key])
@@ -196,7 +265,16 @@ FIGURES: dict[str, Callable[[], str]] = {
     "fastapp_env_steps": lambda: f"{_policy_state('fastapp')['env_steps']:,}",
     "effdist_env_steps": lambda: f"{_policy_state('effdist')['env_steps']:,}",
     "trajdist_env_steps": lambda: f"{_policy_state('trajdist')['env_steps']:,}",
+    "fastapp_train_min": lambda: _train_min("fastapp"),
+    "trajdist_train_min": lambda: _train_min("trajdist"),
+    "bundled_seeds": _bundled_seeds,
+    "policies_mb": _policies_mb,
     "sweep_trials_done": _trials_done,
+    "plain_fps": _bench("render", "pipeline_fps", "{:.1f}"),
+    "shadow_fps": _bench("render_shadows", "pipeline_fps", "{:.1f}"),
+    "shadow_cost": lambda: "{:.1f}×".format(
+        _json(RESULTS / "benchmarks" / "render.json")["pipeline_fps"]
+        / _json(RESULTS / "benchmarks" / "render_shadows.json")["pipeline_fps"]),
     "effdist_iqm": lambda: _interval("effdist"),
     "trajdist_iqm": lambda: _interval("trajdist"),
 }

@@ -227,7 +227,9 @@ class RenderConfig:
     #: Still frames before the motion starts and after it arrives (seconds).
     hold_start_s: float = 0.5
     hold_end_s: float = 0.5
-    #: Shadows cost ~6x the frame time on the CPU (Mesa llvmpipe) for little legibility.
+    #: The key light's shadows (a depth cue: where the tool is over the table). Off by
+    #: default: on the CPU (Mesa llvmpipe) a frame takes about 4x as long
+    #: (benchmarks/render.py --shadows, README "Clips").
     shadows: bool = False
     #: x264 constant rate factor (lower is better quality, larger files).
     crf: int = 20

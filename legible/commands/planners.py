@@ -292,9 +292,10 @@ def _sources(controllers: tuple[str, ...], runs: tuple[str, ...]):
     return sources
 
 
-def _render_config(width: int, height: int, fps: int, crop: str) -> RenderConfig:
+def _render_config(width: int, height: int, fps: int, crop: str,
+                   shadows: bool = False) -> RenderConfig:
     """--crop as RenderConfig.crop: none, the workspace box, or four fractions."""
-    plain = RenderConfig(width=width, height=height, fps=fps)
+    plain = RenderConfig(width=width, height=height, fps=fps, shadows=shadows)
     if crop == "none":
         return plain
     if crop == "workspace":
@@ -336,11 +337,15 @@ def _render_config(width: int, height: int, fps: int, crop: str) -> RenderConfig
                    "'workspace' is the box around the goals and the tool's start area (the "
                    "balls about 1.3x bigger, for studies on phones); L,T,R,B are fractions "
                    "of the whole frame with R - L = B - T.")
+@click.option("--shadows/--no-shadows", default=RenderConfig.shadows, show_default=True,
+              help="The key light's shadows: the arm's shadow on the table shows the tool's "
+                   "height and which ball it is over; on the CPU each frame takes longer "
+                   "(README, \"Clips\").")
 @click.option("--workers", default=max(1, (os.cpu_count() or 1)), show_default=True,
               help="Rendering processes.")
 @click.option("--out", default="clips", show_default=True, type=click.Path(file_okay=False))
 def render(runs, controllers, method_names, set_name, per_category, seed, width, height, fps,
-           crop, workers, out) -> None:
+           crop, shadows, workers, out) -> None:
     """Render a clip set: H.264 clips of the seeded test set and their manifest.
 
     Takes the first --per-category scenarios of each category on which each method
@@ -362,7 +367,7 @@ def render(runs, controllers, method_names, set_name, per_category, seed, width,
         raise click.UsageError("give --methods, --run NAME=RUN or --controller scripted")
     if len({s.method for s in sources}) != len(sources):
         raise click.UsageError("each method once: a name in --methods and in --run/--controller")
-    settings = _render_config(width, height, fps, crop)
+    settings = _render_config(width, height, fps, crop, shadows)
     if seed is None:
         seed = clip_set_seed(os.path.join(out, set_name))
     try:
