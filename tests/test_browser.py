@@ -498,7 +498,9 @@ def test_every_dashboard_page_renders_in_the_browser(live):
 
     base, settings = live
     complete_session(client(settings), "PID1")
-    complete_session(client(settings), "PID2", guesses=(1,))
+    # a recruitment ID as long as Prolific's (24 characters): the participants table's
+    # widest column, which must not be cut on a 1366 px laptop
+    complete_session(client(settings), "5F0C2A9E1B3D4C6A7E8F9012", guesses=(1,))
     with session_factory(settings.database_url)() as s:
         create_user(s, "alice", "correct horse battery")
     pages = {"studies": "/admin", "progress": "/admin/studies/t1",
@@ -551,6 +553,12 @@ def test_every_dashboard_page_renders_in_the_browser(live):
         audit(page, "pilot")
         page.goto(f"{base}/admin/audit")
         assert page.locator("td:text-is('login')").count() == 1  # the audit page: this login
+        page.set_viewport_size({"width": 1366, "height": 768})
+        page.goto(f"{base}/admin/studies/t1/participants")
+        cut = page.evaluate("(() => { const t = document.querySelector('table'); "
+                            "return t.scrollWidth - t.clientWidth; })()")
+        assert cut <= 0, f"the participants table scrolls {cut} px sideways at 1366 px"
+        page.screenshot(path=str(artifact("admin-participants-1366.png")), full_page=True)
         phone = browser.new_context(viewport={"width": 390, "height": 844}, is_mobile=True,
                                     storage_state=ctx.storage_state())
         small = phone.new_page()
