@@ -21,7 +21,7 @@ from app.cookies import ADMIN_COOKIE, participant_cookie
 from app.models import AdminSession, Participant, SessionItem, Study, StudyClip
 from app.services import accounts
 from app.services.studies import find_study
-from contracts.languages import N_
+from contracts.languages import N_, SOURCE_LANGUAGE
 from study.protocol import StudyConfig
 
 
@@ -130,7 +130,9 @@ def study_of_path(request: Request, study_name: str, session: SessionDep) -> Stu
     Its pages are in its language (app/i18n.py)."""
     study = get_study(session, study_name)
     end_read(session)
-    request.state.language = study.definition.language
+    # the stored definition was validated when the study was made: its language is read
+    # from it as stored (a participant request parses the definition once, in config_of)
+    request.state.language = study.config.get("language", SOURCE_LANGUAGE)
     return study
 
 

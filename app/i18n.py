@@ -21,7 +21,7 @@ from babel.messages.pofile import read_po
 from fastapi import Request
 
 from app.cookies import LANGUAGE_COOKIE
-from contracts.languages import CATALOGS, SOURCE_LANGUAGE, languages
+from contracts.languages import SOURCE_LANGUAGE, languages, po_file
 
 
 @dataclass(frozen=True)
@@ -52,7 +52,7 @@ def translator(language: str) -> Translator:
     one, so only a catalog removed after a study was created gets here."""
     if language == SOURCE_LANGUAGE or language not in languages():
         return Translator(SOURCE_LANGUAGE, gettext.NullTranslations(), {})
-    with open(CATALOGS / language / "LC_MESSAGES" / "messages.po", "rb") as f:
+    with open(po_file(language), "rb") as f:
         catalog = read_po(f, locale=language)
     compiled = io.BytesIO()
     write_mo(compiled, catalog)

@@ -8,6 +8,7 @@ a language that has no catalog, and the server translates its participant pages 
 from __future__ import annotations
 
 from functools import cache
+from pathlib import Path
 
 from contracts.resources import shipped_folder
 
@@ -24,8 +25,17 @@ def N_(message: str) -> str:
     return message
 
 
+#: A catalog's place inside its language's folder (gettext's layout).
+CATALOG_FILE = "LC_MESSAGES/messages.po"
+
+
+def po_file(language: str) -> Path:
+    """Where `language`'s catalog is (the server reads it, `legible i18n` writes it)."""
+    return CATALOGS / language / CATALOG_FILE
+
+
 @cache
 def languages() -> tuple[str, ...]:
     """Every language a study may name: the source language and one per catalog."""
-    found = sorted(p.parent.parent.name for p in CATALOGS.glob("*/LC_MESSAGES/messages.po"))
+    found = sorted(p.parent.parent.name for p in CATALOGS.glob(f"*/{CATALOG_FILE}"))
     return (SOURCE_LANGUAGE, *found)

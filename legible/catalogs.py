@@ -15,7 +15,7 @@ from babel.messages.catalog import Catalog
 from babel.messages.extract import DEFAULT_KEYWORDS, extract_from_dir
 from babel.messages.pofile import read_po, write_po
 
-from contracts.languages import CATALOGS, SOURCE_LANGUAGE, languages
+from contracts.languages import SOURCE_LANGUAGE, languages, po_file
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -30,10 +30,6 @@ KEYWORDS = {**DEFAULT_KEYWORDS, "t": None, "_t": (2,)}
 
 class CatalogError(RuntimeError):
     """A catalog that cannot be made or read (no checkout, a language without one)."""
-
-
-def po_file(language: str) -> Path:
-    return CATALOGS / language / "LC_MESSAGES" / "messages.po"
 
 
 def template() -> Catalog:

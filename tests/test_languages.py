@@ -19,6 +19,7 @@ from app.db import session_factory
 from app.i18n import translator
 from app.models import Participant
 from app.services.studies import create_study
+from contracts import languages
 from legible import catalogs
 from legible.cli import main
 from study.bots import page_json
@@ -39,8 +40,8 @@ def test_every_catalog_translates_every_marked_string():
 
 def test_the_check_names_a_string_a_catalog_leaves_out_and_update_adds_it(tmp_path,
                                                                           monkeypatch):
-    shutil.copytree(catalogs.CATALOGS, tmp_path / "translations")
-    monkeypatch.setattr(catalogs, "CATALOGS", tmp_path / "translations")
+    shutil.copytree(languages.CATALOGS, tmp_path / "translations")
+    monkeypatch.setattr(languages, "CATALOGS", tmp_path / "translations")  # po_file reads it
     german = catalogs.read("de")
     del german["Saving…"]
     catalogs.write(german, "de")
