@@ -257,6 +257,12 @@ def _bench(name: str, key: str, fmt: str = "{}") -> Callable[[], str]:
     return lambda: fmt.format(_json(RESULTS / "benchmarks" / f"{name}.json")[key])
 
 
+def _seen(view: str, key: str, fmt: str = "{}") -> Callable[[], str]:
+    """A figure of the participant's view ("after") or the one before it ("before"), from
+    benchmarks/tool_visibility.py's last run."""
+    return lambda: fmt.format(_json(RESULTS / "benchmarks" / "tool_visibility.json")[view][key])
+
+
 FIGURES: dict[str, Callable[[], str]] = {
     "env_step_ratio_single": _bench("env_step", "ratio_single", "{:.1f}×"),
     "env_step_ratio_batched": _bench("env_step", "ratio_batched", "{:.1f}×"),
@@ -275,6 +281,12 @@ FIGURES: dict[str, Callable[[], str]] = {
     "shadow_cost": lambda: "{:.1f}×".format(
         _json(RESULTS / "benchmarks" / "render.json")["pipeline_fps"]
         / _json(RESULTS / "benchmarks" / "render_shadows.json")["pipeline_fps"]),
+    "view_clips": _bench("tool_visibility", "clips"),
+    "view_seed": _bench("tool_visibility", "seed"),
+    **{f"view_{view}_{key}": _seen(view, key, fmt) for view in ("before", "after")
+       for key, fmt in (("tool_px_median", "{:.0f}"),
+                        ("clips_tool_under_50px", "{}"), ("ball_light_min", "{:.2f}"),
+                        ("under_tool_shadowed_share", "{:.0%}"))},
     "effdist_iqm": lambda: _interval("effdist"),
     "trajdist_iqm": lambda: _interval("trajdist"),
 }

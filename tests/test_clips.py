@@ -140,7 +140,11 @@ def test_projection_matches_the_rendered_pixels(crop):
             assert np.linalg.norm(pts - tip, axis=1).min() <= 3.0  # the tip is on the tool ...
             far = pts[np.argmax(np.linalg.norm(pts - tip, axis=1))]
             axis = (tip - far) / np.linalg.norm(tip - far)
-            assert ((pts - far) @ axis - np.linalg.norm(tip - far)).max() <= 3.0  # ... at its end
+            # ... at its end, give or take the cone's rim: its radius in pixels at the tip's
+            # depth (the drawn tool is RenderConfig.tool_radius thick)
+            depth = (camera.position - ee[k]) @ camera.rotation[:, 2]
+            rim = camera.focal_px * render.tool_radius / depth
+            assert ((pts - far) @ axis - np.linalg.norm(tip - far)).max() <= max(3.0, rim)
             checked_tips += 1
     assert checked_goals >= 15 and checked_tips >= 20
 

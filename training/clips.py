@@ -81,7 +81,7 @@ def _scene(env: EnvConfig, render: RenderConfig) -> dict:
 
     from training.scene import SceneIndex
 
-    key = (env.config_hash(), render.width, render.height, render.crop)
+    key = (env.config_hash(), dataclasses.replace(render, shadows=False))
     if _worker.get("key") != key:
         model = participant_model(env, render)
         _worker.clear()
@@ -199,12 +199,25 @@ def track_clip(job: dict) -> Clip:
     return clip_record(job, t, duration, camera, ee, "", len(t))
 
 
+def view_env(env: EnvConfig, render: RenderConfig) -> EnvConfig:
+    """The scene as the participant sees it (RenderConfig's view: the camera's height, the
+    tool's drawn thickness); only ever rendered or projected, never simulated."""
+    s = env.scene
+    x, y, _ = s.camera_pos
+    return dataclasses.replace(env, scene=dataclasses.replace(
+        s, camera_pos=(x, y, render.camera_height), tool_radius=render.tool_radius))
+
+
 def participant_model(env: EnvConfig, render: RenderConfig):
-    """The compiled scene whose camera renders the participant's view (its crop, if any)."""
-    from training.scene import SceneIndex, build_model
+    """The compiled scene whose camera renders the participant's view (its crop, if any),
+    lit by the view's key light (a fresh model: the cached physics model is not touched)."""
+    from training.scene import SceneIndex, build_spec
     from training.video import cropped_model
 
-    model = build_model(env)
+    spec = build_spec(view_env(env, render))
+    spec.light("key").dir = list(render.light_dir)
+    spec.material("goal_mat").emission = render.goal_emission
+    model = spec.compile()
     if render.crop is None:
         return model
     return cropped_model(model, SceneIndex(model).camera, participant_camera(env, render))
@@ -218,7 +231,7 @@ def participant_camera(env: EnvConfig, render: RenderConfig):
     from training.scene import SceneIndex, build_model
     from training.video import camera_from
 
-    model = build_model(env)
+    model = build_model(view_env(env, render))
     data = mujoco.MjData(model)
     mujoco.mj_forward(model, data)
     return camera_from(model, data, SceneIndex(model).camera, render.width, render.height,

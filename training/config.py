@@ -233,6 +233,21 @@ class RenderConfig:
     shadows: bool = False
     #: x264 constant rate factor (lower is better quality, larger files).
     crf: int = 20
+    #: The participant's view: what only the video shows, never the physics or the
+    #: scenarios (training.clips.view_env). The camera stands where the scene's does on the
+    #: floor and looks at the same point, so left and right (the categories) are unchanged,
+    #: but 15 cm lower than the scene's 1.25 m: from there the forearm hides the tool over
+    #: the far goals less often (not never). The tool is drawn 1.6x as thick as it is (its
+    #: tip, the end-effector, stays where it is). Measured on 120 study clips by the tool's
+    #: pixels in the last fifth of each motion: benchmarks/tool_visibility.py, README "Clips".
+    camera_height: float = 1.10
+    tool_radius: float = 0.024
+    #: The key light's direction: from straight above, so the tool's shadow falls on the
+    #: table right under it (where it is over the table; the gap between tip and shadow is
+    #: its height). The goal balls glow a little (`goal_emission`) so that the arm's
+    #: shadow passing over one does not darken it.
+    light_dir: tuple[float, float, float] = (0.0, 0.0, -1.0)
+    goal_emission: float = 0.7
     #: The part of the camera's frame that fills the video: (left, top, right, bottom) as
     #: fractions of the whole frame, of the video's aspect ratio. Rendered (the camera zooms
     #: and shifts its principal point), so the balls get bigger in pixels, not blurrier;
@@ -241,6 +256,11 @@ class RenderConfig:
     crop: tuple[float, float, float, float] | None = None
 
     def __post_init__(self) -> None:
+        if self.camera_height <= 0 or self.tool_radius <= 0:
+            raise ValueError(f"camera height ({self.camera_height}) and tool radius "
+                             f"({self.tool_radius}) must be positive")
+        if self.light_dir[2] >= 0:
+            raise ValueError(f"light_dir {self.light_dir} must point down (negative z)")
         if self.crop is None:
             return
         left, top, right, bottom = self.crop

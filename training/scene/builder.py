@@ -210,7 +210,7 @@ def _add_world(spec: mujoco.MjSpec, scene: SceneConfig) -> None:
 
     for light in list(spec.lights):
         spec.delete(light)
-    key = world.add_light()
+    key = world.add_light()  # the participant's view sets its direction (RenderConfig)
     key.name = "key"
     key.type = mujoco.mjtLightType.mjLIGHT_DIRECTIONAL
     key.pos = [1.6, 0.75, 3.0]
