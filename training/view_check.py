@@ -56,6 +56,7 @@ class ViewCheck:
         self.camera = participant_camera(env, render)
         self.tool = [model.geom("tool").id, model.geom("tool_tip").id]
         self.balls = [model.geom(f"goal{i}").id for i in range(env.scene.n_goals)]
+        self.table = model.geom("table").id
         self.segment = mujoco.Renderer(model, height=render.height, width=render.width)
         self.segment.enable_segmentation_rendering()
         self.lit = {}
@@ -92,7 +93,7 @@ class ViewCheck:
                                                        self.env.scene.table_top]]))[0])
         u, v = int(u), int(v)
         patch = (slice(max(v - 4, 0), v + 5), slice(max(u - 4, 0), u + 5))
-        table = ids[patch] == self.model.geom("table").id
+        table = ids[patch] == self.table
         ratio = shaded[patch][table].mean(axis=-1) / plain[patch][table].mean(axis=-1)
         out["under_tool"] = float(ratio.min()) if table.any() else None
         return out
