@@ -6,7 +6,7 @@ Per κ: the seeded study test set (the first `--per-category` successes per cate
 Dragan's L of the executed motion (study/analysis/legibility.py; the bundled EffDist and
 TrajDist policies' too, on the same set), the path / start–goal
 ratio, the trust region as executed (C[ξ] / C[ξ₀] of the executed tip path against the
-scripted reach's planned one, normalised time, training/goal_inference.py), the planning
+scripted reach's planned one, normalised time, contracts/goal_inference.py), the planning
 time per scenario, and success and collisions on `--episodes` random scenarios (the
 default κ on `--episodes-default`). FastApp's row is the same measures of the bundled
 policy; `− FastApp (p)` the one-sided rank-sum on the trajectory ratio. One JSON line,
@@ -24,13 +24,13 @@ import numpy as np
 from legibility import one_sided  # benchmarks/legibility.py
 from record import emit  # benchmarks/record.py
 
+from contracts.goal_inference import squared_velocity_cost
 from legible.policies import BUNDLED
 from study.analysis.legibility import episode_track, observer_measures
 from study.config import ObserverConfig
 from training.config import DraganConfig, EnvConfig
 from training.dragan import dragan_source
 from training.evaluate import evaluate
-from training.goal_inference import squared_velocity_cost
 from training.run_dir import run_source
 from training.sources import Source, select, source_env
 

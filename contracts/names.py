@@ -14,7 +14,7 @@ Category = Literal["same_side", "different_side", "middle"]
 OBSERVERS: tuple[str, ...] = ("nearest", "bayes", "seq2seq")
 
 #: The goal-inference rationality β (1/m) of the `bayes` observer, the motion-legibility
-#: measure and the `dragan` planner unless one sets its own (training/goal_inference.py):
+#: measure and the `dragan` planner unless one sets its own (contracts/goal_inference.py):
 #: how sharply a path's extra length tells the goals apart. One default, so that the
 #: planner optimises the legibility the observers measure.
 OBSERVER_BETA = 10.0

@@ -46,7 +46,13 @@ from legible.policies import (
     policy_sources,
     trained_defaults,
 )
-from study.config import BotConfig, PowerConfig
+from study.config import (
+    CALIBRATED_PREFIX,
+    BotConfig,
+    PowerConfig,
+    observer_label,
+    read_calibrated,
+)
 
 #: Scenario seed of the Section V evaluation (`legible evaluate`'s default): the clip set
 #: has its own seed, which stays secret in a real study.
@@ -281,6 +287,26 @@ class Reproduction:
     def study_name(self, observer: str) -> str:
         return f"reproduce-{observer}"
 
+    @property
+    def observers(self) -> dict[str, str]:
+        """Each observer's name in folders, studies and the report, with what the option
+        gave (a calibrated one's name is `calibrated-STEM`; study/config.py)."""
+        return {observer_label(o): o for o in self.config.observers}
+
+    def _bots_of(self, spec: str) -> BotConfig:
+        """The bots of one observer: the options' (--delay, the noise options), or a
+        calibrated observer's fitted parameters and person."""
+        bots = self.config.bots
+        if spec.startswith(CALIBRATED_PREFIX):
+            model = read_calibrated(spec)
+            return dataclasses.replace(bots, observers=("bayes",), seed=self.state["seed"],
+                                       observer_config=model.observer_config(),
+                                       person=model.person)
+        return dataclasses.replace(
+            bots, observers=(spec,), seed=self.state["seed"],
+            observer_config=dataclasses.replace(bots.observer_config,
+                                                predictor=str(self._predictor_run())))
+
     def create_studies(self) -> None:
         from sqlalchemy import select
 
@@ -291,7 +317,7 @@ class Reproduction:
 
         upgrade(self.db_url)
         with session_factory(self.db_url)() as session:
-            for observer in self.config.observers:
+            for observer in self.observers:
                 name = self.study_name(observer)
                 if session.scalar(select(Study).where(Study.name == name)) is not None:
                     continue
@@ -319,18 +345,13 @@ class Reproduction:
 
         from study.bots import SimulationError, simulate
 
-        todo = [o for o in self.config.observers
-                if not (self.out / "bots" / f"{o}.json").exists()]
+        todo = [o for o in self.observers if not (self.out / "bots" / f"{o}.json").exists()]
         if not todo:
             return
         (self.out / "bots").mkdir(exist_ok=True)
         with self.server() as url:
             for observer in todo:
-                bots = self.config.bots
-                cfg = dataclasses.replace(
-                    bots, observers=(observer,), seed=self.state["seed"],
-                    observer_config=dataclasses.replace(
-                        bots.observer_config, predictor=str(self._predictor_run())))
+                cfg = self._bots_of(self.observers[observer])
                 with tqdm(total=self.config.participants, unit="bot", desc=f"{observer} bots",
                           disable=not self.config.progress) as bar:
                     try:
@@ -369,7 +390,7 @@ class Reproduction:
         from study.analysis.report import write_report
         from study.config import PowerConfig
 
-        for observer in self.config.observers:
+        for observer in self.observers:
             folder = self.out / "analysis" / observer
             if (folder / "power.csv").exists():
                 continue
@@ -419,7 +440,7 @@ class Reproduction:
         from study.reproduction import Run, write
 
         analyses, power = {}, {}
-        for observer in self.config.observers:
+        for observer in self.observers:
             folder = self.out / "analysis" / observer
             analyses[observer] = self._analysed(folder / "export")
             power[observer] = pd.read_csv(folder / "power.csv")
@@ -430,7 +451,7 @@ class Reproduction:
                  "clip seed": self.state["seed"], "per category": self.config.per_category,
                  "clips per category per block": self.config.clips_per_category,
                  "bots per observer": self.config.participants,
-                 "observers": ", ".join(self.config.observers),
+                 "observers": ", ".join(self.observers),
                  "evaluation episodes per method": self.config.episodes,
                  **{f"stage {k} (s)": stage[k] for k in STAGES if k in stage}}
         figures = {
@@ -443,7 +464,7 @@ class Reproduction:
                 if (self.out / "figures" / f"fig7_{m}.png").exists()],
             "Box plots": [
                 (f"analysis/{o}/box_{m}.png", f"{o} bots: {MEASURE_LABELS[m]} per method")
-                for o in self.config.observers
+                for o in self.observers
                 for m in ("trajectory_ratio", "time_ratio", "legibility")
                 if (self.out / "analysis" / o / f"box_{m}.png").exists()]}
         from study.analysis.manifest import load_clips

@@ -30,6 +30,7 @@ from contracts.manifest import manifests_under
 from study.analysis.manifest import ClipTrack, track
 from study.analysis.measures import Stroke, correct_time, time_ratio
 from study.analysis.observers import guess_strokes, load_predictor
+from study.analysis.person import CIRCLE_S, aimed_circle, person_guesses
 from study.config import BotConfig
 from study.protocol import resolve_guess
 
@@ -160,14 +161,6 @@ class ClipLibrary:
         return self.tracks[sorted(found)[0]]
 
 
-def circle_points(cx: float, cy: float, t0: float, t1: float, r: float = 14.0, n: int = 16,
-                  wall_ms: int | None = None) -> list[list[float]]:
-    """A closed circle of n + 1 stroke points [x, y, video_time, wall_clock_ms]."""
-    wall = int(time.time() * 1000) if wall_ms is None else wall_ms
-    return [[cx + r * math.cos(2 * math.pi * k / n), cy + r * math.sin(2 * math.pi * k / n),
-             t0 + (t1 - t0) * k / n, wall + k] for k in range(n + 1)]
-
-
 @dataclass
 class _Bot:
     """One simulated participant: its name, how it behaves, and its own random numbers."""
@@ -259,30 +252,8 @@ def _guesses(track: ClipTrack, bot: _Bot, config: BotConfig, predictor) -> list[
         at = float(bot.rng.uniform(0.0, track.duration_s))
         return [{"start_s": at, "end_s": at, "goal": int(bot.rng.integers(n_goals))}]
     guesses = guess_strokes(track, bot.observer, config.observer_config, predictor)
-    if not guesses:  # never sure enough: like a person, guess once the motion is over
-        at = track.duration_s + config.observer_config.reaction_delay_s
-        last = track.ee_world[track.times <= track.duration_s][-1]
-        goal = int(np.linalg.norm(track.goals_world - last, axis=1).argmin())
-        guesses = [{"start_s": at, "end_s": at, "goal": goal}]
-    for g in guesses:
-        if config.noise and bot.rng.random() < config.noise:
-            g["goal"] = int(bot.rng.choice([k for k in range(n_goals) if k != g["goal"]]))
-    return guesses
-
-
-def _stroke(view: dict, goal: int, t: float, bot: _Bot, config: BotConfig) -> list[list[float]]:
-    """A circle around the goal's ball, as drawn by a hand with the configured aim."""
-    cx, cy = view["goals"][goal]
-    sd = config.motor_noise_px
-    if not sd:
-        return circle_points(cx, cy, max(0.0, t - 0.3), t)
-    dx, dy = bot.rng.normal(0.0, sd, 2)
-    radius = 14.0 * float(bot.rng.uniform(0.7, 1.3))
-    points = circle_points(cx + dx, cy + dy, max(0.0, t - 0.3), t, r=radius)
-    for p in points:
-        p[0] += float(bot.rng.normal(0.0, sd / 3))
-        p[1] += float(bot.rng.normal(0.0, sd / 3))
-    return points
+    return person_guesses(track, guesses, config.observer_config.reaction_delay_s,
+                          config.person, bot.rng)
 
 
 async def _watch(client, view: dict, library: ClipLibrary, bot: _Bot, config: BotConfig,
@@ -296,10 +267,12 @@ async def _watch(client, view: dict, library: ClipLibrary, bot: _Bot, config: Bo
     clock = time.perf_counter()
     resolved: list[Stroke] = []
     for g in guesses:
-        t = g["end_s"] + track.motion_start_s  # video time
+        # video time (a guess's spread may put it before the motion, never before the video)
+        t = max(g["end_s"] + track.motion_start_s, CIRCLE_S)
         if config.realtime:
             await asyncio.sleep(max(0.0, t - (time.perf_counter() - clock)))
-        points = _stroke(view, g["goal"], t, bot, config)
+        cx, cy = view["goals"][g["goal"]]
+        points = aimed_circle(cx, cy, t, config.person, bot.rng)
         goal = resolve_guess([p[:2] for p in points], view["goals"])  # as the page does
         body = {"uuid": str(uuid.uuid4()), "display": [view["width"], view["height"]],
                 "points": points, "client_goal": goal}

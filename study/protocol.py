@@ -167,6 +167,23 @@ class StudyConfig(BaseModel):
     #: "backdated" and so left out of the analysis. The client's clock cannot date a
     #: guess earlier than the server saw it arrive.
     clock_tolerance_s: float = Field(5.0, ge=0)
+    #: A calibrated observer (`legible calibrate`) the dashboard plans the study's size
+    #: with, before and beside the data: `power_observer = "calibrated:FILE"` in the
+    #: definition; the file's content is stored with the study (the server reads no file).
+    power_observer: dict | None = None
+
+    @field_validator("power_observer", mode="before")
+    @classmethod
+    def _read_observer(cls, value: Any) -> Any:
+        """A `calibrated:FILE` (or shipped name) becomes the observer file's content, checked."""
+        from study.config import CALIBRATED_PREFIX, CalibratedObserver, read_calibrated
+
+        if isinstance(value, str):
+            spec = value if value.startswith(CALIBRATED_PREFIX) else CALIBRATED_PREFIX + value
+            return read_calibrated(spec).to_json()
+        if value is not None:
+            CalibratedObserver.from_json(value, "power_observer")
+        return value
 
     @model_validator(mode="before")
     @classmethod

@@ -22,7 +22,8 @@ from app.db import get_engine, session_factory, upgrade
 from app.main import create_app
 from app.services.studies import create_study
 from app.serving import ServerDidNotStart, free_port, wait_healthy
-from study.bots import circle_points, page_json
+from study.analysis.person import circle_points
+from study.bots import page_json
 from study.protocol import StudyConfig
 from training.clips import build_clip_set, build_practice_set, workspace_crop
 from training.config import EnvConfig, RenderConfig
@@ -253,11 +254,13 @@ def admin_routes(app):
 
 # -- a whole study of a clip set: bots on a live server, the export, the analysis -------------
 def bot_study(tmp_path: Path, clips: Path, clip_set: str, methods: list[str], bots: int,
-              seed: int) -> tuple[str, StudyConfig, Path, Path]:
-    """A study of `clip_set` (one clip per category and block, so a block per method) taken
-    by `bots` Bayes bots through a live server, exported and analysed with the CLI; returns
-    (database URL, definition, export folder, analysis folder). The tests of a study with
-    more methods than the paper's use it."""
+              seed: int, behaviour=None, per_category: int = 1, **definition
+              ) -> tuple[str, StudyConfig, Path, Path]:
+    """A study of `clip_set` (`per_category` clips per category and block, a block per
+    method) taken by `bots` Bayes bots (or bots that behave as the BotConfig `behaviour`
+    says) through a live server, exported and analysed with the CLI; returns (database URL,
+    definition, export folder, analysis folder). `definition`: more of the study's fields.
+    The tests of a study with more methods than the paper's, and of a calibration, use it."""
     import asyncio
 
     from click.testing import CliRunner
@@ -272,8 +275,8 @@ def bot_study(tmp_path: Path, clips: Path, clip_set: str, methods: list[str], bo
     upgrade(url)
     config = StudyConfig.model_validate({
         "name": "four", "title": "Four methods", "clip_sets": [clip_set],
-        "practice_set": "practice", "practice_clips": 1, "clips_per_category": 1,
-        "methods": methods, "fast_completion": "flag"})
+        "practice_set": "practice", "practice_clips": 1, "clips_per_category": per_category,
+        "methods": methods, "fast_completion": "flag", **definition})
     with session_factory(url)() as session:
         create_study(session, config, clips)
         session.commit()
@@ -281,7 +284,8 @@ def bot_study(tmp_path: Path, clips: Path, clip_set: str, methods: list[str], bo
            "LEGIBLE_DATA_DIR": str(tmp_path), "LEGIBLE_SECRET_KEY": "test"}
     with child_server(env) as base:
         results = asyncio.run(simulate(base, config.name, bots, clips,
-                                       BotConfig(("bayes",), seed=seed), concurrency=2))
+                                       behaviour or BotConfig(("bayes",), seed=seed),
+                                       concurrency=2))
     assert all(r.finished for r in results)
     runner = CliRunner()
     export, out = tmp_path / "export", tmp_path / "analysis"

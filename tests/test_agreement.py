@@ -6,6 +6,7 @@ another (clearly less)."""
 from __future__ import annotations
 
 import math
+import re
 
 import numpy as np
 import pandas as pd
@@ -80,3 +81,37 @@ def test_bots_agree_with_their_own_observer_and_less_with_another(tmp_path, clip
     assert "## Agreement with machine observers" in report
     assert "## Clips where people and nearest disagree most" in report
     assert (out / "agreement.png").stat().st_size > 10_000
+
+
+def test_the_results_page_compares_people_with_observers_and_plans_with_a_calibrated_one(
+        tmp_path, clips_root):
+    """The dashboard's results page (issue #28): people against the machine observers and
+    the study's own calibrated observer, clip by clip; and, with a `power_observer`, the
+    participants the calibrated observer plans for, shown before anyone has taken part."""
+    from server_fixtures import PASSWORD, client, login
+
+    from app.config import Settings
+    from app.db import session_factory
+    from app.services.accounts import create_user
+
+    url, config, _, _ = bot_study(tmp_path, clips_root, "main", list(METHODS), bots=6, seed=8,
+                                  power_observer="calibrated:paper")
+    assert config.power_observer["parameters"]["beta"] > 0  # the file's content, stored
+    with session_factory(url)() as s:
+        create_user(s, "alice", PASSWORD)
+        s.commit()
+    c = client(Settings(database_url=url, clips_dir=clips_root, data_dir=tmp_path,
+                        secret_key="test"))
+    login(c)
+    page = c.get(f"/admin/studies/{config.name}/results")
+    assert page.status_code == 200
+    html = page.text
+    agreement = html[html.index('id="agreement"'):]
+    for observer in ("bayes", "nearest", "calibrated"):
+        assert f"<td>{observer}</td><td>36</td>" in agreement  # 6 bots x 6 study clips
+    assert "Where people read the motion least as bayes does" in agreement
+    start = html.index('id="planned"')
+    planned = html[start:html.index("</section>", start)]
+    assert "Planned with the calibrated observer" in planned
+    assert planned.count("<tr>") == 3  # a header, the trajectory and the time ratio
+    assert "more than 2000" in planned or re.search(r"<td>\d+</td></tr>", planned)

@@ -361,10 +361,15 @@ def test_taps_refused_strokes_and_streamed_playback(settings, study_id):
             browser = launch(pw)
             page = browser.new_page(viewport={"width": 1280, "height": 900}, bypass_csp=True)
             page.add_init_script("""
-                window.playback = {waiting: 0, playing: null, ended: null};
-                document.addEventListener("waiting", () => window.playback.waiting++, true);
+                window.playback = {waiting: 0, stalled_ms: 0, since: null, playing: null, ended: null};
+                document.addEventListener("waiting", () => {
+                  window.playback.waiting++; window.playback.since = performance.now(); }, true);
                 document.addEventListener("playing", () => {
-                  if (window.playback.playing === null) window.playback.playing = performance.now(); }, true);
+                  const now = performance.now();
+                  if (window.playback.since !== null && window.playback.playing !== null)
+                    window.playback.stalled_ms += now - window.playback.since;
+                  window.playback.since = null;
+                  if (window.playback.playing === null) window.playback.playing = now; }, true);
                 document.addEventListener("ended", () => window.playback.ended = performance.now(), true);""")
             begin(page, base, "TAPS")
             page.wait_for_function("document.getElementById('clip').currentTime > 0.3")
@@ -389,7 +394,10 @@ def test_taps_refused_strokes_and_streamed_playback(settings, study_id):
         proc.kill()
         proc.wait(10)
     played = (playback["ended"] - playback["playing"]) / 1000
-    assert playback["waiting"] <= 1 and abs(played - duration) < 0.6, (playback, duration)
+    # What a viewer would see is the time the picture stood still, not how often the browser
+    # said "waiting": on a loaded machine it fires for a few milliseconds now and then (2 in
+    # one CI run, with the whole clip played in 4.15 s of its 4.13).
+    assert playback["stalled_ms"] < 300 and abs(played - duration) < 0.6, (playback, duration)
     with session_factory(settings.database_url)() as s:
         goals = s.scalars(select(Stroke.goal).order_by(Stroke.id)).all()
     assert goals == [None, 2]  # the tap (no goal) and the last guess; the refused one is not stored

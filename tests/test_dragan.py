@@ -12,10 +12,10 @@ from click.testing import CliRunner
 from server_fixtures import bot_study
 
 from contracts import methods
+from contracts.goal_inference import goal_posterior, legibility_score, squared_velocity_cost
 from legible.cli import main
 from training.config import DraganConfig, EnvConfig
 from training.dragan import DraganController, dragan_source
-from training.goal_inference import goal_posterior, legibility_score, squared_velocity_cost
 from training.recording import record
 from training.scenarios import scenario
 from training.trajopt import motion_legibility, optimise

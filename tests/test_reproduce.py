@@ -15,6 +15,7 @@ from sqlalchemy import func, select
 from app.db import session_factory
 from app.models import Participant, Study
 from contracts.methods import default_methods
+from contracts.names import OBSERVERS
 from legible.cli import main
 from legible.policies import BUNDLED, BUNDLED_RECIPE, method_recipe
 from study.analysis.power import cohen_d, noether_participants, power_table, superiority
@@ -35,12 +36,14 @@ SMALL = ["--per-category", "3", "--participants", "3", "--episodes", "300", "--s
 def small_run(demo_run, tmp_path_factory):
     """The issue's small run. The demo rendered the same clips (the bundled policies, seed 0,
     3 scenes per category; practice seed 1000), so the clip stage finds them and renders
-    none: what this measures is everything after the rendering."""
+    none: what this measures is everything after the rendering. Beside the three machine
+    observers, bots of the observer calibrated on the paper's Table II (`calibrated:paper`)."""
     out = tmp_path_factory.mktemp("reproduce") / "run"
     (out / "clips").mkdir(parents=True)
     shutil.copytree(demo_run[0] / "clips" / "demo", out / "clips" / "study")
     shutil.copytree(demo_run[0] / "clips" / "practice", out / "clips" / "practice")
-    result = CliRunner().invoke(main, ["reproduce", "--out", str(out), *SMALL])
+    result = CliRunner().invoke(main, ["reproduce", "--out", str(out), *SMALL, "--observers",
+                                       f"{','.join(OBSERVERS)},calibrated:paper"])
     assert result.exit_code == 0, result.output
     return out
 
@@ -59,7 +62,8 @@ def test_the_small_run_reports_every_figure_beside_the_papers(small_run):
     comp = pd.read_csv(out / "comparison.csv")
     assert list(comp.columns) == ["measure", "method", "observer", "paper_M", "paper_SD",
                                   "ours_M", "ours_SD", "n", "ordering_holds"]
-    assert len(comp) == 6 * 3 * 3 and set(comp.observer) == {"bayes", "nearest", "seq2seq"}
+    assert len(comp) == 6 * 3 * 4
+    assert set(comp.observer) == {"bayes", "nearest", "seq2seq", "calibrated-paper"}
     paper = paper_results()
     for row in comp.itertuples():
         assert (row.paper_M, row.paper_SD) == paper.table2[row.measure][row.method][:2]
@@ -68,7 +72,7 @@ def test_the_small_run_reports_every_figure_beside_the_papers(small_run):
         assert math.isclose(row.ours_M, mine.M) and row.n == mine.n
 
     with session_factory(f"sqlite:///{out / 'study.db'}")() as s:
-        for observer in ("bayes", "nearest", "seq2seq"):
+        for observer in ("bayes", "nearest", "seq2seq", "calibrated-paper"):
             study = s.scalar(select(Study).where(Study.name == f"reproduce-{observer}"))
             people = s.scalars(select(Participant).where(Participant.study_id == study.id)).all()
             assert len(people) == 3 and {p.status for p in people} == {"completed"}
@@ -85,7 +89,8 @@ def test_the_small_run_reports_every_figure_beside_the_papers(small_run):
         assert (out / image).is_file(), image
     # each box plot says whose it is: the observer's bots and the measure
     boxes = {caption for caption, image in images if "/box_" in image}
-    assert "seq2seq bots: Trajectory ratio per method" in boxes and len(boxes) >= 6
+    assert "seq2seq bots: Trajectory ratio per method" in boxes and len(boxes) >= 8
+    assert "calibrated-paper bots: Time ratio per method" in boxes
     assert '<figcaption>bayes bots: Time ratio per method</figcaption>' in \
         (out / "report.html").read_text()
     assert "×" in report and "paper ×1.41" in report  # the length ratios beside the paper's

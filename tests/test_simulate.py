@@ -55,11 +55,11 @@ def test_careless_dropping_out_and_shaky_bots_exercise_the_exclusions(live):
     import asyncio
 
     from study.bots import simulate
-    from study.config import BotConfig
+    from study.config import BotConfig, PersonNoise
 
     base, settings = live
-    config = BotConfig(observers=("bayes", "nearest"), motor_noise_px=12.0, careless=0.5,
-                       dropout=0.5, seed=3)
+    config = BotConfig(observers=("bayes", "nearest"), person=PersonNoise(motor_noise_px=12.0),
+                       careless=0.5, dropout=0.5, seed=3)
     results = asyncio.run(simulate(base, "t1", 12, settings.clips_dir, config, concurrency=4))
     assert [r.observer for r in results] == ["bayes", "nearest"] * 6
     left = [r for r in results if not r.finished]

@@ -440,5 +440,6 @@ def build_track_set(sources: list[Source], out_file: str | Path, per_category: i
         records += [track_clip(make_job(source, ep, env, render, Path("."))) for ep in episodes]
     manifest = _manifest(sources, Path(out_file).stem, records, skipped, per_category, seed,
                          env, render)
+    Path(out_file).parent.mkdir(parents=True, exist_ok=True)
     manifest.write_file(out_file)
     return manifest

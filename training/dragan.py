@@ -35,10 +35,10 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.interpolate import CubicSpline
 
+from contracts.goal_inference import squared_velocity_cost
 from training.config import DraganConfig, LimitsConfig, ScriptedConfig
 from training.controllers import ScriptedController, _Planner
 from training.env import ReachBatch
-from training.goal_inference import squared_velocity_cost
 from training.residual import joint_offsets, shield
 from training.sources import Source
 from training.trajopt import arc_parameter, motion_legibility, optimise, sine_basis
@@ -49,7 +49,7 @@ class Plan:
     """What the planner did for one scenario: the legibility of the joint path it will
     follow (its tip's, before execution) against the scripted reach's, the share of the
     optimised bend kept (1, `shrink`, `shrink`², … or 0 for the fallback), the time stretch
-    and the planning time. Costs are in normalised time (training/goal_inference.py)."""
+    and the planning time. Costs are in normalised time (contracts/goal_inference.py)."""
 
     legibility: float
     base_legibility: float

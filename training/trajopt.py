@@ -6,7 +6,7 @@ find the bent motion
 
     ξ_w(u) = ξ₀(u) + Σₖ wₖ sin(kπu),   u ∈ [0, 1] the arc-length parameter of ξ₀,
 
-that maximises the legibility L[ξ_w] (training/goal_inference.py: the observer's goal
+that maximises the legibility L[ξ_w] (contracts/goal_inference.py: the observer's goal
 inference, f(t) = T − t) inside their trust region C[ξ_w] ≤ (1 + κ) C[ξ₀], C the squared
 velocity over normalised time. The sine basis keeps both ends where ξ₀ has them (the bend is
 zero at the start and at the goal), and `terms` of them per axis are the path's degrees of
@@ -31,7 +31,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.optimize import minimize
 
-from training.goal_inference import goal_posterior, legibility_score, squared_velocity_cost
+from contracts.goal_inference import goal_posterior, legibility_score, squared_velocity_cost
 
 
 @dataclass(frozen=True)
@@ -65,7 +65,7 @@ def arc_parameter(points: NDArray[np.float64]) -> NDArray[np.float64]:
 
 def motion_legibility(points: NDArray[np.float64], times: NDArray[np.float64],
                       goals: NDArray[np.float64], true_goal: int, beta: float) -> float:
-    """L[ξ] of the motion through `points` at `times` (training/goal_inference.py)."""
+    """L[ξ] of the motion through `points` at `times` (contracts/goal_inference.py)."""
     return legibility_score(goal_posterior(points, goals, beta)[:, true_goal], times)
 
 

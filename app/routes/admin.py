@@ -256,12 +256,17 @@ def results(request: Request, session: SessionDep, admin: AdminDep, study: Study
     a researcher checks the whole chain with before the study opens)."""
     analysis = request.app.state.results.get(session, study,
                                              request.app.state.settings.clips_dir, include_pilot)
+    cache, clips_dir = request.app.state.results, request.app.state.settings.clips_dir
+    agreements = None if analysis is None else cache.get(session, study, clips_dir,
+                                                         include_pilot, kind="agreement")
     pilots = dashboard.pilot_count(session, study)
     power = None if analysis is None else dashboard.power_now(analysis, config)
     end_read(session)
+    planned = cache.planned(config, study, clips_dir)
     return _render(request, "results.html", admin=admin, study=study, config=config,
                    a=analysis, labels=LABELS, units=UNITS, power=power, pilots=pilots,
-                   include_pilot=include_pilot, alpha=ALPHA, target_power=POWER)
+                   include_pilot=include_pilot, alpha=ALPHA, target_power=POWER,
+                   agreements=agreements, planned=planned)
 
 
 @router.get("/studies/{study_name}/results/{measure}.png")

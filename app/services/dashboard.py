@@ -269,22 +269,33 @@ class ResultsCache:
 
     def __init__(self, size: int = 8):
         self.size = size
-        self._entries: dict[tuple[int, bool], tuple[tuple, object]] = {}
+        self._entries: dict[tuple[int, bool, str], tuple[tuple, object]] = {}
         self.computed = 0  # how many analyses ran (tests read it)
 
-    def get(self, session: Session, study: Study, clips_dir: Path, include_pilot: bool = False):
+    def get(self, session: Session, study: Study, clips_dir: Path, include_pilot: bool = False,
+            kind: str = "analysis"):
+        """The `kind` of result: "analysis" (`live_results`) or "agreement"
+        (`live_agreement`), each recomputed when the study's data changed."""
         version = data_version(session, study)
-        key = (study.id, include_pilot)
+        key = (study.id, include_pilot, kind)
         hit = self._entries.get(key)
         if hit is not None and hit[0] == version:
             return hit[1]
-        result = live_results(session, study, clips_dir, include_pilot)
+        compute = live_agreement if kind == "agreement" else live_results
+        result = compute(session, study, clips_dir, include_pilot)
         self.computed += 1
         self._entries.pop(key, None)
         if len(self._entries) >= self.size:
             self._entries.pop(next(iter(self._entries)))
         self._entries[key] = (version, result)
         return result
+
+    def planned(self, config: StudyConfig, study: Study, clips_dir: Path):
+        """`planned_power`, once per study: it reads only the definition and the clips."""
+        key = (study.id, False, "planned")
+        if key not in self._entries:
+            self._entries[key] = ((), planned_power(config, study, clips_dir))
+        return self._entries[key][1]
 
 
 def pilot_count(session: Session, study: Study) -> int:
@@ -304,6 +315,74 @@ def live_results(session: Session, study: Study, clips_dir: Path, include_pilot:
         return None
     likert = exporter.frame("likert")
     return analyse(responses, likert if len(likert) else None)
+
+
+#: The machine observers the results page compares people with (default settings), and a
+#: study's own calibrated observer (`power_observer`) when it has one.
+AGREEMENT_OBSERVERS = ("bayes", "nearest")
+
+
+def _study_tracks(study: Study, clips_dir: Path) -> dict:
+    from study.analysis.manifest import load_clips
+
+    tracks: dict = {}
+    for name in study.definition.clip_sets:
+        tracks |= load_clips(clips_dir / name)
+    return tracks
+
+
+def live_agreement(session: Session, study: Study, clips_dir: Path,
+                   include_pilot: bool = False) -> list | None:
+    """People against the machine observers on the clips they watched (issue #28, the
+    agreement report of `legible analyze --agree-with`), None before any answered view."""
+    import dataclasses
+
+    from study.analysis.agreement import agreement
+    from study.config import CalibratedObserver, ObserverConfig
+
+    exporter = Exporter(session, study, clips_dir, include_pilot)
+    responses, strokes = exporter.frame("responses"), exporter.frame("strokes")
+    if responses.empty or strokes.empty:
+        return None
+    tracks = _study_tracks(study, clips_dir)
+    try:
+        found = [agreement(strokes, responses, tracks, o, ObserverConfig())
+                 for o in AGREEMENT_OBSERVERS]
+        own = study.definition.power_observer
+        if own:
+            model = CalibratedObserver.from_json(own)
+            found.append(dataclasses.replace(
+                agreement(strokes, responses, tracks, "bayes", model.observer_config()),
+                observer="calibrated"))
+    except ValueError:  # no answered view yet
+        return None
+    return found
+
+
+def planned_power(config: StudyConfig, study: Study, clips_dir: Path):
+    """With a calibrated `power_observer`: the participants the study needs for the planned
+    power, from simulated people of that observer on the study's clips (normal
+    approximation, the trajectory and time ratios), or None. What a researcher plans with
+    before anyone takes part."""
+    if not config.power_observer:
+        return None
+    from study.analysis import tidy
+    from study.analysis.observers import observe_people
+    from study.analysis.power import power_table
+    from study.analysis.tables import observations
+    from study.config import CalibratedObserver, PowerConfig
+
+    per_method = config.clips_per_category * len(config.categories)
+    tracks = {k: t for k, t in _study_tracks(study, clips_dir).items()
+              if t.method in config.labels}
+    strokes, views = observe_people(tracks.values(),
+                                    CalibratedObserver.from_json(config.power_observer),
+                                    clips_per_method=per_method)
+    table = tidy.responses_from_strokes(strokes, tracks, views)
+    obs = observations(table, None, "participant")
+    obs = obs[obs.measure.isin(("trajectory_ratio", "time_ratio"))]
+    methods = [m for m in config.labels if m in set(table.method)]
+    return power_table(obs, methods, PowerConfig(simulations=0, clips_per_method=per_method))
 
 
 #: The measures whose power the results page shows (the paper's headline ones).

@@ -7,32 +7,66 @@ import json
 
 import click
 
+from contracts.exports import POINT_COLUMNS
 from contracts.names import OBSERVERS
 from legible.commands.common import (
     database_session,
     main,
     observer_list,
+    one_observer,
 )
-from study.config import BotConfig, ObserverConfig, PowerConfig
+from study.config import (
+    CALIBRATED_PREFIX,
+    SIMULATED_PEOPLE,
+    BotConfig,
+    CalibrationConfig,
+    ObserverConfig,
+    PowerConfig,
+    read_calibrated,
+)
 
 #: The defaults that --help shows, from the settings themselves (study/config.py).
 OBSERVER, BOTS, POWER = ObserverConfig(), BotConfig(), PowerConfig()
+CALIBRATION = CalibrationConfig()
 
 
 def bot_options(command):
-    """--noise, --motor-noise, --careless and --dropout: how bots err (`legible simulate`
-    and `legible reproduce` share them)."""
-    for flag, field, text in reversed((
-            ("--noise", "noise", "Probability that a guess goes to a random other goal."),
-            ("--motor-noise", "motor_noise_px",
+    """--noise, --motor-noise, --delay-sd, --careless and --dropout: how bots err (`legible
+    simulate` and `legible reproduce` share them; `bot_config` reads them back)."""
+    for flag, field, default, text in reversed((
+            ("--noise", "noise", BOTS.person.noise,
+             "Probability that a guess goes to a random other goal."),
+            ("--motor-noise", "motor_noise_px", BOTS.person.motor_noise_px,
              "SD (px) of a stroke's aim and of its points: a stroke may miss its ball."),
-            ("--careless", "careless",
+            ("--delay-sd", "delay_sd_s", BOTS.person.delay_sd_s,
+             "SD (s) of each guess's time around the reaction delay."),
+            ("--careless", "careless", BOTS.careless,
              "Share of bots that guess a random goal at a random time on every clip."),
-            ("--dropout", "dropout",
+            ("--dropout", "dropout", BOTS.dropout,
              "Share of bots that leave in the middle of a random block."))):
-        command = click.option(flag, field, default=getattr(BOTS, field),
-                               show_default=True, help=text)(command)
+        command = click.option(flag, field, default=default, show_default=True,
+                               help=text)(command)
     return command
+
+
+def bot_config(observers: tuple[str, ...], delay: float, predictor: str | None, noise: float,
+               motor_noise_px: float, delay_sd_s: float, careless: float, dropout: float,
+               **rest) -> BotConfig:
+    """The bots of `bot_options` (and `rest`: realtime, seed); an observer named
+    `calibrated:FILE` brings its fitted parameters and its person's noise, which take the
+    place of --delay and the noise options (study/config.py, `CalibratedObserver`)."""
+    from study.config import PersonNoise
+
+    calibrated = [o for o in observers if o.startswith(CALIBRATED_PREFIX)]
+    if calibrated:
+        if len(observers) > 1:
+            raise click.BadParameter("a calibrated observer plays alone; give it without "
+                                     "other observers", param_hint="--observer")
+        model = read_calibrated(calibrated[0])
+        return BotConfig(("bayes",), model.observer_config(), model.person, careless, dropout,
+                         **rest)
+    return BotConfig(observers, ObserverConfig(reaction_delay_s=delay, predictor=predictor),
+                     PersonNoise(noise, motor_noise_px, delay_sd_s), careless, dropout, **rest)
 
 
 #: Where `analyze` and `power` take their responses from (exactly one source).
@@ -43,8 +77,12 @@ RESPONSE_SOURCES = [
     click.option("--views", type=click.Path(dir_okay=False),
                  help="Optional views table (participant, clip, view, block, view_status) for "
                       "--strokes."),
-    click.option("--observer", type=click.Choice(OBSERVERS),
-                 help="Let a machine observer watch every clip of --clips instead of people."),
+    click.option("--observer", callback=one_observer, metavar="|".join(OBSERVERS)
+                 + "|calibrated:FILE",
+                 help="Let a machine observer watch every clip of --clips instead of people; "
+                      "a calibrated one (`legible calibrate`) plays "
+                      f"{SIMULATED_PEOPLE} simulated people, each a session's worth of clips, "
+                      "with the fitted person's noise."),
     click.option("--clips", type=click.Path(file_okay=False),
                  help="A clip set (or a folder of sets)."),
     click.option("--likert", type=click.Path(dir_okay=False), help="likert.csv (tidy export)."),
@@ -78,8 +116,7 @@ def _load_responses(responses, strokes, views, observer, clips, likert, db_url, 
     """(responses, likert or None) from the one source given (RESPONSE_SOURCES)."""
     from study.analysis import tidy
     from study.analysis.manifest import ManifestError, load_clips
-    from study.analysis.observers import observe
-    from study.config import ObserverConfig
+    from study.analysis.observers import observe, observe_people
 
     sources = [responses is not None, strokes is not None, observer is not None,
                db_url is not None]
@@ -96,7 +133,10 @@ def _load_responses(responses, strokes, views, observer, clips, likert, db_url, 
             if not clips:
                 raise click.UsageError("--strokes and --observer need --clips DIR")
             tracks = load_clips(clips)
-            if observer:
+            if observer and observer.startswith(CALIBRATED_PREFIX):
+                stroke_table, view_table = observe_people(tracks.values(),
+                                                          read_calibrated(observer))
+            elif observer:
                 cfg = ObserverConfig(reaction_delay_s=delay, beta=beta, threshold=threshold,
                                      predictor=predictor)
                 stroke_table, view_table = observe(tracks.values(), observer, cfg)
@@ -226,8 +266,8 @@ def power(alpha, target, simulations, clips_per_method, seed, out, likert_unit, 
 @click.option("--prefix", default="bot", show_default=True,
               help="Recruitment IDs are PREFIX-0000, PREFIX-0001, ... (a rerun with the same "
                    "IDs resumes the bots' sessions).")
-def simulate(url, study_name, participants, clips, observers, noise, motor_noise_px, careless,
-             dropout, delay, predictor, realtime, concurrency, seed, prefix) -> None:
+def simulate(url, study_name, participants, clips, observers, delay, predictor, realtime,
+             concurrency, seed, prefix, **noise) -> None:
     """Simulated participants: bots that play whole sessions through the HTTP API.
 
     Each bot answers the Likert items by a stated rule from its own accuracy and timing on
@@ -240,11 +280,9 @@ def simulate(url, study_name, participants, clips, observers, noise, motor_noise
 
     from study.bots import SimulationError
     from study.bots import simulate as run
-    from study.config import BotConfig, ObserverConfig
 
     try:
-        config = BotConfig(observers, ObserverConfig(reaction_delay_s=delay, predictor=predictor),
-                           noise, motor_noise_px, careless, dropout, realtime, seed)
+        config = bot_config(observers, delay, predictor, realtime=realtime, seed=seed, **noise)
         with tqdm(total=participants, unit="bot", desc="simulate") as bar:
             results = asyncio.run(run(url, study_name, participants, Path(clips), config,
                                       concurrency, prefix, bar))
@@ -291,3 +329,95 @@ def _from_database(db_url: str, study_name: str, clips: str | None):
                             Path(clips or get_settings().clips_dir))
         responses, likert = exporter.frame("responses"), exporter.frame("likert")
     return responses, (likert if len(likert) else None)
+
+
+@main.command()
+@click.option("--export", "export_dir", type=click.Path(file_okay=False, exists=True),
+              help="A study's export folder (`legible export`): its strokes.csv, points.csv "
+                   "and responses.csv.")
+@click.option("--db", "db_url", help="Or the study database (with --study).")
+@click.option("--study", "study_name", help="Study name in the database.")
+@click.option("--paper", "paper", is_flag=True,
+              help="Or fit to the paper's published Table II (study/paper.json) instead of "
+                   "people's strokes: the observer whose bots would give its figures on "
+                   "--clips.")
+@click.option("--clips", required=True, type=click.Path(exists=True, file_okay=False),
+              help="The clip set the people watched (or to simulate the paper on); a "
+                   "tracks-only manifest (`legible evaluate --tracks`) is enough.")
+@click.option("--out", required=True, type=click.Path(dir_okay=False),
+              help="The observer file to write (JSON); a plot of the fit goes beside it.")
+@click.option("--bootstrap", default=CALIBRATION.bootstrap, show_default=True,
+              help="Participant bootstrap resamples for the intervals.")
+@click.option("--level", default=CALIBRATION.level, show_default=True,
+              help="The intervals' level.")
+@click.option("--seed", default=CALIBRATION.seed, show_default=True)
+def calibrate(export_dir, db_url, study_name, paper, clips, out, bootstrap, level, seed) -> None:
+    """Fit the Bayes observer (β, commit threshold) and a person's scatter around it
+    (reaction delay and its SD, lapses, aim in px) to people's guesses, with intervals.
+
+    The observer file plays the fitted person anywhere an observer is named:
+    `--observer calibrated:FILE` in simulate, analyze, power and reproduce.
+    """
+    from pathlib import Path
+
+    from study.analysis.calibration import CalibrationError
+    from study.analysis.manifest import ManifestError, load_clips
+    from study.config import CalibrationConfig
+
+    if sum([export_dir is not None, db_url is not None, paper]) != 1:
+        raise click.UsageError("give exactly one of --export, --db (with --study), --paper")
+    try:
+        config = CalibrationConfig(bootstrap=bootstrap, level=level, seed=seed)
+    except ValueError as exc:
+        raise click.BadParameter(str(exc)) from exc
+    try:
+        tracks = load_clips(clips)
+        if paper:
+            from study.analysis.paper_fit import fit_paper
+
+            fitted = fit_paper(tracks, config)
+        else:
+            fitted = _calibrate_people(export_dir, db_url, study_name, clips, tracks, config)
+    except (CalibrationError, ManifestError, LookupError) as exc:
+        raise click.ClickException(str(exc)) from exc
+    target = Path(out)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    target.write_text(json.dumps(fitted.model.to_json(), indent=1) + "\n", encoding="utf-8")
+    figure = fitted.plot(target.with_suffix(".png"))
+    for line in fitted.summary_lines():
+        click.echo(line)
+    click.echo(f"wrote {target} and {figure}; use it as --observer calibrated:{target}")
+
+
+def _calibrate_people(export_dir, db_url, study_name, clips, tracks, config):
+    """`legible calibrate` on people: the export's (or the database's) strokes, points and
+    exclusions."""
+    from pathlib import Path
+
+    from study.analysis import tidy
+    from study.analysis.agreement import NOT_ANSWERS
+    from study.analysis.calibration import calibrate as fit
+
+    if db_url:
+        if not study_name:
+            raise click.UsageError("--db needs --study NAME")
+        from app.services.exports import Exporter, study_named
+
+        with database_session(db_url) as session:
+            exporter = Exporter(session, study_named(session, study_name), Path(clips))
+            strokes, points, responses = (exporter.frame(k) for k in
+                                          ("strokes", "points", "responses"))
+        source = f"study {study_name}"
+    else:
+        folder = Path(export_dir)
+        try:
+            strokes = tidy.read_strokes(folder / "strokes.csv")
+            responses = tidy.read_responses(folder / "responses.csv")
+            points = (tidy.read_csv(folder / "points.csv", POINT_COLUMNS)
+                      if (folder / "points.csv").is_file() else None)
+        except tidy.TidyError as exc:
+            raise click.ClickException(str(exc)) from exc
+        source = str(folder)
+    left_out = {(str(r.participant), str(r.clip)) for r in responses.itertuples(index=False)
+                if r.exclusion_reason in NOT_ANSWERS}
+    return fit(strokes, tracks, config, points, left_out, source)

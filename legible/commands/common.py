@@ -81,13 +81,33 @@ def methods_option(help_text: str, trained_only: bool = False):
 
 
 def observer_list(ctx, param, value: str) -> tuple[str, ...]:
-    """--observer a,b: the observers named, each known."""
+    """--observer a,b: the observers named, each known, or `calibrated:FILE` (an observer
+    file of `legible calibrate`, read and checked here so a bad one fails at once)."""
+    from study.config import CALIBRATED_PREFIX, ObserverFileError, read_calibrated
+
     names = tuple(v.strip() for v in value.split(",") if v.strip())
-    unknown = [n for n in names if n not in OBSERVERS]
+    for name in names:
+        if name.startswith(CALIBRATED_PREFIX):
+            try:
+                read_calibrated(name)
+            except ObserverFileError as exc:
+                raise click.BadParameter(str(exc), param_hint="--observer") from exc
+    unknown = [n for n in names if n not in OBSERVERS and not n.startswith(CALIBRATED_PREFIX)]
     if unknown or not names:
         raise click.BadParameter(f"{', '.join(unknown) or 'nothing'}: the observers are "
-                                 f"{', '.join(OBSERVERS)}", param_hint="--observer")
+                                 f"{', '.join(OBSERVERS)}, or calibrated:FILE (`legible "
+                                 "calibrate`)", param_hint="--observer")
     return names
+
+
+def one_observer(ctx, param, value: str | None) -> str | None:
+    """--observer NAME: one observer (observer_list's rules), or none."""
+    if value is None:
+        return None
+    names = observer_list(ctx, param, value)
+    if len(names) != 1:
+        raise click.BadParameter("give one observer", param_hint="--observer")
+    return names[0]
 
 
 def int_list(text: str) -> tuple[int, ...]:

@@ -17,7 +17,7 @@ from legible.commands.common import (
     methods_option,
     observer_list,
 )
-from study.config import BotConfig, ObserverConfig
+from study.config import BotConfig, ObserverConfig, PersonNoise
 
 
 @main.command()
@@ -36,7 +36,10 @@ from study.config import BotConfig, ObserverConfig
 @click.option("--participants", default=15, show_default=True,
               help="Bots per observer (the paper: 15 people).")
 @click.option("--observers", default="bayes,nearest,seq2seq", show_default=True,
-              callback=observer_list, help="Observers the bots play, one study each.")
+              callback=observer_list,
+              help="Observers the bots play, one study each; calibrated:FILE plays a "
+                   "`legible calibrate` observer (calibrated:paper: the one fitted to the "
+                   "paper's Table II).")
 @click.option("--episodes", default=8000, show_default=True,
               help="Random motions per method for the Section V figures (the paper: 8000).")
 @click.option("--db", "db_url", help="Database URL, e.g. postgresql+psycopg://... (default: "
@@ -52,8 +55,7 @@ from study.config import BotConfig, ObserverConfig
                                           "[default: every CPU].")
 @click.option("--quiet", is_flag=True, help="No progress bars.")
 def reproduce(out, methods, train, seeds, per_category, participants, observers, episodes, db_url, seed,
-              delay, noise, motor_noise_px, careless, dropout, power_simulations, workers,
-              quiet) -> None:
+              delay, power_simulations, workers, quiet, **noise) -> None:
     """The paper's Section V end to end: evaluate, render, run a bot study on the real
     server, analyse, and report our figures beside the paper's (OUT/report.html).
 
@@ -67,8 +69,10 @@ def reproduce(out, methods, train, seeds, per_category, participants, observers,
     try:
         if seeds != 1 and not train:
             raise click.BadParameter("--seeds needs --train", param_hint="--seeds")
-        bots = BotConfig(observer_config=ObserverConfig(reaction_delay_s=delay), noise=noise,
-                         motor_noise_px=motor_noise_px, careless=careless, dropout=dropout)
+        bots = BotConfig(observer_config=ObserverConfig(reaction_delay_s=delay),
+                         person=PersonNoise(noise["noise"], noise["motor_noise_px"],
+                                            noise["delay_sd_s"]),
+                         careless=noise["careless"], dropout=noise["dropout"])
         config = ReproduceConfig(
             Path(out), train, methods, per_category=per_category, seeds=seeds,
             participants=participants, observers=observers, episodes=episodes, db_url=db_url,

@@ -14,11 +14,11 @@ from collections.abc import Iterable
 import numpy as np
 import pandas as pd
 
+from contracts.goal_inference import legibility_score
 from study.analysis.manifest import ClipTrack
 from study.analysis.measures import Stroke, response_measures
 from study.analysis.observers import goal_posterior, guess_strokes, load_predictor
 from study.config import ObserverConfig
-from training.goal_inference import legibility_score
 
 
 def episode_track(episode, method: str, control_period: float, clip_id: str = "") -> ClipTrack:
@@ -36,7 +36,7 @@ def episode_track(episode, method: str, control_period: float, clip_id: str = ""
 
 def motion_legibility(track: ClipTrack, beta: float = ObserverConfig.beta) -> float:
     """Dragan & Srinivasa's legibility score of a motion (RSS 2013, eq. 6;
-    training/goal_inference.py): the true goal's posterior under the `bayes` observer's goal
+    contracts/goal_inference.py): the true goal's posterior under the `bayes` observer's goal
     inference, weighted so that early confidence counts most. A property of the motion
     alone (no commitment threshold, no reaction delay), in [0, 1]."""
     motion = (track.times >= 0) & (track.times <= track.duration_s)

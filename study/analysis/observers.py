@@ -27,11 +27,11 @@ import numpy as np
 import pandas as pd
 from numpy.typing import NDArray
 
+from contracts.goal_inference import goal_posterior as posterior
 from contracts.names import OBSERVERS
 from study.analysis.manifest import ClipTrack
 from study.analysis.measures import COMPLETED
-from study.config import ObserverConfig
-from training.goal_inference import goal_posterior as posterior
+from study.config import SIMULATED_PEOPLE, CalibratedObserver, ObserverConfig
 
 
 def _motion_frames(track: ClipTrack) -> NDArray[np.bool_]:
@@ -46,7 +46,7 @@ def nearest_guesses(track: ClipTrack) -> NDArray[np.int64]:
 
 def goal_posterior(track: ClipTrack, beta: float) -> NDArray[np.float64]:
     """Per motion frame, P(G | path so far) over the goals, (F, N): the goal inference of
-    training/goal_inference.py on the clip's frames, with its measured path length."""
+    contracts/goal_inference.py on the clip's frames, with its measured path length."""
     motion = _motion_frames(track)
     return posterior(track.ee_world[motion], track.goals_world, beta,
                      path=track.path_length[motion])
@@ -138,5 +138,46 @@ def observe(clips: Iterable[ClipTrack], observer: str,
         for k, s in enumerate(guess_strokes(track, observer, config, predictor), start=1):
             strokes.append({"participant": observer, "clip": track.id, "view": 1, "stroke": k,
                             **s, "n_points": 1})
+    cols = ["participant", "clip", "view", "stroke", "start_s", "end_s", "goal", "n_points"]
+    return pd.DataFrame(strokes, columns=cols), pd.DataFrame(views)
+
+
+def observe_people(clips: Iterable[ClipTrack], model: CalibratedObserver,
+                   participants: int = SIMULATED_PEOPLE, clips_per_method: int = 15,
+                   seed: int = 0) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """(strokes, views) of `participants` simulated people playing a calibrated observer
+    (study/analysis/person.py), each watching `clips_per_method` clips of every method
+    drawn at random (as a session of the protocol does), so that a power estimate sees a
+    person's worth of responses per person. Strokes resolve to the ball they enclose where
+    the clips know where the balls are drawn (the aim can then miss), else to the goal."""
+    from study.analysis.person import aimed_circle, person_guesses
+    from study.protocol import resolve_guess
+
+    tracks = list(clips)
+    by_method: dict[str, list[ClipTrack]] = {}
+    for t in tracks:
+        by_method.setdefault(t.method, []).append(t)
+    rng = np.random.default_rng(seed)
+    config = model.observer_config()
+    strokes, views = [], []
+    for k in range(participants):
+        person, view = f"calibrated-{k + 1:03d}", 0
+        for pool in by_method.values():
+            chosen = rng.choice(len(pool), size=min(clips_per_method, len(pool)), replace=False)
+            for c in chosen:
+                track, view = pool[int(c)], view + 1
+                views.append({"participant": person, "clip": track.id, "view": view,
+                              "block": np.nan, "view_status": COMPLETED})
+                guesses = person_guesses(track, guess_strokes(track, "bayes", config),
+                                         config.reaction_delay_s, model.person, rng)
+                for n, g in enumerate(guesses, start=1):
+                    goal = g["goal"]
+                    if len(track.goals_px):
+                        cx, cy = track.goals_px[goal]
+                        circle = aimed_circle(float(cx), float(cy), g["end_s"], model.person, rng)
+                        goal = resolve_guess([p[:2] for p in circle], track.goals_px.tolist())
+                    strokes.append({"participant": person, "clip": track.id, "view": view,
+                                    "stroke": n, "start_s": g["start_s"], "end_s": g["end_s"],
+                                    "goal": goal, "n_points": 1})
     cols = ["participant", "clip", "view", "stroke", "start_s", "end_s", "goal", "n_points"]
     return pd.DataFrame(strokes, columns=cols), pd.DataFrame(views)

@@ -116,3 +116,63 @@ def agreement_over_time(results, stem: Path) -> list[Path]:
     for ax in (time_ax, clip_ax):
         ax.grid(alpha=0.3)
     return _save(fig, stem)
+
+
+def calibration_fit(surface: np.ndarray, betas: np.ndarray, thresholds: np.ndarray,
+                    resamples: pd.DataFrame, point: dict, cut: float, views: pd.DataFrame,
+                    stem: Path) -> list[Path]:
+    """`legible calibrate`'s picture: left, the profile log-likelihood over (β, τ) below its
+    maximum, the profile interval's contour, the bootstrap fits and the estimate (a long
+    thin valley is β and τ trading against each other); right, each view's first guess
+    against the fitted observer's, by category (on the diagonal where the model holds)."""
+    fig, (left, right) = plt.subplots(1, 2, figsize=(11, 4.6))
+    rel = np.maximum(surface - surface.max(), -30.0).T  # (T, B)
+    mesh = left.pcolormesh(betas, thresholds, rel, cmap="viridis", shading="nearest")
+    left.contour(betas, thresholds, rel, levels=[-cut], colors="white", linewidths=1.2)
+    left.scatter(resamples["beta"], resamples["threshold"], s=8, c="#DD8452", alpha=0.5,
+                 label="bootstrap fits")
+    left.scatter([point["beta"]], [point["threshold"]], marker="*", s=180, c="red",
+                 edgecolors="black", label="estimate")
+    left.set_xscale("log")
+    near = np.argwhere(rel > -30.0)  # zoom on the valley (with a margin of a few cells)
+    t_lo, b_lo = np.maximum(near.min(axis=0) - 3, 0)
+    t_hi, b_hi = np.minimum(near.max(axis=0) + 3, [len(thresholds) - 1, len(betas) - 1])
+    left.set_xlim(betas[b_lo], betas[b_hi])
+    left.set_ylim(thresholds[t_lo], thresholds[t_hi])
+    left.set_xlabel("β (1/m)")
+    left.set_ylabel("commit threshold τ")
+    left.set_title("log-likelihood below its maximum (white: the interval)")
+    left.legend(loc="lower right", fontsize=8)
+    fig.colorbar(mesh, ax=left, label="Δ log-likelihood (floor −30)")
+    for k, (category, g) in enumerate(views.groupby("category", sort=True)):
+        right.scatter(g["predicted_s"], g["observed_s"], s=10, alpha=0.5,
+                      color=COLORS[k % len(COLORS)], label=category.replace("_", " "))
+    lo = float(min(views["predicted_s"].min(), views["observed_s"].min()))
+    hi = float(max(views["predicted_s"].max(), views["observed_s"].max()))
+    right.plot([lo, hi], [lo, hi], color="black", linewidth=1)
+    right.set_xlabel("fitted observer's first guess (motion s)")
+    right.set_ylabel("person's first guess (motion s)")
+    right.set_title(f"{len(views)} views")
+    right.legend(fontsize=8)
+    fig.tight_layout()
+    return _save(fig, stem)
+
+
+def paper_fit_figure(predicted: dict, stem: Path) -> list[Path]:
+    """`legible calibrate --paper`'s picture: per method, the paper's mean ± SD of each
+    ratio beside the fitted observer's prediction."""
+    measures = [m for m in ("trajectory_ratio", "time_ratio")]
+    fig, axes = plt.subplots(1, len(measures), figsize=(9, 3.8))
+    methods = list(predicted)
+    x = np.arange(len(methods))
+    for ax, measure in zip(axes, measures):
+        ours = [predicted[m][measure] for m in methods]
+        ax.errorbar(x - 0.1, [o[2] for o in ours], yerr=[o[3] for o in ours], fmt="o",
+                    color=COLORS[0], capsize=4, label="paper (M ± SD)")
+        ax.errorbar(x + 0.1, [o[0] for o in ours], yerr=[o[1] for o in ours], fmt="s",
+                    color=COLORS[1], capsize=4, label="calibrated observer")
+        ax.set_xticks(x, [display_name(m) for m in methods])
+        ax.set_title(LABELS.get(measure, measure))
+    axes[0].legend(fontsize=8)
+    fig.tight_layout()
+    return _save(fig, stem)

@@ -11,8 +11,10 @@ in 1/m. The `bayes` machine observer (study/analysis/observers.py), the motion-l
 measure of every clip and the `dragan` planner (training/trajopt.py), which maximises it,
 all read these two functions, so the planner optimises exactly what is measured.
 
-It lives in `training` (numpy only) because the planner needs it and `study` may import
-`training`, not the other way round (docs/architecture.md, "Layers").
+It lives in `contracts` (numpy only): the planner (training/), the observers and the
+calibration (study/) and the dashboard's agreement view (app/, which never imports
+training/) all read it, and contracts/ is what every part may import (docs/architecture.md,
+"Layers"). It lived in training/ until the server needed it.
 """
 
 from __future__ import annotations
@@ -21,17 +23,27 @@ import numpy as np
 from numpy.typing import NDArray
 
 
-def goal_posterior(points: NDArray[np.float64], goals: NDArray[np.float64], beta: float,
-                   path: NDArray[np.float64] | None = None) -> NDArray[np.float64]:
-    """(F, N): at each of F points of a motion (F, 3), P(G | the motion up to there) over
-    the N goals (N, 3), uniform prior. `path`: the length travelled at each point, when it
-    was measured more finely than the points (a clip's frames); by default the polyline's."""
+def detours(points: NDArray[np.float64], goals: NDArray[np.float64],
+            path: NDArray[np.float64] | None = None) -> NDArray[np.float64]:
+    """(F, N): C(ξ_S→Q) + C*(Q→G) − C*(S→G) at each of F points of a motion (F, 3) for each
+    of the N goals (N, 3): how much longer than the straight path the motion so far makes
+    the way to G. The posterior is softmax(−β · this), so everything but β is here, once
+    (a calibration evaluates many β on one motion). `path`: the length travelled at each
+    point, when it was measured more finely than the points (a clip's frames); by default
+    the polyline's."""
     points = np.asarray(points, float)
     if path is None:
         path = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(points, axis=0), axis=1))])
     to_goal = np.linalg.norm(points[:, None] - goals[None], axis=-1)  # C*(Q→G)
     from_start = np.linalg.norm(goals - points[0], axis=-1)  # C*(S→G)
-    logit = -beta * (path[:, None] - path[0] + to_goal) + beta * from_start[None]
+    return path[:, None] - path[0] + to_goal - from_start[None]
+
+
+def goal_posterior(points: NDArray[np.float64], goals: NDArray[np.float64], beta: float,
+                   path: NDArray[np.float64] | None = None) -> NDArray[np.float64]:
+    """(F, N): at each of F points of a motion (F, 3), P(G | the motion up to there) over
+    the N goals (N, 3), uniform prior (`path` as in `detours`)."""
+    logit = -beta * detours(points, goals, path)
     logit -= logit.max(axis=1, keepdims=True)
     p = np.exp(logit)
     return p / p.sum(axis=1, keepdims=True)
