@@ -75,17 +75,33 @@ def recovery(tracks: dict, truth: CalibratedObserver, studies: int, bootstrap: i
 
 
 def means(tracks: dict, strokes, views) -> dict:
+    """Per method: each ratio's mean and SD over effective views, and the accuracy."""
     table = tidy.responses_from_strokes(strokes, tracks, views)
-    eff = table[table.effective.astype(bool)]
-    return {m: {"trajectory_ratio": round(float(eff[eff.method == m].trajectory_ratio.mean()), 3),
-                "time_ratio": round(float(eff[eff.method == m].time_ratio.mean()), 3)}
-            for m in METHODS}
+    out = {}
+    for m in METHODS:
+        mine = table[table.method == m]
+        eff = mine[mine.effective.astype(bool)]
+        out[m] = {"trajectory_ratio": round(float(eff.trajectory_ratio.mean()), 3),
+                  "time_ratio": round(float(eff.time_ratio.mean()), 3),
+                  "trajectory_ratio_sd": round(float(eff.trajectory_ratio.std()), 3),
+                  "time_ratio_sd": round(float(eff.time_ratio.std()), 3),
+                  "accuracy": round(len(eff) / len(mine), 3)}
+    return out
 
 
 def off_paper(ours: dict) -> dict:
-    paper = paper_results().table2
-    return {meas: round(max(abs(ours[m][meas] - paper[meas][m][0]) for m in METHODS), 3)
-            for meas in ("trajectory_ratio", "time_ratio")}
+    """The largest distance from the paper over the methods: of each ratio's mean and SD,
+    and of the accuracy (effective responses of those shown)."""
+    paper = paper_results()
+    shown = paper.participants * 15
+    out = {}
+    for meas in ("trajectory_ratio", "time_ratio"):
+        out[meas] = round(max(abs(ours[m][meas] - paper.table2[meas][m][0]) for m in METHODS), 3)
+        out[f"{meas}_sd"] = round(max(abs(ours[m][f"{meas}_sd"] - paper.table2[meas][m][1])
+                                      for m in METHODS), 3)
+    out["accuracy"] = round(max(abs(ours[m]["accuracy"] - paper.effective_responses[m] / shown)
+                                for m in METHODS), 3)
+    return out
 
 
 def main() -> None:

@@ -263,7 +263,40 @@ def _seen(view: str, key: str, fmt: str = "{}") -> Callable[[], str]:
     return lambda: fmt.format(_json(RESULTS / "benchmarks" / "tool_visibility.json")[view][key])
 
 
+def _cal(*keys: str, fmt: str = "{}") -> Callable[[], str]:
+    """A figure of benchmarks/calibration.py's last run, by its keys' path."""
+    def figure() -> str:
+        value = _json(RESULTS / "benchmarks" / "calibration.json")
+        for key in keys:
+            value = value[key]
+        return fmt.format(value)
+    return figure
+
+
+#: The calibration's parameters as the README names them, and the methods' order there.
+_CAL_PARAMETERS = ("beta", "threshold", "reaction_delay_s", "delay_sd_s", "noise")
+_PAPER_METHODS = ("fastapp", "effdist", "trajdist")
+
+
 FIGURES: dict[str, Callable[[], str]] = {
+    "cal_studies": _cal("recovery", "studies"),
+    **{f"cal_held_{p}": _cal("recovery", "held", p, fmt="{:.0%}") for p in _CAL_PARAMETERS},
+    **{f"cal_width_{p}": _cal("recovery", "half_width_max", p, fmt="±{:.0%}")
+       for p in _CAL_PARAMETERS},
+    "cal_median_noise": _cal("recovery", "half_width_median", "noise", fmt="±{:.0%}"),
+    "cal_width_noise_005": _cal("noise_0.05_half_width_median", fmt="±{:.0%}"),
+    "cal_width_noise_01": _cal("noise_0.1_half_width_median", fmt="±{:.0%}"),
+    **{f"paper_fit_{p}": _cal("paper", "fitted", p, fmt="{:.3g}") for p in _CAL_PARAMETERS},
+    **{f"paper_{who}_{m}_{meas}": _cal("paper", f"{who}_held_out", m, meas, fmt="{:.3f}")
+       for who in ("bots", "default_bots") for m in _PAPER_METHODS
+       for meas in ("trajectory_ratio", "time_ratio", "accuracy")},
+    **{f"paper_{who}_off_{meas}": _cal("paper", f"{prefix}off_paper", meas, fmt="{:.3f}")
+       for who, prefix in (("calibrated", ""), ("default", "default_"))
+       for meas in ("trajectory_ratio", "time_ratio",
+                                                 "trajectory_ratio_sd", "time_ratio_sd",
+                                                 "accuracy")},
+    **{f"paper_left_{m}": _cal("paper", "reachable_trajectory_ratio", m, fmt="{:.2f}")
+       for m in _PAPER_METHODS},
     "env_step_ratio_single": _bench("env_step", "ratio_single", "{:.1f}×"),
     "env_step_ratio_batched": _bench("env_step", "ratio_batched", "{:.1f}×"),
     "env_step_steps_per_s": _bench("env_step", "ours_single_steps_per_s", "{:.0f}"),

@@ -43,11 +43,35 @@ class Run:
 
 def motion_rows(tracks) -> pd.DataFrame:
     """Dragan & Srinivasa's legibility of every clip's motion (study/analysis/legibility.py):
-    a property of the motion itself, beside what the observers read from it."""
+    a property of the motion itself, beside what the observers read from it; and, for the
+    paper's methods, the share of its path still ahead at the paper's mean time ratio
+    (study/analysis/paper_fit.py, `path_left`): what any observer settling when the paper's
+    people did would leave."""
     from study.analysis.legibility import motion_legibility
+    from study.analysis.paper_fit import path_left
 
+    times = {m: v[0] for m, v in paper_results().table2["time_ratio"].items()}
     return pd.DataFrame([{"clip": t.id, "method": t.method,
-                          "motion_legibility": motion_legibility(t)} for t in tracks])
+                          "motion_legibility": motion_legibility(t),
+                          "path_left_at_paper_time": path_left(t, times[t.method])
+                          if t.method in times else math.nan} for t in tracks])
+
+
+def _time_against_path(run: Run) -> pd.DataFrame:
+    """Per paper method: the path our clips have left at the paper's mean time ratio, beside
+    the paper's trajectory ratio (module `write`'s note says what it means)."""
+    assert run.motions is not None
+    paper = paper_results().table2
+    rows = []
+    for method in registry.order(run.motions.method):
+        if method not in paper["time_ratio"] or "path_left_at_paper_time" not in run.motions:
+            continue
+        left = run.motions[run.motions.method == method].path_left_at_paper_time
+        rows.append({"Method": display_name(method),
+                     "paper: time ratio": paper["time_ratio"][method][0],
+                     "paper: trajectory ratio": paper["trajectory_ratio"][method][0],
+                     "ours at that time ratio: path left": float(left.mean())})
+    return pd.DataFrame(rows)
 
 
 def _motion_table(run: Run) -> pd.DataFrame:
@@ -228,6 +252,15 @@ def write(run: Run, out: Path) -> dict[str, Path]:
             "early confidence weighted most (β as the bayes observer's); a property of the "
             "motion, beside the trajectory ratio each observer's bots read from it.")]
           if run.motions is not None and len(run.motions) else []),
+        *([("Time against path: what no observer can change", _time_against_path(run),
+            "How much of its path a clip still has ahead at a given share of its time is "
+            "the motion's own speed profile. At the paper's mean time ratios our clips have "
+            "more path ahead than the paper's people left: the paper's arm covers most of "
+            "its path early and slows near the goal, ours moves at a more even speed. So no "
+            "observer (calibrated ones included: `legible calibrate --paper`) can match "
+            "both the paper's time ratios and its trajectory ratios on these clips; where a "
+            "row's last two columns differ, one of the two must be off by about that much.")]
+          if run.motions is not None and len(_time_against_path(run)) else []),
         ("Power: participants needed for 80 % power at α = 0.05", _power_rows(run),
          "Rank-sum test, by the normal approximation (Noether) and by resampling the bots; "
          "at the protocol's clips per participant and the exclusion rate seen (study.analysis.power)."),

@@ -114,4 +114,8 @@ def test_the_results_page_compares_people_with_observers_and_plans_with_a_calibr
     planned = html[start:html.index("</section>", start)]
     assert "Planned with the calibrated observer" in planned
     assert planned.count("<tr>") == 3  # a header, the trajectory and the time ratio
-    assert "more than 2000" in planned or re.search(r"<td>\d+</td></tr>", planned)
+    needed = [int(n) for n in re.findall(r"<td>(\d+)</td>\s*<td>", planned)]
+    assert len(needed) == 2 or "more than 2000" in planned
+    for n in needed:  # 6 bots have taken part: the plan less them
+        assert (f"you need {n - 6} more participants" in planned if n > 6
+                else "enough participants" in planned)

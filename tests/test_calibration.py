@@ -132,6 +132,13 @@ def test_calibrate_recovers_the_bots_of_a_study_through_the_server(tmp_path, stu
                                     "noise", "motor_noise_px"))
     assert out.with_suffix(".png").stat().st_size > 10_000
     assert json.loads(out.read_text())["fitted_on"]["participants"] == 15
+    # `legible simulate --observer calibrated:FILE` builds its bots from the file alone
+    from legible.commands.analysis import bot_config
+
+    played = bot_config((f"calibrated:{out}",), delay=0.6, predictor=None, noise=0.0,
+                        motor_noise_px=0.0, delay_sd_s=0.0, careless=0.0, dropout=0.0)
+    assert played.observers == ("bayes",) and played.person == model.person
+    assert played.observer_config == model.observer_config()
 
 
 def test_calibrate_refuses_what_it_cannot_fit(tmp_path, track_root):

@@ -32,6 +32,10 @@ SMALL = ["--per-category", "3", "--participants", "3", "--episodes", "300", "--s
          "--power-simulations", "50", "--quiet"]
 
 
+#: The small run's observers: the three machine ones and the paper-calibrated one.
+OBSERVED = ["--observers", f"{','.join(OBSERVERS)},calibrated:paper"]
+
+
 @pytest.fixture(scope="module")
 def small_run(demo_run, tmp_path_factory):
     """The issue's small run. The demo rendered the same clips (the bundled policies, seed 0,
@@ -42,8 +46,7 @@ def small_run(demo_run, tmp_path_factory):
     (out / "clips").mkdir(parents=True)
     shutil.copytree(demo_run[0] / "clips" / "demo", out / "clips" / "study")
     shutil.copytree(demo_run[0] / "clips" / "practice", out / "clips" / "practice")
-    result = CliRunner().invoke(main, ["reproduce", "--out", str(out), *SMALL, "--observers",
-                                       f"{','.join(OBSERVERS)},calibrated:paper"])
+    result = CliRunner().invoke(main, ["reproduce", "--out", str(out), *SMALL, *OBSERVED])
     assert result.exit_code == 0, result.output
     return out
 
@@ -82,6 +85,7 @@ def test_the_small_run_reports_every_figure_beside_the_papers(small_run):
     for heading in ("What holds and what does not", "Section V: path length",
                     "Table II beside the paper's", "Table III beside the paper's",
                     "Motion legibility of the study's clips",
+                    "Time against path: what no observer can change",
                     "Power: participants needed", "Fig. 6", "Fig. 7", "Box plots"):
         assert f"## {heading}" in report
     images = re.findall(r"!\[([^]]*)\]\(([^)]+)\)", report)
@@ -94,7 +98,7 @@ def test_the_small_run_reports_every_figure_beside_the_papers(small_run):
     assert '<figcaption>bayes bots: Time ratio per method</figcaption>' in \
         (out / "report.html").read_text()
     assert "×" in report and "paper ×1.41" in report  # the length ratios beside the paper's
-    assert (out / "report.html").read_text().count("<table") == 6
+    assert (out / "report.html").read_text().count("<table") == 7
     # each method's motion legibility, from the study clips' tracks (Dragan's L)
     from study.analysis.legibility import motion_legibility
     from study.analysis.manifest import load_clips
@@ -112,10 +116,10 @@ def test_a_rerun_resumes_and_regenerates_the_report_byte_for_byte(small_run):
     # are in the database, but their stage is not marked done
     (out / "bots" / "nearest.json").unlink()
     shutil.rmtree(out / "analysis" / "nearest")
-    result = CliRunner().invoke(main, ["reproduce", "--out", str(out), *SMALL])
+    result = CliRunner().invoke(main, ["reproduce", "--out", str(out), *SMALL, *OBSERVED])
     assert result.exit_code == 0, result.output
-    with session_factory(f"sqlite:///{out / 'study.db'}")() as s:
-        assert s.scalar(select(func.count()).select_from(Participant)) == 9  # resumed, none new
+    with session_factory(f"sqlite:///{out / 'study.db'}")() as s:  # resumed, none new
+        assert s.scalar(select(func.count()).select_from(Participant)) == 3 * 4
     for name, data in before.items():
         assert (out / name).read_bytes() == data, name
     bots = json.loads((out / "bots" / "nearest.json").read_text())

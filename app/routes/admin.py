@@ -262,7 +262,7 @@ def results(request: Request, session: SessionDep, admin: AdminDep, study: Study
     pilots = dashboard.pilot_count(session, study)
     power = None if analysis is None else dashboard.power_now(analysis, config)
     end_read(session)
-    planned = cache.planned(config, study, clips_dir)
+    planned = dashboard.planned_more(cache.planned(config, study, clips_dir), analysis)
     return _render(request, "results.html", admin=admin, study=study, config=config,
                    a=analysis, labels=LABELS, units=UNITS, power=power, pilots=pilots,
                    include_pilot=include_pilot, alpha=ALPHA, target_power=POWER,

@@ -385,6 +385,17 @@ def planned_power(config: StudyConfig, study: Study, clips_dir: Path):
     return power_table(obs, methods, PowerConfig(simulations=0, clips_per_method=per_method))
 
 
+def planned_more(planned, analysis):
+    """The calibrated plan with "you need N more": its participants less those with
+    responses so far (None without a plan)."""
+    if planned is None:
+        return None
+    from study.analysis.power import more_needed
+
+    people = 0 if analysis is None else int(analysis.responses["participant"].nunique())
+    return more_needed(planned, people)
+
+
 #: The measures whose power the results page shows (the paper's headline ones).
 POWER_MEASURES = ("trajectory_ratio", "legibility")
 

@@ -75,6 +75,14 @@ def settled(track: ClipTrack, betas: NDArray[np.float64], thresholds: NDArray[np
             np.where(ever, final, end_goal(track)))
 
 
+def path_left(track: ClipTrack, u: float) -> float:
+    """The trajectory ratio of a guess settled at normalised motion time u (its time ratio):
+    the share of the clip's path still ahead then. A property of the motion's speed profile
+    alone: an observer that settles at time ratio u leaves exactly this."""
+    total = float(np.interp(track.duration_s, track.times, track.path_length))
+    return 1.0 - float(np.interp(u * track.duration_s, track.times, track.path_length)) / total
+
+
 def _ratio_table(track: ClipTrack) -> NDArray[np.float64]:
     """The trajectory ratio at normalised motion times 0..1 (RATIO_GRID points)."""
     u = np.linspace(0.0, 1.0, RATIO_GRID)
@@ -220,12 +228,9 @@ def fit_paper(tracks: Mapping[str, ClipTrack],
         acc = float(right[:, bi, ti].mean() * (1 - LAPSES[ei]))
         predicted[m]["accuracy"] = (acc, math.nan, paper.effective_responses[m] / shown,
                                     math.nan)
-    reachable = {}
-    for m in methods:
-        tables = per_method[m][3]
-        u = paper.table2["time_ratio"][m][0] * (RATIO_GRID - 1)
-        lo = int(u)
-        reachable[m] = float((tables[:, lo] * (lo + 1 - u) + tables[:, lo + 1] * (u - lo)).mean())
+    reachable = {m: float(np.mean([path_left(t, paper.table2["time_ratio"][m][0])
+                                   for t in tracks.values() if t.method == m]))
+                 for m in methods}
     model.fitted_on.update({
         "predicted": {m: {k: [round(v, 4) if math.isfinite(v) else None for v in vals]
                           for k, vals in per.items()} for m, per in predicted.items()},
