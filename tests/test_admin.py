@@ -152,14 +152,16 @@ def test_dashboard_pages_show_the_study(settings, study_id):
     assert "Legibility is rated higher for both EffDist and TrajDist" in results
     assert "Based on 2 participant(s)" in results
     assert c.get("/admin/studies/t1/results/idle_time_s.png").content[:4] == b"\x89PNG"
-    # The page and its plots share one analysis until the data change (results cache).
+    # The page and its plots share one analysis (and one agreement report) until the data
+    # change (results cache).
     cache = c.app.state.results
-    assert cache.computed == 1
+    assert cache.computed == {"analysis": 1, "agreement": 1}
     assert c.get("/admin/studies/t1/results/time_ratio.png").status_code == 200
-    assert cache.computed == 1
+    assert c.get("/admin/studies/t1/results").status_code == 200
+    assert cache.computed == {"analysis": 1, "agreement": 1}
     complete_session(client(settings), "PID3")  # another participant on another app
     again = c.get("/admin/studies/t1/results").text
-    assert cache.computed == 2 and "Table II so far" in again
+    assert cache.computed == {"analysis": 2, "agreement": 2} and "Table II so far" in again
     people = c.get("/admin/studies/t1/participants").text
     assert "P00001" in people and "pid1" in people  # recruitment IDs are stored case-folded
     # the per-person summary, sortable: accuracy and median time ratio as the export has them

@@ -113,6 +113,7 @@ def test_the_results_page_compares_people_with_observers_and_plans_with_a_calibr
     start = html.index('id="planned"')
     planned = html[start:html.index("</section>", start)]
     assert "Planned with the calibrated observer" in planned
+    assert "published summaries" in planned  # calibrated:paper (fitted to no people)
     assert planned.count("<tr>") == 3  # a header, the trajectory and the time ratio
     needed = [int(n) for n in re.findall(r"<td>(\d+)</td>\s*<td>", planned)]
     assert len(needed) == 2 or "more than 2000" in planned

@@ -10,7 +10,7 @@ from click.testing import CliRunner
 from legible.cli import main
 
 COMMANDS = ["demo", "train", "evaluate", "render", "serve", "admin", "export", "analyze",
-            "db", "study", "simulate"]
+            "db", "study", "simulate", "calibrate", "power", "reproduce", "sweep"]
 
 
 @pytest.mark.parametrize("command", COMMANDS)

@@ -270,7 +270,8 @@ class ResultsCache:
     def __init__(self, size: int = 8):
         self.size = size
         self._entries: dict[tuple[int, bool, str], tuple[tuple, object]] = {}
-        self.computed = 0  # how many analyses ran (tests read it)
+        #: how many of each kind ran (tests read it)
+        self.computed: Counter[str] = Counter()
 
     def get(self, session: Session, study: Study, clips_dir: Path, include_pilot: bool = False,
             kind: str = "analysis"):
@@ -283,7 +284,7 @@ class ResultsCache:
             return hit[1]
         compute = live_agreement if kind == "agreement" else live_results
         result = compute(session, study, clips_dir, include_pilot)
-        self.computed += 1
+        self.computed[kind] += 1
         self._entries.pop(key, None)
         if len(self._entries) >= self.size:
             self._entries.pop(next(iter(self._entries)))

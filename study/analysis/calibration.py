@@ -184,8 +184,9 @@ def _maxima(sums: _Sums, n_goals: int, sigma_min: float):
     return ll, sums.mean, sigma, eps
 
 
-#: Half the χ²(1) 95 % quantile, for a profile-likelihood interval at the default level.
 def _drop(level: float) -> float:
+    """How far below its maximum a profile log-likelihood may fall inside the interval:
+    half the χ²(1) quantile at `level` (1.92 at 95 %)."""
     from scipy.stats import chi2
 
     return float(chi2.ppf(level, 1)) / 2
@@ -211,11 +212,11 @@ def _profile_intervals(sums: _Sums, commit: Commitments, n_goals: int, sigma_min
     time_ll = _ll_time(s0, var, sigma)
     cells = np.flatnonzero(keep)  # the rest cannot reach the cut-off in any other value
     # the delay: σ² re-fitted about each delay tried
-    spread_d = np.linspace(mean[cells].min() - 1.0, mean[cells].max() + 1.0, 801)
-    spread = var[cells][None] + (mean[cells][None] - spread_d[:, None]) ** 2
+    delays = np.linspace(mean[cells].min() - 1.0, mean[cells].max() + 1.0, 801)
+    spread = var[cells][None] + (mean[cells][None] - delays[:, None]) ** 2
     prof = (_ll_time(s0, spread, np.sqrt(np.maximum(spread, sigma_min ** 2)))
             + goal_ll[cells][None]).max(axis=1)
-    out["reaction_delay_s"] = _bounds(spread_d, prof, top - drop)
+    out["reaction_delay_s"] = _bounds(delays, prof, top - drop)
     sig = np.geomspace(sigma_min, max(5 * float(sigma[cells].max()), 2 * sigma_min), 801)
     prof = (_ll_time(s0, var[cells][None], sig[:, None]) + goal_ll[cells][None]).max(axis=1)
     out["delay_sd_s"] = _bounds(sig, prof, top - drop)
