@@ -26,6 +26,7 @@ import pandas as pd
 
 from contracts import methods as registry
 from study.analysis.report import markdown_table
+from study.config import CALIBRATED_PARAMETERS
 
 ROOT = Path(__file__).resolve().parent.parent
 README = ROOT / "README.md"
@@ -252,55 +253,45 @@ def _policies_mb() -> str:
     return f"{size / 1e6:.1f}&nbsp;MB"
 
 
-def _bench(name: str, key: str, fmt: str = "{}") -> Callable[[], str]:
-    """A figure of a benchmark's last run (results/benchmarks/NAME.json)."""
-    return lambda: fmt.format(_json(RESULTS / "benchmarks" / f"{name}.json")[key])
-
-
-def _seen(view: str, key: str, fmt: str = "{}") -> Callable[[], str]:
-    """A figure of the participant's view ("after") or the one before it ("before"), from
-    benchmarks/tool_visibility.py's last run."""
-    return lambda: fmt.format(_json(RESULTS / "benchmarks" / "tool_visibility.json")[view][key])
-
-
-def _cal(*keys: str, fmt: str = "{}") -> Callable[[], str]:
-    """A figure of benchmarks/calibration.py's last run, by its keys' path."""
+def _bench(name: str, *keys: str, fmt: str = "{}") -> Callable[[], str]:
+    """A figure of a benchmark's last run (results/benchmarks/NAME.json), by the path of
+    keys that leads to it."""
     def figure() -> str:
-        value = _json(RESULTS / "benchmarks" / "calibration.json")
+        value = _json(RESULTS / "benchmarks" / f"{name}.json")
         for key in keys:
             value = value[key]
         return fmt.format(value)
     return figure
 
 
-#: The calibration's parameters as the README names them, and the methods' order there.
-_CAL_PARAMETERS = ("beta", "threshold", "reaction_delay_s", "delay_sd_s", "noise")
-_PAPER_METHODS = ("fastapp", "effdist", "trajdist")
+#: The calibration's fitted parameters the README quotes (the aim is not in the offline
+#: benchmark: it has no strokes' points).
+_CAL_PARAMETERS = tuple(p for p in CALIBRATED_PARAMETERS if p != "motor_noise_px")
 
 
 FIGURES: dict[str, Callable[[], str]] = {
-    "cal_studies": _cal("recovery", "studies"),
-    **{f"cal_held_{p}": _cal("recovery", "held", p, fmt="{:.0%}") for p in _CAL_PARAMETERS},
-    **{f"cal_width_{p}": _cal("recovery", "half_width_max", p, fmt="±{:.0%}")
+    "cal_studies": _bench("calibration", "recovery", "studies"),
+    **{f"cal_held_{p}": _bench("calibration", "recovery", "held", p, fmt="{:.0%}")
        for p in _CAL_PARAMETERS},
-    "cal_median_noise": _cal("recovery", "half_width_median", "noise", fmt="±{:.0%}"),
-    "cal_width_noise_005": _cal("noise_0.05_half_width_median", fmt="±{:.0%}"),
-    "cal_width_noise_01": _cal("noise_0.1_half_width_median", fmt="±{:.0%}"),
-    **{f"paper_fit_{p}": _cal("paper", "fitted", p, fmt="{:.3g}") for p in _CAL_PARAMETERS},
-    **{f"paper_{who}_{m}_{meas}": _cal("paper", f"{who}_held_out", m, meas, fmt="{:.3f}")
-       for who in ("bots", "default_bots") for m in _PAPER_METHODS
-       for meas in ("trajectory_ratio", "time_ratio", "accuracy")},
-    **{f"paper_{who}_off_{meas}": _cal("paper", f"{prefix}off_paper", meas, fmt="{:.3f}")
+    **{f"cal_width_{p}": _bench("calibration", "recovery", "half_width_max", p, fmt="±{:.0%}")
+       for p in _CAL_PARAMETERS},
+    "cal_median_noise": _bench("calibration", "recovery", "half_width_median", "noise",
+                               fmt="±{:.0%}"),
+    "cal_width_noise_005": _bench("calibration", "noise_0.05_half_width_median", fmt="±{:.0%}"),
+    "cal_width_noise_01": _bench("calibration", "noise_0.1_half_width_median", fmt="±{:.0%}"),
+    **{f"paper_fit_{p}": _bench("calibration", "paper", "fitted", p, fmt="{:.3g}")
+       for p in _CAL_PARAMETERS},
+    **{f"paper_{who}_off_{meas}": _bench("calibration", "paper", f"{prefix}off_paper", meas,
+                                         fmt="{:.3f}")
        for who, prefix in (("calibrated", ""), ("default", "default_"))
-       for meas in ("trajectory_ratio", "time_ratio",
-                                                 "trajectory_ratio_sd", "time_ratio_sd",
-                                                 "accuracy")},
-    **{f"paper_left_{m}": _cal("paper", "reachable_trajectory_ratio", m, fmt="{:.2f}")
-       for m in _PAPER_METHODS},
-    "env_step_ratio_single": _bench("env_step", "ratio_single", "{:.1f}×"),
-    "env_step_ratio_batched": _bench("env_step", "ratio_batched", "{:.1f}×"),
-    "env_step_steps_per_s": _bench("env_step", "ours_single_steps_per_s", "{:.0f}"),
-    "env_step_fetch_steps_per_s": _bench("env_step", "fetchreach_v4_steps_per_s", "{:.0f}"),
+       for meas in ("trajectory_ratio", "time_ratio", "trajectory_ratio_sd", "time_ratio_sd",
+                    "accuracy")},
+    **{f"paper_left_{m}": _bench("calibration", "paper", "reachable_trajectory_ratio", m,
+                                 fmt="{:.2f}") for m in registry.paper_methods()},
+    "env_step_ratio_single": _bench("env_step", "ratio_single", fmt="{:.1f}×"),
+    "env_step_ratio_batched": _bench("env_step", "ratio_batched", fmt="{:.1f}×"),
+    "env_step_steps_per_s": _bench("env_step", "ours_single_steps_per_s", fmt="{:.0f}"),
+    "env_step_fetch_steps_per_s": _bench("env_step", "fetchreach_v4_steps_per_s", fmt="{:.0f}"),
     "fastapp_env_steps": lambda: f"{_policy_state('fastapp')['env_steps']:,}",
     "effdist_env_steps": lambda: f"{_policy_state('effdist')['env_steps']:,}",
     "trajdist_env_steps": lambda: f"{_policy_state('trajdist')['env_steps']:,}",
@@ -309,14 +300,15 @@ FIGURES: dict[str, Callable[[], str]] = {
     "bundled_seeds": _bundled_seeds,
     "policies_mb": _policies_mb,
     "sweep_trials_done": _trials_done,
-    "plain_fps": _bench("render", "pipeline_fps", "{:.1f}"),
-    "shadow_fps": _bench("render_shadows", "pipeline_fps", "{:.1f}"),
+    "plain_fps": _bench("render", "pipeline_fps", fmt="{:.1f}"),
+    "shadow_fps": _bench("render_shadows", "pipeline_fps", fmt="{:.1f}"),
     "shadow_cost": lambda: "{:.1f}×".format(
         _json(RESULTS / "benchmarks" / "render.json")["pipeline_fps"]
         / _json(RESULTS / "benchmarks" / "render_shadows.json")["pipeline_fps"]),
     "view_clips": _bench("tool_visibility", "clips"),
     "view_seed": _bench("tool_visibility", "seed"),
-    **{f"view_{view}_{key}": _seen(view, key, fmt) for view in ("before", "after")
+    **{f"view_{view}_{key}": _bench("tool_visibility", view, key, fmt=fmt)
+       for view in ("before", "after")
        for key, fmt in (("tool_px_median", "{:.0f}"),
                         ("clips_tool_under_50px", "{}"), ("ball_light_min", "{:.2f}"),
                         ("under_tool_shadowed_share", "{:.0%}"))},

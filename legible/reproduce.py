@@ -296,14 +296,11 @@ class Reproduction:
     def _bots_of(self, spec: str) -> BotConfig:
         """The bots of one observer: the options' (--delay, the noise options), or a
         calibrated observer's fitted parameters and person."""
-        bots = self.config.bots
+        bots = dataclasses.replace(self.config.bots, seed=self.state["seed"])
         if spec.startswith(CALIBRATED_PREFIX):
-            model = read_calibrated(spec)
-            return dataclasses.replace(bots, observers=("bayes",), seed=self.state["seed"],
-                                       observer_config=model.observer_config(),
-                                       person=model.person)
+            return read_calibrated(spec).bots(bots)
         return dataclasses.replace(
-            bots, observers=(spec,), seed=self.state["seed"],
+            bots, observers=(spec,),
             observer_config=dataclasses.replace(bots.observer_config,
                                                 predictor=str(self._predictor_run())))
 

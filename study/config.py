@@ -5,6 +5,7 @@ analysis."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -168,6 +169,12 @@ class CalibratedObserver:
     def observer_config(self) -> ObserverConfig:
         return ObserverConfig(reaction_delay_s=self.reaction_delay_s, beta=self.beta,
                               threshold=self.threshold)
+
+    def bots(self, base: BotConfig) -> BotConfig:
+        """`base`'s bots (how many are careless or leave, their seed) playing this observer
+        and person in place of base's observers, delay and noise."""
+        return dataclasses.replace(base, observers=("bayes",),
+                                   observer_config=self.observer_config(), person=self.person)
 
     def parameters(self) -> dict[str, float]:
         """Every fitted parameter by name (CALIBRATED_PARAMETERS' order)."""

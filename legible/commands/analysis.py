@@ -57,16 +57,15 @@ def bot_config(observers: tuple[str, ...], delay: float, predictor: str | None, 
     place of --delay and the noise options (study/config.py, `CalibratedObserver`)."""
     from study.config import PersonNoise
 
-    calibrated = [o for o in observers if o.startswith(CALIBRATED_PREFIX)]
-    if calibrated:
-        if len(observers) > 1:
-            raise click.BadParameter("a calibrated observer plays alone; give it without "
-                                     "other observers", param_hint="--observer")
-        model = read_calibrated(calibrated[0])
-        return BotConfig(("bayes",), model.observer_config(), model.person, careless, dropout,
-                         **rest)
-    return BotConfig(observers, ObserverConfig(reaction_delay_s=delay, predictor=predictor),
+    bots = BotConfig(observers, ObserverConfig(reaction_delay_s=delay, predictor=predictor),
                      PersonNoise(noise, motor_noise_px, delay_sd_s), careless, dropout, **rest)
+    calibrated = [o for o in observers if o.startswith(CALIBRATED_PREFIX)]
+    if not calibrated:
+        return bots
+    if len(observers) > 1:
+        raise click.BadParameter("a calibrated observer plays alone; give it without "
+                                 "other observers", param_hint="--observer")
+    return read_calibrated(calibrated[0]).bots(bots)
 
 
 #: Where `analyze` and `power` take their responses from (exactly one source).
@@ -362,7 +361,6 @@ def calibrate(export_dir, db_url, study_name, paper, clips, out, bootstrap, leve
 
     from study.analysis.calibration import CalibrationError
     from study.analysis.manifest import ManifestError, load_clips
-    from study.config import CalibrationConfig
 
     if sum([export_dir is not None, db_url is not None, paper]) != 1:
         raise click.UsageError("give exactly one of --export, --db (with --study), --paper")

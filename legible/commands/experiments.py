@@ -8,7 +8,7 @@ import json
 
 import click
 
-from legible.commands.analysis import BOTS, POWER, bot_options
+from legible.commands.analysis import BOTS, POWER, bot_config, bot_options
 from legible.commands.common import (
     choose_gl_backend,
     int_list,
@@ -17,7 +17,6 @@ from legible.commands.common import (
     methods_option,
     observer_list,
 )
-from study.config import BotConfig, ObserverConfig, PersonNoise
 
 
 @main.command()
@@ -69,10 +68,7 @@ def reproduce(out, methods, train, seeds, per_category, participants, observers,
     try:
         if seeds != 1 and not train:
             raise click.BadParameter("--seeds needs --train", param_hint="--seeds")
-        bots = BotConfig(observer_config=ObserverConfig(reaction_delay_s=delay),
-                         person=PersonNoise(noise["noise"], noise["motor_noise_px"],
-                                            noise["delay_sd_s"]),
-                         careless=noise["careless"], dropout=noise["dropout"])
+        bots = bot_config(BOTS.observers, delay, None, **noise)  # per study: its observer
         config = ReproduceConfig(
             Path(out), train, methods, per_category=per_category, seeds=seeds,
             participants=participants, observers=observers, episodes=episodes, db_url=db_url,

@@ -72,23 +72,30 @@ def first_commitments(tracks: list[ClipTrack], betas: NDArray[np.float64],
                       thresholds: NDArray[np.float64]) -> Commitments:
     """t₁ and g₁ per clip, β and τ: the first motion frame at which the largest posterior
     reaches τ (the `bayes` observer's first stroke, before its reaction delay), else D and
-    the goal nearest the end. The posterior is softmax(−β · detours), so one detour table
-    per clip serves every β."""
+    the goal nearest the end."""
     times = np.empty((len(tracks), len(betas), len(thresholds)))
     goals = np.empty(times.shape, dtype=np.int64)
     for c, track in enumerate(tracks):
-        motion = (track.times >= 0) & (track.times <= track.duration_s)
-        extra = detours(track.ee_world[motion], track.goals_world, track.path_length[motion])
-        best = extra.argmin(axis=1)
-        gap = extra - extra.min(axis=1, keepdims=True)
-        top = 1.0 / np.exp(-betas[:, None, None] * gap[None]).sum(axis=-1)  # (B, F)
+        frame_times, best, top = confidence(track, betas)
         reached = np.maximum.accumulate(top, axis=1)
         hit = reached[:, :, None] >= thresholds[None, None, :]  # (B, F, T)
         first = hit.argmax(axis=1)
         ever = hit.any(axis=1)
-        times[c] = np.where(ever, track.times[motion][first], track.duration_s)
+        times[c] = np.where(ever, frame_times[first], track.duration_s)
         goals[c] = np.where(ever, best[first], end_goal(track))
     return Commitments(betas, thresholds, times, goals)
+
+
+def confidence(track: ClipTrack, betas: NDArray[np.float64]
+               ) -> tuple[NDArray[np.float64], NDArray[np.int64], NDArray[np.float64]]:
+    """Per motion frame of a clip: its motion time, the most probable goal (the one with the
+    least detour, whatever β) and, per β, that goal's posterior (B, F). The posterior is
+    softmax(−β · detours), so one detour table serves every β."""
+    motion = (track.times >= 0) & (track.times <= track.duration_s)
+    extra = detours(track.ee_world[motion], track.goals_world, track.path_length[motion])
+    gap = extra - extra.min(axis=1, keepdims=True)
+    top = 1.0 / np.exp(-betas[:, None, None] * gap[None]).sum(axis=-1)
+    return track.times[motion], extra.argmin(axis=1), top
 
 
 @dataclass(frozen=True)

@@ -33,6 +33,11 @@ from study.analysis.manifest import ClipTrack
 from study.analysis.measures import COMPLETED
 from study.config import SIMULATED_PEOPLE, CalibratedObserver, ObserverConfig
 
+#: The strokes table an observer's (or a simulated person's) guesses make: the tidy export's
+#: columns that the measures read.
+STROKE_FIELDS = ["participant", "clip", "view", "stroke", "start_s", "end_s", "goal",
+                 "n_points"]
+
 
 def _motion_frames(track: ClipTrack) -> NDArray[np.bool_]:
     return (track.times >= 0) & (track.times <= track.duration_s)
@@ -138,8 +143,7 @@ def observe(clips: Iterable[ClipTrack], observer: str,
         for k, s in enumerate(guess_strokes(track, observer, config, predictor), start=1):
             strokes.append({"participant": observer, "clip": track.id, "view": 1, "stroke": k,
                             **s, "n_points": 1})
-    cols = ["participant", "clip", "view", "stroke", "start_s", "end_s", "goal", "n_points"]
-    return pd.DataFrame(strokes, columns=cols), pd.DataFrame(views)
+    return pd.DataFrame(strokes, columns=STROKE_FIELDS), pd.DataFrame(views)
 
 
 def observe_people(clips: Iterable[ClipTrack], model: CalibratedObserver,
@@ -179,5 +183,4 @@ def observe_people(clips: Iterable[ClipTrack], model: CalibratedObserver,
                     strokes.append({"participant": person, "clip": track.id, "view": view,
                                     "stroke": n, "start_s": g["start_s"], "end_s": g["end_s"],
                                     "goal": goal, "n_points": 1})
-    cols = ["participant", "clip", "view", "stroke", "start_s", "end_s", "goal", "n_points"]
-    return pd.DataFrame(strokes, columns=cols), pd.DataFrame(views)
+    return pd.DataFrame(strokes, columns=STROKE_FIELDS), pd.DataFrame(views)

@@ -29,7 +29,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.stats import chi2
 
-from contracts.goal_inference import detours
+from study.analysis.calibration import CalibrationError, confidence
 from study.analysis.manifest import ClipTrack
 from study.analysis.person import end_goal
 from study.config import CalibratedObserver, CalibrationConfig, PersonNoise
@@ -55,12 +55,7 @@ def settled(track: ClipTrack, betas: NDArray[np.float64], thresholds: NDArray[np
     probable goal of the last frame whose largest posterior reached τ (the most probable goal
     does not depend on β), so the settled goal is that of the last such frame, and the last
     change the first such frame after the last one that named another goal."""
-    motion = (track.times >= 0) & (track.times <= track.duration_s)
-    times = track.times[motion]
-    extra = detours(track.ee_world[motion], track.goals_world, track.path_length[motion])
-    best = extra.argmin(axis=1)
-    gap = extra - extra.min(axis=1, keepdims=True)
-    top = 1.0 / np.exp(-betas[:, None, None] * gap[None]).sum(axis=-1)  # (B, F)
+    times, best, top = confidence(track, betas)
     hit = top[:, :, None] >= thresholds[None, None, :]  # (B, F, T)
     n = hit.shape[1]
     ever = hit.any(axis=1)
@@ -156,8 +151,6 @@ def _summaries(times: NDArray[np.float64], ok: NDArray[np.bool_], durations, tab
 def fit_paper(tracks: Mapping[str, ClipTrack],
               config: CalibrationConfig = CalibrationConfig()) -> PaperFit:
     """The observer whose bots give the paper's Table II on `tracks` (module docstring)."""
-    from study.analysis.calibration import CalibrationError
-
     paper = paper_results()
     methods = [m for m in paper.table2["time_ratio"] if any(t.method == m for t in
                                                            tracks.values())]
