@@ -23,6 +23,14 @@ class ObserverConfig:
     threshold: float = 0.6  # bayes: the probability at which it commits to a guess
     #: seq2seq: a training run directory (its latest predictor) or a predictor.pt file.
     predictor: str | None = None
+    #: seq2seq: its confidence's scale (1/m of the forecast's miss) and the probability at
+    #: which it commits; 0 (the default): it names the goal nearest the forecast at every
+    #: frame (study/analysis/observers.py). The scale is twice the Bayes observer's: the
+    #: forecasts' misses differ by more than detours do, and at 20/m the most confident
+    #: frame of every bundled study clip lies above 0.92, so a threshold anywhere in its
+    #: range means something (at 10/m a tenth of them never reach 0.8).
+    seq2seq_beta: float = 20.0
+    seq2seq_threshold: float = 0.0
 
 
 #: How long a simulated participant takes to act on what it sees (s): slower than the
@@ -119,9 +127,15 @@ class CalibrationConfig:
         if self.bootstrap < 0 or not 0 < self.level < 1:
             raise ValueError("bootstrap resamples are ≥ 0 and the level lies in (0, 1)")
 
-    def beta_grid(self):
+    def beta_grid(self, observer: str = "bayes"):
+        """The βs fitted: the grid for the Bayes observer; for the seq2seq observer its own
+        scale alone (ObserverConfig.seq2seq_beta), the threshold being what is fitted: with
+        both free they trade against each other along a valley (one study of 15 people
+        left β anywhere in 7–60/m), and issue #28 asks for its threshold and delay."""
         import numpy as np
 
+        if observer == "seq2seq":
+            return np.array([ObserverConfig().seq2seq_beta])
         return np.geomspace(*self.beta_range, self.betas)
 
     def threshold_grid(self):
@@ -150,12 +164,18 @@ class ObserverFileError(ValueError):
     """An observer file that cannot be read, with what is wrong in it."""
 
 
+#: The observers a calibration can fit: those that commit by a confidence over the goals.
+CALIBRATED_OBSERVERS = ("bayes", "seq2seq")
+
+
 @dataclass(frozen=True)
 class CalibratedObserver:
-    """A Bayes observer with a person's noise around it, as `legible calibrate` fitted it:
-    its parameters, their intervals, and what they were fitted on. Read and written as one
-    JSON file (`OBSERVER_FILE_FORMAT`), so simulate, power, analyze and reproduce play the
-    same fitted person."""
+    """A Bayes (or seq2seq) observer with a person's noise around it, as `legible calibrate`
+    fitted it: its parameters, their intervals, and what they were fitted on. Read and
+    written as one JSON file (`OBSERVER_FILE_FORMAT`), so simulate, power, analyze and
+    reproduce play the same fitted person. `beta` and `threshold` are the observer's own:
+    the Bayes observer's rationality and commit threshold, or the seq2seq observer's
+    confidence scale and threshold (ObserverConfig.seq2seq_beta, seq2seq_threshold)."""
 
     beta: float
     threshold: float
@@ -165,15 +185,29 @@ class CalibratedObserver:
     intervals: dict[str, tuple[float, float]] = field(default_factory=dict)
     level: float = 0.95
     fitted_on: dict = field(default_factory=dict)
+    observer: str = "bayes"
+    #: seq2seq: the run (or predictor.pt) whose forecasts it reads, as given to the fit.
+    predictor: str | None = None
+
+    def __post_init__(self) -> None:
+        if self.observer not in CALIBRATED_OBSERVERS:
+            raise ValueError(f"a calibrated observer is one of {', '.join(CALIBRATED_OBSERVERS)}"
+                             f", not {self.observer!r}")
+        if self.observer == "seq2seq" and not self.predictor:
+            raise ValueError("a calibrated seq2seq observer names its predictor")
 
     def observer_config(self) -> ObserverConfig:
+        if self.observer == "seq2seq":
+            return ObserverConfig(reaction_delay_s=self.reaction_delay_s,
+                                  predictor=self.predictor, seq2seq_beta=self.beta,
+                                  seq2seq_threshold=self.threshold)
         return ObserverConfig(reaction_delay_s=self.reaction_delay_s, beta=self.beta,
                               threshold=self.threshold)
 
     def bots(self, base: BotConfig) -> BotConfig:
         """`base`'s bots (how many are careless or leave, their seed) playing this observer
         and person in place of base's observers, delay and noise."""
-        return dataclasses.replace(base, observers=("bayes",),
+        return dataclasses.replace(base, observers=(self.observer,),
                                    observer_config=self.observer_config(), person=self.person)
 
     def parameters(self) -> dict[str, float]:
@@ -185,7 +219,8 @@ class CalibratedObserver:
         return {k: values[k] for k in CALIBRATED_PARAMETERS}
 
     def to_json(self) -> dict:
-        return {"format": OBSERVER_FILE_FORMAT, "observer": "bayes",
+        return {"format": OBSERVER_FILE_FORMAT, "observer": self.observer,
+                **({"predictor": self.predictor} if self.predictor else {}),
                 "parameters": self.parameters(),
                 "intervals": {k: list(v) for k, v in self.intervals.items()},
                 "level": self.level, "fitted_on": self.fitted_on}
@@ -205,7 +240,8 @@ class CalibratedObserver:
                         PersonNoise(p["noise"], p["motor_noise_px"], p["delay_sd_s"]),
                         {k: (float(a), float(b)) for k, (a, b) in
                          data.get("intervals", {}).items()},
-                        float(data.get("level", 0.95)), dict(data.get("fitted_on", {})))
+                        float(data.get("level", 0.95)), dict(data.get("fitted_on", {})),
+                        str(data.get("observer", "bayes")), data.get("predictor"))
         except (TypeError, ValueError) as exc:
             raise ObserverFileError(f"{where}: {exc}") from exc
         if model.beta <= 0 or not 0 < model.threshold < 1:

@@ -14,9 +14,17 @@ import pytest
 from click.testing import CliRunner
 
 from legible.cli import main
+from study.analysis import tidy
 from study.analysis.calibration import calibrate, first_commitments
 from study.analysis.manifest import load_clips
-from study.analysis.observers import guess_strokes, observe_people
+from study.analysis.observers import (
+    committed,
+    forecast_distances,
+    guess_strokes,
+    load_predictor,
+    observe_people,
+    seq2seq_guesses,
+)
 from study.analysis.paper_fit import fit_paper, settled
 from study.config import (
     BotConfig,
@@ -54,15 +62,32 @@ def tracks(track_root):
     return load_clips(track_root)
 
 
-def test_the_fits_commitments_are_the_observers_first_and_last_guesses(tracks):
+#: The seq2seq observers' predictor: the bundled TrajDist run's.
+PREDICTOR = str(Path(__file__).parents[1] / "policies" / "trajdist")
+#: TRUTH's person around the seq2seq observer (its β held at the observer's scale).
+SEQ2SEQ_TRUTH = CalibratedObserver(ObserverConfig().seq2seq_beta, 0.7, 0.45, TRUTH.person,
+                                   observer="seq2seq", predictor=PREDICTOR)
+
+
+def _observer(observer: str, beta: float, tau: float) -> ObserverConfig:
+    if observer == "seq2seq":
+        return ObserverConfig(0.0, predictor=PREDICTOR, seq2seq_beta=beta,
+                              seq2seq_threshold=tau)
+    return ObserverConfig(0.0, beta, tau)
+
+
+@pytest.mark.parametrize("observer", ["bayes", "seq2seq"])
+def test_the_fits_commitments_are_the_observers_first_and_last_guesses(tracks, observer):
     betas, thresholds = np.array([2.0, 6.0, 20.0]), np.array([0.4, 0.7, 0.95])
     chosen = list(tracks.values())[::4]
-    first = first_commitments(chosen, betas, thresholds)
+    predictor = load_predictor(PREDICTOR) if observer == "seq2seq" else None
+    first = first_commitments(chosen, betas, thresholds, observer, predictor)
     for c, track in enumerate(chosen):
-        last_t, last_g = settled(track, betas, thresholds)
+        last_t, last_g = settled(track, betas, thresholds, observer, predictor)
         for b, beta in enumerate(betas):
             for t, tau in enumerate(thresholds):
-                strokes = guess_strokes(track, "bayes", ObserverConfig(0.0, beta, tau))
+                strokes = guess_strokes(track, observer, _observer(observer, beta, tau),
+                                        predictor)
                 if not strokes:  # never sure: the end of the motion
                     assert first.times[c, b, t] == track.duration_s
                     continue
@@ -70,6 +95,24 @@ def test_the_fits_commitments_are_the_observers_first_and_last_guesses(tracks):
                 assert first.goals[c, b, t] == strokes[0]["goal"]
                 assert last_t[b, t] == pytest.approx(strokes[-1]["end_s"])
                 assert last_g[b, t] == strokes[-1]["goal"]
+
+
+def test_the_seq2seq_commit_rule(tracks):
+    """The commit rule by hand; at threshold 0 (the default) the seq2seq observer names the
+    goal nearest the forecast at every frame, as it did before it had a threshold, and a
+    threshold only ever makes it commit later."""
+    p = np.array([[0.5, 0.3, 0.2], [0.3, 0.6, 0.1], [0.2, 0.3, 0.5]])
+    assert committed(p, 0.55).tolist() == [-1, 1, 1]
+    assert committed(p, 0.0).tolist() == [0, 1, 2]
+    predictor = load_predictor(PREDICTOR)
+    for track in list(tracks.values())[::5]:
+        nearest = forecast_distances(track, *predictor).argmin(axis=1)
+        assert (seq2seq_guesses(track, *predictor) == nearest).all()
+        default = guess_strokes(track, "seq2seq", ObserverConfig(0.0, predictor=PREDICTOR),
+                                predictor)
+        waits = guess_strokes(track, "seq2seq", _observer("seq2seq", 20.0, 0.9), predictor)
+        if waits:
+            assert waits[0]["end_s"] >= default[0]["end_s"]
 
 
 def _check_recovered(model: CalibratedObserver, truth: CalibratedObserver,
@@ -97,6 +140,50 @@ def test_fifteen_simulated_people_give_back_their_parameters(tracks):
     other = calibrate(strokes, tracks, CalibrationConfig(bootstrap=0)).model
     assert other.intervals["reaction_delay_s"][0] > fitted.model.intervals["reaction_delay_s"][1]
     assert other.intervals["threshold"][0] > fitted.model.intervals["threshold"][1]
+
+
+def test_fifteen_simulated_people_give_back_a_seq2seq_observer(tracks, track_root, tmp_path):
+    """The seq2seq observer (the bundled TrajDist predictor) with TRUTH's person: one seeded
+    study of 15 people gives back the threshold, the delay, its SD and the lapses within
+    intervals no wider than ±25 %; β is held at the observer's scale (no interval), and a
+    later-committing person is told apart. Through the command line, from an export
+    folder: the observer file names the seq2seq observer and its predictor, and the bots
+    `legible simulate` builds from it play that observer."""
+    strokes, _ = observe_people(tracks.values(), SEQ2SEQ_TRUTH, participants=15, seed=5)
+    fitted = calibrate(strokes, tracks, CalibrationConfig(bootstrap=200), observer="seq2seq",
+                       predictor=PREDICTOR).model
+    _check_recovered(fitted, SEQ2SEQ_TRUTH, ("threshold", "reaction_delay_s", "delay_sd_s",
+                                             "noise"))
+    assert "beta" not in fitted.intervals and fitted.beta == SEQ2SEQ_TRUTH.beta
+    later = dataclasses.replace(SEQ2SEQ_TRUTH, threshold=0.85)
+    other = calibrate(observe_people(tracks.values(), later, participants=15, seed=6)[0],
+                      tracks, CalibrationConfig(bootstrap=0), observer="seq2seq",
+                      predictor=PREDICTOR).model
+    assert other.intervals["threshold"][0] > fitted.intervals["threshold"][1]
+
+    export = tmp_path / "export"
+    export.mkdir()
+    strokes.to_csv(export / "strokes.csv", index=False)
+    tidy.responses_from_strokes(strokes, tracks).to_csv(export / "responses.csv", index=False)
+    out = tmp_path / "seq2seq.json"
+    runner = CliRunner()
+    args = ["calibrate", "--export", str(export), "--clips", str(track_root), "--out",
+            str(out), "--observer", "seq2seq"]
+    r = runner.invoke(main, args)
+    assert r.exit_code == 2 and "--predictor goes with --observer seq2seq" in r.output
+    r = runner.invoke(main, [*args, "--predictor", PREDICTOR, "--bootstrap", "50"])
+    assert r.exit_code == 0, r.output
+    assert "the seq2seq observer fitted on 15 participants" in r.output
+    assert "beta                 20.000   (held, not fitted)" in r.output
+    written = json.loads(out.read_text())
+    assert written["observer"] == "seq2seq" and written["predictor"] == PREDICTOR
+    from legible.commands.analysis import bot_config
+
+    played = bot_config((f"calibrated:{out}",), delay=0.6, predictor=None, noise=0.0,
+                        motor_noise_px=0.0, delay_sd_s=0.0, careless=0.0, dropout=0.0)
+    assert played.observers == ("seq2seq",)
+    assert played.observer_config.predictor == PREDICTOR
+    assert played.observer_config.seq2seq_threshold == read_calibrated(str(out)).threshold
 
 
 @pytest.fixture(scope="module")

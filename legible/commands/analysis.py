@@ -16,6 +16,7 @@ from legible.commands.common import (
     one_observer,
 )
 from study.config import (
+    CALIBRATED_OBSERVERS,
     CALIBRATED_PREFIX,
     SIMULATED_PEOPLE,
     BotConfig,
@@ -350,8 +351,16 @@ def _from_database(db_url: str, study_name: str, clips: str | None):
 @click.option("--level", default=CALIBRATION.level, show_default=True,
               help="The intervals' level.")
 @click.option("--seed", default=CALIBRATION.seed, show_default=True)
-def calibrate(export_dir, db_url, study_name, paper, clips, out, bootstrap, level, seed) -> None:
-    """Fit the Bayes observer (β, commit threshold) and a person's scatter around it
+@click.option("--observer", type=click.Choice(CALIBRATED_OBSERVERS), default="bayes",
+              show_default=True,
+              help="The observer to fit: bayes (β, threshold) or seq2seq (its confidence "
+                   "in a predictor's forecast: scale and threshold; needs --predictor).")
+@click.option("--predictor", type=click.Path(exists=True),
+              help="seq2seq: a training run (its latest predictor) or a predictor.pt.")
+def calibrate(export_dir, db_url, study_name, paper, clips, out, bootstrap, level, seed,
+              observer, predictor) -> None:
+    """Fit the Bayes observer (β, commit threshold), or the seq2seq observer (the scale and
+    threshold of its confidence in the forecast), and a person's scatter around it
     (reaction delay and its SD, lapses, aim in px) to people's guesses, with intervals.
 
     The observer file plays the fitted person anywhere an observer is named:
@@ -364,6 +373,8 @@ def calibrate(export_dir, db_url, study_name, paper, clips, out, bootstrap, leve
 
     if sum([export_dir is not None, db_url is not None, paper]) != 1:
         raise click.UsageError("give exactly one of --export, --db (with --study), --paper")
+    if (observer == "seq2seq") != (predictor is not None):
+        raise click.UsageError("--predictor goes with --observer seq2seq, which needs it")
     try:
         config = CalibrationConfig(bootstrap=bootstrap, level=level, seed=seed)
     except ValueError as exc:
@@ -373,9 +384,10 @@ def calibrate(export_dir, db_url, study_name, paper, clips, out, bootstrap, leve
         if paper:
             from study.analysis.paper_fit import fit_paper
 
-            fitted = fit_paper(tracks, config)
+            fitted = fit_paper(tracks, config, observer, predictor)
         else:
-            fitted = _calibrate_people(export_dir, db_url, study_name, clips, tracks, config)
+            fitted = _calibrate_people(export_dir, db_url, study_name, clips, tracks, config,
+                                       observer, predictor)
     except (CalibrationError, ManifestError, LookupError) as exc:
         raise click.ClickException(str(exc)) from exc
     target = Path(out)
@@ -387,7 +399,8 @@ def calibrate(export_dir, db_url, study_name, paper, clips, out, bootstrap, leve
     click.echo(f"wrote {target} and {figure}; use it as --observer calibrated:{target}")
 
 
-def _calibrate_people(export_dir, db_url, study_name, clips, tracks, config):
+def _calibrate_people(export_dir, db_url, study_name, clips, tracks, config, observer,
+                      predictor):
     """`legible calibrate` on people: the export's (or the database's) strokes, points and
     exclusions."""
     from pathlib import Path
@@ -418,4 +431,4 @@ def _calibrate_people(export_dir, db_url, study_name, clips, tracks, config):
         source = str(folder)
     left_out = {(str(r.participant), str(r.clip)) for r in responses.itertuples(index=False)
                 if r.exclusion_reason in NOT_ANSWERS}
-    return fit(strokes, tracks, config, points, left_out, source)
+    return fit(strokes, tracks, config, points, left_out, source, observer, predictor)

@@ -1,6 +1,9 @@
-"""The Bayes observer calibrated on people (`legible calibrate`, issue #28): its rationality
-β and commit threshold τ, and how a person's guesses scatter around it (study/analysis/
-person.py: reaction delay d with SD σ, lapses ε, aim in px), fitted to a study's strokes.
+"""A machine observer calibrated on people (`legible calibrate`, issue #28): the Bayes
+observer's rationality β and commit threshold τ (or the seq2seq observer's: the scale β of
+its confidence in the forecast and its threshold, study/analysis/observers.py; the same
+form, softmax(−β · cost), with the forecast's miss for the detour), and how a person's
+guesses scatter around it (study/analysis/person.py: reaction delay d with SD σ, lapses ε,
+aim in px), fitted to a study's strokes.
 
 The model of one view: the observer watching the clip first commits (its posterior of the
 most probable goal reaches τ) at motion time t₁(β, τ) to goal g₁(β, τ); on a clip where it
@@ -31,7 +34,6 @@ the data do it.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -41,10 +43,10 @@ import pandas as pd
 from numpy.typing import NDArray
 from scipy.special import xlogy
 
-from contracts.goal_inference import detours
 from contracts.names import PRACTICE
 from study.analysis.manifest import ClipTrack
 from study.analysis.measures import Stroke, ordered_guesses
+from study.analysis.observers import goal_costs, load_predictor
 from study.analysis.person import end_goal
 from study.config import (
     CALIBRATED_PARAMETERS,
@@ -69,14 +71,15 @@ class Commitments:
 
 
 def first_commitments(tracks: list[ClipTrack], betas: NDArray[np.float64],
-                      thresholds: NDArray[np.float64]) -> Commitments:
+                      thresholds: NDArray[np.float64], observer: str = "bayes",
+                      predictor=None) -> Commitments:
     """t₁ and g₁ per clip, β and τ: the first motion frame at which the largest posterior
-    reaches τ (the `bayes` observer's first stroke, before its reaction delay), else D and
-    the goal nearest the end."""
+    reaches τ (the observer's first stroke, before its reaction delay), else D and the goal
+    nearest the end."""
     times = np.empty((len(tracks), len(betas), len(thresholds)))
     goals = np.empty(times.shape, dtype=np.int64)
     for c, track in enumerate(tracks):
-        frame_times, best, top = confidence(track, betas)
+        frame_times, best, top = confidence(track, betas, observer, predictor)
         reached = np.maximum.accumulate(top, axis=1)
         hit = reached[:, :, None] >= thresholds[None, None, :]  # (B, F, T)
         first = hit.argmax(axis=1)
@@ -86,16 +89,18 @@ def first_commitments(tracks: list[ClipTrack], betas: NDArray[np.float64],
     return Commitments(betas, thresholds, times, goals)
 
 
-def confidence(track: ClipTrack, betas: NDArray[np.float64]
+def confidence(track: ClipTrack, betas: NDArray[np.float64], observer: str = "bayes",
+               predictor=None
                ) -> tuple[NDArray[np.float64], NDArray[np.int64], NDArray[np.float64]]:
-    """Per motion frame of a clip: its motion time, the most probable goal (the one with the
-    least detour, whatever β) and, per β, that goal's posterior (B, F). The posterior is
-    softmax(−β · detours), so one detour table serves every β."""
+    """Per motion frame of a clip: its motion time, the most probable goal (the one of least
+    cost, whatever β) and, per β, that goal's probability (B, F). The probability is
+    softmax(−β · cost) (observers.goal_costs: the Bayes observer's detours, the seq2seq
+    observer's forecast misses), so one cost table serves every β."""
     motion = (track.times >= 0) & (track.times <= track.duration_s)
-    extra = detours(track.ee_world[motion], track.goals_world, track.path_length[motion])
-    gap = extra - extra.min(axis=1, keepdims=True)
+    costs = goal_costs(track, observer, predictor)
+    gap = costs - costs.min(axis=1, keepdims=True)
     top = 1.0 / np.exp(-betas[:, None, None] * gap[None]).sum(axis=-1)
-    return track.times[motion], extra.argmin(axis=1), top
+    return track.times[motion], costs.argmin(axis=1), top
 
 
 @dataclass(frozen=True)
@@ -212,6 +217,8 @@ def _profile_intervals(sums: _Sums, commit: Commitments, n_goals: int, sigma_min
     shape = (len(commit.betas), len(commit.thresholds))
     out: dict[str, tuple[float, float]] = {}
     for name, grid, axis in (("beta", commit.betas, 1), ("threshold", commit.thresholds, 0)):
+        if len(grid) == 1:
+            continue  # held fixed
         inside = np.flatnonzero(keep.reshape(shape).any(axis=axis))
         lo, hi = max(inside.min() - 1, 0), min(inside.max() + 1, len(grid) - 1)
         out[name] = (float(grid[lo]), float(grid[hi]))
@@ -307,11 +314,15 @@ class Calibration:
     def summary_lines(self) -> list[str]:
         """What `legible calibrate` prints: each parameter, its interval, and a warning for
         an estimate on the grid's edge."""
-        lines = [f"fitted on {self.participants} participants, {self.views} views "
-                 f"(first guesses); {self.model.level:.0%} intervals:"]
+        lines = [f"the {self.model.observer} observer fitted on {self.participants} "
+                 f"participants, {self.views} views (first guesses); "
+                 f"{self.model.level:.0%} intervals:"]
         for name, value in self.model.parameters().items():
-            lo, hi = self.model.intervals.get(name, (math.nan, math.nan))
-            lines.append(f"  {name:<18}{value:>9.3f}   [{lo:.3f}, {hi:.3f}]")
+            if name in self.model.intervals:
+                lo, hi = self.model.intervals[name]
+                lines.append(f"  {name:<18}{value:>9.3f}   [{lo:.3f}, {hi:.3f}]")
+            else:
+                lines.append(f"  {name:<18}{value:>9.3f}   (held, not fitted)")
         for name in self.at_edge:
             lines.append(f"  warning: {name} lies on the edge of its grid; the true value may "
                          "lie beyond it")
@@ -322,9 +333,12 @@ def calibrate(strokes: pd.DataFrame, tracks: Mapping[str, ClipTrack],
               config: CalibrationConfig = CalibrationConfig(),
               points: pd.DataFrame | None = None,
               left_out: set[tuple[str, str]] | None = None,
-              source: str = "") -> Calibration:
-    """Fit the observer to people's `strokes` (tidy strokes.csv) on `tracks`; with `points`
+              source: str = "", observer: str = "bayes",
+              predictor: str | None = None) -> Calibration:
+    """Fit the observer (`bayes`, or `seq2seq` with the `predictor` of a run or a
+    predictor.pt) to people's `strokes` (tidy strokes.csv) on `tracks`; with `points`
     (points.csv) the aim too, else the motor noise is 0 and has no interval."""
+    loaded = load_predictor(predictor) if observer == "seq2seq" else None
     data = first_guesses(strokes, tracks, left_out)
     chosen = [tracks[c] for c in data.clips]
     n_goals = {len(t.goals_world) for t in chosen}
@@ -332,7 +346,8 @@ def calibrate(strokes: pd.DataFrame, tracks: Mapping[str, ClipTrack],
         raise CalibrationError(f"the clips have different numbers of goals ({sorted(n_goals)})")
     goals = n_goals.pop()
     frame = float(np.median(np.concatenate([np.diff(t.times) for t in chosen])))
-    commit = first_commitments(chosen, config.beta_grid(), config.threshold_grid())
+    commit = first_commitments(chosen, config.beta_grid(observer), config.threshold_grid(),
+                               observer, loaded)
     people = len(data.participants)
     rng = np.random.default_rng(config.seed)
     draws = rng.integers(0, people, size=(config.bootstrap, people))
@@ -357,15 +372,16 @@ def calibrate(strokes: pd.DataFrame, tracks: Mapping[str, ClipTrack],
     # the wider of the profile interval (views independent given the parameters) and the
     # participant bootstrap's (people differ; one person's views are not independent)
     intervals = _profile_intervals(sums, commit, goals, frame, config.level)
+    beta_held = len(commit.betas) == 1
     if config.bootstrap:
         for p in CALIBRATED_PARAMETERS:
-            if p == "motor_noise_px" and motor is None:
+            if (p == "motor_noise_px" and motor is None) or (p == "beta" and beta_held):
                 continue
             lo, hi = resamples[p].quantile(tail), resamples[p].quantile(1 - tail)
             was = intervals.get(p, (lo, hi))
             intervals[p] = (float(min(was[0], lo)), float(max(was[1], hi)))
     edge = tuple(p for p, grid in (("beta", commit.betas), ("threshold", commit.thresholds))
-                 if point[p] in (grid[0], grid[-1]))
+                 if len(grid) > 1 and point[p] in (grid[0], grid[-1]))
     k0 = int(np.ravel_multi_index((int(np.flatnonzero(commit.betas == point.beta)[0]),
                                    int(np.flatnonzero(commit.thresholds == point.threshold)[0])),
                                   (len(commit.betas), len(commit.thresholds))))
@@ -380,6 +396,7 @@ def calibrate(strokes: pd.DataFrame, tracks: Mapping[str, ClipTrack],
         {"source": source, "participants": people, "views": len(data.clip),
          "method": "maximum likelihood on each view's first guess; percentile intervals "
                    f"from {config.bootstrap} participant bootstrap resamples",
-         "log_likelihood": float(surface.max())})
+         "log_likelihood": float(surface.max())},
+        observer, predictor if observer == "seq2seq" else None)
     return Calibration(model, people, len(data.clip), surface,
                        commit.betas, commit.thresholds, resamples, edge, first_times)

@@ -10,10 +10,16 @@ humans and Seq2seq models").
   uniform prior. It guesses the most probable goal once its probability reaches
   `threshold` and keeps that guess until another goal passes the threshold.
 
-- `seq2seq`: the goal closest to a trained predictor's K = 20 predicted positions (the
-  TrajDist view). The predictor sees what it saw in training: the last H = 10 tool-tip
-  positions one control period apart (interpolated from the clip's frames, padded with the
-  first position before the motion starts).
+- `seq2seq`: the TrajDist view, from a trained predictor's K = 20 predicted positions.
+  The predictor sees what it saw in training: the last H = 10 tool-tip positions one
+  control period apart (interpolated from the clip's frames, padded with the first position
+  before the motion starts). Each goal's cost is the forecast's closest approach to it,
+  d_G, and its confidence P(G) ∝ exp(−β d_G), the Bayes observer's form with the detour
+  replaced by the forecast's miss (both in metres, so one β scale serves both). It commits
+  as the Bayes observer does, at `seq2seq_threshold`; by default 0, so it names the goal
+  nearest the forecast at every frame (the paper's reading of the predictor). A threshold
+  makes it a person who waits until the forecast is clear: what `legible calibrate
+  --observer seq2seq` fits.
 
 Every observer reacts `reaction_delay_s` after the frame that made it change its mind; a
 change of guess is one stroke whose start and end are that moment.
@@ -27,8 +33,9 @@ import numpy as np
 import pandas as pd
 from numpy.typing import NDArray
 
+from contracts.goal_inference import detours
 from contracts.goal_inference import goal_posterior as posterior
-from contracts.names import OBSERVERS
+from contracts.names import OBSERVER_BETA, OBSERVERS
 from study.analysis.manifest import ClipTrack
 from study.analysis.measures import COMPLETED
 from study.config import SIMULATED_PEOPLE, CalibratedObserver, ObserverConfig
@@ -57,17 +64,30 @@ def goal_posterior(track: ClipTrack, beta: float) -> NDArray[np.float64]:
                      path=track.path_length[motion])
 
 
-def bayes_guesses(track: ClipTrack, beta: float, threshold: float) -> NDArray[np.int64]:
-    """Per motion frame, the committed guess (−1 before the first commitment)."""
-    post = goal_posterior(track, beta)
-    guesses = np.full(len(post), -1)
+def committed(probabilities: NDArray[np.float64], threshold: float) -> NDArray[np.int64]:
+    """Per frame of (F, N) goal probabilities, the committed guess: the most probable goal
+    once its probability reaches `threshold`, kept until another goal's does (−1 before the
+    first commitment). At a threshold ≤ 1/N the most probable goal at every frame."""
+    guesses = np.full(len(probabilities), -1)
     current = -1
-    for k, p in enumerate(post):
+    for k, p in enumerate(probabilities):
         best = int(p.argmax())
         if p[best] >= threshold:
             current = best
         guesses[k] = current
     return guesses
+
+
+def bayes_guesses(track: ClipTrack, beta: float, threshold: float) -> NDArray[np.int64]:
+    """Per motion frame, the committed guess (−1 before the first commitment)."""
+    return committed(goal_posterior(track, beta), threshold)
+
+
+def softmax_confidence(costs: NDArray[np.float64], beta: float) -> NDArray[np.float64]:
+    """(F, N) probabilities ∝ exp(−β · cost) per frame of (F, N) goal costs."""
+    logit = -beta * (costs - costs.min(axis=1, keepdims=True))
+    p = np.exp(logit)
+    return p / p.sum(axis=1, keepdims=True)
 
 
 def load_predictor(source: str | None):
@@ -92,9 +112,10 @@ def load_predictor(source: str | None):
     return MotionPredictor.load(path), PhysicsConfig().control_period
 
 
-def seq2seq_guesses(track: ClipTrack, predictor, period: float) -> NDArray[np.int64]:
-    """Per motion frame, the goal nearest to any of the predicted positions (one batched
-    prediction for all frames of the clip)."""
+def forecast_distances(track: ClipTrack, predictor, period: float) -> NDArray[np.float64]:
+    """Per motion frame, each goal's distance from the nearest of the positions the
+    predictor forecasts from there, (F, N) in metres (one batched prediction for all frames
+    of the clip)."""
     times = track.times[_motion_frames(track)]
     h = predictor.config.history_len
     lags = times[:, None] - period * np.arange(h - 1, -1, -1)[None, :]  # oldest first
@@ -103,7 +124,31 @@ def seq2seq_guesses(track: ClipTrack, predictor, period: float) -> NDArray[np.in
                        axis=-1)
     _, predicted = predictor.predict(history)
     dist = np.linalg.norm(predicted[:, :, None] - track.goals_world[None, None], axis=-1)
-    return dist.min(axis=1).argmin(axis=1)
+    return dist.min(axis=1)
+
+
+def seq2seq_guesses(track: ClipTrack, predictor, period: float, beta: float = OBSERVER_BETA,
+                    threshold: float = 0.0) -> NDArray[np.int64]:
+    """Per motion frame, the committed guess from the forecast (module docstring): at the
+    default threshold the goal nearest to any of the predicted positions."""
+    return committed(softmax_confidence(forecast_distances(track, predictor, period), beta),
+                     threshold)
+
+
+def goal_costs(track: ClipTrack, observer: str, predictor=None) -> NDArray[np.float64]:
+    """Per motion frame, what each goal costs the observer, (F, N), its confidence being
+    softmax(−β · cost): `bayes` the detour the motion so far makes on the way to it,
+    `seq2seq` the forecast's miss (`predictor`: (predictor, control period)). What a
+    calibration evaluates for many β and thresholds at once."""
+    motion = _motion_frames(track)
+    if observer == "bayes":
+        return detours(track.ee_world[motion], track.goals_world, track.path_length[motion])
+    if observer == "seq2seq":
+        if predictor is None:
+            raise ValueError("the seq2seq observer needs a predictor (--predictor RUN)")
+        return forecast_distances(track, *predictor)
+    raise ValueError(f"observer {observer!r} commits by no confidence; calibrate bayes or "
+                     "seq2seq")
 
 
 def guess_strokes(track: ClipTrack, observer: str, config: ObserverConfig,
@@ -116,7 +161,9 @@ def guess_strokes(track: ClipTrack, observer: str, config: ObserverConfig,
     elif observer == "seq2seq":
         if predictor is None:
             raise ValueError("the seq2seq observer needs a predictor (--predictor RUN)")
-        guesses = seq2seq_guesses(track, *predictor)
+        model, period = predictor
+        guesses = seq2seq_guesses(track, model, period, config.seq2seq_beta,
+                                  config.seq2seq_threshold)
     else:
         raise ValueError(f"unknown observer {observer!r}; choose from {', '.join(OBSERVERS)}")
     times = track.times[_motion_frames(track)]
@@ -163,6 +210,8 @@ def observe_people(clips: Iterable[ClipTrack], model: CalibratedObserver,
         by_method.setdefault(t.method, []).append(t)
     rng = np.random.default_rng(seed)
     config = model.observer_config()
+    predictor = load_predictor(config.predictor) if model.observer == "seq2seq" else None
+    watched: dict[str, list[dict]] = {}  # the observer's strokes per clip: the same for all
     strokes, views = [], []
     for k in range(participants):
         person, view = f"calibrated-{k + 1:03d}", 0
@@ -172,7 +221,9 @@ def observe_people(clips: Iterable[ClipTrack], model: CalibratedObserver,
                 track, view = pool[int(c)], view + 1
                 views.append({"participant": person, "clip": track.id, "view": view,
                               "block": np.nan, "view_status": COMPLETED})
-                guesses = person_guesses(track, guess_strokes(track, "bayes", config),
+                if track.id not in watched:
+                    watched[track.id] = guess_strokes(track, model.observer, config, predictor)
+                guesses = person_guesses(track, watched[track.id],
                                          config.reaction_delay_s, model.person, rng)
                 for n, g in enumerate(guesses, start=1):
                     goal = g["goal"]

@@ -1,5 +1,5 @@
 """The observer calibrated on a paper's published summaries (`legible calibrate --paper`):
-the Bayes observer and person (study/analysis/person.py) whose bots, on a clip set, would
+the Bayes (or seq2seq) observer and person (study/analysis/person.py) whose bots, on a clip set, would
 give the paper's Table II — the mean and SD of the trajectory and time ratios per method —
 and its accuracy (effective responses out of those shown).
 
@@ -48,14 +48,15 @@ RATIO_GRID = 401
 MEASURES = ("trajectory_ratio", "time_ratio")
 
 
-def settled(track: ClipTrack, betas: NDArray[np.float64], thresholds: NDArray[np.float64]
+def settled(track: ClipTrack, betas: NDArray[np.float64], thresholds: NDArray[np.float64],
+            observer: str = "bayes", predictor=None
             ) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
     """(B, T) each: the time of the observer's last change of guess (D where it never
     commits) and the goal it settles on, for every β and τ. Its guess at a frame is the most
     probable goal of the last frame whose largest posterior reached τ (the most probable goal
     does not depend on β), so the settled goal is that of the last such frame, and the last
     change the first such frame after the last one that named another goal."""
-    times, best, top = confidence(track, betas)
+    times, best, top = confidence(track, betas, observer, predictor)
     hit = top[:, :, None] >= thresholds[None, None, :]  # (B, F, T)
     n = hit.shape[1]
     ever = hit.any(axis=1)
@@ -149,8 +150,14 @@ def _summaries(times: NDArray[np.float64], ok: NDArray[np.bool_], durations, tab
 
 
 def fit_paper(tracks: Mapping[str, ClipTrack],
-              config: CalibrationConfig = CalibrationConfig()) -> PaperFit:
-    """The observer whose bots give the paper's Table II on `tracks` (module docstring)."""
+              config: CalibrationConfig = CalibrationConfig(), observer: str = "bayes",
+              predictor: str | None = None) -> PaperFit:
+    """The observer (`bayes`, or `seq2seq` with a run's or a predictor.pt's `predictor`)
+    whose bots give the paper's Table II on `tracks` (module docstring)."""
+    from study.analysis.observers import load_predictor
+
+    loaded = load_predictor(predictor) if observer == "seq2seq" else None
+    betas = BETAS if observer == "bayes" else config.beta_grid(observer)
     paper = paper_results()
     methods = [m for m in paper.table2["time_ratio"] if any(t.method == m for t in
                                                            tracks.values())]
@@ -162,11 +169,11 @@ def fit_paper(tracks: Mapping[str, ClipTrack],
     per_method = {}
     for m in methods:
         chosen = [t for t in tracks.values() if t.method == m]
-        pairs = [settled(t, BETAS, THRESHOLDS) for t in chosen]
+        pairs = [settled(t, betas, THRESHOLDS, observer, loaded) for t in chosen]
         per_method[m] = (np.stack([p[0] for p in pairs]), np.stack([p[1] for p in pairs]) == np.array(
             [t.true_goal for t in chosen])[:, None, None],
             np.array([t.duration_s for t in chosen]), np.stack([_ratio_table(t) for t in chosen]))
-    n_cells = (len(BETAS), len(THRESHOLDS))
+    n_cells = (len(betas), len(THRESHOLDS))
     # χ² per cell, delay and spread (the ratios), and per cell and lapse (the accuracies)
     ratio_chi = np.zeros((*n_cells, len(DELAYS), len(SPREADS)))
     acc_chi = np.zeros((*n_cells, len(LAPSES)))
@@ -177,7 +184,7 @@ def fit_paper(tracks: Mapping[str, ClipTrack],
         observer_acc = right.mean(axis=0)  # (B, T)
         predicted_acc = observer_acc[..., None] * (1 - LAPSES)
         acc_chi += (predicted_acc - acc) ** 2 / (acc * (1 - acc) / shown)
-        for b in range(len(BETAS)):
+        for b in range(len(betas)):
             for t in range(len(THRESHOLDS)):
                 s = _summaries(at[:, b, t], right[:, b, t], durations, tables, DELAYS, SPREADS)
                 for measure in MEASURES:
@@ -194,7 +201,7 @@ def fit_paper(tracks: Mapping[str, ClipTrack],
     ratio_cell = ratio_chi.min(axis=(2, 3))  # (B, T): each part at its best elsewhere
     acc_cell = acc_chi.min(axis=2)
     profiles = {
-        "beta": (BETAS, (ratio_cell + acc_cell).min(axis=1)),
+        "beta": (betas, (ratio_cell + acc_cell).min(axis=1)),
         "threshold": (THRESHOLDS, (ratio_cell + acc_cell).min(axis=0)),
         "reaction_delay_s": (DELAYS, (ratio_chi.min(axis=3) + acc_cell[..., None])
                              .min(axis=(0, 1))),
@@ -203,14 +210,17 @@ def fit_paper(tracks: Mapping[str, ClipTrack],
     }
     intervals = {}
     for name, (grid, profile) in profiles.items():
+        if len(grid) == 1:
+            continue  # held (the seq2seq observer's β)
         inside = np.flatnonzero(profile <= cut)
         intervals[name] = (float(grid[inside.min()]), float(grid[inside.max()]))
     model = CalibratedObserver(
-        float(BETAS[bi]), float(THRESHOLDS[ti]), float(DELAYS[di]),
+        float(betas[bi]), float(THRESHOLDS[ti]), float(DELAYS[di]),
         PersonNoise(float(LAPSES[ei]), 0.0, float(SPREADS[si])), intervals, config.level,
         {"source": paper.citation, "method": "the paper's Table II means and SDs of the "
          "trajectory and time ratios and its accuracies, matched by χ² on the clips given",
-         "clips": len(tracks), "chi2": best[0]})
+         "clips": len(tracks), "chi2": best[0]},
+        observer, predictor if observer == "seq2seq" else None)
     predicted: dict[str, dict[str, tuple[float, float, float, float]]] = {}
     for m in methods:
         at, right, durations, tables = per_method[m]

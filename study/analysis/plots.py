@@ -123,27 +123,14 @@ def calibration_fit(surface: np.ndarray, betas: np.ndarray, thresholds: np.ndarr
                     stem: Path) -> list[Path]:
     """`legible calibrate`'s picture: left, the profile log-likelihood over (β, τ) below its
     maximum, the profile interval's contour, the bootstrap fits and the estimate (a long
-    thin valley is β and τ trading against each other); right, each view's first guess
-    against the fitted observer's, by category (on the diagonal where the model holds)."""
+    thin valley is β and τ trading against each other), or over τ alone where β was held;
+    right, each view's first guess against the fitted observer's, by category (on the
+    diagonal where the model holds)."""
     fig, (left, right) = plt.subplots(1, 2, figsize=(11, 4.6))
-    rel = np.maximum(surface - surface.max(), -30.0).T  # (T, B)
-    mesh = left.pcolormesh(betas, thresholds, rel, cmap="viridis", shading="nearest")
-    left.contour(betas, thresholds, rel, levels=[-cut], colors="white", linewidths=1.2)
-    left.scatter(resamples["beta"], resamples["threshold"], s=8, c="#DD8452", alpha=0.5,
-                 label="bootstrap fits")
-    left.scatter([point["beta"]], [point["threshold"]], marker="*", s=180, c="red",
-                 edgecolors="black", label="estimate")
-    left.set_xscale("log")
-    near = np.argwhere(rel > -30.0)  # zoom on the valley (with a margin of a few cells)
-    t_lo, b_lo = np.maximum(near.min(axis=0) - 3, 0)
-    t_hi, b_hi = np.minimum(near.max(axis=0) + 3, [len(thresholds) - 1, len(betas) - 1])
-    left.set_xlim(betas[b_lo], betas[b_hi])
-    left.set_ylim(thresholds[t_lo], thresholds[t_hi])
-    left.set_xlabel("β (1/m)")
-    left.set_ylabel("commit threshold τ")
-    left.set_title("log-likelihood below its maximum (white: the interval)")
-    left.legend(loc="lower right", fontsize=8)
-    fig.colorbar(mesh, ax=left, label="Δ log-likelihood (floor −30)")
+    if len(betas) == 1:
+        _threshold_profile(left, surface[0] - surface.max(), thresholds, resamples, point, cut)
+    else:
+        _likelihood_valley(fig, left, surface, betas, thresholds, resamples, point, cut)
     for k, (category, g) in enumerate(views.groupby("category", sort=True)):
         right.scatter(g["predicted_s"], g["observed_s"], s=10, alpha=0.5,
                       color=COLORS[k % len(COLORS)], label=category.replace("_", " "))
@@ -156,6 +143,45 @@ def calibration_fit(surface: np.ndarray, betas: np.ndarray, thresholds: np.ndarr
     right.legend(fontsize=8)
     fig.tight_layout()
     return _save(fig, stem)
+
+
+def _likelihood_valley(fig, ax, surface: np.ndarray, betas: np.ndarray,
+                       thresholds: np.ndarray, resamples: pd.DataFrame, point: dict,
+                       cut: float) -> None:
+    rel = np.maximum(surface - surface.max(), -30.0).T  # (T, B)
+    mesh = ax.pcolormesh(betas, thresholds, rel, cmap="viridis", shading="nearest")
+    ax.contour(betas, thresholds, rel, levels=[-cut], colors="white", linewidths=1.2)
+    ax.scatter(resamples["beta"], resamples["threshold"], s=8, c="#DD8452", alpha=0.5,
+               label="bootstrap fits")
+    ax.scatter([point["beta"]], [point["threshold"]], marker="*", s=180, c="red",
+               edgecolors="black", label="estimate")
+    ax.set_xscale("log")
+    near = np.argwhere(rel > -30.0)  # zoom on the valley (with a margin of a few cells)
+    t_lo, b_lo = np.maximum(near.min(axis=0) - 3, 0)
+    t_hi, b_hi = np.minimum(near.max(axis=0) + 3, [len(thresholds) - 1, len(betas) - 1])
+    ax.set_xlim(betas[b_lo], betas[b_hi])
+    ax.set_ylim(thresholds[t_lo], thresholds[t_hi])
+    ax.set_xlabel("β (1/m)")
+    ax.set_ylabel("commit threshold τ")
+    ax.set_title("log-likelihood below its maximum (white: the interval)")
+    ax.legend(loc="lower right", fontsize=8)
+    fig.colorbar(mesh, ax=ax, label="Δ log-likelihood (floor −30)")
+
+
+def _threshold_profile(ax, profile: np.ndarray, thresholds: np.ndarray,
+                       resamples: pd.DataFrame, point: dict, cut: float) -> None:
+    """The profile log-likelihood over τ alone (β held: the seq2seq observer's scale), the
+    interval's cut-off and the bootstrap fits as ticks."""
+    ax.plot(thresholds, np.maximum(profile, -30.0), color=COLORS[0])
+    ax.axhline(-cut, color="grey", linestyle="--", linewidth=1, label="interval cut-off")
+    if len(resamples):
+        ax.plot(resamples["threshold"], np.full(len(resamples), -29.0), "|", color="#DD8452",
+                alpha=0.5, label="bootstrap fits")
+    ax.axvline(point["threshold"], color="red", linewidth=1.2, label="estimate")
+    ax.set_xlabel("commit threshold τ")
+    ax.set_ylabel("Δ log-likelihood (floor −30)")
+    ax.set_title(f"log-likelihood below its maximum (β held at {point['beta']:g}/m)")
+    ax.legend(loc="lower right", fontsize=8)
 
 
 def paper_fit_figure(predicted: dict, stem: Path) -> list[Path]:
