@@ -180,9 +180,12 @@ class StudyConfig(BaseModel):
 
         if isinstance(value, str):
             spec = value if value.startswith(CALIBRATED_PREFIX) else CALIBRATED_PREFIX + value
-            return read_calibrated(spec).to_json()
-        if value is not None:
-            CalibratedObserver.from_json(value, "power_observer")
+            value = read_calibrated(spec).to_json()
+        if value is not None and CalibratedObserver.from_json(
+                value, "power_observer").observer != "bayes":
+            raise ValueError("power_observer: a calibrated seq2seq observer reads its "
+                             "predictor's run, which the server does not; plan with a Bayes "
+                             "one here, or with `legible power --observer calibrated:FILE`")
         return value
 
     @model_validator(mode="before")

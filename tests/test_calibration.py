@@ -184,6 +184,15 @@ def test_fifteen_simulated_people_give_back_a_seq2seq_observer(tracks, track_roo
     assert played.observers == ("seq2seq",)
     assert played.observer_config.predictor == PREDICTOR
     assert played.observer_config.seq2seq_threshold == read_calibrated(str(out)).threshold
+    # the dashboard plans without reading files: a seq2seq observer is refused there
+    from pydantic import ValidationError
+
+    from study.protocol import StudyConfig
+
+    with pytest.raises(ValidationError, match="seq2seq observer reads its predictor"):
+        StudyConfig.model_validate({"name": "s", "title": "S", "clip_sets": ["main"],
+                                    "methods": list(PAPER_METHODS),
+                                    "power_observer": f"calibrated:{out}"})
 
 
 @pytest.fixture(scope="module")
