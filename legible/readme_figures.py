@@ -155,6 +155,28 @@ def dragan_table() -> str:
     return _markdown(rows)
 
 
+#: The views benchmarks/tool_visibility.py compares, in the order the table shows them.
+_VIEWS = {"before": "the scene's camera, the tool as thick as it is (before)",
+          "without_xray": "this view without the x-ray", "after": "this view (default)"}
+
+
+def view_table() -> str:
+    """`benchmarks/tool_visibility.py`: per scenario seed and view, the tool's fewest
+    pixels near the goal over the clips, and the clips that show little of it there."""
+    bench = _json(RESULTS / "benchmarks" / "tool_visibility.json")
+    rows = []
+    for seed, per_view in bench["seeds"].items():
+        for view, label in _VIEWS.items():
+            f = per_view[view]
+            rows.append({"scenario seed (clips)": f"{seed} ({per_view['clips']})",
+                         "view": label, "fewest tool px: median clip": f"{f['tool_px_median']:.0f}",
+                         "5th percentile": f"{f['tool_px_p5']:.0f}",
+                         "worst clip": f"{f['tool_px_min']}",
+                         "clips under 50 px": f"{f['clips_tool_under_50px']}",
+                         "under 150 px": f"{f['clips_tool_under_150px']}"})
+    return _markdown(rows)
+
+
 def _duration(seconds: float) -> str:
     return f"{seconds:.0f} s" if seconds < 90 else f"{seconds / 60:.1f} min"
 
@@ -219,7 +241,7 @@ TABLES: dict[str, Callable[[], str]] = {
     "legibility_4242": legibility_table(4242), "legibility_2027": legibility_table(2027),
     "dragan": dragan_table, "reproduce_full": reproduce_table("full"),
     "reproduce_small": reproduce_table("small"), "reproduce_report": report_excerpt,
-    "server_load": server_load_table}
+    "server_load": server_load_table, "view": view_table}
 
 
 # -- figures in the prose ------------------------------------------------------------------
@@ -279,8 +301,18 @@ FIGURES: dict[str, Callable[[], str]] = {
                                fmt="±{:.0%}"),
     "cal_width_noise_005": _bench("calibration", "noise_0.05_half_width_median", fmt="±{:.0%}"),
     "cal_width_noise_01": _bench("calibration", "noise_0.1_half_width_median", fmt="±{:.0%}"),
+    **{f"cal_seq2seq_held_{p}": _bench("calibration", "seq2seq_recovery", "held", p,
+                                       fmt="{:.0%}") for p in _CAL_PARAMETERS if p != "beta"},
+    **{f"cal_seq2seq_width_{p}": _bench("calibration", "seq2seq_recovery", "half_width_max", p,
+                                        fmt="±{:.0%}") for p in _CAL_PARAMETERS if p != "beta"},
     **{f"paper_fit_{p}": _bench("calibration", "paper", "fitted", p, fmt="{:.3g}")
        for p in _CAL_PARAMETERS},
+    **{f"seq2seq_paper_fit_{p}": _bench("calibration", "seq2seq_paper", "fitted", p,
+                                        fmt="{:.3g}") for p in _CAL_PARAMETERS},
+    **{f"seq2seq_paper_{who}_off_{meas}": _bench("calibration", "seq2seq_paper",
+                                                 f"{prefix}off_paper", meas, fmt="{:.3f}")
+       for who, prefix in (("calibrated", ""), ("default", "default_"))
+       for meas in ("trajectory_ratio", "time_ratio", "accuracy")},
     **{f"paper_{who}_off_{meas}": _bench("calibration", "paper", f"{prefix}off_paper", meas,
                                          fmt="{:.3f}")
        for who, prefix in (("calibrated", ""), ("default", "default_"))
@@ -305,13 +337,10 @@ FIGURES: dict[str, Callable[[], str]] = {
     "shadow_cost": lambda: "{:.1f}×".format(
         _json(RESULTS / "benchmarks" / "render.json")["pipeline_fps"]
         / _json(RESULTS / "benchmarks" / "render_shadows.json")["pipeline_fps"]),
-    "view_clips": _bench("tool_visibility", "clips"),
-    "view_seed": _bench("tool_visibility", "seed"),
-    **{f"view_{view}_{key}": _bench("tool_visibility", view, key, fmt=fmt)
-       for view in ("before", "after")
-       for key, fmt in (("tool_px_median", "{:.0f}"),
-                        ("clips_tool_under_50px", "{}"), ("ball_light_min", "{:.2f}"),
-                        ("under_tool_shadowed_share", "{:.0%}"))},
+    **{f"view_{seed}_{view}_{key}": _bench("tool_visibility", "seeds", seed, view, key,
+                                             fmt=fmt)
+       for seed in ("4242", "3131") for view in ("before", "after")
+       for key, fmt in (("ball_light_min", "{:.2f}"), ("under_tool_shadowed_share", "{:.0%}"))},
     "effdist_iqm": lambda: _interval("effdist"),
     "trajdist_iqm": lambda: _interval("trajdist"),
 }

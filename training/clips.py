@@ -80,12 +80,14 @@ def _scene(env: EnvConfig, render: RenderConfig) -> dict:
     import mujoco
 
     from training.scene import SceneIndex
+    from training.tool_xray import ToolXray
 
     key = (env.config_hash(), dataclasses.replace(render, shadows=False))
     if _worker.get("key") != key:
         model = participant_model(env, render)
         _worker.clear()
-        _worker.update(key=key, model=model, data=mujoco.MjData(model), index=SceneIndex(model))
+        _worker.update(key=key, model=model, data=mujoco.MjData(model), index=SceneIndex(model),
+                       xray=ToolXray(model, render.hidden_tool_opacity))
     return _worker
 
 
@@ -140,14 +142,14 @@ def clip_frames(job: dict, every: int = 1):
     render = RenderConfig(**job["render"])
     scene = _scene(EnvConfig.from_dict(job["env"]), render)
     renderer = _renderer(scene, render)
-    model, data, idx = scene["model"], scene["data"], scene["index"]
+    model, data, idx, xray = scene["model"], scene["data"], scene["index"], scene["xray"]
 
     def frames():
         for i in range(0, len(q), every):
             data.qpos[idx.qpos_adr] = q[i]
             mujoco.mj_kinematics(model, data)
             renderer.update_scene(data, camera=idx.camera)
-            yield renderer.render()
+            yield xray.apply(renderer.render(), data, camera)
 
     return t, duration, camera, ee, frames()
 

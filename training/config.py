@@ -248,6 +248,13 @@ class RenderConfig:
     #: shadow passing over one does not darken it.
     light_dir: tuple[float, float, float] = (0.0, 0.0, -1.0)
     goal_emission: float = 0.7
+    #: The parts of the tool that the arm hides are drawn over it at this opacity (an
+    #: x-ray view, training/tool_xray.py; 0: off). On reaches that end with the wrist
+    #: between the camera and the goal the gripper hid the tool in the last frames (3 of
+    #: 120 study clips under 150 px on each of two scenario seeds, the worst at 0; with it,
+    #: none under 450); a see-through gripper washed the red out to pink. Measured:
+    #: benchmarks/tool_visibility.py, README "Clips".
+    hidden_tool_opacity: float = 0.6
     #: The part of the camera's frame that fills the video: (left, top, right, bottom) as
     #: fractions of the whole frame, of the video's aspect ratio. Rendered (the camera zooms
     #: and shifts its principal point), so the balls get bigger in pixels, not blurrier;
@@ -261,6 +268,9 @@ class RenderConfig:
                              f"({self.tool_radius}) must be positive")
         if self.light_dir[2] >= 0:
             raise ValueError(f"light_dir {self.light_dir} must point down (negative z)")
+        if not 0 <= self.hidden_tool_opacity <= 1:
+            raise ValueError(f"hidden_tool_opacity ({self.hidden_tool_opacity}) must be "
+                             "in [0, 1]")
         if self.crop is None:
             return
         left, top, right, bottom = self.crop

@@ -1,10 +1,11 @@
 """What a participant can see in a clip, measured by its pixels: how much of the red tool
-is visible (segmentation rendering: what is in front of it hides it), whether the key
-light's shadow marks the table under the tool, and whether a shadow darkens a goal ball.
+is visible (the pixels of the frame as rendered that show its red: a part of the arm in
+front hides it, unless the view draws the hidden tool over it), whether the key light's
+shadow marks the table under the tool, and whether a shadow darkens a goal ball.
 
 The participant's view (RenderConfig: the camera's height, the tool's drawn thickness, the
-light) was chosen by these figures (benchmarks/tool_visibility.py); a test holds the
-default view to them on study clips.
+light, the hidden tool's x-ray) was chosen by these figures (benchmarks/tool_visibility.py);
+a test holds the default view to them on study clips.
 """
 
 from __future__ import annotations
@@ -15,12 +16,14 @@ import numpy as np
 from numpy.typing import NDArray
 
 from training.config import EnvConfig, RenderConfig
+from training.tool_xray import ToolXray, tool_red
 
 #: The participant's view before this one (RenderConfig's fields; commit 7f2f438): the
-#: scene's camera height, the tool as thick as it is, the light tilted 17 degrees, no glow.
-#: The benchmark's baseline, and the tests' proof that each check can fail.
+#: scene's camera height, the tool as thick as it is, the light tilted 17 degrees, no glow,
+#: no x-ray of the hidden tool. The benchmark's baseline, and the tests' proof that each
+#: check can fail.
 PREVIOUS_VIEW = dict(camera_height=1.25, tool_radius=0.015, light_dir=(-0.3, 0.0, -1.0),
-                     goal_emission=0.0)
+                     goal_emission=0.0, hidden_tool_opacity=0.0)
 
 
 @dataclass(frozen=True)
@@ -39,8 +42,9 @@ class ClipView:
 
 
 class ViewCheck:
-    """Renders a clip's frames three ways (segmentation, with and without shadows) in the
-    participant's view and measures them."""
+    """Renders a clip's frames three ways (without shadows, with them, and by segment ids,
+    which name the ball or table a pixel belongs to) in the participant's view and measures
+    them."""
 
     def __init__(self, env: EnvConfig, render: RenderConfig):
         import mujoco
@@ -54,9 +58,9 @@ class ViewCheck:
         self.index = SceneIndex(model)
         mujoco.mj_forward(model, self.data)
         self.camera = participant_camera(env, render)
-        self.tool = [model.geom("tool").id, model.geom("tool_tip").id]
         self.balls = [model.geom(f"goal{i}").id for i in range(env.scene.n_goals)]
         self.table = model.geom("table").id
+        self.xray = ToolXray(model, render.hidden_tool_opacity)
         self.segment = mujoco.Renderer(model, height=render.height, width=render.width)
         self.segment.enable_segmentation_rendering()
         self.lit = {}
@@ -76,16 +80,22 @@ class ViewCheck:
         renderer.update_scene(self.data, camera=self.index.camera)
         return renderer.render()
 
+    def _frame(self, shadows: bool) -> NDArray[np.uint8]:
+        """The frame a participant sees (the hidden tool drawn, as clips draw it)."""
+        return self.xray.apply(self._image(self.lit[shadows]), self.data, self.camera)
+
     def frame(self, goals: NDArray[np.float64], qpos: NDArray[np.float64],
               shading: bool = True) -> dict:
-        """One pose's figures: tool pixels and, with `shading` (and shadows rendered), each
-        visible ball's light ratio and the light ratio of the table under the tool."""
+        """One pose's figures: tool pixels (those of the frame without shadows that show
+        its red) and, with `shading` (and shadows rendered), each visible ball's light ratio
+        and the light ratio of the table under the tool."""
         self._pose(goals, qpos)
-        ids = self._image(self.segment)[..., 0]
-        out: dict = {"tool_px": int(np.isin(ids, self.tool).sum())}
+        plain_frame = self._frame(False)
+        out: dict = {"tool_px": int(tool_red(plain_frame).sum())}
         if not shading or True not in self.lit:
             return out
-        plain, shaded = (self._image(self.lit[s]).astype(float) for s in (False, True))
+        ids = self._image(self.segment)[..., 0]
+        plain, shaded = plain_frame.astype(float), self._frame(True).astype(float)
         out["balls"] = [float(shaded[m, 1].mean() / plain[m, 1].mean())
                         for m in (ids == b for b in self.balls) if m.sum() >= 20]
         tip = self.data.site_xpos[self.index.tool_tip]
