@@ -7,16 +7,26 @@ In one run, on the same scenarios and the same states:
 - plan: `_Planner.plan` per scenario (16 IK seeds, the clear-path checks), with the fast
   `ik` and with `reference_ik` (np.linalg.norm, np.linalg.solve, np.clip) in its place;
 - raw env: `SB3ReachEnv` stepping with zero actions as training does (32 envs, the bundled
-  recipe: planner, shield, resets, physics), both ways; and whether both ways gave the very
-  same observations (the plans are bit for bit the same).
+  recipe: planner, shield, resets, physics), both ways;
+- training: one iteration of `--updates` PPO updates of `legible train` (the predictor's
+  training after it included), both ways, and whether both saved the very same policy
+  weights (the plans, and so the training, are bit for bit the same), as the plans and the
+  raw env's observations.
 
-    python benchmarks/planner_speed.py [--scenarios 90] [--decisions 40]
+Each way runs `--rounds` times, alternated, and keeps its best time (the machine's load
+varies between them).
+
+    python benchmarks/planner_speed.py [--scenarios 90] [--decisions 40] [--updates 20]
+                                       [--rounds 2]
 """
 
 from __future__ import annotations
 
 import argparse
+import tempfile
 import time
+import zipfile
+from pathlib import Path
 
 import numpy as np
 from record import emit  # benchmarks/record.py
@@ -24,8 +34,8 @@ from record import emit  # benchmarks/record.py
 from training import controllers
 from training.config import CATEGORIES, EnvConfig, ScriptedConfig, TrainConfig
 from training.controllers import _Planner, reference_ik
-from training.joint import _make_env
-from training.run_dir import new_predictor
+from training.joint import _make_env, train
+from training.run_dir import new_predictor, start_run
 from training.scenarios import scenario
 
 FAST_IK = _Planner.ik
@@ -58,20 +68,48 @@ def raw_env(decisions: int) -> tuple[float, np.ndarray]:
     return (env.env_steps - before) / (time.perf_counter() - start), obs
 
 
+def training(updates: int) -> tuple[float, bytes]:
+    """Wall seconds of one iteration of `updates` PPO updates of `legible train` (the
+    bundled recipe's 32 envs, seed 1; the predictor's training included), and the policy it
+    saved (the bytes of its weights: the same with either planner)."""
+    config = TrainConfig(envs=32, seed=1, updates_per_iteration=updates, iterations=1)
+    with tempfile.TemporaryDirectory() as tmp:
+        run = Path(tmp) / "run"
+        start_run(config, run)
+        start = time.perf_counter()
+        train(run, progress=False)
+        wall = time.perf_counter() - start
+        with zipfile.ZipFile(run / "checkpoints" / "iter-0001" / "policy.zip") as z:
+            weights = z.read("policy.pth")
+    return wall, weights
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--scenarios", type=int, default=90)
     parser.add_argument("--decisions", type=int, default=40)
+    parser.add_argument("--rounds", type=int, default=2)
+    parser.add_argument("--updates", type=int, default=20, help="training: PPO updates")
     args = parser.parse_args()
     config, env = ScriptedConfig(), EnvConfig()
     per = max(1, args.scenarios // len(CATEGORIES))
     scenarios = [scenario(4242, c, i, env) for c in CATEGORIES for i in range(per)]
-    _use(reference_ik)
-    plain_ms, plain_plans = plan_ms(scenarios, config)
-    plain_rate, plain_obs = raw_env(args.decisions)
-    _use(FAST_IK)
-    fast_ms, fast_plans = plan_ms(scenarios, config)
-    fast_rate, fast_obs = raw_env(args.decisions)
+    raw_env(2)  # warms up what the first env built would pay for (torch, the models)
+    plain_ms = fast_ms = plain_train = fast_train = np.inf
+    plain_rate = fast_rate = 0.0
+    for _ in range(args.rounds):  # alternated, the best of each: the machine's load varies
+        _use(reference_ik)
+        ms, plain_plans = plan_ms(scenarios, config)
+        rate, plain_obs = raw_env(args.decisions)
+        wall, plain_weights = training(args.updates)
+        plain_ms, plain_rate, plain_train = min(plain_ms, ms), max(plain_rate, rate), min(
+            plain_train, wall)
+        _use(FAST_IK)
+        ms, fast_plans = plan_ms(scenarios, config)
+        rate, fast_obs = raw_env(args.decisions)
+        wall, fast_weights = training(args.updates)
+        fast_ms, fast_rate, fast_train = min(fast_ms, ms), max(fast_rate, rate), min(
+            fast_train, wall)
     same = all((a is None and b is None) or (a is not None and b is not None
                                                and np.array_equal(a, b))
                for a, b in zip(plain_plans, fast_plans))
@@ -80,8 +118,12 @@ def main() -> None:
           "plan_ratio": round(plain_ms / fast_ms, 2),
           "raw_env_steps_per_s_plain": round(plain_rate), "raw_env_steps_per_s_fast": round(fast_rate),
           "raw_env_ratio": round(fast_rate / plain_rate, 3),
+          "train_updates": args.updates, "train_s_plain": round(plain_train, 1),
+          "train_s_fast": round(fast_train, 1),
+          "train_ratio": round(plain_train / fast_train, 3),
           "plans_identical": bool(same),
-          "observations_identical": bool(np.array_equal(plain_obs, fast_obs))})
+          "observations_identical": bool(np.array_equal(plain_obs, fast_obs)),
+          "policies_identical": plain_weights == fast_weights})
 
 
 if __name__ == "__main__":
