@@ -19,9 +19,6 @@ the physics state it steers, so it takes the `ReachBatch` rather than an observa
 
 from __future__ import annotations
 
-import functools
-import math
-
 import mujoco
 import numpy as np
 from numpy.typing import NDArray
@@ -30,31 +27,9 @@ from training.config import EnvConfig, ScriptedConfig
 from training.env import ReachBatch
 from training.scene import SceneIndex, build_padded_model
 
-try:  # numpy's LAPACK gufunc behind np.linalg.solve, without its per-call checks
-    from numpy.linalg._umath_linalg import solve1 as _solve1
-
-    def _solve(a: NDArray[np.float64], b: NDArray[np.float64]) -> NDArray[np.float64]:
-        """np.linalg.solve for one system (bit for bit: tests/test_controllers.py)."""
-        return _solve1(a, b, signature="dd->d")
-except ImportError:  # pragma: no cover - a numpy that moved it
-    _solve = np.linalg.solve  # type: ignore[assignment]
-
-
-@functools.cache
-def _fractions(checks: int) -> NDArray[np.float64]:
-    """The shield's check points along a segment, from where the arm is onwards."""
-    return np.linspace(0.0, 1.0, checks + 1)[1:]
-
 
 class _Planner:
-    """IK and path checks on a private padded copy of the scene (never the live data).
-
-    They run for every episode (16 IK seeds) and every step (the shield), so the loops
-    call MuJoCo and numpy's kernels directly rather than through np.linalg.solve, np.clip
-    and np.linalg.norm, whose argument checks cost more than the 3 x 3 algebra: the same
-    operations in the same order, so the plans are bit for bit those of the plain
-    formulation (tests/test_controllers.py holds them to it), 1.9x faster.
-    """
+    """IK and path checks on a private padded copy of the scene (never the live data)."""
 
     def __init__(self, env_config: EnvConfig, config: ScriptedConfig):
         self.config = config
@@ -71,8 +46,7 @@ class _Planner:
         mujoco.mj_kinematics(self.model, self.data)
 
     def collides(self, q: NDArray[np.float64]) -> bool:
-        self.data.qpos[self.index.qpos_adr] = q
-        mujoco.mj_kinematics(self.model, self.data)
+        self._pose(q)
         mujoco.mj_collision(self.model, self.data)
         return self.data.ncon > 0
 
@@ -95,21 +69,17 @@ class _Planner:
         it does not converge."""
         c, m, d, idx = self.config, self.model, self.data, self.index
         tolerance = c.ik_tolerance if tolerance is None else tolerance
-        qpos, tip, dof, jac, site = idx.qpos_adr, idx.tool_tip, idx.dof_adr, self.jac, d.site_xpos
-        low, high, damping = self.low, self.high, self.damping
         q = q.copy()
         for _ in range(c.ik_iterations):
-            d.qpos[qpos] = q
-            mujoco.mj_kinematics(m, d)
-            error = target - site[tip]
-            if math.sqrt(error.dot(error)) < tolerance:  # np.linalg.norm's own formula
+            self._pose(q)
+            error = target - d.site_xpos[idx.tool_tip]
+            if np.linalg.norm(error) < tolerance:
                 return q
             mujoco.mj_comPos(m, d)
-            mujoco.mj_jacSite(m, d, jac, None, tip)
-            j = jac[:, dof]
-            step = j.T @ _solve(j @ j.T + damping, error)
-            # np.clip(q + np.clip(step, -0.2, 0.2), low, high), which is this
-            q = np.minimum(np.maximum(q + np.minimum(np.maximum(step, -0.2), 0.2), low), high)
+            mujoco.mj_jacSite(m, d, self.jac, None, idx.tool_tip)
+            j = self.jac[:, idx.dof_adr]
+            step = j.T @ np.linalg.solve(j @ j.T + self.damping, error)
+            q = np.clip(q + np.clip(step, -0.2, 0.2), self.low, self.high)
         return None
 
     def path_is_clear(self, start: NDArray[np.float64], end: NDArray[np.float64],
@@ -118,8 +88,7 @@ class _Planner:
         default `path_checks` points, both ends included)."""
         if fractions is None:
             fractions = np.linspace(0.0, 1.0, self.config.path_checks)
-        delta = end - start
-        return not any(self.collides(start + s * delta) for s in fractions)
+        return not any(self.collides(start + s * (end - start)) for s in fractions)
 
     def plan(self, start: NDArray[np.float64], target: NDArray[np.float64],
              rng: np.random.Generator) -> NDArray[np.float64] | None:
@@ -132,27 +101,6 @@ class _Planner:
             if not self.collides(q) and self.path_is_clear(start, q):
                 return q
         return None
-
-
-def reference_ik(planner: _Planner, q: NDArray[np.float64],
-                 target: NDArray[np.float64]) -> NDArray[np.float64] | None:
-    """`_Planner.ik` in its plain formulation (np.linalg.norm, np.linalg.solve, np.clip):
-    the specification the fast loop matches bit for bit, kept for the test that holds it
-    to that (tests/test_controllers.py) and the benchmark that measures the difference
-    (benchmarks/planner_speed.py)."""
-    c, m, d, idx = planner.config, planner.model, planner.data, planner.index
-    q = q.copy()
-    for _ in range(c.ik_iterations):
-        planner._pose(q)
-        error = target - d.site_xpos[idx.tool_tip]
-        if np.linalg.norm(error) < c.ik_tolerance:
-            return q
-        mujoco.mj_comPos(m, d)
-        mujoco.mj_jacSite(m, d, planner.jac, None, idx.tool_tip)
-        j = planner.jac[:, idx.dof_adr]
-        step = j.T @ np.linalg.solve(j @ j.T + planner.damping, error)
-        q = np.clip(q + np.clip(step, -0.2, 0.2), planner.low, planner.high)
-    return None
 
 
 def _timed_path(start: NDArray, end: NDArray, speed: float, accel: float,
@@ -215,7 +163,8 @@ class ScriptedController:
                          end: NDArray[np.float64], checks: int) -> bool:
         """Whether the straight joint-space segment start → end touches anything on the
         planner's padded model (the clearance it plans its own paths with)."""
-        return not self._planner_for(batch).path_is_clear(start, end, _fractions(checks))
+        fractions = np.linspace(0.0, 1.0, checks + 1)[1:]  # from where the arm is, onwards
+        return not self._planner_for(batch).path_is_clear(start, end, fractions)
 
     def remaining(self, batch: ReachBatch) -> NDArray[np.float64]:
         """(B,) the fraction of each planned path still ahead: 1 at the start, 0 once the
