@@ -39,14 +39,21 @@ def detours(points: NDArray[np.float64], goals: NDArray[np.float64],
     return path[:, None] - path[0] + to_goal - from_start[None]
 
 
+def softmax_confidence(costs: NDArray[np.float64], beta: float) -> NDArray[np.float64]:
+    """(F, N) probabilities ∝ exp(−β · cost) per frame of (F, N) goal costs: the posterior
+    of the detours (`goal_posterior`), and the seq2seq observer's confidence of its
+    forecast's misses (study/analysis/observers.py)."""
+    logit = -beta * costs
+    logit -= logit.max(axis=1, keepdims=True)
+    p = np.exp(logit)
+    return p / p.sum(axis=1, keepdims=True)
+
+
 def goal_posterior(points: NDArray[np.float64], goals: NDArray[np.float64], beta: float,
                    path: NDArray[np.float64] | None = None) -> NDArray[np.float64]:
     """(F, N): at each of F points of a motion (F, 3), P(G | the motion up to there) over
     the N goals (N, 3), uniform prior (`path` as in `detours`)."""
-    logit = -beta * detours(points, goals, path)
-    logit -= logit.max(axis=1, keepdims=True)
-    p = np.exp(logit)
-    return p / p.sum(axis=1, keepdims=True)
+    return softmax_confidence(detours(points, goals, path), beta)
 
 
 def legibility_score(p_true: NDArray[np.float64], times: NDArray[np.float64]) -> float:

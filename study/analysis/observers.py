@@ -33,7 +33,7 @@ import numpy as np
 import pandas as pd
 from numpy.typing import NDArray
 
-from contracts.goal_inference import detours
+from contracts.goal_inference import detours, softmax_confidence
 from contracts.goal_inference import goal_posterior as posterior
 from contracts.names import OBSERVER_BETA, OBSERVERS
 from study.analysis.manifest import ClipTrack
@@ -81,13 +81,6 @@ def committed(probabilities: NDArray[np.float64], threshold: float) -> NDArray[n
 def bayes_guesses(track: ClipTrack, beta: float, threshold: float) -> NDArray[np.int64]:
     """Per motion frame, the committed guess (−1 before the first commitment)."""
     return committed(goal_posterior(track, beta), threshold)
-
-
-def softmax_confidence(costs: NDArray[np.float64], beta: float) -> NDArray[np.float64]:
-    """(F, N) probabilities ∝ exp(−β · cost) per frame of (F, N) goal costs."""
-    logit = -beta * (costs - costs.min(axis=1, keepdims=True))
-    p = np.exp(logit)
-    return p / p.sum(axis=1, keepdims=True)
 
 
 def load_predictor(source: str | None):
