@@ -238,8 +238,8 @@ def test_resume_renders_nothing_when_inputs_are_unchanged(clip_set, tmp_path):
 class _FailsOnOddScenarios(ScriptedController):
     """Stands still on odd-numbered scenarios, so they time out and must be skipped."""
 
-    def act(self, batch):
-        out = super().act(batch)
+    def act(self, batch, active=None):
+        out = super().act(batch, active)
         odd = np.array([sc.index % 2 == 1 for sc in batch.scenarios])
         out[odd] = 0.0
         return out

@@ -366,3 +366,42 @@ def test_the_shield_keeps_safe_bends_and_replaces_unsafe_ones():
     np.testing.assert_array_equal(shield(base, batch, up, planned, residual), up)
     off = ResidualConfig(shield_lookahead_s=0.0)
     np.testing.assert_array_equal(shield(base, batch, down, planned, off), down)
+
+
+def test_the_shield_checks_only_the_copies_whose_choice_matters():
+    """The look-ahead is the step's costliest part after the physics: it is skipped for
+    copies the step leaves alone and for those whose bend is exactly the base's command,
+    and every copy it does check gets the same command as with every copy checked."""
+    from training.config import ResidualConfig
+    from training.controllers import ScriptedController
+    from training.residual import joint_offsets, shield, tip_jacobians
+
+    class CountingBase(ScriptedController):
+        """The real base, counting the look-ahead checks it is asked for."""
+
+        checks = 0
+
+        def segment_collides(self, batch, start, end, checks):
+            self.checks += 1
+            return super().segment_collides(batch, start, end, checks)
+
+    config = EnvConfig()
+    scenarios = [scenario(6, c, i, config) for c in ("same_side", "different_side", "middle")
+                 for i in range(2)]
+    batch = ReachBatch(config, len(scenarios))
+    for i, sc in enumerate(scenarios):
+        batch.reset_env(i, sc)
+    base, residual = CountingBase(seed=0), ResidualConfig()
+    planned = base.act(batch)
+    dz = np.array([-1.0, 0.01, -1.0, 0.01, -1.0, 0.0])[:, None] * [0.0, 0.0, 1.0]
+    bent = planned + joint_offsets(tip_jacobians(batch), dz, residual.damping)
+    bent[5] = planned[5]  # no bend at all
+    everything = shield(base, batch, bent, planned, residual)
+    assert base.checks == 5  # the copy without a bend is not checked
+    base.checks = 0
+    active = np.array([True, True, False, True, False, True])
+    some = shield(base, batch, bent, planned, residual, active)
+    assert base.checks == 3
+    np.testing.assert_array_equal(some[active], everything[active])
+    np.testing.assert_array_equal(everything[[0, 2, 4, 5]], planned[[0, 2, 4, 5]])  # down: base
+    np.testing.assert_array_equal(everything[[1, 3]], bent[[1, 3]])  # up a little: kept

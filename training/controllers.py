@@ -176,7 +176,10 @@ class ScriptedController:
                 out[i] = max(0.0, 1.0 - batch.t[i] / steps)
         return out
 
-    def act(self, batch: ReachBatch) -> NDArray[np.float64]:
+    def act(self, batch: ReachBatch, active: NDArray[np.bool_] | None = None
+            ) -> NDArray[np.float64]:
+        """Every copy's command (`active` is the `Controller` protocol's; following the
+        cached path costs next to nothing, so every row is computed)."""
         dt = batch.config.physics.control_period
         q = batch.sim.qpos()
         out = np.zeros_like(q)

@@ -114,10 +114,11 @@ class DraganController(ScriptedController):
         return base, Plan(bend.base_legibility, bend.base_legibility, 1.0, bend.base_cost, 0.0,
                           1.0, 0.0)
 
-    def act(self, batch: ReachBatch) -> NDArray[np.float64]:
+    def act(self, batch: ReachBatch, active: NDArray[np.bool_] | None = None
+            ) -> NDArray[np.float64]:
         bent = super().act(batch)
         planned = self.base.act(batch)
-        return shield(self.base, batch, bent, planned, self.dragan.residual)
+        return shield(self.base, batch, bent, planned, self.dragan.residual, active)
 
 
 def _tips(planner: _Planner, joints: NDArray[np.float64]) -> NDArray[np.float64]:

@@ -117,10 +117,10 @@ class ReachBatch:
         self.frames[i] = reach_frame(ee, sc.goals[sc.true_goal])
         self.history[i] = ee  # a short history is padded with the first position
         self.distance[i] = np.linalg.norm(ee - sc.goals[sc.true_goal])
-        enc, pred = self.predictor.predict(self.history[i:i + 1], self._wants_predictions)
+        # The first observation needs the encoder's state; the forecast is not read before
+        # the next step makes a new one, so the decoder (most of the cost) does not run.
+        enc, _ = self.predictor.predict(self.history[i:i + 1], positions=False)
         self.encoder_state[i] = enc[0]
-        if pred is not None:
-            self.predicted[i] = pred[0]
 
     @property
     def _wants_predictions(self) -> bool:

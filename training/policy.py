@@ -62,7 +62,8 @@ class TrainedPolicy:
     def method(self) -> str:
         return self.train_config.reward
 
-    def act(self, batch: ReachBatch) -> NDArray[np.float64]:
+    def act(self, batch: ReachBatch, active: NDArray[np.bool_] | None = None
+            ) -> NDArray[np.float64]:
         obs = self.normalizer.normalize_obs(batch.observe())
         if self._held is None or len(self._held) != batch.num:
             shape = self.model.action_space.shape
@@ -72,4 +73,4 @@ class TrainedPolicy:
         if decide.any():
             action, _ = self.model.predict(obs[decide], deterministic=True)
             self._held[decide] = action
-        return command(self.base, batch, self._held.copy(), self.train_config.residual)
+        return command(self.base, batch, self._held.copy(), self.train_config.residual, active)

@@ -27,7 +27,12 @@ class Controller(Protocol):
         placeholder). Read-only here, so that a controller may hold a narrower type."""
         ...
 
-    def act(self, batch: ReachBatch) -> NDArray[np.float64]: ...
+    def act(self, batch: ReachBatch, active: NDArray[np.bool_] | None = None
+            ) -> NDArray[np.float64]:
+        """(B, 7) desired joint velocities. `active`: the copies the step will move; the
+        others' rows are not used, so a controller may skip work on them (the shield's
+        look-ahead: in a batch of 500 evaluation episodes most wait for the slowest)."""
+        ...
 
 
 @dataclass(frozen=True, eq=False)
@@ -56,7 +61,7 @@ def record(scenarios: Sequence[Scenario], controller: Controller,
     outcome = np.array(["timeout"] * n, dtype=object)
     steps = np.full(n, config.max_episode_steps)
     while active.any():
-        _, term, trunc, info = batch.step(controller.act(batch), active)
+        _, term, trunc, info = batch.step(controller.act(batch, active), active)
         qpos.append(batch.sim.qpos())
         ee.append(batch.sim.ee())
         done = active & (term | trunc)

@@ -72,7 +72,8 @@ def joint_offsets(jacobians: NDArray[np.float64], offsets: NDArray[np.float64],
 
 
 def command(base: ScriptedController | None, batch: ReachBatch, action: NDArray[np.float64],
-            config: ResidualConfig) -> NDArray[np.float64]:
+            config: ResidualConfig, active: NDArray[np.bool_] | None = None
+            ) -> NDArray[np.float64]:
     """The desired joint velocities of this control step.
 
     Without a base the action is the joint velocities themselves (the paper's bare policy).
@@ -80,27 +81,36 @@ def command(base: ScriptedController | None, batch: ReachBatch, action: NDArray[
     offset times the fraction of the base's timed path still ahead (see the module
     docstring): a constant offset against the base's position feedback would leave the tip
     short of the goal, and legibility is about the early part of the motion, where the
-    offset keeps its full authority."""
+    offset keeps its full authority. `active`: the copies the step will move (the others'
+    commands are not used, so the shield does not check them)."""
     if base is None:
         return action
     local = config.scale * base.remaining(batch)[:, None] * np.clip(action, -1.0, 1.0)
     offsets = np.einsum("bji,bj->bi", batch.frames, local)  # reach frame → world
     planned = base.act(batch)
     bent = planned + config.gain * joint_offsets(tip_jacobians(batch), offsets, config.damping)
-    return shield(base, batch, bent, planned, config)
+    return shield(base, batch, bent, planned, config, active)
 
 
 def shield(base: ScriptedController, batch: ReachBatch, bent: NDArray[np.float64],
-           planned: NDArray[np.float64], config: ResidualConfig) -> NDArray[np.float64]:
+           planned: NDArray[np.float64], config: ResidualConfig,
+           active: NDArray[np.bool_] | None = None) -> NDArray[np.float64]:
     """The bent command where it is safe, the base's where it is not: a short look-ahead
     (the bent velocity held for `shield_lookahead_s`) on the base's padded collision model.
     The policy keeps full authority away from contacts; near them the collision-checked
-    reach takes over for as long as the bend would hit something."""
+    reach takes over for as long as the bend would hit something.
+
+    Only copies whose choice matters are checked: not those the step leaves alone
+    (`active` False), nor those whose bend is exactly nothing (the offset fades to zero at
+    the end of the base's path), where both choices are the same command."""
     if config.shield_lookahead_s <= 0:
         return bent
     q = batch.sim.qpos()
     out = bent.copy()
-    for i in range(batch.num):
+    undecided = (bent != planned).any(axis=1)
+    if active is not None:
+        undecided &= active
+    for i in map(int, np.flatnonzero(undecided)):
         ahead = q[i] + bent[i] * config.shield_lookahead_s
         if base.segment_collides(batch, q[i], ahead, config.shield_checks):
             out[i] = planned[i]

@@ -96,7 +96,7 @@ class SB3ReachEnv(VecEnv):
         final: dict[str, NDArray] = {}
         for _ in range(self.action_repeat):
             assert self._actions is not None, "step_async comes first"
-            desired = command(self.base, b, self._actions, self.residual)
+            desired = command(self.base, b, self._actions, self.residual, active)
             reward, term, trunc, info = b.step(desired, active)
             self.env_steps += int(active.sum())
             total[active] += reward[active]
