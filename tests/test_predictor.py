@@ -4,6 +4,7 @@ import dataclasses
 
 import numpy as np
 import pytest
+import torch
 
 from training.config import PredictorConfig, PredictorTrainingConfig
 from training.predictor import MotionPredictor, cut_windows, pad_history
@@ -76,6 +77,55 @@ def test_batched_call_equals_one_call_per_history():
     state_only, none = predictor.predict(histories, positions=False)
     assert none is None
     np.testing.assert_array_equal(state_only, state)
+
+
+def _torch_forward(predictor: MotionPredictor, history: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The network's own torch forward pass: the specification of `predict`'s numpy one."""
+    with torch.no_grad():
+        x = torch.as_tensor(predictor.normalizer.apply(history), dtype=torch.float32)
+        hidden, decoded = predictor.net(x)
+    state = hidden.permute(1, 0, 2).reshape(len(history), -1).numpy()
+    return state, predictor.normalizer.invert(decoded.numpy().astype(np.float64))
+
+
+@pytest.mark.parametrize("weights", ["random", "trained"])
+def test_the_numpy_forecast_is_the_torch_networks(weights):
+    """`predict` evaluates the torch network's weights in numpy (the env's hot path):
+    the same encoder state and forecast as the network's forward pass, to float32
+    rounding, on weights far from the initial ones and on trained ones."""
+    predictor = MotionPredictor(seed=4)
+    paths = lines_and_arcs(12, seed=5)
+    if weights == "random":
+        with torch.no_grad():
+            for parameter in predictor.net.parameters():
+                parameter.normal_(0.0, 0.6)
+    else:
+        predictor.train(paths, np.random.default_rng(0), steps=60)
+    histories = np.stack([p[k:k + 10] for p in paths for k in (0, 17, 40)])
+    state, forecast = predictor.predict(histories)
+    expected_state, expected_forecast = _torch_forward(predictor, histories)
+    np.testing.assert_allclose(state, expected_state, atol=1e-5)
+    # positions in metres, compared in the network's normalised units
+    np.testing.assert_allclose(predictor.normalizer.apply(forecast),
+                               predictor.normalizer.apply(expected_forecast), atol=1e-4, rtol=1e-5)
+    assert np.abs(expected_state).max() > 0.1  # the comparison is not between zeros
+
+
+def test_the_forecast_follows_every_change_of_the_weights(tmp_path):
+    """The numpy copy of the weights is rebuilt when torch changed them in place (an
+    optimiser step, a loaded checkpoint), so a forecast never comes from stale weights."""
+    predictor = MotionPredictor(seed=2)
+    paths = lines_and_arcs(10, seed=1)
+    h = np.stack([p[5:15] for p in paths])
+    before = predictor.predict(h)[0]
+    predictor.train(paths, np.random.default_rng(0), steps=15)
+    after = predictor.predict(h)[0]
+    assert not np.allclose(before, after)
+    np.testing.assert_allclose(after, _torch_forward(predictor, h)[0], atol=1e-5)
+    other = MotionPredictor(seed=9)
+    other.predict(h)
+    other.load_state_dict(predictor.state_dict())
+    np.testing.assert_array_equal(other.predict(h)[0], after)
 
 
 def test_save_load_round_trip_and_mismatch(tmp_path):

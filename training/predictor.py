@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 import torch
 from numpy.typing import NDArray
+from scipy.special import expit
 from torch import nn
 
 from training.config import PredictorConfig, PredictorTrainingConfig
@@ -59,6 +60,83 @@ class Seq2Seq(nn.Module):
     def forward(self, history: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         hidden = self.encode(history)
         return hidden, self.decode(history, hidden)
+
+
+#: One GRU layer for numpy: W_ihᵀ, W_hhᵀ (contiguous, so that matmul takes BLAS's fast
+#: path), b_ih, b_hh.
+_Layer = tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]
+
+
+def _gru_layers(gru: nn.GRU) -> list[_Layer]:
+    """A torch GRU's layers as numpy float64 arrays."""
+    def get(name: str, k: int) -> NDArray[np.float64]:
+        return getattr(gru, f"{name}_l{k}").detach().numpy().astype(np.float64)
+    return [(np.ascontiguousarray(get("weight_ih", k).T), np.ascontiguousarray(get("weight_hh", k).T),
+             get("bias_ih", k), get("bias_hh", k)) for k in range(gru.num_layers)]
+
+
+def _gru_cell(gi: NDArray[np.float64], h: NDArray[np.float64], layer: _Layer
+              ) -> NDArray[np.float64]:
+    """One GRU step from precomputed input gates gi = W_ih x + b_ih, in torch's equations
+    and gate order (r, z, n; torch.nn.GRU's documentation)."""
+    gh = h @ layer[1] + layer[3]
+    units = h.shape[-1]
+    rz = expit(gi[:, :2 * units] + gh[:, :2 * units])
+    n = np.tanh(gi[:, 2 * units:] + rz[:, :units] * gh[:, 2 * units:])
+    return n + rz[:, units:] * (h - n)
+
+
+@dataclass(frozen=True)
+class InferenceNet:
+    """`Seq2Seq`'s forward pass in numpy (float64), read off its weights.
+
+    The torch modules stay the one place the network is defined and trained; this is only
+    their evaluation on the env's hot path: every control step on a (32, 10, 3) batch,
+    where each torch GRU call costs ~0.1 ms of dispatch for a few thousand flops (README,
+    "Time": the forecast 5x faster). It agrees with `Seq2Seq.forward` to float32 rounding
+    (tests/test_predictor.py holds it to 1e-5 on trained and random weights)."""
+
+    encoder: list[_Layer]
+    decoder: list[_Layer]
+    head_weight_t: NDArray[np.float64]
+    head_bias: NDArray[np.float64]
+    horizon: int
+
+    @classmethod
+    def of(cls, net: Seq2Seq) -> InferenceNet:
+        return cls(_gru_layers(net.encoder), _gru_layers(net.decoder),
+                   np.ascontiguousarray(net.head.weight.detach().numpy().astype(np.float64).T),
+                   net.head.bias.detach().numpy().astype(np.float64), net.config.horizon)
+
+    def encode(self, history: NDArray[np.float64]) -> NDArray[np.float64]:
+        """history (B, H, 3), normalised → hidden state (layers, B, units)."""
+        sequence, last = history, []
+        for layer in self.encoder:
+            gates = sequence @ layer[0] + layer[2]  # every time step's input gates at once
+            h = np.zeros((len(history), layer[1].shape[0]))
+            outputs = []
+            for t in range(sequence.shape[1]):
+                h = _gru_cell(gates[:, t], h, layer)
+                outputs.append(h)
+            sequence = np.stack(outputs, axis=1)
+            last.append(h)
+        return np.stack(last)
+
+    def decode(self, history: NDArray[np.float64], hidden: NDArray[np.float64]
+               ) -> NDArray[np.float64]:
+        """`Seq2Seq.decode`: (B, K, 3) normalised positions from the encoder's state."""
+        position = history[:, -1]
+        step = history[:, -1] - history[:, -2]
+        state = list(hidden)
+        out = []
+        for _ in range(self.horizon):
+            y = step
+            for k, layer in enumerate(self.decoder):
+                state[k] = y = _gru_cell(y @ layer[0] + layer[2], state[k], layer)
+            step = step + y @ self.head_weight_t + self.head_bias
+            position = position + step
+            out.append(position)
+        return np.stack(out, axis=1)
 
 
 @dataclass
@@ -125,20 +203,33 @@ class MotionPredictor:
         self.net = Seq2Seq(self.config)
         self.normalizer = Normalizer.identity()
         self.optimizer = torch.optim.Adam(self.net.parameters(), lr=self.training.lr)
+        self._inference: tuple[tuple, InferenceNet] | None = None
 
-    @torch.no_grad()
     def predict(self, history: NDArray[np.float64], positions: bool = True
                 ) -> tuple[NDArray[np.float64], NDArray[np.float64] | None]:
         """history (B, H, 3) → encoder state (B, layers·units) and, when asked, positions
         (B, K, 3): one call for every environment of a batch. The decoder is 6x the
-        encoder's cost, so rewards that do not look at predictions skip it."""
-        x = torch.as_tensor(self.normalizer.apply(history), dtype=torch.float32)
-        hidden = self.net.encode(x)
-        state = hidden.permute(1, 0, 2).reshape(len(history), -1).numpy().astype(np.float64)
+        encoder's cost, so rewards that do not look at predictions skip it.
+
+        It runs the network's weights through `InferenceNet` (numpy), not through torch:
+        the env calls it every control step on a (32, 10, 3) batch, where each torch GRU
+        call costs ~0.1 ms of dispatch for a few hundred flops (README, "Time")."""
+        net = self._inference_net()
+        x = self.normalizer.apply(history)
+        hidden = net.encode(x)
+        state = hidden.transpose(1, 0, 2).reshape(len(history), -1)
         if not positions:
             return state, None
-        pred = self.net.decode(x, hidden).numpy().astype(np.float64)
-        return state, self.normalizer.invert(pred)
+        return state, self.normalizer.invert(net.decode(x, hidden))
+
+    def _inference_net(self) -> InferenceNet:
+        """The numpy copy of the current weights, rebuilt whenever a parameter changed:
+        torch counts every in-place change of a tensor (an optimiser step, a loaded
+        checkpoint) in its version, so the copy can never lag behind the network."""
+        key = tuple((id(p), p._version) for p in self.net.parameters())
+        if self._inference is None or self._inference[0] != key:
+            self._inference = (key, InferenceNet.of(self.net))
+        return self._inference[1]
 
     def train(self, trajectories: Sequence[NDArray[np.float64]], rng: np.random.Generator,
               steps: int | None = None) -> dict[str, float]:
