@@ -145,3 +145,23 @@ def test_reports_validation_loss_and_the_papers_l2():
     result = MotionPredictor(seed=0).train(lines_and_arcs(20), np.random.default_rng(1), steps=50)
     assert set(result) == {"train_loss", "val_loss", "val_l2"}
     assert all(np.isfinite(v) and v > 0 for v in result.values())
+
+
+def test_a_big_batch_is_forecast_in_blocks_with_the_same_result():
+    """More histories than one block: the same states and forecasts as one at a time."""
+    from training import predictor as module
+
+    predictor = MotionPredictor(seed=6)
+    h = np.stack([p[k:k + 10] for p in lines_and_arcs(30, seed=2) for k in range(0, 40, 4)])
+    assert len(h) > 64
+    whole = predictor.predict(h)
+    block, module.PREDICT_BLOCK = module.PREDICT_BLOCK, 64
+    try:
+        blocked = predictor.predict(h)
+        state_only = predictor.predict(h, positions=False)
+    finally:
+        module.PREDICT_BLOCK = block
+    for a, b in zip(whole, blocked):
+        np.testing.assert_allclose(a, b, atol=1e-12)
+    np.testing.assert_allclose(state_only[0], whole[0], atol=1e-12)
+    assert state_only[1] is None

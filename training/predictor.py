@@ -192,6 +192,10 @@ def cut_windows(trajectories: Sequence[NDArray[np.float64]], history_len: int, h
     return np.concatenate(hist), np.concatenate(fut)
 
 
+#: Histories `MotionPredictor.predict` evaluates at once.
+PREDICT_BLOCK = 4096
+
+
 class MotionPredictor:
     """A trained (or training) seq2seq with its normaliser; the env's `Predictor`."""
 
@@ -213,7 +217,15 @@ class MotionPredictor:
 
         It runs the network's weights through `InferenceNet` (numpy), not through torch:
         the env calls it every control step on a (32, 10, 3) batch, where each torch GRU
-        call costs ~0.1 ms of dispatch for a few hundred flops (README, "Time")."""
+        call costs ~0.1 ms of dispatch for a few thousand flops (README, "Time"). A big
+        batch goes through in blocks of `PREDICT_BLOCK`, whose arrays stay in the cache
+        (100,000 histories at once took 3x as long)."""
+        if len(history) > PREDICT_BLOCK:
+            parts = [self.predict(history[k:k + PREDICT_BLOCK], positions)
+                     for k in range(0, len(history), PREDICT_BLOCK)]
+            forecasts = [f for _, f in parts if f is not None]
+            return (np.concatenate([s for s, _ in parts]),
+                    np.concatenate(forecasts) if positions else None)
         net = self._inference_net()
         x = self.normalizer.apply(history)
         hidden = net.encode(x)
@@ -267,9 +279,11 @@ class MotionPredictor:
 
     @torch.no_grad()
     def loss(self, history: NDArray, future: NDArray) -> dict[str, float]:
-        """MSE on normalised positions and the paper's mean L2 error in metres."""
-        _, pred = self.predict(history)
-        assert pred is not None  # positions are asked for (the default)
+        """MSE on normalised positions and the paper's mean L2 error in metres, of the
+        torch network that training minimises (on a whole buffer at once, where torch's
+        kernels are faster than the per-step numpy path)."""
+        x = torch.as_tensor(self.normalizer.apply(history), dtype=torch.float32)
+        pred = self.normalizer.invert(self.net(x)[1].numpy().astype(np.float64))
         z = self.normalizer.apply(pred) - self.normalizer.apply(future)
         return {"mse": float(np.mean(z ** 2)),
                 "l2": float(np.linalg.norm(pred - future, axis=-1).mean())}
