@@ -356,19 +356,23 @@ def test_ctrl_c_stops_a_render_within_a_clip_and_the_rerun_renders_only_the_rest
     folder = tmp_path / "s"
     first = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                              start_new_session=True)
+    def encoded() -> int:
+        return len([p for p in folder.glob("*.mp4") if ".partial" not in p.name])
+
     deadline = time.monotonic() + 300
-    while len([p for p in folder.glob("*.mp4") if ".partial" not in p.name]) < 3:
+    while encoded() < 3:
         assert first.poll() is None, first.communicate()[1][-2000:]
         assert time.monotonic() < deadline
         time.sleep(0.1)
+    before = encoded()
     os.killpg(first.pid, signal.SIGINT)  # Ctrl-C reaches the whole process group
-    stopped = time.monotonic()
-    _, err = first.communicate(timeout=120)
+    _, err = first.communicate(timeout=300)
     assert first.returncode == 130 and "renders the rest" in err, err[-2000:]
     kept = {p.name: p.stat().st_mtime_ns for p in folder.glob("*.mp4")
             if ".partial" not in p.name}
-    assert 3 <= len(kept) < 12 and not (folder / "manifest.json").exists()
-    assert time.monotonic() - stopped < 30  # not the rest of the set
+    # at most the clip each worker had begun is finished: not the rest of the set (counted,
+    # not timed: this machine's speed varies by 2-3x with the hour)
+    assert before <= len(kept) <= before + 2 and not (folder / "manifest.json").exists()
     assert oct((folder / ".pending-seed").stat().st_mode)[-3:] == "600"
     again = subprocess.run(args, capture_output=True, text=True, timeout=600)
     assert again.returncode == 0, again.stderr[-2000:]

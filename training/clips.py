@@ -21,6 +21,7 @@ from __future__ import annotations
 import concurrent.futures as futures
 import dataclasses
 import datetime as dt
+import itertools
 import multiprocessing
 import os
 from collections.abc import Callable
@@ -358,8 +359,9 @@ def build_clip_set(sources: list[Source], name: str, out: str | Path, per_catego
 
 def _render_all(jobs: list[dict], records: list[Clip], workers: int, bar) -> None:
     """Render `jobs`, appending each record as its clip is done. On Ctrl-C the clips not
-    begun are cancelled and those being encoded finish (the workers ignore the signal), so
-    the command stops within one clip's time and a rerun renders only what is missing."""
+    begun are never handed to a worker and those being encoded finish (the workers ignore
+    the signal), so the command stops within one clip's time, at most one more clip per
+    worker, and a rerun renders only what is missing."""
     try:
         if workers <= 1:
             from training.video import select_gl_backend
@@ -373,12 +375,20 @@ def _render_all(jobs: list[dict], records: list[Clip], workers: int, bar) -> Non
         ctx = multiprocessing.get_context("spawn")
         with futures.ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init_worker,
                                          initargs=(methods.extras(),)) as pool:
-            submitted = [pool.submit(render_clip, j) for j in jobs]
+            # One clip per worker in flight: the executor starts whatever it holds even
+            # after a cancel (a queue of workers + 1 more), so submitting every job at once
+            # let five clips finish after a Ctrl-C on two workers.
+            waiting = iter(jobs)
+            running = {pool.submit(render_clip, j) for j in itertools.islice(waiting, workers)}
             try:
-                for done in futures.as_completed(submitted):
-                    records.append(done.result())
-                    if bar is not None:
-                        bar.update(1)
+                while running:
+                    finished, running = futures.wait(running, return_when=futures.FIRST_COMPLETED)
+                    for done in finished:
+                        records.append(done.result())
+                        if bar is not None:
+                            bar.update(1)
+                    running |= {pool.submit(render_clip, j)
+                                for j in itertools.islice(waiting, len(finished))}
             except KeyboardInterrupt:
                 pool.shutdown(wait=True, cancel_futures=True)
                 raise
