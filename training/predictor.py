@@ -17,6 +17,7 @@ import dataclasses
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 import torch
@@ -62,24 +63,35 @@ class Seq2Seq(nn.Module):
         return hidden, self.decode(history, hidden)
 
 
-#: One GRU layer for numpy: W_ihᵀ, W_hhᵀ (contiguous, so that matmul takes BLAS's fast
-#: path), b_ih, b_hh.
-_Layer = tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]
+class _Layer(NamedTuple):
+    """One GRU layer's weights for numpy, transposed and contiguous so that matmul takes
+    BLAS's fast path."""
+
+    w_ih_t: NDArray[np.float64]
+    w_hh_t: NDArray[np.float64]
+    b_ih: NDArray[np.float64]
+    b_hh: NDArray[np.float64]
+
+
+def _array(tensor: torch.Tensor, transpose: bool = False) -> NDArray[np.float64]:
+    """A weight as float64 numpy (a copy: it never changes under the numpy path's feet)."""
+    value = tensor.detach().numpy().astype(np.float64)
+    return np.ascontiguousarray(value.T) if transpose else value
 
 
 def _gru_layers(gru: nn.GRU) -> list[_Layer]:
-    """A torch GRU's layers as numpy float64 arrays."""
-    def get(name: str, k: int) -> NDArray[np.float64]:
-        return getattr(gru, f"{name}_l{k}").detach().numpy().astype(np.float64)
-    return [(np.ascontiguousarray(get("weight_ih", k).T), np.ascontiguousarray(get("weight_hh", k).T),
-             get("bias_ih", k), get("bias_hh", k)) for k in range(gru.num_layers)]
+    """A torch GRU's layers as numpy arrays."""
+    return [_Layer(_array(getattr(gru, f"weight_ih_l{k}"), transpose=True),
+                   _array(getattr(gru, f"weight_hh_l{k}"), transpose=True),
+                   _array(getattr(gru, f"bias_ih_l{k}")), _array(getattr(gru, f"bias_hh_l{k}")))
+            for k in range(gru.num_layers)]
 
 
 def _gru_cell(gi: NDArray[np.float64], h: NDArray[np.float64], layer: _Layer
               ) -> NDArray[np.float64]:
     """One GRU step from precomputed input gates gi = W_ih x + b_ih, in torch's equations
     and gate order (r, z, n; torch.nn.GRU's documentation)."""
-    gh = h @ layer[1] + layer[3]
+    gh = h @ layer.w_hh_t + layer.b_hh
     units = h.shape[-1]
     rz = expit(gi[:, :2 * units] + gh[:, :2 * units])
     n = np.tanh(gi[:, 2 * units:] + rz[:, :units] * gh[:, 2 * units:])
@@ -105,15 +117,15 @@ class InferenceNet:
     @classmethod
     def of(cls, net: Seq2Seq) -> InferenceNet:
         return cls(_gru_layers(net.encoder), _gru_layers(net.decoder),
-                   np.ascontiguousarray(net.head.weight.detach().numpy().astype(np.float64).T),
-                   net.head.bias.detach().numpy().astype(np.float64), net.config.horizon)
+                   _array(net.head.weight, transpose=True), _array(net.head.bias),
+                   net.config.horizon)
 
     def encode(self, history: NDArray[np.float64]) -> NDArray[np.float64]:
         """history (B, H, 3), normalised → hidden state (layers, B, units)."""
         sequence, last = history, []
         for layer in self.encoder:
-            gates = sequence @ layer[0] + layer[2]  # every time step's input gates at once
-            h = np.zeros((len(history), layer[1].shape[0]))
+            gates = sequence @ layer.w_ih_t + layer.b_ih  # all time steps' input gates
+            h = np.zeros((len(history), layer.w_hh_t.shape[0]))
             outputs = []
             for t in range(sequence.shape[1]):
                 h = _gru_cell(gates[:, t], h, layer)
@@ -132,7 +144,7 @@ class InferenceNet:
         for _ in range(self.horizon):
             y = step
             for k, layer in enumerate(self.decoder):
-                state[k] = y = _gru_cell(y @ layer[0] + layer[2], state[k], layer)
+                state[k] = y = _gru_cell(y @ layer.w_ih_t + layer.b_ih, state[k], layer)
             step = step + y @ self.head_weight_t + self.head_bias
             position = position + step
             out.append(position)
