@@ -42,7 +42,6 @@ BASELINE = "b118dfc"
 CHILD = """
 import json, sys, time
 from pathlib import Path
-import torch
 from training import predictor
 from training.joint import train
 spent = [0.0]
@@ -61,10 +60,14 @@ print(json.dumps({"wall_s": time.perf_counter() - start, "predictor_s": spent[0]
 """
 
 
+def _env(code: Path) -> dict[str, str]:
+    """A subprocess environment that imports the project from `code`."""
+    return {**os.environ, "PYTHONPATH": str(code), "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
+
+
 def _start(code: Path, run: Path, iteration: int) -> subprocess.Popen:
-    env = {**os.environ, "PYTHONPATH": str(code), "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
     return subprocess.Popen([sys.executable, "-c", CHILD, str(run), str(iteration)], cwd=code,
-                            env=env, stdout=subprocess.PIPE, text=True)
+                            env=_env(code), stdout=subprocess.PIPE, text=True)
 
 
 def _result(process: subprocess.Popen, updates: int) -> dict:
@@ -85,7 +88,7 @@ def _new_run(code: Path, folder: Path, updates: int) -> Path:
               f"'updates_per_iteration': {updates}, 'iterations': 2}};"
               "start_run(train_config(options), Path(sys.argv[1]))")
     subprocess.run([sys.executable, "-c", script, str(folder)], cwd=code, check=True,
-                   env={**os.environ, "PYTHONPATH": str(code)})
+                   env=_env(code))
     return folder
 
 
