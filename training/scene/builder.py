@@ -15,9 +15,14 @@ mocap weld with no arm actuators; we turn it into a fixed arm:
 
 Every contact the compiled model can produce is a collision in the paper's sense (arm vs
 table, floor, the robot's static body, or another arm link), so "any contact" is the
-collision test. MuJoCo already skips parent-child pairs and pairs of static bodies; no
-other pair touches in any joint configuration by construction (checked on 3,000 random
-configurations), so no further pair is excluded.
+collision test. MuJoCo already skips parent-child pairs and pairs of static bodies, and
+the asset excludes three more. The pairs of `APART` are excluded as well: no joint
+configuration the arm can take brings them within their margin (proven by
+training/scene/separation.py, re-proven by tests/test_separation.py), so they can never make
+a contact in the physics, while their
+bounding volumes overlapped in most configurations and sent them to the narrow phase at
+every collision pass (a third of its time). Excluding them changes no contact: the
+physics, the planner and every result are the same, bit for bit.
 """
 
 from __future__ import annotations
@@ -50,6 +55,50 @@ _ARM_BODIES = (
     "robot0:l_gripper_finger_link",
 )
 
+#: Robot body pairs (names without the "robot0:" prefix) that are apart in every joint
+#: configuration: `separation.prove_apart` proves each, in at most 70,000 boxes (pairs that
+#: need more are left in: they are far apart and rarely reach the narrow phase anyway).
+APART = (
+    ("base_link", "shoulder_pan_link"),
+    ("shoulder_pan_link", "estop_link"),
+    ("shoulder_pan_link", "laser_link"),
+    ("shoulder_lift_link", "estop_link"),
+    ("shoulder_lift_link", "laser_link"),
+    ("base_link", "shoulder_lift_link"),
+    ("head_pan_link", "shoulder_pan_link"),
+    ("head_tilt_link", "shoulder_pan_link"),
+    ("shoulder_pan_link", "torso_fixed_link"),
+    ("wrist_flex_link", "l_gripper_finger_link"),
+    ("wrist_flex_link", "r_gripper_finger_link"),
+    ("shoulder_lift_link", "torso_fixed_link"),
+    ("wrist_flex_link", "gripper_link"),
+    ("forearm_roll_link", "l_gripper_finger_link"),
+    ("forearm_roll_link", "r_gripper_finger_link"),
+    ("upperarm_roll_link", "estop_link"),
+    ("upperarm_roll_link", "laser_link"),
+    ("head_tilt_link", "shoulder_lift_link"),
+    ("elbow_flex_link", "wrist_flex_link"),
+    ("head_pan_link", "shoulder_lift_link"),
+    ("shoulder_pan_link", "upperarm_roll_link"),
+    ("forearm_roll_link", "wrist_roll_link"),
+    ("base_link", "upperarm_roll_link"),
+    ("shoulder_lift_link", "elbow_flex_link"),
+    ("forearm_roll_link", "gripper_link"),
+    ("upperarm_roll_link", "forearm_roll_link"),
+    ("upperarm_roll_link", "torso_fixed_link"),
+    ("elbow_flex_link", "l_gripper_finger_link"),
+    ("elbow_flex_link", "r_gripper_finger_link"),
+    ("shoulder_pan_link", "elbow_flex_link"),
+    ("upperarm_roll_link", "wrist_flex_link"),
+    ("elbow_flex_link", "estop_link"),
+    ("elbow_flex_link", "wrist_roll_link"),
+    ("elbow_flex_link", "laser_link"),
+    ("elbow_flex_link", "gripper_link"),
+    ("shoulder_lift_link", "forearm_roll_link"),
+    ("upperarm_roll_link", "wrist_roll_link"),
+)
+
+
 def fetch_asset_dir() -> Path:
     """The installed gymnasium-robotics Fetch MJCF folder."""
     # Located, not imported: importing gymnasium_robotics registers (and prints about) its envs.
@@ -76,8 +125,9 @@ def _look_at_xyaxes(pos: np.ndarray, target: np.ndarray) -> list[float]:
     return [*right, *up]
 
 
-def build_spec(config: EnvConfig) -> mujoco.MjSpec:
-    """The editable scene specification (compile it with `.compile()`)."""
+def build_spec(config: EnvConfig, exclude_apart: bool = True) -> mujoco.MjSpec:
+    """The editable scene specification (compile it with `.compile()`); `exclude_apart`:
+    leave the pairs of `APART` out of collision detection."""
     scene, physics = config.scene, config.physics
     spec = mujoco.MjSpec.from_file(str(fetch_asset_dir() / "reach.xml"))
     spec.modelname = "legible_tabletop"
@@ -85,6 +135,9 @@ def build_spec(config: EnvConfig) -> mujoco.MjSpec:
     _make_fixed_arm(spec, scene, physics)
     _add_tool(spec, scene)
     _add_world(spec, scene)
+    for first, second in APART if exclude_apart else ():
+        exclude = spec.add_exclude()
+        exclude.bodyname1, exclude.bodyname2 = f"robot0:{first}", f"robot0:{second}"
     return spec
 
 
@@ -243,9 +296,11 @@ def build_padded_model(config: EnvConfig, clearance: float) -> mujoco.MjModel:
     A contact's margin is the larger of its two geoms', so in this model the arm "collides"
     as soon as it comes closer than the clearance to the table or the floor; the robot's own
     parts keep their margin (the shoulder sits 2 cm from the torso by design). Used for
-    checks (fair starts, planned paths), never for the physics.
+    checks (fair starts, planned paths, the shield's look-ahead), never for the physics.
+    It checks every pair, `APART`'s too: the look-ahead holds a velocity for a second and
+    may test configurations far past the joint limits, where their proof does not reach.
     """
-    model = build_spec(config).compile()
+    model = build_spec(config, exclude_apart=False).compile()
     robot = np.array([model.body(b).name.startswith("robot0:") for b in model.geom_bodyid])
     world_fixed = model.body_weldid[model.geom_bodyid] == 0
     model.geom_margin[~robot & world_fixed] += clearance
