@@ -10,7 +10,10 @@ A sweep folder::
                                scenarios of each evaluation seed, and pooled
         tracks.json            the study test set as a tracks-only clip manifest
         legibility.csv         per clip: Bayes trajectory / time ratio, path ratio, Dragan's L
+        first-iteration.json   where its iteration 1 came from, if another trial trained it
         trial.json             written last: the trial is done
+    shared/first-iteration-<key>/  iteration 1 of trials that train the same one (below),
+                               removed once they are all done
     baseline/                  the scripted reach's tracks and legibility (no training)
     summary.json, trials.csv, report.md, report.html, figures/   (legible/sweep_report.py)
 
@@ -19,6 +22,15 @@ Every stage of a trial resumes from its files, and training resumes per iteratio
 rerun after Ctrl-C or a killed driver finishes what is missing and retrains nothing that
 is done. A file lock per trial keeps a worker left over from a killed driver and a new one
 from writing the same run.
+
+Iteration 1 of every run trains with FastApp (Algorithm 1), so trials of one seed whose
+configs differ only in the reward (FastApp and EffDist with the bundled recipe) train the
+same iteration 1, bit for bit. The sweep trains it once: the trial that trains it
+(`first_iteration_donors`) copies its checkpoint to shared/ as soon as it is written, and
+the others start from that copy, resuming as from their own checkpoint (one iteration in
+13 of the bundled sweep's). Trials are handed to Ray longest first (`schedule`), so that
+no long trial is left to run alone at the end, and a trial that takes iteration 1 from
+another is held back until that iteration is there.
 
 It joins training/, study/ and Ray, so it lives in the command-line layer.
 """
@@ -29,6 +41,7 @@ import csv
 import dataclasses
 import json
 import os
+import shutil
 import sys
 import time
 from collections.abc import Callable
@@ -72,9 +85,37 @@ class SweepSpec:
                 "seed": seed}
 
     def trials(self) -> list[tuple[str, int]]:
-        """Every (method, seed), seed by seed: a sweep stopped early has every method of
-        its first seeds rather than every seed of its first method."""
+        """Every (method, seed), seed by seed (the order of tables and reports)."""
         return [(m, s) for s in self.seeds for m in self.methods]
+
+    def first_iteration_donors(self) -> dict[tuple[str, int], tuple[str, int]]:
+        """Each trial that takes its iteration 1 from another → that trial: of the trials
+        with one `first_iteration_key`, the one with the most iterations (the first in
+        `trials()` order among equals) trains it."""
+        from training.config import train_config
+        from training.run_dir import first_iteration_key
+
+        configs = {t: train_config(self.options(*t)) for t in self.trials()}
+        groups: dict[str, list[tuple[str, int]]] = {}
+        for t, config in configs.items():
+            groups.setdefault(first_iteration_key(config), []).append(t)
+        out = {}
+        for members in groups.values():
+            donor = max(members, key=lambda t: configs[t].iterations)  # max keeps the first
+            out.update({t: donor for t in members if t != donor})
+        return out
+
+    def schedule(self) -> list[tuple[str, int]]:
+        """The order trials are handed to Ray: the most iterations to train first (a long
+        trial started last would run alone at the end, one core idle), `trials()` order
+        among equals. A trial that takes iteration 1 from another trains one iteration
+        fewer than it, so it comes after it."""
+        from training.config import train_config
+
+        donors = self.first_iteration_donors()
+        trained = {t: train_config(self.options(*t)).iterations - (t in donors)
+                   for t in self.trials()}
+        return sorted(self.trials(), key=lambda t: -trained[t])
 
     def to_json(self) -> dict:
         return asdict(self)
@@ -90,6 +131,15 @@ class SweepSpec:
 
 def trial_name(method: str, seed: int) -> str:
     return f"{method}-s{seed}"
+
+
+def shared_first_iteration(folder: Path, spec: SweepSpec, method: str, seed: int) -> Path:
+    """Where the trials that train one iteration 1 share it."""
+    from training.config import train_config
+    from training.run_dir import first_iteration_key
+
+    key = first_iteration_key(train_config(spec.options(method, seed)))
+    return folder / "shared" / f"first-iteration-{key}"
 
 
 def open_sweep(folder: Path, spec: SweepSpec) -> SweepSpec:
@@ -154,7 +204,14 @@ def run_trial(folder: str, method: str, seed: int, threads: int = 1,
     from training.evaluate import evaluate
     from training.joint import train
     from training.policy import TrainedPolicy
-    from training.run_dir import keep_final_checkpoint, read_config, run_source, start_run
+    from training.run_dir import (
+        checkpoints,
+        copy_first_iteration,
+        keep_final_checkpoint,
+        read_config,
+        run_source,
+        start_run,
+    )
 
     registry.adopt(extra_methods)
     torch.set_num_threads(threads)
@@ -168,9 +225,22 @@ def run_trial(folder: str, method: str, seed: int, threads: int = 1,
             return json.loads(done.read_text())
         started = time.time()
         resumed = (run / "config.json").exists()
+        donors = spec.first_iteration_donors()
+        shared = shared_first_iteration(root, spec, method, seed)
         if not resumed:
             start_run(train_config(spec.options(method, seed)), run)
-        train(run, progress=False, threads=threads)
+        donor = donors.get((method, seed))
+        if donor is not None and not checkpoints(run) and shared.exists():
+            _write_json(run / "first-iteration.json", {"from": trial_name(*donor)})
+            copy_first_iteration(shared, run)
+
+        def share(iteration: int) -> None:
+            if iteration == 1 and (method, seed) in donors.values() and not shared.exists():
+                copy_first_iteration(run, shared)
+
+        if any(c.iteration == 1 for c in checkpoints(run)):
+            share(1)  # a donor stopped between its checkpoint and the copy
+        train(run, progress=False, threads=threads, after_iteration=share)
         trained = time.time()
         evaluation = run / "sweep-evaluation.json"
         if not evaluation.exists():
@@ -185,7 +255,10 @@ def run_trial(folder: str, method: str, seed: int, threads: int = 1,
         # the training time over every session (checkpoints record it); a run resumed from
         # checkpoints older than that record has only this session's, marked as partial
         whole = "train_s" in state or not resumed
+        first = run / "first-iteration.json"
         result = {"method": method, "seed": seed, "iterations": config.iterations,
+                  "first_iteration_from": (json.loads(first.read_text())["from"]
+                                           if first.exists() else None),
                   "env_steps": state["env_steps"],
                   "train_wall_s": state.get("train_s", round(trained - started, 1)),
                   "train_time_partial": not whole,
@@ -312,19 +385,34 @@ def run_sweep(folder: Path, spec: SweepSpec, address: str | None = None,
                  runtime_env={"env_vars": {"MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}})
     trial = ray.remote(run_trial)
     baseline = ray.remote(run_baseline)
-    pending = {}
-    for method, seed in spec.trials():
-        if trial_status(folder, spec, method, seed).stage != "done":
-            ref = trial.options(num_cpus=cpus_per_trial, max_retries=0).remote(
-                root, method, seed, cpus_per_trial, registry.extras())
-            pending[ref] = trial_name(method, seed)
-    if not (folder / "baseline" / "legibility.csv").exists():
-        pending[baseline.options(num_cpus=1).remote(root)] = BASELINE
+    todo = [t for t in spec.schedule() if trial_status(folder, spec, *t).stage != "done"]
+    donors = spec.first_iteration_donors()
+    pending: dict[Any, str] = {}
+
+    def submit(method: str, seed: int) -> None:
+        ref = trial.options(num_cpus=cpus_per_trial, max_retries=0).remote(
+            root, method, seed, cpus_per_trial, registry.extras())
+        pending[ref] = trial_name(method, seed)
+
+    def ready_to_start(t: tuple[str, int]) -> bool:
+        """A trial that takes iteration 1 from another waits for it (or for that trial to
+        end without it: then it trains its own)."""
+        donor = donors.get(t)
+        return (donor is None or shared_first_iteration(folder, spec, *t).exists()
+                or trial_name(*donor) not in pending.values() and donor not in todo)
+
     errors: dict[str, str] = {}
     table = LiveTable(echo, sys.stderr.isatty())
+    want_baseline = not (folder / "baseline" / "legibility.csv").exists()
     try:
-        while pending:
-            ready, _ = ray.wait(list(pending), timeout=poll_s)
+        while todo or pending or want_baseline:
+            for t in [t for t in todo if ready_to_start(t)]:
+                todo.remove(t)
+                submit(*t)
+            if want_baseline:  # queued behind the first trials: it is short
+                pending[baseline.options(num_cpus=1).remote(root)] = BASELINE
+                want_baseline = False
+            ready, _ = ray.wait(list(pending), timeout=poll_s) if pending else ([], [])
             for ref in ready:
                 name = pending.pop(ref)
                 try:
@@ -334,6 +422,8 @@ def run_sweep(folder: Path, spec: SweepSpec, address: str | None = None,
                     echo(f"{name} failed: {errors[name]}")
             table.show(status_rows([trial_status(folder, spec, m, s)
                                     for m, s in spec.trials()], errors))
+        if not errors:
+            shutil.rmtree(folder / "shared", ignore_errors=True)  # every trial has its copy
     except KeyboardInterrupt:
         for ref in pending:
             ray.cancel(ref, force=True)

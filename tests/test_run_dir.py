@@ -94,3 +94,48 @@ def test_the_scripted_source_names_its_seed_and_settings():
     assert scripted_source("practice").method == "practice"
     controller = scripted_source(seed=4, config=ScriptedConfig(ik_seeds=3)).make_controller()
     assert (controller.seed, controller.config.ik_seeds) == (4, 3)
+
+
+def test_a_first_iteration_is_copied_only_into_a_new_run_that_would_train_it(tmp_path):
+    """`copy_first_iteration` (the sweep's shared iteration 1): a run of another method with
+    the same config takes it and resumes from it; a run whose iteration 1 would differ, or
+    that has checkpoints of its own, is refused with the reason."""
+    from training.config import train_config
+    from training.joint import train
+    from training.run_dir import (
+        RunError,
+        check_checkpoint,
+        checkpoints,
+        copy_first_iteration,
+        first_iteration_key,
+        start_run,
+    )
+
+    tiny = {"iterations": 2, "updates_per_iteration": 1, "envs": 2, "n_steps": 8,
+            "predictor_steps": 2, "seed": 3}
+    fast, eff = (train_config({**tiny, "reward": r}) for r in ("fastapp", "effdist"))
+    other = train_config({**tiny, "reward": "effdist", "seed": 4})
+    assert first_iteration_key(fast) == first_iteration_key(eff)
+    assert first_iteration_key(fast) != first_iteration_key(other)
+    donor = tmp_path / "donor"
+    start_run(fast, donor)
+    train(donor, iterations=1, progress=False)
+    shared = tmp_path / "shared" / "copy"
+    copy_first_iteration(donor, shared)  # a folder that is no run yet gets the config too
+    assert (shared / "config.json").read_text() == (donor / "config.json").read_text()
+    taker = tmp_path / "taker"
+    start_run(eff, taker)
+    copy_first_iteration(shared, taker)
+    [ckpt] = checkpoints(taker)
+    assert ckpt.iteration == 1 and check_checkpoint(ckpt)["iteration"] == 1
+    rows = (taker / "metrics.csv").read_text().splitlines()
+    assert rows == (donor / "metrics.csv").read_text().splitlines() and len(rows) > 2
+    train(taker, progress=False)  # resumes from the copy as from its own
+    assert [c.iteration for c in checkpoints(taker)] == [1, 2]
+    with pytest.raises(RunError, match="has checkpoints already"):
+        copy_first_iteration(shared, taker)
+    stranger = tmp_path / "stranger"
+    start_run(other, stranger)
+    with pytest.raises(RunError, match="would not train the iteration 1"):
+        copy_first_iteration(shared, stranger)
+    assert not checkpoints(stranger)

@@ -230,3 +230,60 @@ def test_the_verdict_is_open_while_the_outcome_can_still_change():
     assert "does not hold" in verdict(table([False, False]), empty, planned=5)[0]  # 3 left < 4
     assert "holds" in verdict(table([True] * 4), empty, planned=5)[0]
     assert "does not hold" in verdict(table([True, False]), empty)[0]  # no plan: as it is
+
+
+def test_effdist_takes_fastapps_first_iteration_and_ends_as_if_trained_alone(sweep, tmp_path):
+    """Each EffDist trial started from its seed's FastApp iteration 1 (the same config but
+    the reward, and Algorithm 1 trains iteration 1 with FastApp) and finished with the
+    weights and the log that training it alone gives, bit for bit."""
+    import torch
+    from stable_baselines3 import PPO
+
+    from legible.sweep import SweepSpec
+    from training.config import train_config
+    from training.joint import train
+    from training.run_dir import latest_checkpoint, load_normalizer, start_run
+
+    out = sweep[0]
+    for seed in (1, 2):
+        took = json.loads((out / "runs" / f"effdist-s{seed}" / "trial.json").read_text())
+        gave = json.loads((out / "runs" / f"fastapp-s{seed}" / "trial.json").read_text())
+        assert took["first_iteration_from"] == f"fastapp-s{seed}"
+        assert gave["first_iteration_from"] is None
+    assert not (out / "shared").exists(), "the shared copies outlived the sweep"
+    spec = SweepSpec.from_json(json.loads((out / "sweep.json").read_text()))
+    alone = tmp_path / "alone"
+    start_run(train_config(spec.options("effdist", 1)), alone)
+    train(alone, progress=False)
+    swept = out / "runs" / "effdist-s1"
+    assert (swept / "metrics.csv").read_text() == (alone / "metrics.csv").read_text()
+    a, b = latest_checkpoint(swept), latest_checkpoint(alone)
+    pa = PPO.load(a.path / "policy.zip", device="cpu").policy.state_dict()
+    pb = PPO.load(b.path / "policy.zip", device="cpu").policy.state_dict()
+    assert pa.keys() == pb.keys() and all(torch.equal(pa[k], pb[k]) for k in pa)
+    na, nb = load_normalizer(a), load_normalizer(b)
+    assert np.array_equal(na.obs_rms.mean, nb.obs_rms.mean)
+    assert np.array_equal(na.obs_rms.var, nb.obs_rms.var)
+    qa = torch.load(a.path / "predictor.pt", weights_only=True)
+    qb = torch.load(b.path / "predictor.pt", weights_only=True)
+    assert qa["net"].keys() == qb["net"].keys()
+    assert all(torch.equal(qa["net"][k], qb["net"][k]) for k in qa["net"])
+    assert (qa["mean"], qa["std"]) == (qb["mean"], qb["std"])
+
+
+def test_the_schedule_starts_the_longest_trials_and_a_donor_before_its_takers():
+    from legible.sweep import SweepSpec
+
+    spec = SweepSpec(seeds=(1, 2))
+    donors = spec.first_iteration_donors()
+    # Every method's iteration 1 is FastApp's; TrajDist's recipe differs in the shield's
+    # look-ahead, so only EffDist takes FastApp's.
+    assert donors == {("effdist", 1): ("fastapp", 1), ("effdist", 2): ("fastapp", 2)}
+    order = spec.schedule()
+    assert order == [("trajdist", 1), ("trajdist", 2), ("fastapp", 1), ("fastapp", 2),
+                     ("effdist", 1), ("effdist", 2)]
+    # One recipe for all: all three share one iteration 1, trained by the first of them.
+    alike = SweepSpec(seeds=(1,), method_recipe={})
+    assert alike.first_iteration_donors() == {("effdist", 1): ("fastapp", 1),
+                                              ("trajdist", 1): ("fastapp", 1)}
+    assert alike.schedule()[0] == ("fastapp", 1)

@@ -19,6 +19,7 @@ import json
 import os
 import shutil
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -213,10 +214,12 @@ def _new_model(config: TrainConfig, venv: VecNormalize) -> PPO:
 
 
 def train(out: Path, iterations: int | None = None, progress: bool = True,
-          threads: int = 1) -> Path:
+          threads: int = 1, after_iteration: Callable[[int], None] | None = None) -> Path:
     """Run (or continue) the loop of the run in `out` until `iterations` (default: the
     config's) are done; returns the last checkpoint's folder. `threads`: torch's (small
-    networks: one is fastest and deterministic; a sweep trial given more CPUs uses them)."""
+    networks: one is fastest and deterministic; a sweep trial given more CPUs uses them).
+    `after_iteration(k)` is called once iteration k's checkpoint is in place (a sweep
+    shares iteration 1 with its other trials from there)."""
     config = read_config(out)
     iterations = iterations or config.iterations
     torch.set_num_threads(threads)
@@ -252,6 +255,8 @@ def train(out: Path, iterations: int | None = None, progress: bool = True,
             _run_iteration(config, iteration, model, venv, raw, predictor, log, bar, curriculum)
             trained_s += time.perf_counter() - began
             _save_checkpoint(out, iteration, model, venv, predictor, curriculum, trained_s)
+            if after_iteration is not None:
+                after_iteration(iteration)
     finally:
         bar.close()
         log.close()

@@ -23,9 +23,11 @@ scene or physics than the clips are rendered in, on every path.
 
 from __future__ import annotations
 
+import csv
 import dataclasses
 import hashlib
 import json
+import os
 import pickle
 import shutil
 from dataclasses import dataclass
@@ -116,6 +118,62 @@ def check_checkpoint(ckpt: Checkpoint) -> dict:
                        f"({state['config_digest']}) than {run}/config.json "
                        f"({run_digest(run)}); restore the config.json that made it")
     return state
+
+
+def first_iteration_key(config: TrainConfig) -> str:
+    """What a run's iteration 1 is a function of: its config as that iteration reads it
+    (Algorithm 1 trains it with FastApp whatever the method: `TrainConfig.env_config`), less
+    the number of iterations. Runs with one key train the same iteration 1, bit for bit on
+    one machine (every generator is seeded from (seed, iteration)), so a sweep trains it
+    once (`copy_first_iteration`; docs/architecture.md, "Sweeps")."""
+    first = dataclasses.replace(config, env=config.env_config(1), iterations=1)
+    return hashlib.sha256(json.dumps(first.to_dict(), sort_keys=True).encode()).hexdigest()[:16]
+
+
+def copy_first_iteration(source: Path, dest: Path) -> None:
+    """Put `source`'s iteration 1 (its checkpoint and metrics rows) into `dest`, which then
+    resumes from it as from its own. `dest` is a new run (config.json only) whose
+    `first_iteration_key` is `source`'s, or a folder that is no run yet, which gets a copy
+    of `source`'s config.json too (a sweep's shared copy). Written into a temporary folder
+    and renamed into place, so a reader finds all of it or nothing."""
+    config = read_config(source)
+    ckpt = next((c for c in checkpoints(source) if c.iteration == 1), None)
+    if ckpt is None:
+        raise RunError(f"{source} has no checkpoint of iteration 1 to copy")
+    if (dest / "config.json").exists():
+        if first_iteration_key(read_config(dest)) != first_iteration_key(config):
+            raise RunError(f"{dest} would not train the iteration 1 of {source} (their "
+                           "configs differ in more than the reward and the iterations)")
+        if checkpoints(dest):
+            raise RunError(f"{dest} has checkpoints already; it trains on from its own")
+        _copy_iteration_one(source, ckpt, dest)
+        return
+    tmp = dest.with_name(dest.name + ".tmp")
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir(parents=True)
+    shutil.copy2(source / "config.json", tmp / "config.json")
+    _copy_iteration_one(source, ckpt, tmp)
+    shutil.rmtree(dest, ignore_errors=True)
+    tmp.rename(dest)
+
+
+def _copy_iteration_one(source: Path, ckpt: Checkpoint, dest: Path) -> None:
+    with open(source / "metrics.csv", newline="") as f:
+        reader = csv.DictReader(f)
+        rows = [r for r in reader if int(r["iteration"]) <= 1]
+        columns = reader.fieldnames or []
+    with open(dest / "metrics.csv", "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=columns)
+        writer.writeheader()
+        writer.writerows(rows)
+    final = dest / "checkpoints" / ckpt.path.name
+    tmp = final.with_name(final.name + ".tmp")
+    shutil.rmtree(tmp, ignore_errors=True)
+    shutil.copytree(ckpt.path, tmp)
+    state = read_state(ckpt)
+    state["config_digest"] = run_digest(dest)  # the checkpoint is now of dest's config
+    (tmp / "state.json").write_text(json.dumps(state, indent=1))
+    os.replace(tmp, final)
 
 
 def keep_final_checkpoint(run: Path) -> None:
