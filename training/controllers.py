@@ -19,6 +19,8 @@ the physics state it steers, so it takes the `ReachBatch` rather than an observa
 
 from __future__ import annotations
 
+import math
+
 import mujoco
 import numpy as np
 from numpy.typing import NDArray
@@ -70,16 +72,20 @@ class _Planner:
         c, m, d, idx = self.config, self.model, self.data, self.index
         tolerance = c.ik_tolerance if tolerance is None else tolerance
         q = q.copy()
+        # The hot loop of planning (16 seeds an episode, up to `ik_iterations` each), so it
+        # calls the kernels directly: sqrt(e·e) is np.linalg.norm's own formula and
+        # minimum(maximum(·)) np.clip's, without their Python wrappers (the same bits).
         for _ in range(c.ik_iterations):
             self._pose(q)
             error = target - d.site_xpos[idx.tool_tip]
-            if np.linalg.norm(error) < tolerance:
+            if math.sqrt(error @ error) < tolerance:
                 return q
             mujoco.mj_comPos(m, d)
             mujoco.mj_jacSite(m, d, self.jac, None, idx.tool_tip)
             j = self.jac[:, idx.dof_adr]
             step = j.T @ np.linalg.solve(j @ j.T + self.damping, error)
-            q = np.clip(q + np.clip(step, -0.2, 0.2), self.low, self.high)
+            q = np.minimum(np.maximum(q + np.minimum(np.maximum(step, -0.2), 0.2), self.low),
+                           self.high)
         return None
 
     def path_is_clear(self, start: NDArray[np.float64], end: NDArray[np.float64],
