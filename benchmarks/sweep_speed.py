@@ -13,10 +13,12 @@ TrajDist reward: the forecast's decoder runs every control step). `--repeats` ro
 
 EffDist's iterations cost what FastApp's do (no decoder; the bundled sweep's seed 5:
 17.3 and 17.5 min), so they are not timed separately. Per update is an iteration's time
-less its predictor training, over its updates; the projection adds each method's
-iterations (4 × 60 updates for FastApp and EffDist, 5 × 60 for TrajDist) at the measured
-pace, halves it for two cores, and adds `--measure-min` per trial for evaluation and
-legibility. `ratio` is this tree's projected sweep time over the baseline's.
+less its predictor training, over its updates. The projection (`projected_sweep_min`)
+plays each version's sweep on two cores at the measured pace: its trials in the order
+it starts them, each training its iterations (60 updates each) and adding `--measure-min`
+for evaluation and legibility; this tree's EffDist trials take FastApp's iteration 1 and
+train one fewer (legible/sweep.py). `ratio` is this tree's projected sweep time over the
+baseline's; `update_ratio` compares the code alone.
 
     python benchmarks/sweep_speed.py [--baseline REV] [--updates 12] [--repeats 2]
 """
@@ -107,13 +109,42 @@ def _mean(rounds: list[dict], kind: str, key: str) -> float:
     return round(sum(r[kind][key] for r in rounds) / len(rounds), 3)
 
 
-def projected_sweep_min(pace: dict, recipe_updates: int, measure_min: float) -> float:
-    """15 trials (5 seeds × FastApp, EffDist, TrajDist) two at a time at the measured pace."""
-    def trial_s(kind: str, iterations: int) -> float:
-        t = pace[kind]
-        return iterations * (recipe_updates * t["update_s"] + t["predictor_s"]) + 60 * measure_min
-    per_seed = 2 * trial_s("fastapp", 4) + trial_s("trajdist", 5)
-    return round(5 * per_seed / 2 / 60, 1)
+def projected_sweep_min(pace: dict, recipe_updates: int, measure_min: float,
+                        plan: list[tuple[str, int, int | None]], cores: int = 2) -> float:
+    """The sweep's wall time at the measured pace: `plan` lists the trials in the order
+    they start, each as (pace kind, iterations it trains, the index of the trial whose
+    iteration 1 it waits for, or None); each goes to the first core free (Ray's queue),
+    and a trial's measurement adds `measure_min`."""
+    def iteration_s(kind: str) -> float:
+        return recipe_updates * pace[kind]["update_s"] + pace[kind]["predictor_s"]
+
+    free = [0.0] * cores
+    first_done: dict[int, float] = {}
+    for i, (kind, iterations, donor) in enumerate(plan):
+        core = min(range(cores), key=free.__getitem__)
+        begin = max(free[core], first_done[donor] if donor is not None else 0.0)
+        first_done[i] = begin + iteration_s(kind)
+        free[core] = begin + iterations * iteration_s(kind) + 60 * measure_min
+    return round(max(free) / 60, 1)
+
+
+def sweep_plans() -> dict[str, list[tuple[str, int, int | None]]]:
+    """The bundled sweep's 15 trials as each version starts them. The baseline: seed by
+    seed, every trial training all its iterations. This tree: `SweepSpec.schedule`'s
+    order, EffDist taking FastApp's iteration 1 (`first_iteration_donors`)."""
+    from legible.sweep import SweepSpec
+    from training.config import train_config
+
+    spec = SweepSpec()
+    iterations = {t: train_config(spec.options(*t)).iterations for t in spec.trials()}
+
+    def kind(method: str) -> str:  # EffDist's iterations cost what FastApp's do
+        return "trajdist" if method == "trajdist" else "fastapp"
+
+    donors, order = spec.first_iteration_donors(), spec.schedule()
+    return {"baseline": [(kind(t[0]), iterations[t], None) for t in spec.trials()],
+            "this": [(kind(t[0]), iterations[t] - (t in donors),
+                      order.index(donors[t]) if t in donors else None) for t in order]}
 
 
 def main() -> None:
@@ -140,7 +171,8 @@ def main() -> None:
     pace = {name: {kind: {key: _mean([r[name] for r in rounds], kind, key)
                           for key in ("iteration_s", "predictor_s", "update_s")}
                    for kind in ("fastapp", "trajdist")} for name in codes}
-    sweep = {name: projected_sweep_min(pace[name], recipe_updates, args.measure_min)
+    plans = sweep_plans()
+    sweep = {name: projected_sweep_min(pace[name], recipe_updates, args.measure_min, plans[name])
              for name in codes}
     emit({"benchmark": "sweep_speed", "baseline": args.baseline, "updates": args.updates,
           "rounds": rounds, "pace": pace, "projected_sweep_min": sweep,

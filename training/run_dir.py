@@ -125,7 +125,7 @@ def first_iteration_key(config: TrainConfig) -> str:
     (Algorithm 1 trains it with FastApp whatever the method: `TrainConfig.env_config`), less
     the number of iterations. Runs with one key train the same iteration 1, bit for bit on
     one machine (every generator is seeded from (seed, iteration)), so a sweep trains it
-    once (`copy_first_iteration`; docs/architecture.md, "Sweeps")."""
+    once (`copy_first_iteration`; docs/architecture.md, "Training's hot path")."""
     first = dataclasses.replace(config, env=config.env_config(1), iterations=1)
     return hashlib.sha256(json.dumps(first.to_dict(), sort_keys=True).encode()).hexdigest()[:16]
 

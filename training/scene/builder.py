@@ -19,10 +19,10 @@ collision test. MuJoCo already skips parent-child pairs and pairs of static bodi
 the asset excludes three more. The pairs of `APART` are excluded as well: no joint
 configuration the arm can take brings them within their margin (proven by
 training/scene/separation.py, re-proven by tests/test_separation.py), so they can never make
-a contact in the physics, while their
-bounding volumes overlapped in most configurations and sent them to the narrow phase at
-every collision pass (a third of its time). Excluding them changes no contact: the
-physics, the planner and every result are the same, bit for bit.
+a contact in the physics, while their bounding volumes overlapped in most configurations
+and sent them to the narrow phase at every collision pass (a fifth of its time).
+Excluding them changes no contact: the physics and every result are the same, bit for bit.
+The padded model of the checks keeps them (`build_padded_model`).
 """
 
 from __future__ import annotations

@@ -3,7 +3,7 @@
 Collision detection runs the narrow phase on every pair of geoms whose bounding volumes
 overlap, and some pairs of links overlap there in every configuration while their surfaces
 never come near (the head and the shoulder, the forearm and the wrist roll link): those
-calls were about a third of a collision pass's time (docs/architecture.md, "Training's hot
+calls were about a fifth of a collision pass's time (docs/architecture.md, "Training's hot
 path"). Such a pair can be excluded from collision detection without changing one contact
 if it is *proven* that no configuration brings it within its margin; `prove_apart` is that
 proof, and the scene excludes only the pairs it proves (training/scene/builder.py:
