@@ -23,7 +23,6 @@ scene or physics than the clips are rendered in, on every path.
 
 from __future__ import annotations
 
-import csv
 import dataclasses
 import hashlib
 import json
@@ -131,8 +130,8 @@ def first_iteration_key(config: TrainConfig) -> str:
 
 
 def copy_first_iteration(source: Path, dest: Path) -> None:
-    """Put `source`'s iteration 1 (its checkpoint and metrics rows) into `dest`, which then
-    resumes from it as from its own. `dest` is a new run (config.json only) whose
+    """Put `source`'s iteration 1 (its checkpoint, and its metrics log) into `dest`, which
+    then resumes from it as from its own. `dest` is a new run (config.json only) whose
     `first_iteration_key` is `source`'s, or a folder that is no run yet, which gets a copy
     of `source`'s config.json too (a sweep's shared copy). Written into a temporary folder
     and renamed into place, so a reader finds all of it or nothing."""
@@ -158,14 +157,9 @@ def copy_first_iteration(source: Path, dest: Path) -> None:
 
 
 def _copy_iteration_one(source: Path, ckpt: Checkpoint, dest: Path) -> None:
-    with open(source / "metrics.csv", newline="") as f:
-        reader = csv.DictReader(f)
-        rows = [r for r in reader if int(r["iteration"]) <= 1]
-        columns = reader.fieldnames or []
-    with open(dest / "metrics.csv", "w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=columns)
-        writer.writeheader()
-        writer.writerows(rows)
+    # The whole log: a training that resumes keeps only the rows of the iterations its
+    # checkpoint holds (training/joint.py, _MetricsLog), as after a stop of its own.
+    shutil.copy2(source / "metrics.csv", dest / "metrics.csv")
     final = dest / "checkpoints" / ckpt.path.name
     tmp = final.with_name(final.name + ".tmp")
     shutil.rmtree(tmp, ignore_errors=True)
