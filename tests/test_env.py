@@ -171,7 +171,7 @@ def test_contacts_are_detected_at_the_fast_timestep():
         env = ReachEnv(cfg, max_episode_steps=400)
         env.reset(options={"scenario": sc})
         _, _, term, _, info = _drive_to(env, target)
-        d = env.batch.sim.datas[0]
+        d = env.batch.sim.data(0)
         depth = min([c.dist for c in d.contact[:d.ncon]] or [0.0])
         results[dt] = (info["t"], info["collision"], depth)
     assert results[0.01][1] and results[0.002][1]

@@ -72,9 +72,8 @@ def test_no_excluded_pair_touches_in_random_configurations():
 
 def _sims(num: int) -> tuple[ArmSim, ArmSim]:
     """The physics as built, and the same with every pair checked."""
-    built, checked = ArmSim(CONFIG, num), ArmSim(CONFIG, num)
-    checked.model = build_spec(CONFIG, exclude_apart=False).compile()
-    checked.datas = [mujoco.MjData(checked.model) for _ in range(num)]
+    built = ArmSim(CONFIG, num)
+    checked = ArmSim(CONFIG, num, model=build_spec(CONFIG, exclude_apart=False).compile())
     assert built.model.nexclude == checked.model.nexclude + len(APART)
     return built, checked
 
@@ -102,7 +101,8 @@ def test_the_physics_is_the_same_without_the_excluded_pairs_contacts_included():
             desired = rng.uniform(-0.5, 0.5, size=(num, 7))
         a, b = built.step(desired), checked.step(desired)
         assert np.array_equal(a, b), f"collision flags differ at step {step}"
-        for da, db in zip(built.datas, checked.datas):
+        for i in range(num):
+            da, db = built.data(i), checked.data(i)
             assert np.array_equal(da.qpos, db.qpos) and np.array_equal(da.qvel, db.qvel)
             assert np.array_equal(da.act, db.act) and da.ncon == db.ncon
         for i in map(int, np.flatnonzero(a)):

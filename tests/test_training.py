@@ -238,7 +238,7 @@ def test_analyze_with_the_seq2seq_observer_of_a_run(tmp_path, trajdist_run):
 def test_a_residual_policy_offsets_the_tool_tip_of_the_scripted_reach(trajdist_run):
     from training.config import ResidualConfig
     from training.controllers import ScriptedController
-    from training.residual import base_controller, command, joint_offsets, tip_jacobians
+    from training.residual import base_controller, command, joint_offsets
 
     policy = TrainedPolicy(trajdist_run)
     config = policy.config
@@ -253,7 +253,7 @@ def test_a_residual_policy_offsets_the_tool_tip_of_the_scripted_reach(trajdist_r
     bare = np.zeros((len(scenarios), 7)) + 0.3
     np.testing.assert_array_equal(command(None, batch, bare, residual), bare)
     # The joint offset moves the tip by the asked offset (to first order): J Δq ≈ Δx.
-    jac = tip_jacobians(batch)
+    jac = batch.sim.tip_jacobians()
     dx = np.array([[0.05, 0.0, 0.0], [0.0, -0.05, 0.0], [0.0, 0.0, 0.05], [0.03, 0.03, 0.0]])
     dq = joint_offsets(jac, dx, residual.damping)
     np.testing.assert_allclose(np.einsum("bij,bj->bi", jac, dq), dx, atol=0.01)
@@ -346,7 +346,7 @@ def test_the_shield_keeps_safe_bends_and_replaces_unsafe_ones():
     replaced by the base's command; a small one in the open air is kept."""
     from training.config import ResidualConfig
     from training.controllers import ScriptedController
-    from training.residual import joint_offsets, shield, tip_jacobians
+    from training.residual import joint_offsets, shield
 
     config = EnvConfig()
     scenarios = [scenario(5, c, i, config) for c in ("same_side", "middle") for i in range(2)]
@@ -355,7 +355,7 @@ def test_the_shield_keeps_safe_bends_and_replaces_unsafe_ones():
         batch.reset_env(i, sc)
     base, residual = ScriptedController(seed=0), ResidualConfig()
     planned = base.act(batch)
-    jac = tip_jacobians(batch)
+    jac = batch.sim.tip_jacobians()
 
     def bent(dz: float):
         dx = np.tile([0.0, 0.0, dz], (len(scenarios), 1))
@@ -374,7 +374,7 @@ def test_the_shield_checks_only_the_copies_whose_choice_matters():
     and every copy it does check gets the same command as with every copy checked."""
     from training.config import ResidualConfig
     from training.controllers import ScriptedController
-    from training.residual import joint_offsets, shield, tip_jacobians
+    from training.residual import joint_offsets, shield
 
     class CountingBase(ScriptedController):
         """The real base, counting the look-ahead checks it is asked for."""
@@ -394,7 +394,7 @@ def test_the_shield_checks_only_the_copies_whose_choice_matters():
     base, residual = CountingBase(seed=0), ResidualConfig()
     planned = base.act(batch)
     dz = np.array([-1.0, 0.01, -1.0, 0.01, -1.0, 0.0])[:, None] * [0.0, 0.0, 1.0]
-    bent = planned + joint_offsets(tip_jacobians(batch), dz, residual.damping)
+    bent = planned + joint_offsets(batch.sim.tip_jacobians(), dz, residual.damping)
     bent[5] = planned[5]  # no bend at all
     everything = shield(base, batch, bent, planned, residual)
     assert base.checks == 5  # the copy without a bend is not checked

@@ -19,15 +19,21 @@ the physics state it steers, so it takes the `ReachBatch` rather than an observa
 
 from __future__ import annotations
 
+import functools
 import math
 
 import mujoco
 import numpy as np
+from numpy.linalg import _umath_linalg
 from numpy.typing import NDArray
 
 from training.config import EnvConfig, ScriptedConfig
 from training.env import ReachBatch
 from training.scene import SceneIndex, build_padded_model
+
+#: np.linalg.solve's own kernel for one right-hand side, without its wrapper's checks (a
+#: third of an IK iteration): J Jᵀ + λ² I is positive definite, never singular.
+_solve = _umath_linalg.solve1
 
 
 class _Planner:
@@ -44,7 +50,7 @@ class _Planner:
         self.damping = config.ik_damping**2 * np.eye(3)  # built once, not per IK iteration
 
     def _pose(self, q: NDArray[np.float64]) -> None:
-        self.data.qpos[self.index.qpos_adr] = q
+        self.data.qpos[self.index.qpos_slice] = q
         mujoco.mj_kinematics(self.model, self.data)
 
     def collides(self, q: NDArray[np.float64]) -> bool:
@@ -83,7 +89,7 @@ class _Planner:
             mujoco.mj_comPos(m, d)
             mujoco.mj_jacSite(m, d, self.jac, None, idx.tool_tip)
             j = self.jac[:, idx.dof_adr]
-            step = j.T @ np.linalg.solve(j @ j.T + self.damping, error)
+            step = j.T @ _solve(j @ j.T + self.damping, error, signature="dd->d")
             q = np.minimum(np.maximum(q + np.minimum(np.maximum(step, -0.2), 0.2), self.low),
                            self.high)
         return None
@@ -107,6 +113,15 @@ class _Planner:
             if not self.collides(q) and self.path_is_clear(start, q):
                 return q
         return None
+
+
+@functools.cache
+def _ahead(checks: int) -> NDArray[np.float64]:
+    """`checks` evenly spaced fractions of a segment from where the arm is, onwards: the
+    shield's per copy and step, made once (np.linspace costs more than a collision check)."""
+    fractions = np.linspace(0.0, 1.0, checks + 1)[1:]
+    fractions.flags.writeable = False
+    return fractions
 
 
 def _timed_path(start: NDArray, end: NDArray, speed: float, accel: float,
@@ -169,8 +184,7 @@ class ScriptedController:
                          end: NDArray[np.float64], checks: int) -> bool:
         """Whether the straight joint-space segment start → end touches anything on the
         planner's padded model (the clearance it plans its own paths with)."""
-        fractions = np.linspace(0.0, 1.0, checks + 1)[1:]  # from where the arm is, onwards
-        return not self._planner_for(batch).path_is_clear(start, end, fractions)
+        return not self._planner_for(batch).path_is_clear(start, end, _ahead(checks))
 
     def remaining(self, batch: ReachBatch) -> NDArray[np.float64]:
         """(B,) the fraction of each planned path still ahead: 1 at the start, 0 once the

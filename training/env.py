@@ -113,7 +113,7 @@ class ReachBatch:
         others = [g for g in range(len(sc.goals)) if g != sc.true_goal]
         self._order[i] = [sc.true_goal, *others]
         self.t[i] = 0
-        ee = self.sim.datas[i].site_xpos[self.sim.index.tool_tip]
+        ee = self.sim.ee()[i]
         self.frames[i] = reach_frame(ee, sc.goals[sc.true_goal])
         self.history[i] = ee  # a short history is padded with the first position
         self.distance[i] = np.linalg.norm(ee - sc.goals[sc.true_goal])
@@ -250,7 +250,7 @@ class ReachEnv(gym.Env):
         if self._renderer is None:
             w, h = self._render_size
             self._renderer = mujoco.Renderer(self.batch.sim.model, height=h, width=w)
-        self._renderer.update_scene(self.batch.sim.datas[0], camera=self.batch.sim.index.camera)
+        self._renderer.update_scene(self.batch.sim.data(0), camera=self.batch.sim.index.camera)
         return self._renderer.render()
 
     def close(self):

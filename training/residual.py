@@ -23,7 +23,6 @@ offset is zero, so the reach still ends where the base plans it.
 from __future__ import annotations
 
 import gymnasium as gym
-import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
@@ -46,18 +45,6 @@ def base_controller(name: str | None, seed: int,
 def residual_action_space() -> gym.spaces.Box:
     """The policy's action on a base: a tip offset in units of `ResidualConfig.scale`."""
     return gym.spaces.Box(-1.0, 1.0, shape=(3,), dtype=np.float32)
-
-
-def tip_jacobians(batch: ReachBatch) -> NDArray[np.float64]:
-    """(B, 3, 7) the tool tip's positional Jacobian over the arm joints, at each copy's
-    current state (the sim leaves every copy's kinematics up to date after a step)."""
-    sim = batch.sim
-    jac = np.zeros((3, sim.model.nv))
-    out = np.empty((batch.num, 3, len(sim.index.dof_adr)))
-    for i, d in enumerate(sim.datas):
-        mujoco.mj_jacSite(sim.model, d, jac, None, sim.index.tool_tip)
-        out[i] = jac[:, sim.index.dof_adr]
-    return out
 
 
 def joint_offsets(jacobians: NDArray[np.float64], offsets: NDArray[np.float64],
@@ -88,7 +75,8 @@ def command(base: ScriptedController | None, batch: ReachBatch, action: NDArray[
     local = config.scale * base.remaining(batch)[:, None] * np.clip(action, -1.0, 1.0)
     offsets = np.einsum("bji,bj->bi", batch.frames, local)  # reach frame → world
     planned = base.act(batch)
-    bent = planned + config.gain * joint_offsets(tip_jacobians(batch), offsets, config.damping)
+    bent = planned + config.gain * joint_offsets(batch.sim.tip_jacobians(), offsets,
+                                                    config.damping)
     return shield(base, batch, bent, planned, config, active)
 
 

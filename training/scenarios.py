@@ -148,7 +148,7 @@ class ScenarioSampler:
         for _ in range(0, MAX_DRAWS, START_BLOCK):
             qs = rng.uniform(self.low, self.high, size=(START_BLOCK, len(self.low)))
             for k, q in enumerate(qs):
-                d.qpos[idx.qpos_adr] = q
+                d.qpos[idx.qpos_slice] = q
                 mujoco.mj_kinematics(m, d)
                 ee[k] = d.site_xpos[idx.tool_tip]
             ok = ((s.start_x[0] <= ee[:, 0]) & (ee[:, 0] <= s.start_x[1])
@@ -158,7 +158,7 @@ class ScenarioSampler:
                   & (np.linalg.norm(goals[None] - ee[:, None], axis=2).min(axis=1)
                      >= s.min_start_goal_distance))
             for k in map(int, np.flatnonzero(ok)):
-                d.qpos[idx.qpos_adr] = qs[k]
+                d.qpos[idx.qpos_slice] = qs[k]
                 mujoco.mj_kinematics(m, d)
                 mujoco.mj_collision(m, d)
                 if d.ncon == 0:

@@ -33,6 +33,7 @@ from pathlib import Path
 
 import mujoco
 import numpy as np
+from numpy.typing import NDArray
 
 from training.config import ARM_JOINTS, EnvConfig, PhysicsConfig, SceneConfig
 
@@ -307,6 +308,14 @@ def build_padded_model(config: EnvConfig, clearance: float) -> mujoco.MjModel:
     return model
 
 
+def _consecutive(addresses: NDArray[np.int_]) -> slice:
+    """Consecutive addresses as a slice; a model whose arm addresses are not is refused."""
+    first = int(addresses[0])
+    if not np.array_equal(addresses, np.arange(first, first + len(addresses))):
+        raise ValueError(f"the arm's addresses are not consecutive: {addresses}")
+    return slice(first, first + len(addresses))
+
+
 class SceneIndex:
     """Ids and address arrays looked up once per model, so hot loops index arrays only."""
 
@@ -315,6 +324,12 @@ class SceneIndex:
         self.qpos_adr = np.array([model.jnt_qposadr[model.joint(j).id] for j in ARM_JOINTS])
         self.dof_adr = np.array([model.jnt_dofadr[model.joint(j).id] for j in ARM_JOINTS])
         self.act_adr = np.arange(len(ARM_JOINTS))  # actuators are added in ARM_JOINTS order
+        # The same addresses as slices (the builder adds the arm's joints and actuators one
+        # after another): hot loops read and write views through them, where the arrays
+        # gather and scatter. A gather's copy has numpy's own memory order (a column gather
+        # is Fortran-ordered), which BLAS products see, so code that gathers keeps gathering.
+        self.qpos_slice, self.dof_slice, self.act_slice = map(
+            _consecutive, (self.qpos_adr, self.dof_adr, self.act_adr))
         jid = [model.joint(j).id for j in ARM_JOINTS]
         limited = model.jnt_limited[jid].astype(bool)
         ranges = model.jnt_range[jid].copy()
