@@ -15,6 +15,8 @@ A sweep folder::
     shared/first-iteration-<key>/  iteration 1 of trials that train the same one (below),
                                removed once they are all done
     baseline/                  the scripted reach's tracks and legibility (no training)
+    driver-time.json           the driver's wall time, one segment per run that had work
+                               (a sweep resumed after Ctrl-C or a killed session adds one)
     summary.json, trials.csv, report.md, report.html, figures/   (legible/sweep_report.py)
 
 A trial is one Ray task with `cpus_per_trial` CPUs (torch's threads set to them inside it).
@@ -52,6 +54,7 @@ from typing import Any
 from legible.policies import BUNDLED_RECIPE, method_recipe, trained_defaults
 
 SPEC_FILE = "sweep.json"
+TIME_FILE = "driver-time.json"
 #: The study test set's seed: no choice of this project was made on it (the README's
 #: figures used 2027 and 4242; design checks 11 and 777).
 TEST_SEED = 5150
@@ -341,6 +344,36 @@ def status_rows(statuses: list[TrialStatus], errors: dict[str, str]) -> list[str
 STATUS_HEADER = f"{'trial':<16}{'status':<12}{'iteration':>10}{'updates':>14}"
 
 
+class DriverClock:
+    """The sweep's wall time over every run of its driver: what "the sweep took" means for
+    one that resumed (trials' own times overlap on a shared machine and leave out the
+    waits). Each run with work adds a segment and rewrites it at every poll, so a driver
+    killed without warning (a session's end) loses at most a poll's time; the training a
+    killed trial had not checkpointed is redone, and counted again, after the resume."""
+
+    def __init__(self, folder: Path, cpus: float):
+        self.path = folder / TIME_FILE
+        self.segments: list[dict] = (json.loads(self.path.read_text())["segments"]
+                                     if self.path.exists() else [])
+        self.started = time.time()
+        self.segments.append({"started": time.strftime("%Y-%m-%dT%H:%M:%SZ",
+                                                       time.gmtime(self.started)),
+                              "cpus": cpus, "wall_s": 0.0})
+        self.tick(0)
+
+    def tick(self, trials_done: int) -> None:
+        self.segments[-1] |= {"wall_s": round(time.time() - self.started, 1),
+                              "trials_done": trials_done}
+        _write_json(self.path, {"wall_s": round(sum(s["wall_s"] for s in self.segments), 1),
+                                "segments": self.segments})
+
+
+def driver_time(folder: Path) -> dict | None:
+    """driver-time.json's content, or None for a sweep run before the driver recorded it."""
+    path = folder / TIME_FILE
+    return json.loads(path.read_text()) if path.exists() else None
+
+
 class LiveTable:
     """The trials' table: redrawn in place on a terminal; elsewhere (a log file) the
     header once and then only the rows that changed."""
@@ -404,6 +437,8 @@ def run_sweep(folder: Path, spec: SweepSpec, address: str | None = None,
     errors: dict[str, str] = {}
     table = LiveTable(echo, sys.stderr.isatty())
     want_baseline = not (folder / "baseline" / "legibility.csv").exists()
+    clock = (DriverClock(folder, ray.cluster_resources().get("CPU", 0.0))
+             if todo or want_baseline else None)
     try:
         while todo or pending or want_baseline:
             for t in [t for t in todo if ready_to_start(t)]:
@@ -420,8 +455,10 @@ def run_sweep(folder: Path, spec: SweepSpec, address: str | None = None,
                 except Exception as exc:  # a failed trial must not stop the others
                     errors[name] = f"{type(exc).__name__}: {exc}"
                     echo(f"{name} failed: {errors[name]}")
-            table.show(status_rows([trial_status(folder, spec, m, s)
-                                    for m, s in spec.trials()], errors))
+            statuses = [trial_status(folder, spec, m, s) for m, s in spec.trials()]
+            table.show(status_rows(statuses, errors))
+            if clock is not None:
+                clock.tick(sum(st.stage == "done" for st in statuses))
         if not errors:
             shutil.rmtree(folder / "shared", ignore_errors=True)  # every trial has its copy
     except KeyboardInterrupt:

@@ -25,7 +25,7 @@ import pandas as pd
 from scipy import stats
 
 from contracts import methods as registry
-from legible.sweep import BASELINE, SPEC_FILE, SweepSpec, trial_name
+from legible.sweep import BASELINE, SPEC_FILE, TIME_FILE, SweepSpec, driver_time, trial_name
 from study.analysis.across_seeds import (
     difference_interval,
     performance_profile,
@@ -292,6 +292,13 @@ def write_report(folder: Path, targets: Targets = Targets()) -> dict:
     summary: dict = {"trials_done": len(trials), "trials_missing": missing}
     if missing:
         md += [f"**{missing} trial(s) not done yet**: the figures below are of the rest.", ""]
+    clock = driver_time(folder)
+    if clock is not None:
+        runs = clock["segments"]
+        summary |= {"driver_wall_s": clock["wall_s"], "driver_runs": len(runs)}
+        cpus = sorted({f"{r['cpus']:g}" for r in runs})
+        md += [f"Wall time so far: {clock['wall_s'] / 60:.1f} min over {len(runs)} run(s) of "
+               f"the driver, on {' or '.join(cpus)} CPUs (`{TIME_FILE}`).", ""]
     if len(trials):
         table = per_seed_table(trials, clips, targets)
         across = pd.concat([across_seeds(table, m) for m in

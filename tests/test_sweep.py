@@ -38,6 +38,7 @@ def sweep(tmp_path_factory):
     end; returns (folder, the done trial's file times before the rerun, rerun output)."""
     out = tmp_path_factory.mktemp("sweep") / "tiny"
     env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
+    launched = time.monotonic()
     first = subprocess.Popen(_sweep(out), env=env, stdout=subprocess.DEVNULL,
                              stderr=subprocess.DEVNULL, start_new_session=True)
     deadline = time.monotonic() + 300
@@ -47,6 +48,8 @@ def sweep(tmp_path_factory):
         time.sleep(0.5)
     os.killpg(first.pid, signal.SIGKILL)
     first.wait()
+    killed_after = time.monotonic() - launched
+    clock_at_kill = json.loads((out / "driver-time.json").read_text())
     done_before = {p: t for p, t in _mtimes(out / "runs" / TRIALS[0]).items()}
     left = [t for t in TRIALS if not (out / "runs" / t / "trial.json").exists()]
     assert left, "the driver was killed after every trial was done: nothing to resume"
@@ -56,6 +59,7 @@ def sweep(tmp_path_factory):
     partial["report"] = (out / "report.md").read_text()
     rerun = subprocess.run(_sweep(out), env=env, capture_output=True, text=True, timeout=600)
     assert rerun.returncode == 0, rerun.stderr[-3000:]
+    partial |= {"clock_at_kill": clock_at_kill, "killed_after": killed_after}
     return out, done_before, rerun.stdout + rerun.stderr, partial
 
 
@@ -72,12 +76,33 @@ def test_a_killed_sweep_resumes_and_keeps_what_was_done(sweep):
     assert "trials done" in output and "report" in output
 
 
+def test_the_driver_time_adds_up_its_runs_and_survives_a_kill(sweep):
+    """driver-time.json: the killed run's segment, written at its last poll, within a
+    poll (and Ray's start) of the time it ran; the resumed run's segment after it; the
+    total their sum, as summary.json and report.md give it."""
+    out, _, _, partial = sweep
+    killed = partial["clock_at_kill"]["segments"]
+    assert len(killed) == 1
+    assert partial["killed_after"] - 30 < killed[0]["wall_s"] <= partial["killed_after"]
+    clock = json.loads((out / "driver-time.json").read_text())
+    first, resumed = clock["segments"]
+    assert first == killed[0]
+    assert resumed["trials_done"] == len(TRIALS) and resumed["wall_s"] > 0
+    assert resumed["started"] >= first["started"] and first["cpus"] == resumed["cpus"] >= 1
+    assert clock["wall_s"] == pytest.approx(first["wall_s"] + resumed["wall_s"], abs=0.11)
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["driver_wall_s"] == clock["wall_s"] and summary["driver_runs"] == 2
+    assert f"{clock['wall_s'] / 60:.1f} min over 2 run(s)" in (out / "report.md").read_text()
+
+
 def test_a_rerun_of_a_finished_sweep_trains_nothing(sweep):
     out, _, _, _ = sweep
     before = _mtimes(out / "runs")
+    clock = (out / "driver-time.json").read_text()
     again = subprocess.run(_sweep(out), capture_output=True, text=True, timeout=300)
     assert again.returncode == 0, again.stderr[-3000:]
     assert _mtimes(out / "runs") == before
+    assert (out / "driver-time.json").read_text() == clock  # no work, no segment
     assert "4 trials done" in again.stdout
 
 
