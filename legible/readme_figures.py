@@ -33,6 +33,8 @@ README = ROOT / "README.md"
 RESULTS = ROOT / "results"
 POLICIES = ROOT / "policies"
 SWEEP = ROOT / "sweeps" / "bundled"
+#: The bundled sweep retrained from scratch with the sped-up code, timed by its driver.
+TIMED_SWEEP = ROOT / "sweeps" / "timed"
 
 TABLE = re.compile(r"(<!-- table:(\w+) -->\n)(.*?)(<!-- /table -->)", re.S)
 FIGURE = re.compile(r"([^\s(]+)<!-- fig:(\w+) -->")
@@ -259,6 +261,21 @@ def _trials_done() -> str:
     return f"{summary['trials_done']}&nbsp;of&nbsp;{summary['trials_done'] + summary['trials_missing']}"
 
 
+def _timed_sweep_min() -> str:
+    """The timed sweep's wall time so far, over every run of its driver."""
+    from legible.sweep import driver_time
+
+    clock = driver_time(TIMED_SWEEP)
+    return "–" if clock is None else f"{clock['wall_s'] / 60:.0f}"
+
+
+def _timed_sweep_done() -> str:
+    spec = json.loads((TIMED_SWEEP / "sweep.json").read_text())
+    planned = len(spec["methods"]) * len(spec["seeds"])
+    done = len(list(TIMED_SWEEP.glob("runs/*/trial.json")))
+    return f"{done}&nbsp;of&nbsp;{planned}"
+
+
 def _train_min(method: str) -> str:
     """The bundled run's training time (its sweep trial's `trial.json`)."""
     return f"{_json(POLICIES / method / 'trial.json')['train_wall_s'] / 60:.1f}"
@@ -323,6 +340,9 @@ FIGURES: dict[str, Callable[[], str]] = {
     **{f"sweep_speed_update_ratio_{kind}": _bench("sweep_speed", "update_ratio", kind,
                                                    fmt="{:.3f}") for kind in ("fastapp", "trajdist")},
     "sweep_speed_ratio": _bench("sweep_speed", "ratio", fmt="{:.3f}"),
+    **{f"sweep_speed_projected_{v}": _bench("sweep_speed", "projected_sweep_min", v,
+                                            fmt="{:.0f}") for v in ("baseline", "this")},
+    "timed_sweep_min": _timed_sweep_min, "timed_sweep_done": _timed_sweep_done,
     "env_step_ratio_single": _bench("env_step", "ratio_single", fmt="{:.1f}×"),
     "env_step_ratio_batched": _bench("env_step", "ratio_batched", fmt="{:.1f}×"),
     "env_step_steps_per_s": _bench("env_step", "ours_single_steps_per_s", fmt="{:.0f}"),
