@@ -270,10 +270,11 @@ def _timed_sweep_min() -> str:
 
 
 def _timed_sweep_done() -> str:
-    spec = json.loads((TIMED_SWEEP / "sweep.json").read_text())
-    planned = len(spec["methods"]) * len(spec["seeds"])
-    done = len(list(TIMED_SWEEP.glob("runs/*/trial.json")))
-    return f"{done}&nbsp;of&nbsp;{planned}"
+    from legible.sweep import SPEC_FILE, SweepSpec, trial_status
+
+    spec = SweepSpec.from_json(_json(TIMED_SWEEP / SPEC_FILE))
+    stages = [trial_status(TIMED_SWEEP, spec, *t).stage for t in spec.trials()]
+    return f"{stages.count('done')}&nbsp;of&nbsp;{len(stages)}"
 
 
 def _train_min(method: str) -> str:

@@ -8,7 +8,7 @@ inside the control period counts.
 
 The batch steps every copy in C, one call per substep, where a loop over one `MjData` per
 copy made a Python call (and a fancy-indexed control write) per copy and substep; its
-results are MuJoCo's own, bit for bit those of that loop (tests/test_env.py). The batch is
+results are MuJoCo's own, bit for bit those of that loop (tests/test_sim.py). The batch is
 persistent (one `MjData` per copy), so `data(i)` gives a copy's whole state, contacts
 included, for rendering and inspection.
 """
