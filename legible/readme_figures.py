@@ -19,7 +19,7 @@ import json
 import re
 import sys
 from collections.abc import Callable
-from functools import cache
+from functools import cache, partial
 from pathlib import Path
 
 import pandas as pd
@@ -238,17 +238,45 @@ def _diff(pair: dict | None, observer: str) -> str:
     return f"{o['trajectory_ratio_diff']:+.3f} ({'< 0.001' if p < 0.001 else f'{p:.3f}'})"
 
 
+def _span(values: list[float], fmt: str) -> str:
+    return f"{fmt.format(min(values))} – {fmt.format(max(values))}"
+
+
+def replicate_table() -> str:
+    """The bundled sweep beside its retraining from scratch (sweeps/timed): per method and
+    sweep, the seeds that meet the targets, the spread of the seeds' differences (a legible
+    method's from the pooled FastApp seeds, FastApp's from the scripted reach), the IQM
+    difference with its interval, and the spread of paths and collisions (summary.json)."""
+    rows = []
+    for method in registry.paper_methods():
+        legible = method != "fastapp"
+        for label, sweep in (("bundled", SWEEP), ("retrained", TIMED_SWEEP)):
+            seeds = [t for t in _json(sweep / "summary.json")["per_seed"] if t["method"] == method]
+            rows.append({
+                "method": registry.display_name(method), "sweep": label,
+                "seeds meeting the targets": f"{sum(t['meets'] for t in seeds)} of {len(seeds)}",
+                "differences": _span([t["trajectory_diff"] for t in seeds], "{:+.3f}"),
+                "IQM difference [95 % CI]": (_interval(method, sweep).replace("&nbsp;", " ")
+                                             if legible else "– (vs scripted)"),
+                "path ×FastApp": _span([t["path_x"] for t in seeds], "{:.2f}") if legible else "–",
+                "collisions": _span([100 * t["collision_rate"] for t in seeds], "{:.1f} %")})
+    return _markdown(rows)
+
+
 TABLES: dict[str, Callable[[], str]] = {
     "policies": policies_table, "sweep": sweep_table,
     "legibility_4242": legibility_table(4242), "legibility_2027": legibility_table(2027),
     "dragan": dragan_table, "reproduce_full": reproduce_table("full"),
     "reproduce_small": reproduce_table("small"), "reproduce_report": report_excerpt,
-    "server_load": server_load_table, "view": view_table}
+    "server_load": server_load_table, "view": view_table,
+    "sweep_replicate": replicate_table}
 
 
 # -- figures in the prose ------------------------------------------------------------------
-def _interval(method: str) -> str:
-    rows = [r for r in _json(SWEEP / "summary.json")["across_seeds"]
+def _interval(method: str, sweep: Path = SWEEP) -> str:
+    """A legible method's IQM difference from FastApp with its 95 % interval (a sweep's
+    summary.json)."""
+    rows = [r for r in _json(sweep / "summary.json")["across_seeds"]
             if r["method"] == method and r["measure"] == "trajectory_ratio"]
     if not rows:
         return "–"
@@ -261,11 +289,16 @@ def _trials_done() -> str:
     return f"{summary['trials_done']}&nbsp;of&nbsp;{summary['trials_done'] + summary['trials_missing']}"
 
 
-def _timed_sweep_min() -> str:
-    """The timed sweep's wall time so far, over every run of its driver."""
+def _timed_clock() -> dict | None:
+    """The timed sweep's driver-time.json (None before its driver first ran)."""
     from legible.sweep import driver_time
 
-    clock = driver_time(TIMED_SWEEP)
+    return driver_time(TIMED_SWEEP)
+
+
+def _timed_sweep_min() -> str:
+    """The timed sweep's wall time so far, over every run of its driver."""
+    clock = _timed_clock()
     return "–" if clock is None else f"{clock['wall_s'] / 60:.0f}"
 
 
@@ -275,6 +308,20 @@ def _timed_sweep_done() -> str:
     spec = SweepSpec.from_json(_json(TIMED_SWEEP / SPEC_FILE))
     stages = [trial_status(TIMED_SWEEP, spec, *t).stage for t in spec.trials()]
     return f"{stages.count('done')}&nbsp;of&nbsp;{len(stages)}"
+
+
+def _timed_sweep_runs() -> str:
+    """How many runs of its driver the timed sweep took (one per session it spanned)."""
+    clock = _timed_clock()
+    return "–" if clock is None else str(len(clock["segments"]))
+
+
+def _timed_trial_min(method: str) -> str:
+    """The range of a method's training times in the timed sweep (on one core, over every
+    session: each trial's trial.json)."""
+    minutes = [_json(f)["train_wall_s"] / 60
+               for f in sorted((TIMED_SWEEP / "runs").glob(f"{method}-s*/trial.json"))]
+    return "–" if not minutes else f"{min(minutes):.1f}–{max(minutes):.1f}"
 
 
 def _train_min(method: str) -> str:
@@ -344,6 +391,13 @@ FIGURES: dict[str, Callable[[], str]] = {
     **{f"sweep_speed_projected_{v}": _bench("sweep_speed", "projected_sweep_min", v,
                                             fmt="{:.0f}") for v in ("baseline", "this")},
     "timed_sweep_min": _timed_sweep_min, "timed_sweep_done": _timed_sweep_done,
+    "timed_sweep_runs": _timed_sweep_runs,
+    **{f"timed_trial_min_{m}": partial(_timed_trial_min, m)
+       for m in registry.paper_methods()},
+    **{f"train_speed_{key}": _bench("train_speed", f"{key}_steps_per_s", fmt="{:,}")
+       for key in ("physics", "raw_env", "train")},
+    "train_speed_ratio": _bench("train_speed", "ratio", fmt="{:.2f}"),
+    "train_speed_physics_ratio": _bench("train_speed", "physics_ratio", fmt="{:.2f}"),
     "env_step_ratio_single": _bench("env_step", "ratio_single", fmt="{:.1f}×"),
     "env_step_ratio_batched": _bench("env_step", "ratio_batched", fmt="{:.1f}×"),
     "env_step_steps_per_s": _bench("env_step", "ours_single_steps_per_s", fmt="{:.0f}"),
