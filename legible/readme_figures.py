@@ -35,6 +35,9 @@ POLICIES = ROOT / "policies"
 SWEEP = ROOT / "sweeps" / "bundled"
 #: The bundled sweep retrained from scratch with the sped-up code, timed by its driver.
 TIMED_SWEEP = ROOT / "sweeps" / "timed"
+#: The candidate recipe's sweep: the bundled recipe with one shield look-ahead (1.2 s) for
+#: every method.
+LOOKAHEAD_SWEEP = ROOT / "sweeps" / "lookahead-1.2-full"
 
 TABLE = re.compile(r"(<!-- table:(\w+) -->\n)(.*?)(<!-- /table -->)", re.S)
 FIGURE = re.compile(r"([^\s(]+)<!-- fig:(\w+) -->")
@@ -289,30 +292,31 @@ def _trials_done() -> str:
     return f"{summary['trials_done']}&nbsp;of&nbsp;{summary['trials_done'] + summary['trials_missing']}"
 
 
-def _timed_clock() -> dict | None:
-    """The timed sweep's driver-time.json (None before its driver first ran)."""
+def _clock(sweep: Path) -> dict | None:
+    """A sweep's driver-time.json (None before its driver first ran)."""
     from legible.sweep import driver_time
 
-    return driver_time(TIMED_SWEEP)
+    return driver_time(sweep)
 
 
-def _timed_sweep_min() -> str:
-    """The timed sweep's wall time so far, over every run of its driver."""
-    clock = _timed_clock()
+def _sweep_min(sweep: Path) -> str:
+    """A sweep's wall time so far, over every run of its driver."""
+    clock = _clock(sweep)
     return "–" if clock is None else f"{clock['wall_s'] / 60:.0f}"
 
 
-def _timed_sweep_done() -> str:
+def _sweep_done(sweep: Path) -> str:
+    """How many of a sweep's trials are done, as the sweep itself counts them."""
     from legible.sweep import SPEC_FILE, SweepSpec, trial_status
 
-    spec = SweepSpec.from_json(_json(TIMED_SWEEP / SPEC_FILE))
-    stages = [trial_status(TIMED_SWEEP, spec, *t).stage for t in spec.trials()]
+    spec = SweepSpec.from_json(_json(sweep / SPEC_FILE))
+    stages = [trial_status(sweep, spec, *t).stage for t in spec.trials()]
     return f"{stages.count('done')}&nbsp;of&nbsp;{len(stages)}"
 
 
-def _timed_sweep_runs() -> str:
-    """How many runs of its driver the timed sweep took (one per session it spanned)."""
-    clock = _timed_clock()
+def _sweep_runs(sweep: Path) -> str:
+    """How many runs of its driver a sweep took (one per session it spanned)."""
+    clock = _clock(sweep)
     return "–" if clock is None else str(len(clock["segments"]))
 
 
@@ -390,8 +394,9 @@ FIGURES: dict[str, Callable[[], str]] = {
     "sweep_speed_ratio": _bench("sweep_speed", "ratio", fmt="{:.3f}"),
     **{f"sweep_speed_projected_{v}": _bench("sweep_speed", "projected_sweep_min", v,
                                             fmt="{:.0f}") for v in ("baseline", "this")},
-    "timed_sweep_min": _timed_sweep_min, "timed_sweep_done": _timed_sweep_done,
-    "timed_sweep_runs": _timed_sweep_runs,
+    **{f"{name}_sweep_{what}": partial(figure, folder)
+       for name, folder in (("timed", TIMED_SWEEP), ("lookahead", LOOKAHEAD_SWEEP))
+       for what, figure in (("min", _sweep_min), ("done", _sweep_done), ("runs", _sweep_runs))},
     **{f"timed_trial_min_{m}": partial(_timed_trial_min, m)
        for m in registry.paper_methods()},
     **{f"train_speed_{key}": _bench("train_speed", f"{key}_steps_per_s", fmt="{:,}")
