@@ -250,11 +250,13 @@ def replicate_table() -> str:
     sweep, the seeds that meet the targets, the spread of the seeds' differences (a legible
     method's from the pooled FastApp seeds, FastApp's from the scripted reach), the IQM
     difference with its interval, and the spread of paths and collisions (summary.json)."""
+    sweeps = {"bundled": SWEEP, "retrained": TIMED_SWEEP}
+    per_seed = {label: _json(sweep / "summary.json")["per_seed"] for label, sweep in sweeps.items()}
     rows = []
     for method in registry.paper_methods():
         legible = method != "fastapp"
-        for label, sweep in (("bundled", SWEEP), ("retrained", TIMED_SWEEP)):
-            seeds = [t for t in _json(sweep / "summary.json")["per_seed"] if t["method"] == method]
+        for label, sweep in sweeps.items():
+            seeds = [t for t in per_seed[label] if t["method"] == method]
             rows.append({
                 "method": registry.display_name(method), "sweep": label,
                 "seeds meeting the targets": f"{sum(t['meets'] for t in seeds)} of {len(seeds)}",
@@ -285,11 +287,6 @@ def _interval(method: str, sweep: Path = SWEEP) -> str:
         return "–"
     r = rows[0]
     return f"{r['iqm_diff']:+.3f}&nbsp;[{r['iqm_low']:+.3f},&nbsp;{r['iqm_high']:+.3f}]"
-
-
-def _trials_done() -> str:
-    summary = _json(SWEEP / "summary.json")
-    return f"{summary['trials_done']}&nbsp;of&nbsp;{summary['trials_done'] + summary['trials_missing']}"
 
 
 def _clock(sweep: Path) -> dict | None:
@@ -414,7 +411,7 @@ FIGURES: dict[str, Callable[[], str]] = {
     "trajdist_train_min": lambda: _train_min("trajdist"),
     "bundled_seeds": _bundled_seeds,
     "policies_mb": _policies_mb,
-    "sweep_trials_done": _trials_done,
+    "sweep_trials_done": partial(_sweep_done, SWEEP),
     "plain_fps": _bench("render", "pipeline_fps", fmt="{:.1f}"),
     "shadow_fps": _bench("render_shadows", "pipeline_fps", fmt="{:.1f}"),
     "shadow_cost": lambda: "{:.1f}×".format(
