@@ -246,11 +246,15 @@ def _span(values: list[float], fmt: str) -> str:
 
 
 def replicate_table() -> str:
-    """The bundled sweep beside its retraining from scratch (sweeps/timed): per method and
-    sweep, the seeds that meet the targets, the spread of the seeds' differences (a legible
-    method's from the pooled FastApp seeds, FastApp's from the scripted reach), the IQM
-    difference with its interval, and the spread of paths and collisions (summary.json)."""
-    sweeps = {"bundled": SWEEP, "retrained": TIMED_SWEEP}
+    """The bundled sweep beside its retraining from scratch (sweeps/timed) and the sweep of
+    the one-look-ahead recipe (sweeps/lookahead-1.2-full, once it has a summary): per method
+    and sweep, the seeds that meet the targets, the spread of the seeds' differences (a
+    legible method's from the pooled FastApp seeds, FastApp's from the scripted reach), the
+    IQM difference with its interval, and the spread of paths and collisions
+    (summary.json)."""
+    sweeps = {label: sweep for label, sweep in (
+        ("bundled", SWEEP), ("retrained", TIMED_SWEEP), ("look-ahead 1.2 s", LOOKAHEAD_SWEEP))
+        if (sweep / "summary.json").exists()}
     per_seed = {label: _json(sweep / "summary.json")["per_seed"] for label, sweep in sweeps.items()}
     rows = []
     for method in registry.paper_methods():
@@ -317,11 +321,11 @@ def _sweep_runs(sweep: Path) -> str:
     return "–" if clock is None else str(len(clock["segments"]))
 
 
-def _timed_trial_min(method: str) -> str:
-    """The range of a method's training times in the timed sweep (on one core, over every
-    session: each trial's trial.json)."""
+def _trial_min(sweep: Path, method: str) -> str:
+    """The range of a method's training times in a sweep (on one core, over every session:
+    each trial's trial.json)."""
     minutes = [_json(f)["train_wall_s"] / 60
-               for f in sorted((TIMED_SWEEP / "runs").glob(f"{method}-s*/trial.json"))]
+               for f in sorted((sweep / "runs").glob(f"{method}-s*/trial.json"))]
     return "–" if not minutes else f"{min(minutes):.1f}–{max(minutes):.1f}"
 
 
@@ -394,7 +398,8 @@ FIGURES: dict[str, Callable[[], str]] = {
     **{f"{name}_sweep_{what}": partial(figure, folder)
        for name, folder in (("timed", TIMED_SWEEP), ("lookahead", LOOKAHEAD_SWEEP))
        for what, figure in (("min", _sweep_min), ("done", _sweep_done), ("runs", _sweep_runs))},
-    **{f"timed_trial_min_{m}": partial(_timed_trial_min, m)
+    **{f"{name}_trial_min_{m}": partial(_trial_min, folder, m)
+       for name, folder in (("timed", TIMED_SWEEP), ("lookahead", LOOKAHEAD_SWEEP))
        for m in registry.paper_methods()},
     **{f"train_speed_{key}": _bench("train_speed", f"{key}_steps_per_s", fmt="{:,}")
        for key in ("physics", "raw_env", "train")},
