@@ -38,6 +38,8 @@ TIMED_SWEEP = ROOT / "sweeps" / "timed"
 #: The candidate recipe's sweep: the bundled recipe with one shield look-ahead (1.2 s) for
 #: every method.
 LOOKAHEAD_SWEEP = ROOT / "sweeps" / "lookahead-1.2-full"
+#: The sweeps whose driver kept their wall time, by the prefix of their README figures.
+CLOCKED_SWEEPS = (("timed", TIMED_SWEEP), ("lookahead", LOOKAHEAD_SWEEP))
 
 TABLE = re.compile(r"(<!-- table:(\w+) -->\n)(.*?)(<!-- /table -->)", re.S)
 FIGURE = re.compile(r"([^\s(]+)<!-- fig:(\w+) -->")
@@ -396,10 +398,10 @@ FIGURES: dict[str, Callable[[], str]] = {
     **{f"sweep_speed_projected_{v}": _bench("sweep_speed", "projected_sweep_min", v,
                                             fmt="{:.0f}") for v in ("baseline", "this")},
     **{f"{name}_sweep_{what}": partial(figure, folder)
-       for name, folder in (("timed", TIMED_SWEEP), ("lookahead", LOOKAHEAD_SWEEP))
+       for name, folder in CLOCKED_SWEEPS
        for what, figure in (("min", _sweep_min), ("done", _sweep_done), ("runs", _sweep_runs))},
     **{f"{name}_trial_min_{m}": partial(_trial_min, folder, m)
-       for name, folder in (("timed", TIMED_SWEEP), ("lookahead", LOOKAHEAD_SWEEP))
+       for name, folder in CLOCKED_SWEEPS
        for m in registry.paper_methods()},
     **{f"train_speed_{key}": _bench("train_speed", f"{key}_steps_per_s", fmt="{:,}")
        for key in ("physics", "raw_env", "train")},
