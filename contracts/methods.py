@@ -85,11 +85,9 @@ _BUILTIN = (
                recipe={"iterations": 4}, paper=True),
     MethodSpec("effdist", "EffDist", "training.rewards:eff_dist_step", omega=30.0,
                recipe={"iterations": 4}, paper=True),
-    # TrajDist trains with the safety shield looking 1.2 s ahead (1 s collided in 2.3 % of
-    # random scenarios) and one iteration more, which its bend needs under it.
+    # TrajDist trains one iteration more, which its bend needs under the 1.2 s shield.
     MethodSpec("trajdist", "TrajDist", "training.rewards:traj_dist_step", omega=30.0,
-               needs_predictions=True, recipe={"iterations": 5, "shield_lookahead": 1.2},
-               paper=True),
+               needs_predictions=True, recipe={"iterations": 5}, paper=True),
     # Dragan & Srinivasa's legible trajectory optimisation (RSS 2013): the field's classic,
     # planned per scenario, not learned; not in the paper, so not in the default set.
     MethodSpec("dragan", "Dragan", source="training.dragan:dragan_source", default=False),

@@ -17,11 +17,15 @@ from contracts.resources import shipped_folder
 BUNDLED = shipped_folder("legible", "policies")
 
 #: The bundled recipe: the `legible train` options every method shares (60 PPO updates per
-#: iteration of Algorithm 1, 32 envs, seed 1 unless a sweep sets another); each method adds
-#: its own (`MethodSpec.recipe`, contracts/methods.py). The bundled runs are the median
-#: seeds of a five-seed sweep of it (policies/bundled-from.json, README "Across training
-#: seeds").
-BUNDLED_RECIPE: dict[str, Any] = {"updates_per_iteration": 60, "envs": 32, "seed": 1}
+#: iteration of Algorithm 1, 32 envs, seed 1 unless a sweep sets another, the safety shield
+#: looking 1.2 s ahead); each method adds its own (`MethodSpec.recipe`,
+#: contracts/methods.py). One look-ahead for all: with 1.0 s for FastApp and EffDist,
+#: EffDist's seeds collided in 1.2-2.4 % of random scenarios against a 2 % bound, and a
+#: shared look-ahead lets a seed's trials share TrajDist's iteration 1 (README "Across
+#: training seeds"). The bundled runs are the median seeds of a five-seed sweep of it
+#: (policies/bundled-from.json).
+BUNDLED_RECIPE: dict[str, Any] = {"updates_per_iteration": 60, "envs": 32, "seed": 1,
+                                  "shield_lookahead": 1.2}
 
 
 def method_recipe(names: tuple[str, ...] | None = None) -> dict[str, dict[str, Any]]:

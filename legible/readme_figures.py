@@ -32,14 +32,15 @@ ROOT = Path(__file__).resolve().parent.parent
 README = ROOT / "README.md"
 RESULTS = ROOT / "results"
 POLICIES = ROOT / "policies"
+#: The bundled recipe's sweep (one 1.2 s shield look-ahead for every method), which the
+#: bundled policies come from.
 SWEEP = ROOT / "sweeps" / "bundled"
-#: The bundled sweep retrained from scratch with the sped-up code, timed by its driver.
+#: The recipe before it (1.0 s for FastApp and EffDist): its first sweep, and that sweep
+#: retrained from scratch with the sped-up code, timed by its driver.
+EARLIER_SWEEP = ROOT / "sweeps" / "lookahead-1.0"
 TIMED_SWEEP = ROOT / "sweeps" / "timed"
-#: The candidate recipe's sweep: the bundled recipe with one shield look-ahead (1.2 s) for
-#: every method.
-LOOKAHEAD_SWEEP = ROOT / "sweeps" / "lookahead-1.2-full"
 #: The sweeps whose driver kept their wall time, by the prefix of their README figures.
-CLOCKED_SWEEPS = (("timed", TIMED_SWEEP), ("lookahead", LOOKAHEAD_SWEEP))
+CLOCKED_SWEEPS = (("timed", TIMED_SWEEP), ("bundled", SWEEP))
 
 TABLE = re.compile(r"(<!-- table:(\w+) -->\n)(.*?)(<!-- /table -->)", re.S)
 FIGURE = re.compile(r"([^\s(]+)<!-- fig:(\w+) -->")
@@ -248,14 +249,14 @@ def _span(values: list[float], fmt: str) -> str:
 
 
 def replicate_table() -> str:
-    """The bundled sweep beside its retraining from scratch (sweeps/timed) and the sweep of
-    the one-look-ahead recipe (sweeps/lookahead-1.2-full, once it has a summary): per method
-    and sweep, the seeds that meet the targets, the spread of the seeds' differences (a
-    legible method's from the pooled FastApp seeds, FastApp's from the scripted reach), the
-    IQM difference with its interval, and the spread of paths and collisions
-    (summary.json)."""
+    """The bundled recipe's sweep beside the earlier recipe's two (its first sweep and its
+    retraining from scratch, sweeps/timed): per method and sweep, the seeds that meet the
+    targets, the spread of the seeds' differences (a legible method's from the pooled
+    FastApp seeds, FastApp's from the scripted reach), the IQM difference with its
+    interval, and the spread of paths and collisions (summary.json)."""
     sweeps = {label: sweep for label, sweep in (
-        ("bundled", SWEEP), ("retrained", TIMED_SWEEP), ("look-ahead 1.2 s", LOOKAHEAD_SWEEP))
+        ("1.0 s", EARLIER_SWEEP), ("1.0 s, retrained", TIMED_SWEEP),
+        ("1.2 s (bundled)", SWEEP))
         if (sweep / "summary.json").exists()}
     per_seed = {label: _json(sweep / "summary.json")["per_seed"] for label, sweep in sweeps.items()}
     rows = []
@@ -336,6 +337,11 @@ def _train_min(method: str) -> str:
     return f"{_json(POLICIES / method / 'trial.json')['train_wall_s'] / 60:.1f}"
 
 
+def _env_steps(method: str) -> str:
+    """The environment steps the bundled run trained on (its last checkpoint's state)."""
+    return f"{_policy_state(method)['env_steps']:,}"
+
+
 def _bundled_seeds() -> str:
     seeds = _json(POLICIES / "bundled-from.json")["seeds"]
     return ",&nbsp;".join(f"{registry.display_name(m)}&nbsp;{s}" for m, s in seeds.items())
@@ -411,11 +417,8 @@ FIGURES: dict[str, Callable[[], str]] = {
     "env_step_ratio_batched": _bench("env_step", "ratio_batched", fmt="{:.1f}×"),
     "env_step_steps_per_s": _bench("env_step", "ours_single_steps_per_s", fmt="{:.0f}"),
     "env_step_fetch_steps_per_s": _bench("env_step", "fetchreach_v4_steps_per_s", fmt="{:.0f}"),
-    "fastapp_env_steps": lambda: f"{_policy_state('fastapp')['env_steps']:,}",
-    "effdist_env_steps": lambda: f"{_policy_state('effdist')['env_steps']:,}",
-    "trajdist_env_steps": lambda: f"{_policy_state('trajdist')['env_steps']:,}",
-    "fastapp_train_min": lambda: _train_min("fastapp"),
-    "trajdist_train_min": lambda: _train_min("trajdist"),
+    **{f"{m}_env_steps": partial(_env_steps, m) for m in registry.paper_methods()},
+    **{f"{m}_train_min": partial(_train_min, m) for m in registry.paper_methods()},
     "bundled_seeds": _bundled_seeds,
     "policies_mb": _policies_mb,
     "sweep_trials_done": partial(_sweep_done, SWEEP),

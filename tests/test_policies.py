@@ -1,6 +1,9 @@
 """The bundled policies (policies/, README "Bundled policies"): they load, are what the demo
 renders, and reach the goal on scenarios they were not trained on. The README's figures are
-1,000-episode `legible evaluate` runs; here 100 fresh episodes per method keep CI short."""
+1,000-episode `legible evaluate` runs; here 300 fresh episodes per method keep CI short and
+the bounds outside the noise: a policy that collides in 2.3 % of episodes (the bundled
+TrajDist, over 3,000) shows 6 or more collisions in 100 about one time in 30, so 100 could
+not tell it from one at 5 %; in 300 the 5 % bound is three standard errors above it."""
 
 import pytest
 
@@ -18,7 +21,7 @@ METHODS = default_methods()
 def test_a_bundled_policy_reaches_the_goal(method):
     policy = TrainedPolicy(BUNDLED / method)
     assert policy.method == method and policy.train_config.base == "scripted"
-    summary, rows = evaluate(policy, policy.config, episodes=100, seed=2024)
+    summary, rows = evaluate(policy, policy.config, episodes=300, seed=2024)
     assert summary["success_rate"] >= 0.9, summary
     assert summary["collision_rate"] <= 0.05, summary
 

@@ -301,13 +301,16 @@ def test_the_schedule_starts_the_longest_trials_and_a_donor_before_its_takers():
 
     spec = SweepSpec(seeds=(1, 2))
     donors = spec.first_iteration_donors()
-    # Every method's iteration 1 is FastApp's; TrajDist's recipe differs in the shield's
-    # look-ahead, so only EffDist takes FastApp's.
-    assert donors == {("effdist", 1): ("fastapp", 1), ("effdist", 2): ("fastapp", 2)}
+    # Every method's iteration 1 is FastApp's and the bundled recipe has one shield
+    # look-ahead, so a seed's three trials share one, trained by the longest (TrajDist's).
+    assert donors == {(m, s): ("trajdist", s) for m in ("fastapp", "effdist") for s in (1, 2)}
     order = spec.schedule()
-    assert order == [("trajdist", 1), ("trajdist", 2), ("fastapp", 1), ("fastapp", 2),
-                     ("effdist", 1), ("effdist", 2)]
-    # One recipe for all: all three share one iteration 1, trained by the first of them.
+    assert order == [("trajdist", 1), ("trajdist", 2), ("fastapp", 1), ("effdist", 1),
+                     ("fastapp", 2), ("effdist", 2)]
+    # A recipe that differs in anything iteration 1 trains with trains its own.
+    apart = SweepSpec(seeds=(1,), method_recipe={"trajdist": {"shield_lookahead": 1.0}})
+    assert apart.first_iteration_donors() == {("effdist", 1): ("fastapp", 1)}
+    # Equal iteration counts: the first in trials() order trains it.
     alike = SweepSpec(seeds=(1,), method_recipe={})
     assert alike.first_iteration_donors() == {("effdist", 1): ("fastapp", 1),
                                               ("trajdist", 1): ("fastapp", 1)}

@@ -11,6 +11,7 @@ import dataclasses
 
 import numpy as np
 import pytest
+from scipy.ndimage import binary_erosion
 
 from legible.policies import BUNDLED, policy_sources
 from training.clips import _frame_qpos, participant_camera, participant_model
@@ -81,9 +82,13 @@ def test_only_the_tool_is_red(far_reach, wrist_over_goal):
             red = tool_red(check._frame(False))
             ids = check._image(check.segment)[..., 0]
             segmented = np.isin(ids, tool)
-            # the rim's pixels, half tool and half what is behind, go either way
+            # the rim's pixels, half tool and half what is behind, go either way: nearly
+            # nothing red outside the tool, and every pixel inside its rim red (a sliver of
+            # tool passing behind the wrist is nearly all rim, so a share of all its pixels
+            # would not do)
             assert (red & ~segmented).sum() <= 0.03 * max(segmented.sum(), 50)
-            assert red.sum() >= 0.9 * segmented.sum() - 8
+            inside = binary_erosion(segmented)
+            assert (red & inside).sum() >= 0.98 * inside.sum()
     check.model.geom_rgba[tool, 3] = 0.0
     check.model.mat_rgba[check.model.geom_matid[tool[0]], 3] = 0.0
     for episode in (far_reach, wrist_over_goal):
