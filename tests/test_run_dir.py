@@ -73,16 +73,24 @@ def test_the_scripted_base_settings_are_in_the_config_and_drive_the_policy(run):
     config.json (so in its digest), an old run without it reads the defaults, and the
     policy's base plans with the run's settings."""
     assert "scripted" in TrainConfig().to_dict()
-    assert "scripted" not in json.loads((run / "config.json").read_text())  # bundled: older
+    written = json.loads((run / "config.json").read_text())
+    assert written["scripted"] == TrainConfig().to_dict()["scripted"]  # the bundled run's
+    assert TrainedPolicy(run).base.config == ScriptedConfig()
+
+    def as_if_trained_with_it() -> None:
+        for state in run.glob("checkpoints/*/state.json"):
+            data = json.loads(state.read_text())
+            state.write_text(json.dumps({**data, "config_digest": run_digest(run)}))
+
+    _edit_config(run, lambda d: d.pop("scripted"))  # a run written before the field
+    as_if_trained_with_it()
     assert TrainedPolicy(run).base.config == ScriptedConfig()
     digest = run_digest(run)
     _edit_config(run, lambda d: d.update(scripted={"aim_offset": 0.03}))
     assert run_digest(run) != digest  # the checkpoints' digest no longer agrees: refused
     with pytest.raises(RunError, match="different config"):
         TrainedPolicy(run)
-    for state in run.glob("checkpoints/*/state.json"):  # as if trained with it
-        data = json.loads(state.read_text())
-        state.write_text(json.dumps({**data, "config_digest": run_digest(run)}))
+    as_if_trained_with_it()
     assert TrainedPolicy(run).base.config == ScriptedConfig(aim_offset=0.03)
 
 
