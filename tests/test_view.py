@@ -88,7 +88,7 @@ def test_only_the_tool_is_red(far_reach, wrist_over_goal):
             # would not do)
             assert (red & ~segmented).sum() <= 0.03 * max(segmented.sum(), 50)
             inside = binary_erosion(segmented)
-            assert (red & inside).sum() >= 0.98 * inside.sum()
+            assert (red & inside).sum() == inside.sum()
     check.model.geom_rgba[tool, 3] = 0.0
     check.model.mat_rgba[check.model.geom_matid[tool[0]], 3] = 0.0
     for episode in (far_reach, wrist_over_goal):
