@@ -106,6 +106,13 @@ class Settings(BaseSettings):
             path.chmod(0o600)
         return self.secret_key
 
+    def simulation_token(self, study_name: str) -> str:
+        """The study's simulation token under this server's key (the bots' channel,
+        app/services/participants.py)."""
+        from app.services.participants import simulation_token
+
+        return simulation_token(self.ensure_secret_key(), study_name)
+
     @property
     def stroke_limits(self):
         from app.services.flow import StrokeLimits

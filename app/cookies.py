@@ -13,6 +13,10 @@ from contracts.languages import SOURCE_LANGUAGE
 #: The dashboard's session, and the login form's double-submit token.
 ADMIN_COOKIE = "legible_admin"
 LOGIN_COOKIE = "legible_login_csrf"
+#: A browser that has logged in to an account before (accounts.device_token): it is spared
+#: the account-wide login throttle. Kept for a year.
+DEVICE_COOKIE = "legible_admin_device"
+DEVICE_COOKIE_S = 365 * 24 * 3600
 #: The language of the study a participant was last in, for the pages of no study's route
 #: (the server's error pages); outside the "legible_" names, which mean "has a session".
 LANGUAGE_COOKIE = "study_language"
@@ -20,9 +24,14 @@ LANGUAGE_COOKIE = "study_language"
 PARTICIPANT_COOKIE_S = 14 * 24 * 3600
 
 
+#: Every participant cookie's name begins so (then the study's name); the dashboard's
+#: cookies too, so readers that want a participant's check the value.
+PARTICIPANT_PREFIX = "legible_"
+
+
 def participant_cookie(study_name: str) -> str:
     """The cookie that holds a participant's session token in one study."""
-    return f"legible_{study_name}"
+    return f"{PARTICIPANT_PREFIX}{study_name}"
 
 
 def set_cookie(request: Request, response: Response, name: str, value: str, *,

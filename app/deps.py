@@ -8,19 +8,22 @@ a 303 See Other (main.py).
 
 from __future__ import annotations
 
+import datetime as dt
 import secrets
 from collections.abc import AsyncIterator, Mapping
 from dataclasses import dataclass
 from typing import Annotated
 
 from fastapi import Depends, HTTPException, Request
-from sqlalchemy import Row, bindparam, select
+from sqlalchemy import Row, bindparam, select, update
 from sqlalchemy.orm import Session, selectinload
 
 from app.cookies import ADMIN_COOKIE, participant_cookie
-from app.models import AdminSession, Participant, SessionItem, Study, StudyClip
+from app.models import AdminSession, Participant, SessionItem, Study, StudyClip, aware, now
 from app.services import accounts
+from app.services.participants import token_of
 from app.services.studies import find_study
+from app.statuses import StudyStatus
 from contracts.languages import N_, SOURCE_LANGUAGE
 from study.protocol import StudyConfig
 
@@ -61,12 +64,24 @@ def get_study(session: Session, name: str) -> Study:
 
 
 def participant_from_cookie(request: Request, session: Session, study: Study) -> Participant | None:
-    token = request.cookies.get(participant_cookie(study.name))
-    if not token:
+    cookie = request.cookies.get(participant_cookie(study.name))
+    if not cookie:
         return None
     return session.scalar(select(Participant).options(selectinload(Participant.items))
-                          .where(Participant.token_hash == accounts.hash_token(token),
+                          .where(Participant.token_hash == accounts.hash_token(token_of(cookie)),
                                  Participant.study_id == study.id))
+
+
+SESSION_OVER = N_("This session is over: the study has closed, or it was begun too long "
+                  "ago. Your answers are saved. If you have questions, contact the "
+                  "researcher.")
+
+
+def session_over(participant: Participant, study: Study, config: StudyConfig) -> bool:
+    """Whether a participant's cookie no longer opens their session: the study is closed,
+    or they agreed longer ago than the study's `session_hours`."""
+    age = now() - aware(participant.created_at)
+    return study.status == StudyStatus.CLOSED or age > dt.timedelta(hours=config.session_hours)
 
 
 def client_address(request: Request) -> str:
@@ -162,6 +177,8 @@ def enrolled(request: Request, session: SessionDep, study: StudyDep,
     end_read(session)
     if participant is None:
         raise Redirect(f"/s/{study.name}")
+    if session_over(participant, study, config):
+        raise HTTPException(410, SESSION_OVER)
     request.state.pilot = participant.pilot  # every page of a pilot session says so
     return CurrentParticipant(study, config, participant)
 
@@ -229,13 +246,29 @@ LongCsrfDep = Annotated[AdminSession, Depends(require_csrf_long)]
 #: statement per request cost more than running it, and plain rows cost less than entities.
 _VIEW_OF_KEY = (
     select(SessionItem.id, SessionItem.kind, SessionItem.status, SessionItem.participant_id,
-           SessionItem.started_at, SessionItem.completed_at, StudyClip.clip_set, StudyClip.file,
+           SessionItem.started_at, SessionItem.completed_at, SessionItem.video_at,
+           SessionItem.playing_at,
+           StudyClip.clip_set, StudyClip.file, StudyClip.clip_id,
            StudyClip.width, StudyClip.height, StudyClip.goals_px, StudyClip.video_s,
-           Participant.token_hash, Study.name.label("study"), Study.config.label("config"))
+           Participant.token_hash, Participant.simulated, Participant.created_at,
+           Study.name.label("study"), Study.status.label("study_status"),
+           Study.config.label("config"))
     .join(Participant, Participant.id == SessionItem.participant_id)
     .join(Study, Study.id == Participant.study_id)
     .outerjoin(StudyClip, StudyClip.id == SessionItem.study_clip_id)
     .where(SessionItem.key == bindparam("key")))
+#: The stroke writer's lock on the participant of a view key: it marks them seen, and an
+#: UPDATE holds the row's lock until the transaction ends (PostgreSQL; SQLite's write
+#: transactions hold the whole database). Every change of a participant's views is made
+#: under that lock (app/services/flow.py `locked`), so a completion committed meanwhile is
+#: waited for and seen by the look-up that follows. (Locking the view's row instead took
+#: the two locks in the opposite order to a completion's, and they deadlocked; a SELECT
+#: ... FOR UPDATE beside the touch the stroke path makes anyway cost 10-15 % of
+#: PostgreSQL's stroke rate, benchmarks/server_load.py.)
+_TOUCH_PARTICIPANT_OF_KEY = (
+    update(Participant).where(Participant.id == select(SessionItem.participant_id).where(
+        SessionItem.key == bindparam("key")).scalar_subquery())
+    .values(last_seen_at=bindparam("seen")))
 
 #: One answer for a key that does not exist and for someone else's: which of the two it is
 #: would tell a guesser that a key is real.
@@ -243,19 +276,28 @@ UNKNOWN_VIEW = "unknown view"
 
 
 def _holds(cookies: Mapping[str, str], study: str, token_hash: str) -> bool:
-    token = cookies.get(participant_cookie(study))
-    return token is not None and tokens_match(accounts.hash_token(token), token_hash)
+    cookie = cookies.get(participant_cookie(study))
+    return cookie is not None and tokens_match(accounts.hash_token(token_of(cookie)), token_hash)
 
 
-def view_of_cookie(cookies: Mapping[str, str], session: Session, key: str) -> Row:
-    """A view key's item and clip (`id, kind, status, participant_id, started_at,
-    completed_at, clip_set,
-    file, width, height, goals_px, video_s, config`), checked against the request's cookies
-    in one query. It takes the cookies, not the request, because the stroke path runs it on
-    app.writer's thread."""
-    view = session.connection().execute(_VIEW_OF_KEY, {"key": key}).first()
+def view_of_cookie(cookies: Mapping[str, str], session: Session, key: str,
+                   lock: bool = False) -> Row:
+    """A view key's item, clip and participant (`id, kind, status, participant_id,
+    started_at, completed_at, video_at, playing_at, clip_set, file, clip_id, width, height, goals_px,
+    video_s, simulated, config`), checked against the request's cookies in one query;
+    `lock`: the participant marked seen and their row locked for the transaction first
+    (the caller's savepoint undoes the mark where the cookie is not theirs). It takes the
+    cookies, not the request, because the stroke path runs it on app.writer's thread."""
+    connection = session.connection()
+    if lock:
+        connection.execute(_TOUCH_PARTICIPANT_OF_KEY, {"key": key, "seen": now()})
+    view = connection.execute(_VIEW_OF_KEY, {"key": key}).first()
     if view is None or not _holds(cookies, view.study, view.token_hash):
         raise HTTPException(404, UNKNOWN_VIEW)
+    hours = view.config.get("session_hours", StudyConfig.model_fields["session_hours"].default)
+    if view.study_status == StudyStatus.CLOSED or \
+            now() - aware(view.created_at) > dt.timedelta(hours=hours):
+        raise HTTPException(410, SESSION_OVER)
     return view
 
 
@@ -269,4 +311,6 @@ def participant_of_item(request: Request, session: Session, key: str) -> tuple[P
     study = session.get_one(Study, participant.study_id)
     if not _holds(request.cookies, study.name, participant.token_hash):
         raise HTTPException(404, UNKNOWN_VIEW)
+    if session_over(participant, study, study.definition):
+        raise HTTPException(410, SESSION_OVER)
     return participant, item

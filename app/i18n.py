@@ -69,7 +69,9 @@ def request_translator(request: Request) -> Translator:
     if request.url.path.startswith("/admin"):
         return translator(SOURCE_LANGUAGE)
     language = getattr(request.state, "language", None) or request.cookies.get(LANGUAGE_COOKIE)
-    return translator(language or SOURCE_LANGUAGE)
+    # Only a language with a catalog reaches the cache: the cookie is the client's to
+    # write, and every new value of it would otherwise be kept for good.
+    return translator(language if language in languages() else SOURCE_LANGUAGE)
 
 
 def template_context(request: Request) -> dict:

@@ -14,6 +14,9 @@ from collections import deque
 from starlette.exceptions import HTTPException
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
+from app.cookies import PARTICIPANT_PREFIX
+from app.services.participants import issued
+
 
 def _is_stroke(path: str) -> bool:
     return path.startswith("/api/views/") and path.endswith("/strokes")
@@ -79,16 +82,35 @@ class _ClientGate:
         self.waiting: deque[asyncio.Future[None]] = deque()
 
 
+def _participant_of(scope: Scope, secret: str | None) -> str | None:
+    """The salt of a participant cookie that the server issued (app/services/participants.py
+    `issued`: checked by the key alone, no database query), or None. A made-up cookie is
+    not one: it cannot buy its sender a gate of its own."""
+    if secret is None:
+        return None
+    for name, value in scope["headers"]:
+        if name != b"cookie":
+            continue
+        for part in value.decode("latin-1").split(";"):
+            key, _, cookie = part.strip().partition("=")
+            if key.startswith(PARTICIPANT_PREFIX) and issued(secret, cookie.strip('"')):
+                return cookie.partition(".")[0]
+    return None
+
+
 class ConcurrencyLimit:
     """Caps on requests in flight, as ASGI middleware, so that one client's burst cannot
     stall everyone else (a study opening on a recruitment platform gets hundreds of
     requests at once; a script can send them from one address).
 
-    - Per client address (the connection's, or the trusted proxy's forwarded one that
-      uvicorn puts in the scope) and per kind (videos, which are held while playback
+    - Per participant where the request carries a participant cookie the server issued,
+      else per client address (the connection's, or the trusted proxy's forwarded one that
+      uvicorn puts in the scope), and per kind (videos, which are held while playback
       catches up, apart from everything else): `per_client` in the app at once, `queue`
       more waiting in order, and beyond that an immediate 429 with Retry-After. The
-      client's excess waits on its own queue, not in front of other clients.
+      client's excess waits on its own queue, not in front of other clients: people
+      behind one campus router each have their own, and a script's burst from their
+      address is not theirs.
     - Per process, for the requests that use the database (`app.state.db_slots`, also taken
       by the video route around its look-up, not while it waits for playback): at most
       `in_flight` at once, fewer than both the thread pool's threads and the connection
@@ -98,8 +120,10 @@ class ConcurrencyLimit:
 
     def __init__(self, app: ASGIApp, slots: asyncio.Semaphore | None, per_client: int,
                  queue: int, videos_per_client: int,
-                 headers: dict[str, str] | None = None) -> None:
+                 headers: dict[str, str] | None = None, secret: str | None = None) -> None:
         self.app = app
+        #: The server's key, to tell an issued participant cookie (None: by address only).
+        self.secret = secret
         #: Headers every response carries (the app's security headers), on the 429 too.
         self.headers = [(k.lower().encode(), v.encode()) for k, v in (headers or {}).items()]
         self.slots = slots
@@ -111,8 +135,10 @@ class ConcurrencyLimit:
             await self.app(scope, receive, send)
             return
         video = _is_video(scope["path"])
+        participant = _participant_of(scope, self.secret)
         client = scope.get("client")
-        key = (client[0] if client else "unknown", video)
+        key = (f"participant:{participant}" if participant is not None
+               else client[0] if client else "unknown", video)
         limit = self.videos if video else self.per_client
         gate = self.gates.setdefault(key, _ClientGate())
         if gate.active >= limit:

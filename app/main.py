@@ -19,6 +19,7 @@ from fastapi.responses import JSONResponse, RedirectResponse
 from fastapi.staticfiles import StaticFiles
 from fastapi.templating import Jinja2Templates
 from jinja2 import Environment, FileSystemLoader
+from sqlalchemy.exc import IntegrityError
 from starlette.exceptions import HTTPException
 
 from app.config import Settings, get_settings
@@ -147,6 +148,14 @@ def create_app(settings: Settings | None = None, check_schema: bool = True) -> F
         response.headers.update(exc.headers or {})
         return response
 
+    @app.exception_handler(IntegrityError)
+    async def lost_race(request: Request, exc: IntegrityError):
+        """Two requests that stored the same thing at once (the flow locks a participant's
+        row, so this is the last line, not the rule): the first one's answer stands."""
+        return error_page(request, 409, N_("This was saved already, by another request at "
+                                           "the same moment. Your answers so far are saved; "
+                                           "please reload the page."))
+
     @app.exception_handler(RequestValidationError)
     async def invalid(request: Request, exc: RequestValidationError):
         problems = "; ".join(f"{'.'.join(str(p) for p in e['loc'][1:]) or 'request'}: {e['msg']}"
@@ -160,5 +169,5 @@ def create_app(settings: Settings | None = None, check_schema: bool = True) -> F
                        per_client=settings.client_max_requests,
                        queue=settings.client_max_queued,
                        videos_per_client=settings.client_max_videos,
-                       headers=SECURITY_HEADERS)
+                       headers=SECURITY_HEADERS, secret=settings.ensure_secret_key())
     return app

@@ -96,6 +96,17 @@ class Participant(Base):
     #: when the questionnaire holding the deciding check is stored.
     failed_attention: Mapped[bool] = mapped_column(Boolean, default=False,
                                                    server_default=sa_false())
+    #: A bot of `legible simulate` (it enrolled with the study's simulation token,
+    #: app/services/simulation.py): its clock is its own (it runs faster than the videos
+    #: play), so its times are taken as claimed; exported and analysed like anyone's.
+    simulated: Mapped[bool] = mapped_column(Boolean, default=False, server_default=sa_false())
+    #: Enrolled with a recruitment ID that an earlier session of the study holds, without
+    #: that session's secret (StudyConfig.secret_params): a session of its own, never the
+    #: earlier one, and its outcome says so (no second payment for one ID).
+    duplicate_id: Mapped[bool] = mapped_column(Boolean, default=False,
+                                               server_default=sa_false())
+    #: Why the session ended before its end (SessionEnd), or None.
+    ended: Mapped[str | None] = mapped_column(String(16), nullable=True)
     created_at: Mapped[dt.datetime] = mapped_column(DateTime(timezone=True), default=now)
     last_seen_at: Mapped[dt.datetime] = mapped_column(DateTime(timezone=True), default=now)
     completed_at: Mapped[dt.datetime | None] = mapped_column(DateTime(timezone=True), nullable=True)
@@ -125,6 +136,15 @@ class SessionItem(Base):
     #: Completed sooner after its page was served than the clip runs (StudyConfig
     #: `fast_completion` = "flag" keeps such a view; "refuse" does not let it complete).
     too_fast: Mapped[bool] = mapped_column(Boolean, default=False, server_default=sa_false())
+    #: When the server got the first request for the video of this showing.
+    video_at: Mapped[dt.datetime | None] = mapped_column(DateTime(timezone=True), nullable=True)
+    #: When the page said the video began to play, held within the study's
+    #: `clock_startup_s` after `video_at`: the clock every stroke's video time and the
+    #: completion are checked against (flow.clock_start, flow.clock_check).
+    playing_at: Mapped[dt.datetime | None] = mapped_column(DateTime(timezone=True),
+                                                           nullable=True)
+    #: How often the view was shown again from the start after a reload cut it off.
+    replays: Mapped[int] = mapped_column(Integer, default=0, server_default="0")
     participant: Mapped[Participant] = relationship(back_populates="items")
     clip: Mapped[StudyClip | None] = relationship()
 
@@ -148,6 +168,13 @@ class Stroke(Base):
     client_goal: Mapped[int | None] = mapped_column(Integer, nullable=True)
     client_time: Mapped[str | None] = mapped_column(String(40), nullable=True)
     server_time: Mapped[dt.datetime] = mapped_column(DateTime(timezone=True), default=now)
+    #: What the server's clock says of the stroke's claimed times at its arrival
+    #: (flow.clock_check: None when they fit, else the reason, ClockFlag); a flagged stroke
+    #: is kept, and its view is left out of the analysis.
+    clock: Mapped[str | None] = mapped_column(String(16), nullable=True)
+    #: Seconds by which the stroke's last video time trails the video's playing time by the
+    #: server's clock at arrival (None: the video was never requested).
+    server_lag_s: Mapped[float | None] = mapped_column(Float, nullable=True)
 
 
 class LikertAnswer(Base):

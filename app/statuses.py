@@ -21,9 +21,17 @@ class ParticipantStatus(StrEnum):
     COMPLETED = "completed"
 
 
+class SessionEnd(StrEnum):
+    """Why a session ended before its last item (Participant.ended)."""
+
+    #: Reloads cut its videos off more often than the study allows (max_interruptions).
+    INTERRUPTED = "interrupted"
+
+
 class ItemStatus(StrEnum):
-    """Views: pending → started → completed (or interrupted by a reload); Likert blocks:
-    pending → completed."""
+    """Views: pending → started → completed (a reload shows a started view again from the
+    start; `interrupted`: a session that ended on it, or cut off by a reload under an
+    earlier version, which moved on); Likert blocks: pending → completed."""
 
     PENDING = "pending"
     STARTED = "started"

@@ -26,9 +26,21 @@ from collections.abc import Callable
 from concurrent.futures import Future
 from typing import Generic, TypeVar
 
+from sqlalchemy.exc import DBAPIError
 from sqlalchemy.orm import Session, sessionmaker
 
 T = TypeVar("T")
+
+
+#: How often a batch that lost a deadlock runs again before its jobs get the error.
+RETRIES = 3
+
+
+def _lost_a_race(exc: BaseException | None) -> bool:
+    """A deadlock or serialization failure (PostgreSQL's SQLSTATE 40P01 / 40001): the
+    transaction was aborted to break a cycle of waits, and running it again succeeds."""
+    code = getattr(getattr(exc, "orig", None), "sqlstate", None)
+    return isinstance(exc, DBAPIError) and code in ("40P01", "40001")
 
 
 class _Job(Generic[T]):
@@ -79,6 +91,26 @@ class BatchWriter:
                 self._thread.join()
                 self._thread = None
 
+    def _run(self, batch: list[_Job]) -> list[tuple[object, BaseException | None]]:
+        """Each job in its own SAVEPOINT of one transaction, then the commit."""
+        outcomes: list[tuple[object, BaseException | None]] = []
+        try:
+            with self._sessions() as session:
+                for job in batch:
+                    try:
+                        with session.begin_nested():
+                            result = job.work(session)
+                    except Exception as exc:  # this job's refusal; the batch goes on
+                        if _lost_a_race(exc):
+                            raise  # the transaction is aborted: the batch runs again
+                        outcomes.append((None, exc))
+                    else:
+                        outcomes.append((result, None))
+                session.commit()
+        except Exception as exc:  # the commit failed: nothing of the batch is stored
+            outcomes = [(None, exc)] * len(batch)
+        return outcomes
+
     def _loop(self) -> None:
         while True:
             job = self._queue.get()
@@ -102,22 +134,15 @@ class BatchWriter:
     def _commit(self, batch: list[_Job]) -> None:
         """Run and commit one batch, then settle each job's future once. A job whose request
         was dropped meanwhile (its future cancelled) is still stored: the browser had no
-        answer, so it retries, and the retry finds the stroke stored."""
+        answer, so it retries, and the retry finds the stroke stored. A batch that lost a
+        deadlock (PostgreSQL aborts one of two transactions that wait for each other's row
+        locks: two workers' batches holding strokes of the same participants) runs again,
+        up to `RETRIES` times, rather than answering its strokes with errors."""
         waiting = [job.future.set_running_or_notify_cancel() for job in batch]
-        outcomes: list[tuple[object, BaseException | None]] = []
-        try:
-            with self._sessions() as session:
-                for job in batch:
-                    try:
-                        with session.begin_nested():
-                            result = job.work(session)
-                    except Exception as exc:  # this job's refusal; the batch goes on
-                        outcomes.append((None, exc))
-                    else:
-                        outcomes.append((result, None))
-                session.commit()
-        except Exception as exc:  # the commit failed: nothing of the batch is stored
-            outcomes = [(None, exc)] * len(batch)
+        for attempt in range(RETRIES + 1):
+            outcomes = self._run(batch)
+            if attempt == RETRIES or not any(_lost_a_race(e) for _, e in outcomes):
+                break
         for job, wanted, (result, error) in zip(batch, waiting, outcomes):
             if not wanted:
                 continue

@@ -11,7 +11,7 @@ RESPONSE_COLUMNS = [
 #: The video's size on screen at each stroke; exports before it was recorded lack them.
 STROKE_DISPLAY_COLUMNS = ["display_w_px", "display_h_px"]
 STROKE_COLUMNS = ["participant", "clip", "view", "stroke", "start_s", "end_s", "goal", "n_points",
-                  *STROKE_DISPLAY_COLUMNS, "server_lag_s"]
+                  *STROKE_DISPLAY_COLUMNS, "server_lag_s", "clock"]
 LIKERT_COLUMNS = ["participant", "method", "item", "scale", "value"]
 #: One row per stroke point: a guess can be re-resolved by anyone from these.
 POINT_COLUMNS = ["participant", "clip", "view", "stroke", "point", "x_px", "y_px",
@@ -20,7 +20,7 @@ POINT_COLUMNS = ["participant", "clip", "view", "stroke", "point", "x_px", "y_px
 PARTICIPANT_COLUMNS = [
     "participant", "latin_square_row", "status", "outcome", "started_at", "ended_at",
     "session_s",
-    "views_completed", "views_interrupted", "views_too_fast",
+    "views_completed", "views_interrupted", "views_too_fast", "views_replayed", "simulated",
     "age_band", "gender", "familiarity", "prior_studies", "screen", "viewport", "pointer",
     "video_display",
 ]
@@ -63,7 +63,8 @@ CODEBOOK = {
         "method": "planner that produced the clip (fastapp, effdist, trajdist, ...)",
         "category": "same_side, different_side or middle (scenario category)",
         "clip": "clip id in the clip set's manifest",
-        "view_status": "completed or interrupted (a reload cut the view off)",
+        "view_status": "completed, or interrupted (the session ended on it, or a reload cut "
+                       "it off and moved on, as sessions of earlier versions did)",
         "duration_s": "D: seconds from motion start to arrival (motion time: 0 = the robot "
                       "starts moving)",
         "first_stroke_s": "start of the first stroke, seconds of motion time",
@@ -77,9 +78,13 @@ CODEBOOK = {
         "effective": "true for a completed view with a correct final guess",
         "exclusion_reason": "why a response is not effective: failed_attention (the participant "
                             "failed the study's attention checks by its attention_rule; their "
-                            "Likert answers are left out too), interrupted, backdated (a "
-                            "stroke claimed a video time the server's clock rules out, see "
-                            "server_lag_s), no_guess, incorrect",
+                            "Likert answers are left out too), interrupted, unwatched "
+                            "(completed sooner after its video's first request than the clip "
+                            "runs, fast_completion = flag), replayed (a reload cut the clip "
+                            "off and it was shown again: the guess saw part of it twice), "
+                            "backdated (a stroke's claimed times do not fit the server's "
+                            "clock, see strokes' clock), no_guess, incorrect. A block whose "
+                            "clip was interrupted or unwatched leaves its Likert answers out",
     },
     "strokes": {
         "participant": "pseudonymous participant code",
@@ -95,10 +100,15 @@ CODEBOOK = {
         "display_w_px": "width of the video on the participant's screen as they drew, CSS px "
                         "(blank for strokes stored before it was recorded)",
         "display_h_px": "height of the video on the participant's screen as they drew, CSS px",
-        "server_lag_s": "seconds by which the stroke's claimed video time (its last point's) is "
-                        "behind the server's clock since the view's page was served (page "
-                        "load and the trip included); over the study's clock_tolerance_s the "
-                        "view is backdated",
+        "server_lag_s": "seconds by which the stroke's claimed video time (its last point's) "
+                        "trails where the video was by the server's clock when the stroke "
+                        "arrived (since the first request of its video; the trip included; "
+                        "blank: no video request before it, or a simulated participant)",
+        "clock": "what the server's clock says of the stroke's times (blank: they fit): "
+                 "unplayed (before any of the video was served), backdated (its last video "
+                 "time trails the video by more than the study's clock_tolerance_s), ahead "
+                 "(a time the video had not reached), span (its video-time span differs "
+                 "from its wall-clock span); its view is then backdated",
     },
     "likert": {
         "participant": "pseudonymous participant code",
@@ -128,14 +138,19 @@ CODEBOOK = {
                             "blank until the first study clip",
         "status": "consented, in_progress or completed",
         "outcome": "completed, failed_attention (finished, but failed the study's attention "
-                   "checks by its attention_rule), in_progress, or dropped (idle past the "
-                   "study's dropout_minutes)",
+                   "checks by its attention_rule), in_progress, dropped (idle past the "
+                   "study's dropout_minutes), interrupted (reloads cut clips off more often "
+                   "than the study's max_interruptions) or duplicate_id (a second session "
+                   "under a recruitment ID, begun without the first one's secret_params)",
         "started_at": "consent time, ISO 8601 UTC (server clock)",
         "ended_at": "completion time, ISO 8601 UTC (server clock; blank: not finished)",
         "session_s": "ended_at minus started_at, seconds (server clock; blank: not finished)",
         "views_completed": "study clips completed",
-        "views_interrupted": "study clips cut off by a reload",
+        "views_interrupted": "study clips the session ended on (or, in earlier versions, "
+                             "that a reload cut off)",
         "views_too_fast": "study clips completed sooner than they run (fast_completion = flag)",
+        "views_replayed": "study clips shown again from the start after a reload",
+        "simulated": "true for a bot of `legible simulate` (its clock is its own)",
         "age_band": "demographics: age band",
         "gender": "demographics: gender",
         "familiarity": "demographics: familiarity with robots, 1-5",

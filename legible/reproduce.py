@@ -340,6 +340,7 @@ class Reproduction:
     def bots(self) -> None:
         import asyncio
 
+        from app.config import Settings
         from study.bots import SimulationError, simulate
 
         todo = [o for o in self.observers if not (self.out / "bots" / f"{o}.json").exists()]
@@ -347,6 +348,7 @@ class Reproduction:
             return
         (self.out / "bots").mkdir(exist_ok=True)
         with self.server() as url:
+            settings = Settings(data_dir=self.out / "server")  # the server's key, once started
             for observer in todo:
                 cfg = self._bots_of(self.observers[observer])
                 with tqdm(total=self.config.participants, unit="bot", desc=f"{observer} bots",
@@ -354,9 +356,11 @@ class Reproduction:
                     try:
                         # one bot at a time: the sessions are planned in the same order on
                         # every run, whatever the machine's speed
-                        results = asyncio.run(simulate(url, self.study_name(observer),
-                                                       self.config.participants, self.clips,
-                                                       cfg, concurrency=1, prefix=observer,
+                        name = self.study_name(observer)
+                        results = asyncio.run(simulate(url, name, self.config.participants,
+                                                       self.clips, cfg,
+                                                       settings.simulation_token(name),
+                                                       concurrency=1, prefix=observer,
                                                        progress=bar))
                     except SimulationError as exc:
                         raise ReproduceError(str(exc)) from exc

@@ -31,7 +31,13 @@
     video.play().then(() => { started = true; }).catch(() => { tap.hidden = false; });
   }
   tap.addEventListener("click", start);
-  video.addEventListener("playing", () => { started = true; tap.hidden = true; });
+  // The server's clock of this view starts when the video plays (a browser buffers a few
+  // seconds first): told once, through the outbox, so it arrives before any stroke.
+  let told = false;
+  video.addEventListener("playing", () => {
+    started = true; tap.hidden = true;
+    if (!told) { told = true; Outbox.push("/api/views/" + data.key + "/playing", {}); }
+  });
   video.addEventListener("timeupdate", () => { if (!video.seeking) lastTime = video.currentTime; });
   video.addEventListener("pause", () => { if (!video.ended) video.play().catch(() => { tap.hidden = false; }); });
   video.addEventListener("seeking", () => { if (Math.abs(video.currentTime - lastTime) > 0.3) video.currentTime = lastTime; });

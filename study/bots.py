@@ -3,9 +3,12 @@
 A bot does what a person's browser does (welcome → consent with a recruitment ID →
 demographics → every step → end page): it fetches each clip's video from its opaque URL,
 "watches" it with a machine observer, and draws a circle around the goal the observer names,
-at the video times the observer chooses, then answers the Likert items. The server reveals
-nothing about a clip, so a bot recognises the video it was served by its content (a hash
-against the clip folder it was given), as a person recognises what they see.
+at the video times the observer chooses, then answers the Likert items. The server's
+answers tell nothing about a clip before it has played, so a bot learns which clip a view
+plays through a channel only a simulation has: it enrols with the study's simulation token
+(which the server's key derives, app/services/participants.py), and with it asks the
+server for the view's clip id. Its session is then marked simulated: a bot is faster than
+the video, so its clock is taken as its own.
 
 For piloting a study end to end, and as a load generator: bots run concurrently on one
 asyncio loop; `realtime` makes each wait out the clip's running time as a person would.
@@ -32,7 +35,7 @@ from study.analysis.measures import Stroke, correct_time, time_ratio
 from study.analysis.observers import guess_strokes, load_predictor
 from study.analysis.person import CIRCLE_S, aimed_circle, person_guesses
 from study.config import BotConfig
-from study.protocol import resolve_guess
+from study.protocol import SIMULATION_HEADER, resolve_guess
 
 
 class _JsonScripts(HTMLParser):
@@ -128,37 +131,24 @@ def likert_answers(block: list[Seen], rng: np.random.Generator, scales: list[str
             for item, scale in enumerate(scales, start=1)}
 
 
-#: Bytes of a video a bot recognises it by: its head, which the server serves at once (the
-#: MP4 index, with every frame's size, and the first frame, which shows the scene), as a
-#: person recognises the scene at the first frame. The server streams the rest no faster
-#: than it plays (app/services/streaming.py), so a bot never holds more than a person.
-HEAD_BYTES = 16_384
-
-
 class ClipLibrary:
-    """Every clip under a clips folder, found by the first bytes of its video file: the
-    server hands out the file's index and first frame at once (the index lists every
-    frame's size, so no two clips begin alike), and the rest no faster than it plays."""
+    """Every clip under a clips folder, by its id: the server names the clip of a
+    simulated participant's view (`GET /api/views/{key}/clip`)."""
 
     def __init__(self, root: Path):
         self.tracks: dict[str, ClipTrack] = {}
-        self.heads: dict[str, bytes] = {}
-        for folder, manifest in manifests_under(root):
+        for _folder, manifest in manifests_under(root):
             for clip in manifest.clips:
                 self.tracks[clip.id] = track(clip)
-                with open(folder / clip.file, "rb") as f:
-                    self.heads[clip.id] = f.read(HEAD_BYTES)
-        if not self.heads:
+        if not self.tracks:
             raise SimulationError(f"no clip sets under {root}")
 
-    def identify(self, head: bytes) -> ClipTrack:
-        """The clip whose file begins with these bytes (as many as the bot was given)."""
-        n = min(len(head), HEAD_BYTES)
-        found = {cid for cid, h in self.heads.items() if n and h[:n] == head[:n]}
-        # The same video can sit in two clip sets (a practice set copied): one clip is enough.
-        if not found:
-            raise SimulationError("the server played a video that is not in the clips folder")
-        return self.tracks[sorted(found)[0]]
+    def identify(self, clip_id: str) -> ClipTrack:
+        """The clip the server named."""
+        if clip_id not in self.tracks:
+            raise SimulationError(f"the server played clip {clip_id}, which is not in the "
+                                  "clips folder")
+        return self.tracks[clip_id]
 
 
 @dataclass
@@ -186,16 +176,20 @@ async def run_bot(client: httpx.AsyncClient, study: str, bot: _Bot, library: Cli
     coming back does), so a rerun of the same bots finishes what an interrupted run left."""
     began = time.perf_counter()
     name = bot.name
-    r = await client.get(f"/s/{study}", params={"PROLIFIC_PID": name})
+    # SESSION_ID: the bot's own secret (the study's secret_params), so that a rerun resumes
+    # its session by its link, as a returning person's platform link does
+    link = {"PROLIFIC_PID": name, "SESSION_ID": f"{name}-session"}
+    r = await client.get(f"/s/{study}", params=link)
     if page_of(r)["page"] == "welcome":
         r = await client.post(f"/s/{study}/consent",
-                              data={"decision": "agree", "PROLIFIC_PID": name})
+                              data={"decision": "agree", **link,
+                                    "simulation": client.headers[SIMULATION_HEADER]})
         _expect(r, "demographics", name, "consent")
         r = await client.post(f"/s/{study}/demographics", data={
             "age_band": "25-34", "gender": "prefer not to say",
             "familiarity": str(int(bot.rng.integers(1, 6))), "prior_studies": "no"})
         r = await client.get(f"/s/{study}/step")
-    elif r.status_code != 200 or page_of(r)["page"] not in ("clip", "likert", "end"):
+    elif r.status_code != 200 or page_of(r)["page"] not in ("clip", "replay", "likert", "end"):
         _expect(r, "welcome", name, "welcome")
     views = strokes = 0
     block: list[Seen] = []
@@ -219,6 +213,9 @@ async def run_bot(client: httpx.AsyncClient, study: str, bot: _Bot, library: Cli
             if not page["practice"]:
                 block.append(seen)
             r = await client.get(view["next"])
+        elif page["page"] == "replay":  # a rerun resuming a view it had begun
+            r = await client.post(f"/s/{study}/replay",
+                                  data={"key": page["key"], "showing": page["showing"]})
         elif page["page"] == "likert":
             answers = likert_answers(block, bot.rng, page["scales"], page["points"])
             answers |= attention_answers(page.get("attention", []), bot, page["points"])
@@ -258,11 +255,16 @@ def _guesses(track: ClipTrack, bot: _Bot, config: BotConfig, predictor) -> list[
 
 async def _watch(client, view: dict, library: ClipLibrary, bot: _Bot, config: BotConfig,
                  predictor) -> tuple[int, Seen]:
-    """Fetch and recognise the video, then draw the observer's guesses on it."""
-    video = await client.get(view["video"], headers={"Range": f"bytes=0-{HEAD_BYTES - 1}"})
+    """Fetch the video's head (as a player does: it starts the view's clock) and learn its
+    clip, then draw the observer's guesses on it."""
+    video = await client.get(view["video"], headers={"Range": "bytes=0-1023"})
     if video.status_code not in (200, 206):
         raise SimulationError(f"the video did not come ({video.status_code}): {video.text[:200]}")
-    track = library.identify(video.content)
+    named = await client.get(f"/api/views/{view['key']}/clip")
+    if named.status_code != 200:
+        raise SimulationError(f"the server did not name the clip ({named.status_code}); is "
+                              "the simulation token the study's?")
+    track = library.identify(named.json()["clip"])
     guesses = _guesses(track, bot, config, predictor)
     clock = time.perf_counter()
     resolved: list[Stroke] = []
@@ -299,8 +301,10 @@ def _expect(r: httpx.Response, kind: str, bot: str, page: str) -> None:
 
 
 async def simulate(url: str, study: str, participants: int, clips: Path, config: BotConfig,
-                   concurrency: int = 20, prefix: str = "bot", progress=None) -> list[BotResult]:
-    """Run `participants` bots against a live server; each has its own cookie jar."""
+                   token: str, concurrency: int = 20, prefix: str = "bot",
+                   progress=None) -> list[BotResult]:
+    """Run `participants` bots against a live server; each has its own cookie jar. `token`:
+    the study's simulation token (app/services/participants.py simulation_token)."""
     library = ClipLibrary(clips)
     predictor = (load_predictor(config.observer_config.predictor)
                  if "seq2seq" in config.observers else None)
@@ -308,8 +312,8 @@ async def simulate(url: str, study: str, participants: int, clips: Path, config:
 
     async def one(k: int) -> BotResult:
         async with gate:
-            async with httpx.AsyncClient(base_url=url, follow_redirects=True,
-                                         timeout=60.0) as client:
+            async with httpx.AsyncClient(base_url=url, follow_redirects=True, timeout=60.0,
+                                         headers={SIMULATION_HEADER: token}) as client:
                 name = f"{prefix}-{k:04d}"
                 result = await run_bot(client, study, make_bot(name, k, config), library,
                                        config, predictor)

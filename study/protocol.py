@@ -36,6 +36,9 @@ class ItemKind(StrEnum):
 
 #: The kinds of step that play a video and take strokes.
 VIEW_KINDS = (ItemKind.PRACTICE, ItemKind.CLIP)
+#: The header in which `legible simulate`'s bots send the study's simulation token (the
+#: server's app/routes/api.py reads it; app/services/participants.py derives the token).
+SIMULATION_HEADER = "X-Legible-Simulation"
 
 TABLE_I = (
     N_("The robot motion clearly conveys its target to me."),
@@ -152,6 +155,21 @@ class StudyConfig(BaseModel):
     #: case-insensitive). Every value is trimmed before it is stored or matched, so
     #: "VICTIM-1", " victim-1" and "victim-1 " are one participant.
     case_insensitive_params: list[str] = ["PROLIFIC_PID", "STUDY_ID", "SESSION_ID"]
+    #: The recruitment parameters that only a participant's own link carries (Prolific's
+    #: SESSION_ID differs per attempt): a recruitment ID opens its earlier session in a new
+    #: browser only where these match too. A bare ID (anyone may know it) gets what an
+    #: unknown one gets, a session of its own, marked as a duplicate of the ID.
+    secret_params: list[str] = ["SESSION_ID"]
+    #: A participant's cookie opens their session for this long after they agreed (and
+    #: never once the study is closed).
+    session_hours: float = Field(24.0, gt=0, le=24 * 60)
+    #: Reloads (or the back button) that cut a study clip off: the clip is shown again from
+    #: the start, and its response is left out of the analysis ("replayed"); the reload
+    #: after this many ends the session, with `interrupted_code` (and its redirect) where
+    #: one is given and the outcome "interrupted".
+    max_interruptions: int = Field(3, ge=0, le=100)
+    interrupted_code: str | None = Field(None, max_length=100)
+    interrupted_redirect_url: str | None = None
     #: A participant idle this long without finishing counts as dropped (slot reassigned).
     dropout_minutes: float = Field(60.0, gt=0)
     #: A stroke whose points span less than this (CSS pixels, the larger side of its
@@ -160,13 +178,20 @@ class StudyConfig(BaseModel):
     #: A view completed sooner after its page was served than the clip runs: "refuse" (the
     #: participant is asked to watch it to the end) or "flag" (kept, marked `too_fast`).
     fast_completion: Literal["refuse", "flag"] = "refuse"
-    #: The server's clock against the page's: a stroke whose claimed video time (its last
-    #: point's) is more than this many seconds behind the time since the view's page was
-    #: served marks its view `backdated` (page load, the video's start and the stroke's
-    #: trip all fit well inside it); such views are exported with exclusion reason
-    #: "backdated" and so left out of the analysis. The client's clock cannot date a
-    #: guess earlier than the server saw it arrive.
-    clock_tolerance_s: float = Field(5.0, ge=0)
+    #: The server's clock against the page's (app/services/flow.py `clock_check`): a
+    #: stroke's video times must lie within this many seconds of the video's playing time by
+    #: the server's clock (since the video began to play) when it arrives, and its
+    #: video-time span must match its wall-clock span as closely. Otherwise the stroke is
+    #: kept and flagged, and its view is exported with exclusion reason "backdated" and so
+    #: left out of the analysis. What it must cover: the "playing" report's and the
+    #: stroke's trips and a frame's time (tenths of a second each).
+    clock_tolerance_s: float = Field(1.0, ge=0)
+    #: How long after its first request a video may begin to play: the page reports when
+    #: it does, and the server holds the report within this window, so a page cannot date
+    #: its video's start later than that. A browser buffers some seconds of a clip before it
+    #: plays (Chromium about 4 s of media: 2.4 s after the first request, with the server's
+    #: 1.5 s lead, on the demo's clips).
+    clock_startup_s: float = Field(4.0, ge=0, le=30)
     #: A calibrated observer (`legible calibrate`) the dashboard plans the study's size
     #: with, before and beside the data: `power_observer = "calibrated:FILE"` in the
     #: definition; the file's content is stored with the study (the server reads no file).
@@ -212,7 +237,7 @@ class StudyConfig(BaseModel):
         return value
 
     @field_validator("redirect_url", "no_consent_redirect_url", "screened_out_redirect_url",
-                     "failed_attention_redirect_url")
+                     "failed_attention_redirect_url", "interrupted_redirect_url")
     @classmethod
     def _web_address(cls, url: str | None) -> str | None:
         """Only http(s): the end pages send the browser there (a `javascript:` address

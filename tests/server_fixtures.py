@@ -20,6 +20,7 @@ from filelock import FileLock
 from app.config import Settings
 from app.db import get_engine, session_factory, upgrade
 from app.main import create_app
+from app.services.participants import simulation_token
 from app.services.studies import create_study
 from app.serving import ServerDidNotStart, free_port, wait_healthy
 from study.analysis.person import circle_points
@@ -29,6 +30,9 @@ from training.clips import build_clip_set, build_practice_set, workspace_crop
 from training.config import EnvConfig, RenderConfig
 from training.sources import scripted_source
 
+#: The server key of every test server (TestClient's settings and the live ones alike), so a
+#: test can derive what the server derives from it (the simulation token).
+TEST_SECRET = "test-secret"
 PG_ADMIN = os.environ.get("LEGIBLE_TEST_POSTGRES", "postgresql://postgres@127.0.0.1:5432/test")
 #: Method names that must never reach a participant (the leak test looks for them).
 METHODS = ("fastapp", "effdist")
@@ -109,7 +113,7 @@ def database_url(request, tmp_path):
 def settings(database_url, clips_root, tmp_path) -> Settings:
     upgrade(database_url)
     return Settings(database_url=database_url, clips_dir=clips_root, data_dir=tmp_path,
-                    secret_key="test-secret")
+                    secret_key=TEST_SECRET)
 
 
 @pytest.fixture
@@ -124,7 +128,7 @@ def study_id(settings) -> int:
 def start_server(settings, port: int, workers: int = 1, **env_vars: str) -> subprocess.Popen:
     env = {**os.environ, "LEGIBLE_DATABASE_URL": settings.database_url,
            "LEGIBLE_CLIPS_DIR": str(settings.clips_dir), "LEGIBLE_DATA_DIR": str(settings.data_dir),
-           "LEGIBLE_SECRET_KEY": "test", **env_vars}
+           "LEGIBLE_SECRET_KEY": TEST_SECRET, **env_vars}
     proc = subprocess.Popen([sys.executable, "-m", "uvicorn", "app.asgi:app", "--host", "127.0.0.1",
                              "--port", str(port), "--workers", str(workers), "--log-level", "warning"],
                             env=env)
@@ -173,13 +177,19 @@ def draw(c: TestClient, view: dict, goal: int, t0=0.5, t1=1.0, uid=None, display
     return c.post(f"/api/views/{view['key']}/strokes", json=body)
 
 
-def start(c: TestClient, pid: str | None = "PID1"):
-    query = f"?PROLIFIC_PID={pid}&STUDY_ID=S1" if pid else ""
+def start(c: TestClient, pid: str | None = "PID1", simulated: bool = True):
+    """Through consent and demographics to the first step. `simulated`: as a bot of
+    `legible simulate` (the study's simulation token): the helpers below draw and complete
+    at once, with made-up video times, which only a simulated participant's clock allows;
+    the tests of the server's clock enrol as people."""
+    query = f"?PROLIFIC_PID={pid}&STUDY_ID=S1&SESSION_ID={pid}-s" if pid else ""
     r = c.get(f"/s/t1{query}")
     assert r.status_code == 200 and "I agree" in r.text
     form = {"decision": "agree"}
     if pid:
-        form.update(PROLIFIC_PID=pid, STUDY_ID="S1")
+        form.update(PROLIFIC_PID=pid, STUDY_ID="S1", SESSION_ID=f"{pid}-s")
+    if simulated:
+        form["simulation"] = simulation_token(TEST_SECRET, "t1")
     r = c.post("/s/t1/consent", data=form)
     assert r.status_code == 200 and "About you" in r.text
     r = c.post("/s/t1/demographics", data={"age_band": "25-34", "gender": "female",
@@ -281,10 +291,11 @@ def bot_study(tmp_path: Path, clips: Path, clip_set: str, methods: list[str], bo
         create_study(session, config, clips)
         session.commit()
     env = {"LEGIBLE_DATABASE_URL": url, "LEGIBLE_CLIPS_DIR": str(clips),
-           "LEGIBLE_DATA_DIR": str(tmp_path), "LEGIBLE_SECRET_KEY": "test"}
+           "LEGIBLE_DATA_DIR": str(tmp_path), "LEGIBLE_SECRET_KEY": TEST_SECRET}
     with child_server(env) as base:
         results = asyncio.run(simulate(base, config.name, bots, clips,
                                        behaviour or BotConfig(("bayes",), seed=seed),
+                                       simulation_token(TEST_SECRET, config.name),
                                        concurrency=2))
     assert all(r.finished for r in results)
     runner = CliRunner()

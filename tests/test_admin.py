@@ -351,6 +351,9 @@ def test_pilot_sessions_are_flagged_and_left_out_of_exports(settings, study_id, 
                                           "familiarity": "3", "prior_studies": "no"})
     step = c.get("/s/t1/step")
     assert "Pilot run-through" in step.text
+    with session_factory(settings.database_url)() as s:  # finish_session draws at once, as
+        s.scalar(select(Participant)).simulated = True  # only a simulated clock allows
+        s.commit()
     assert "Thank you!" in finish_session(c, step)
     assert "pilot-banner" not in start(client(settings), "REAL").text  # a participant: none
     with session_factory(settings.database_url)() as s:

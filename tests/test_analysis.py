@@ -19,7 +19,7 @@ from study.analysis.observers import (
     load_predictor,
     observe,
 )
-from study.analysis.report import analyse, write_report
+from study.analysis.report import analyse, counted_likert, write_report
 from study.analysis.tidy import RESPONSE_COLUMNS, TidyError, read_strokes, responses_from_strokes
 from study.synthetic import make_clips, make_sessions
 
@@ -65,8 +65,11 @@ def test_table2_and_table3_match_direct_computation(study):
         row = a.table2[(a.table2.measure == "time_ratio") & (a.table2.method == method)].iloc[0]
         assert row.n == len(x) and pytest.approx(x.mean()) == row.M
         assert pytest.approx(x.std(ddof=1)) == row.SD and row.Mdn == pytest.approx(x.median())
-    # Likert: by default one score per participant and scale, the mean of its two items
-    leg = likert[likert.scale == "legibility"]
+    # Likert: by default one score per participant and scale, the mean of its two items, of
+    # the blocks whose clips were all watched through (the synthetic study interrupts 2 %)
+    counted = counted_likert(responses, likert)
+    assert 0 < len(counted) < len(likert)
+    leg = counted[counted.scale == "legibility"]
     people = leg.groupby(["participant", "method"], as_index=False)["value"].mean()
     for unit, sample in (("participant", people), ("item", leg)):
         b = a if unit == "participant" else analyse(responses, likert, likert_unit="item")
@@ -79,7 +82,8 @@ def test_table2_and_table3_match_direct_computation(study):
         assert row.p_holm >= row.p
         n = b.table2[(b.table2.measure == "legibility") & (b.table2.method == "fastapp")].n
         assert int(n.iloc[0]) == (sample.method == "fastapp").sum()
-    assert people.participant.nunique() == (people.method == "fastapp").sum()  # n is people
+    fast = people[people.method == "fastapp"]
+    assert fast.participant.nunique() == len(fast) > 0  # n is people
     assert "one score per participant" in a.method_note
     assert f"Based on {responses.participant.nunique()} participant(s)" in a.method_note
     assert "two per participant" in analyse(responses, likert, likert_unit="item").method_note

@@ -124,7 +124,8 @@ def test_bots_that_do_not_read_fail_and_the_analysis_leaves_them_out(settings, t
     try:
         results = asyncio.run(simulate(f"http://127.0.0.1:{port}", "t1", 8,
                                        settings.clips_dir,
-                                       BotConfig(("bayes",), careless=0.5, seed=7)))
+                                       BotConfig(("bayes",), careless=0.5, seed=7),
+                                       settings.simulation_token("t1")))
     finally:
         proc.terminate()
         proc.wait(10)

@@ -187,6 +187,46 @@ def run_participant(page, base: str, pid: str, draw, tap_to_start: bool, shot: P
             return drawn
 
 
+@on("sqlite")
+def test_a_reloaded_clip_is_offered_again_and_replays_from_the_start(live):
+    """A reload in the middle of a study clip does not skip it: the page says it was
+    interrupted and how many more interruptions the study allows, its button shows the
+    same clip again from the start, and the replayed view's strokes fit the server's clock."""
+    from playwright.sync_api import sync_playwright
+
+    base, settings = live
+    shot = artifact("replay.png")
+    with sync_playwright() as pw:
+        browser = launch(pw)
+        page = browser.new_page(viewport={"width": 1280, "height": 800}, bypass_csp=True)
+        begin(page, base, "RELOADER")
+        page.wait_for_function("document.getElementById('clip').currentTime > 0.3")
+        draw_mouse(page, 0)
+        page.wait_for_function("!document.getElementById('next').disabled", timeout=30000)
+        with page.expect_navigation():
+            page.click("#next")
+        key = page.evaluate("JSON.parse(document.getElementById('view-data').textContent).key")
+        page.wait_for_function("document.getElementById('clip').currentTime > 0.5")
+        page.reload()
+        assert page_kind(page) == "replay"
+        assert "after 3 more interruptions" in page.inner_text("main")
+        page.screenshot(path=str(shot))
+        with page.expect_navigation():
+            page.click("text=Watch it again")
+        again = page.evaluate("JSON.parse(document.getElementById('view-data').textContent)")
+        assert again["key"] == key and page.evaluate("document.getElementById('clip').currentTime") < 0.5
+        page.wait_for_function("document.getElementById('clip').currentTime > 0.5")
+        draw_mouse(page, 1)
+        page.wait_for_function("!document.getElementById('next').disabled", timeout=30000)
+        browser.close()
+    with session_factory(settings.database_url)() as s:
+        item = s.scalar(select(SessionItem).where(SessionItem.key == key))
+        assert (item.status, item.replays) == ("started", 1)
+        last = s.scalars(select(Stroke).where(Stroke.item_id == item.id)
+                         .order_by(Stroke.id.desc())).first()
+        assert last.goal == 1 and last.clock is None
+
+
 def check_database(settings, pid: str, drawn: list[tuple[str, int]], viewport_width: int) -> None:
     with session_factory(settings.database_url)() as s:
         p = s.scalar(select(Participant).where(Participant.external_id == pid.casefold()))
@@ -196,6 +236,9 @@ def check_database(settings, pid: str, drawn: list[tuple[str, int]], viewport_wi
         assert [tuple(r) for r in rows] == drawn  # exactly the strokes drawn, resolved alike
         strokes = s.scalars(select(Stroke).join(SessionItem).where(SessionItem.participant_id == p.id)).all()
         assert all(st.client_goal == st.goal and st.end_s >= st.start_s > 0 for st in strokes)
+        # a real browser's strokes fit the server's clock, within the default tolerance
+        assert all(st.clock is None and st.server_lag_s <= 1.0 for st in strokes), \
+            [(st.clock, st.server_lag_s) for st in strokes]
         # each stroke keeps the video's size on screen: the clips' 4:3, within the viewport
         assert all(0 < st.display_w <= viewport_width and st.display_h == pytest.approx(
             st.display_w * 3 / 4, rel=0.02) for st in strokes)

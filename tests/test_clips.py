@@ -368,8 +368,7 @@ def test_ctrl_c_stops_a_render_within_a_clip_and_the_rerun_renders_only_the_rest
     os.killpg(first.pid, signal.SIGINT)  # Ctrl-C reaches the whole process group
     _, err = first.communicate(timeout=300)
     assert first.returncode == 130 and "renders the rest" in err, err[-2000:]
-    kept = {p.name: p.stat().st_mtime_ns for p in folder.glob("*.mp4")
-            if ".partial" not in p.name}
+    kept = {p.name: p.read_bytes() for p in folder.glob("*.mp4") if ".partial" not in p.name}
     # at most the clip each worker had begun is finished: not the rest of the set (counted,
     # not timed: this machine's speed varies by 2-3x with the hour)
     assert before <= len(kept) <= before + 2 and not (folder / "manifest.json").exists()
@@ -379,5 +378,8 @@ def test_ctrl_c_stops_a_render_within_a_clip_and_the_rerun_renders_only_the_rest
     manifest = json.loads((folder / "manifest.json").read_text())
     assert len(manifest["clips"]) == 12 and not (folder / ".pending-seed").exists()
     assert f"{12 - len(kept)}/{12 - len(kept)}" in again.stderr  # the bar counted the rest only
-    assert {name: (folder / name).stat().st_mtime_ns for name in kept} == kept
+    # the finished clips are kept as they were (the set's padding, appended when it is
+    # complete, is all that changes in them: a size names no clip)
+    assert all((folder / name).read_bytes()[:len(old)] == old for name, old in kept.items())
+    assert len({(folder / name).stat().st_size for name in kept}) == 1
     assert not list(folder.glob("*.partial.mp4"))

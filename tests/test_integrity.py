@@ -55,10 +55,14 @@ def with_settings(settings: Settings, **changes) -> Settings:
 
 
 def backdate(settings, key: str, seconds: float) -> None:
-    """Move a view's page time into the past, as if the participant had watched that long."""
+    """Move a view's page time (and its video's first request, where there was one) into
+    the past, as if the participant had watched that long."""
     with session_factory(settings.database_url)() as s:
         item = s.scalar(select(SessionItem).where(SessionItem.key == key))
         item.started_at = item.started_at - dt.timedelta(seconds=seconds)
+        for moment in ("video_at", "playing_at"):
+            if getattr(item, moment) is not None:
+                setattr(item, moment, getattr(item, moment) - dt.timedelta(seconds=seconds))
         s.commit()
 
 
@@ -176,9 +180,15 @@ def refusing_study(settings) -> str:
 
 
 def test_a_view_completed_faster_than_its_clip_runs_is_refused_or_flagged(settings, refusing_study):
+    """The time that counts is the server's since the video's first request: a page served
+    long ago whose video was never asked for has not been watched."""
     c = client(settings)
-    view = view_of(start(c).text)
+    view = view_of(start(c, simulated=False).text)
     assert draw(c, view, 0).status_code == 200
+    backdate(settings, view["key"], 30)  # the page, long ago; the video never requested
+    r = c.post(f"/api/views/{view['key']}/complete")
+    assert r.status_code == 409 and "watch the video" in r.json()["detail"]
+    c.get(view["video"], headers={"Range": "bytes=0-99"})
     r = c.post(f"/api/views/{view['key']}/complete")
     assert r.status_code == 409 and "watch the video" in r.json()["detail"]
     backdate(settings, view["key"], 30)
@@ -424,12 +434,16 @@ def test_participant_tokens_are_stored_hashed_and_the_database_file_is_private(s
     cookie = c.cookies.get("legible_t1")
     with session_factory(settings.database_url)() as s:
         p = s.scalar(select(Participant))
-        assert p.token_hash == hash_token(cookie) and cookie not in str(p.__dict__)
+        salt, token = cookie.split(".")
+        assert salt == p.token_salt and p.token_hash == hash_token(token)
+        assert token not in str(p.__dict__)
         if settings.database_url.startswith("sqlite"):
             assert s.execute(text("PRAGMA synchronous")).scalar() == 2  # FULL
-    # the same person in a new browser (every recruitment parameter matching) is resumed
+    # the same person in a new browser (every recruitment parameter and the secret
+    # matching) is resumed
     fresh = client(settings)
-    r = fresh.get("/s/t1", params={"PROLIFIC_PID": "PID9", "STUDY_ID": "S1"})
+    r = fresh.get("/s/t1", params={"PROLIFIC_PID": "PID9", "STUDY_ID": "S1",
+                                   "SESSION_ID": "PID9-s"})
     assert 'id="view-data"' in r.text and fresh.cookies.get("legible_t1") == cookie
     if settings.database_url.startswith("sqlite"):
         path = settings.database_url.removeprefix("sqlite:///")

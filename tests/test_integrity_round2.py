@@ -10,6 +10,7 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 
 import httpx
+import pandas as pd
 import pytest
 from server_fixtures import circle, free_port, past_practice, start, start_server, view_of
 from sqlalchemy import func, select
@@ -32,10 +33,11 @@ def server(settings, study_id, request):
 
 
 @contextmanager
-def _participant(url: str, pid: str) -> Iterator[tuple[httpx.Client, httpx.Response]]:
+def _participant(url: str, pid: str, simulated: bool = True
+                 ) -> Iterator[tuple[httpx.Client, httpx.Response]]:
     """A participant through consent and demographics, at their first page."""
     with httpx.Client(base_url=url, follow_redirects=True, timeout=30) as c:
-        yield c, start(c, pid)
+        yield c, start(c, pid, simulated)
 
 
 def test_a_range_with_thousands_of_digits_is_refused_not_a_500(server):
@@ -66,11 +68,15 @@ def test_declines_count_under_the_per_address_limit(server, settings):
 
 
 @pytest.mark.server_env(LEGIBLE_INTERRUPTED_GRACE_S="1")
-def test_an_interrupted_view_takes_no_strokes_once_the_grace_is_over(server):
+def test_an_interrupted_view_takes_no_strokes_once_the_grace_is_over(server, settings,
+                                                                     study_id):
+    _set_config(settings, study_id, max_interruptions=0)
     with _participant(server, "IV1") as (c, page):
         clip = past_practice(c, page)
         view = view_of(clip.text)
-        c.get("/s/t1/step")  # a reload: the view is interrupted, the session moves on
+        c.get("/s/t1/step")  # a reload: the clip is offered again
+        ended = c.post("/s/t1/replay", data={"key": view["key"], "showing": "0"})
+        assert "The study has ended" in ended.text  # no interruption allowed: it ends there
 
         def stroke():
             gx, gy = view["goals"][0]
@@ -154,8 +160,9 @@ def _backdated_study(settings, study_id) -> None:
 
 
 def test_a_stroke_dated_before_the_server_saw_it_marks_its_view(settings, study_id):
-    """A stroke claiming video time 0.55 s arriving seconds after the page was served is
-    exported with its lag, its view excluded as backdated; a prompt one is not."""
+    """A stroke claiming video time 0.55 s arriving seconds after its video was first
+    requested is exported with its lag, its view excluded as backdated; a prompt one is
+    not."""
     from app.services.exports import Exporter
 
     _backdated_study(settings, study_id)
@@ -164,8 +171,9 @@ def test_a_stroke_dated_before_the_server_saw_it_marks_its_view(settings, study_
     url = f"http://127.0.0.1:{port}"
     try:
         for pid, wait in (("PROMPT", 0.0), ("LATE", 2.5)):
-            with _participant(url, pid) as (c, page):
+            with _participant(url, pid, simulated=False) as (c, page):
                 view = view_of(past_practice(c, page).text)
+                c.get(view["video"], headers={"Range": "bytes=0-99"})  # its clock starts
                 time.sleep(wait)
                 gx, gy = view["goals"][0]
                 r = c.post(f"/api/views/{view['key']}/strokes", json={
@@ -182,8 +190,11 @@ def test_a_stroke_dated_before_the_server_saw_it_marks_its_view(settings, study_
         codes = {p.external_id.upper(): f"P{p.id:05d}" for p in s.scalars(select(Participant))}
     lag = dict(zip(strokes.participant, strokes.server_lag_s))
     assert lag[codes["PROMPT"]] < 1.0 < 1.5 < lag[codes["LATE"]]  # waited 2.5 s, claimed 0.55
+    clock = dict(zip(strokes.participant, strokes.clock))
+    assert clock[codes["LATE"]] == "backdated" and pd.isna(clock[codes["PROMPT"]])
     reason = dict(zip(responses.participant, responses.exclusion_reason))
-    assert reason[codes["LATE"]] == "backdated"
+    # (both were completed seconds into a longer clip: unwatched comes first)
+    assert reason[codes["LATE"]] in ("unwatched", "backdated")
     assert reason[codes["PROMPT"]] != "backdated"
     assert not responses[responses.participant == codes["LATE"]].effective.any()
 
@@ -243,12 +254,17 @@ def test_consent_is_refused_without_a_required_recruitment_parameter(settings, s
 
 
 def test_id_variants_are_one_participant(server, settings):
+    """Case and space variants are one recruitment ID: the later ones are sessions of
+    their own, marked as duplicates of it (none takes the first one over)."""
     for variant in ("VICTIM-0001", "victim-0001 ", " victim-0001"):
         with httpx.Client(base_url=server, timeout=30) as c:
             c.post("/s/t1/consent", data={"decision": "agree", "PROLIFIC_PID": variant,
                                           "STUDY_ID": "S1"})
     with session_factory(settings.database_url)() as s:
-        assert s.scalars(select(Participant.external_id)).all() == ["victim-0001"]
+        people = s.scalars(select(Participant).order_by(Participant.id)).all()
+        assert [p.external_id for p in people] == ["victim-0001", None, None]
+        assert [p.duplicate_id for p in people] == [False, True, True]
+        assert {p.recruitment["PROLIFIC_PID"] for p in people} == {"victim-0001"}
 
 
 def test_a_study_clip_set_gets_a_128_bit_seed_that_its_scenes_can_store(tmp_path):

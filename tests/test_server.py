@@ -15,6 +15,7 @@ from app.main import create_app
 from app.models import Decline, LikertAnswer, Participant, SessionItem, Stroke, Study, StudyClip
 from app.services.assignment import enrol, plan_session
 from app.services.participants import new_credentials
+from study.bots import page_json
 
 
 def test_refuses_an_unmigrated_database(tmp_path, clips_root):
@@ -61,7 +62,8 @@ def test_a_whole_session(settings, study_id):
     with session_factory(settings.database_url)() as s:
         p = s.scalar(select(Participant))
         assert p.status == "completed" and p.external_id == "pid1"
-        assert p.recruitment == {"PROLIFIC_PID": "pid1", "STUDY_ID": "s1"}  # case-folded
+        assert p.recruitment == {"PROLIFIC_PID": "pid1", "STUDY_ID": "s1",
+                                 "SESSION_ID": "pid1-s"}  # case-folded
         assert p.demographics == {"age_band": "25-34", "gender": "female", "familiarity": 3,
                                   "prior_studies": False, "screen": "1440x900",
                                   "viewport": "1280x720", "pointer": "fine"}
@@ -104,32 +106,45 @@ def test_declining_stores_only_the_decline(settings, study_id):
         assert s.scalar(select(func.count(Decline.id))) == 1
 
 
-def test_the_same_prolific_id_returns_to_the_same_session(settings, study_id):
+def test_the_same_prolific_id_returns_to_the_same_session_only_with_its_secret(settings,
+                                                                               study_id):
     first = client(settings)
     start(first, pid="RETURNING")
     with session_factory(settings.database_url)() as s:
         before = s.scalar(select(Participant)).last_seen_at
-    # The ID alone (or with other details) is not enough: no cookie, nothing changes.
-    for query in ("PROLIFIC_PID=RETURNING", "PROLIFIC_PID=RETURNING&STUDY_ID=other"):
+    unknown = client(settings).get("/s/t1?PROLIFIC_PID=NEVER-SEEN", follow_redirects=False)
+    # The ID alone (or with other details, or another secret) is no proof: the answer is
+    # an unknown ID's, and agreeing makes a session of its own, never the first one's.
+    for query in ("PROLIFIC_PID=RETURNING", "PROLIFIC_PID=returning%20",
+                  "PROLIFIC_PID=RETURNING&STUDY_ID=S1&SESSION_ID=guess"):
         stranger = client(settings)
         r = stranger.get(f"/s/t1?{query}", follow_redirects=False)
-        assert r.status_code == 409 and "already used with your ID" in r.text
+        assert (r.status_code, page_json(r.text)["page-data"]) == \
+            (unknown.status_code, page_json(unknown.text)["page-data"])
         assert not stranger.cookies and "set-cookie" not in r.headers
         r = stranger.post("/s/t1/consent", data={"decision": "agree",
                                                  "PROLIFIC_PID": "RETURNING"},
                           follow_redirects=False)
-        assert r.status_code == 409 and not stranger.cookies
+        assert r.status_code == 303 and r.headers["location"].endswith("/demographics")
+        assert stranger.cookies["legible_t1"] != first.cookies["legible_t1"]
     with session_factory(settings.database_url)() as s:
-        assert s.scalar(select(Participant)).last_seen_at == before
-    # Every recruitment parameter as the session started: back to it, in a new browser.
+        people = s.scalars(select(Participant).order_by(Participant.id)).all()
+        assert people[0].last_seen_at == before and people[0].external_id == "returning"
+        assert [p.duplicate_id for p in people] == [False, True, True, True]
+        assert all(p.external_id is None for p in people[1:])
+    # Every recruitment parameter and the secret as the session started: back to it, in a
+    # new browser.
     other_browser = client(settings)
-    r = other_browser.get("/s/t1?PROLIFIC_PID=RETURNING&STUDY_ID=S1")
+    r = other_browser.get("/s/t1?PROLIFIC_PID=RETURNING&STUDY_ID=S1&SESSION_ID=RETURNING-s")
     assert "Practice video" in r.text or 'id="view-data"' in r.text
-    with session_factory(settings.database_url)() as s:
-        assert s.scalar(select(func.count(Participant.id))) == 1
+    assert other_browser.cookies["legible_t1"] == first.cookies["legible_t1"]
 
 
-def test_a_reloaded_practice_starts_again_and_a_reloaded_clip_is_interrupted(settings, study_id):
+def test_a_reloaded_practice_starts_again_and_a_reloaded_clip_is_offered_again(settings,
+                                                                              study_id):
+    """A reload changes nothing by itself: a study clip cut off is offered again, and only
+    the page's POST shows it again (counted); the reload after max_interruptions ends the
+    session, with no completion code."""
     c = client(settings)
     practice = view_of(start(c).text)
     assert practice["practice"] and practice["answer"] == practice_goal(settings, practice)
@@ -139,17 +154,33 @@ def test_a_reloaded_practice_starts_again_and_a_reloaded_clip_is_interrupted(set
     first = view_of(past_practice(c, c.get("/s/t1/step")).text)
     assert not first["practice"] and "answer" not in first  # never for a study clip
     draw(c, first, 0)
-    second = view_of(c.get("/s/t1/step").text)  # a reload of a study clip
-    assert second["key"] != first["key"]
-    late = draw(c, first, 1)  # a queued stroke of the interrupted view still arrives
-    assert late.status_code == 200
+    for _ in range(2):  # a reload (twice): the same clip is offered again, nothing moves on
+        offer = page_json(c.get("/s/t1/step").text)["page-data"]
+        assert offer["page"] == "replay" and offer["key"] == first["key"]
+    assert draw(c, first, 1).status_code == 200  # its page's queued strokes still arrive
+    replayed = c.post("/s/t1/replay", data={"key": first["key"], "showing": "0"})
+    assert view_of(replayed.text)["key"] == first["key"]
+    # the same button again (a second tab's) replays nothing more
+    c.post("/s/t1/replay", data={"key": first["key"], "showing": "0"})
     with session_factory(settings.database_url)() as s:
         item = s.scalar(select(SessionItem).where(SessionItem.key == first["key"]))
-        assert item.status == "interrupted"
+        assert (item.status, item.replays, item.video_at) == ("started", 1, None)
         assert s.scalar(select(func.count(Stroke.id)).where(Stroke.item_id == item.id)) == 2
         done = s.scalar(select(SessionItem).where(SessionItem.key == practice["key"]))
         assert done.status == "completed"
-    assert c.post(f"/api/views/{first['key']}/complete").status_code == 200  # idempotent no-op
+    for showing in (1, 2):  # the study allows 3 interruptions
+        assert page_json(c.get("/s/t1/step").text)["page-data"]["left"] == 3 - showing
+        c.post("/s/t1/replay", data={"key": first["key"], "showing": str(showing)})
+    offer = page_json(c.get("/s/t1/step").text)["page-data"]
+    assert offer["left"] == 0
+    end = c.post("/s/t1/replay", data={"key": first["key"], "showing": "3"})
+    assert page_json(end.text)["page-data"] == {"page": "ended", "ended": "interrupted"}
+    assert "DONE-42" not in end.text and "DONE-42" not in c.get("/s/t1/step").text
+    with session_factory(settings.database_url)() as s:
+        p = s.scalar(select(Participant))
+        assert (p.ended, p.status) == ("interrupted", "in_progress")
+        item = s.scalar(select(SessionItem).where(SessionItem.key == first["key"]))
+        assert item.status == "interrupted"
 
 
 def practice_goal(settings, view: dict) -> int:

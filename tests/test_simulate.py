@@ -16,9 +16,11 @@ from legible.cli import main
 def test_ten_bots_complete_the_study_and_analyze_reads_their_database(live, tmp_path):
     base, settings = live
     runner = CliRunner()
+    # the simulation token from the server's key, as on the server's own machine
     r = runner.invoke(main, ["simulate", "--url", base, "--study", "t1", "--participants", "10",
                              "--clips", str(settings.clips_dir), "--observer", "bayes",
-                             "--delay", "0.3", "--concurrency", "5"])
+                             "--delay", "0.3", "--concurrency", "5"],
+                      env={"LEGIBLE_SECRET_KEY": settings.secret_key})
     assert r.exit_code == 0, r.output
     summary = json.loads(r.stdout.strip().splitlines()[-1])
     assert summary["participants"] == 10 and summary["views"] == 10 * 7
@@ -40,13 +42,19 @@ def test_ten_bots_complete_the_study_and_analyze_reads_their_database(live, tmp_
     assert set(t2.method) == {"fastapp", "effdist"}
     assert (t2[t2.measure == "idle_time_s"].n > 0).all()
     again = runner.invoke(main, ["simulate", "--url", base, "--study", "nope", "--participants",
-                                 "1", "--clips", str(settings.clips_dir)])
+                                 "1", "--clips", str(settings.clips_dir), "--token", "x"])
     assert again.exit_code == 1 and "welcome page did not come (404)" in again.output
+    # where this machine has no server key, the command says how to give the token
+    lost = runner.invoke(main, ["simulate", "--url", base, "--study", "t1", "--participants",
+                                "1", "--clips", str(settings.clips_dir)],
+                         env={"LEGIBLE_SECRET_KEY": None, "LEGIBLE_DATA_DIR": str(tmp_path)})
+    assert lost.exit_code == 1 and "pass --token" in lost.output
 
 
 def test_simulate_says_when_the_server_is_unreachable(tmp_path, clips_root):
     r = CliRunner().invoke(main, ["simulate", "--url", "http://127.0.0.1:9", "--study", "t1",
-                                  "--participants", "1", "--clips", str(clips_root)])
+                                  "--participants", "1", "--clips", str(clips_root),
+                                  "--token", "x"])
     assert r.exit_code == 1 and "cannot talk to http://127.0.0.1:9" in r.output
 
 
@@ -60,7 +68,9 @@ def test_careless_dropping_out_and_shaky_bots_exercise_the_exclusions(live):
     base, settings = live
     config = BotConfig(observers=("bayes", "nearest"), person=PersonNoise(motor_noise_px=12.0),
                        careless=0.5, dropout=0.5, seed=3)
-    results = asyncio.run(simulate(base, "t1", 12, settings.clips_dir, config, concurrency=4))
+    token = settings.simulation_token("t1")
+    results = asyncio.run(simulate(base, "t1", 12, settings.clips_dir, config, token,
+                                   concurrency=4))
     assert [r.observer for r in results] == ["bayes", "nearest"] * 6
     left = [r for r in results if not r.finished]
     assert 2 <= len(left) <= 10 and all(r.views < 7 for r in left)
@@ -76,7 +86,7 @@ def test_careless_dropping_out_and_shaky_bots_exercise_the_exclusions(live):
         assert np.median(off) > 3.0
     # a rerun of the same bots resumes their sessions: the finished ones have nothing to do
     again = asyncio.run(simulate(base, "t1", 12, settings.clips_dir,
-                                 BotConfig(observers=("bayes",), seed=3), concurrency=4))
+                                 BotConfig(observers=("bayes",), seed=3), token, concurrency=4))
     assert all(r.finished for r in again)
     done_before = {r.bot for r in results if r.finished}
     assert all(r.views == 0 for r in again if r.bot in done_before)

@@ -8,6 +8,7 @@ import threading
 import uuid
 
 import httpx
+import pytest
 from fastapi import HTTPException
 from server_fixtures import circle, client, start, view_of
 from sqlalchemy import event, func, select
@@ -174,3 +175,54 @@ def test_concurrent_strokes_are_stored_once_each(settings, study_id):
     with session_factory(settings.database_url)() as s:
         stored = s.scalars(select(Stroke.uuid)).all()
     assert sorted(stored) == sorted(b["uuid"] for b in bodies)
+
+
+def test_a_batch_that_loses_a_deadlock_runs_again(settings, study_id):
+    """On PostgreSQL, the first run of a job takes part in a real deadlock with another
+    connection (each holds a row the other wants; the job's side, with the shorter
+    deadlock_timeout, is the one aborted): the writer runs the batch again, and every job
+    of it is stored once and answered with its result, not the error."""
+    if not settings.database_url.startswith("postgresql"):
+        pytest.skip("SQLite takes the database's write lock at BEGIN: it cannot deadlock")
+    from sqlalchemy import text
+
+    from app.db import get_engine
+
+    with session_factory(settings.database_url)() as s:
+        a, b = Decline(study_id=study_id), Decline(study_id=study_id)
+        s.add_all([a, b])
+        s.commit()
+        rows = (a.id, b.id)
+    other_has_b, job_has_a = threading.Event(), threading.Event()
+    runs: list[int] = []
+
+    def other() -> None:  # holds b, then waits for a
+        with get_engine(settings.database_url).connect() as conn:
+            conn.execute(text("SET deadlock_timeout = '10s'"))
+            conn.execute(text("SELECT id FROM declines WHERE id = :b FOR UPDATE"), {"b": rows[1]})
+            other_has_b.set()
+            job_has_a.wait(10)
+            conn.execute(text("SELECT id FROM declines WHERE id = :a FOR UPDATE"), {"a": rows[0]})
+            conn.commit()
+
+    def deadlocking(session):
+        runs.append(len(runs))
+        if len(runs) == 1:
+            session.execute(text("SET LOCAL deadlock_timeout = '100ms'"))
+            session.execute(text("SELECT id FROM declines WHERE id = :a FOR UPDATE"),
+                            {"a": rows[0]})
+            job_has_a.set()
+            assert other_has_b.wait(10)
+            session.execute(text("SELECT id FROM declines WHERE id = :b FOR UPDATE"),
+                            {"b": rows[1]})
+        return "ok"
+
+    thread = threading.Thread(target=other)
+    thread.start()
+    writer = BatchWriter(session_factory(settings.database_url))
+    results = asyncio.run(queued_behind_a_gate(
+        writer, [decline_job(study_id), deadlocking, decline_job(study_id)]))
+    writer.close()
+    thread.join(20)
+    assert results[1:] == ["ok", "ok", "ok"] and len(runs) == 2
+    assert declines(settings.database_url) == 2 + 2  # the two rows above, the batch's two

@@ -324,6 +324,7 @@ def build_clip_set(sources: list[Source], name: str, out: str | Path, per_catego
             previous = previous.model_copy(update={
                 "clip_set": previous.clip_set.model_copy(update={"name": name})})
             previous.write(folder)
+        _pad(folder, previous.clips)  # a set rendered before its files were padded
         return previous
     old = {c.id: c for c in previous.clips} if previous else {}
 
@@ -354,7 +355,16 @@ def build_clip_set(sources: list[Source], name: str, out: str | Path, per_catego
     for stale in folder.glob("*.mp4"):  # clips of an earlier selection that no longer belong
         if stale.name not in live:
             stale.unlink()
+    _pad(folder, records)
     return manifest
+
+
+def _pad(folder: Path, clips: list[Clip]) -> None:
+    """Every video of the set padded to one size: a size would name the clip (and its goal)
+    to anyone who has seen the set's files (training.video.pad_alike)."""
+    from training.video import pad_alike
+
+    pad_alike([folder / c.file for c in clips if c.file])
 
 
 def _render_all(jobs: list[dict], records: list[Clip], workers: int, bar) -> None:

@@ -154,6 +154,52 @@ def encode(frames: Iterable[NDArray[np.uint8]], path: str | Path, width: int, he
     return count
 
 
+#: The file sizes clips are padded to: 64 KiB times powers of √2 (at most 41 % more bytes).
+#: Every clip has a size of its own, and a size is what a player is told first, so sizes
+#: would name clips (and with them their goals) to anyone who has seen a set's files:
+#: `pad_alike` gives every clip of a set one of these sizes, the same for all.
+BUCKET_BASE_BYTES = 1 << 16
+BUCKET_RATIO = 2 ** 0.5
+#: A padding box's header (size and type); a gap smaller than it cannot be filled.
+BOX_HEADER_BYTES = 8
+
+
+def bucket_sizes(limit: int) -> list[int]:
+    """Every bucket up to `limit` bytes, smallest first."""
+    sizes, bucket = [], float(BUCKET_BASE_BYTES)
+    while bucket <= limit:
+        sizes.append(int(bucket))
+        bucket *= BUCKET_RATIO
+    return sizes
+
+
+def bucket_size(size: int) -> int:
+    """The smallest bucket of at least `size` bytes."""
+    bucket = float(BUCKET_BASE_BYTES)
+    while int(bucket) < size:
+        bucket *= BUCKET_RATIO
+    return int(bucket)
+
+
+def pad_alike(paths: list[Path]) -> int:
+    """Pad MP4 files to one size, the smallest bucket that holds each of them with room for
+    a padding box: a top-level `free` box at the end (ISO/IEC 14496-12: a box players skip;
+    the index before the data stays first, and no sample moves). Returns the size. Files
+    padded before keep their boxes and get another where the set's size grew."""
+    sizes = {path: path.stat().st_size for path in paths}
+    if not sizes:
+        return 0
+    target = bucket_size(max(sizes.values()))
+    while any(0 < target - n < BOX_HEADER_BYTES for n in sizes.values()):
+        target = bucket_size(target + 1)
+    for path, size in sizes.items():
+        if size < target:
+            gap = target - size
+            with open(path, "ab") as f:
+                f.write(gap.to_bytes(4, "big") + b"free" + bytes(gap - BOX_HEADER_BYTES))
+    return target
+
+
 @dataclass(frozen=True)
 class VideoInfo:
     codec: str

@@ -19,7 +19,14 @@ from fastapi.responses import HTMLResponse, RedirectResponse, Response, Streamin
 from pydantic import ValidationError
 from sqlalchemy import func, select
 
-from app.cookies import ADMIN_COOKIE, LOGIN_COOKIE, set_cookie, set_participant_cookie
+from app.cookies import (
+    ADMIN_COOKIE,
+    DEVICE_COOKIE,
+    DEVICE_COOKIE_S,
+    LOGIN_COOKIE,
+    set_cookie,
+    set_participant_cookie,
+)
 from app.deps import (
     AdminDep,
     CsrfDep,
@@ -96,16 +103,20 @@ def login(request: Request, session: SessionDep, form: FormDep) -> Response:
     username, password = form.get("username", "").strip(), form.get("password", "")
     client = client_key(settings.ensure_secret_key(), client_address(request))
     window = dt.timedelta(minutes=settings.login_window_minutes)
+    device = accounts.device_token(settings.ensure_secret_key(), username)
     wait = accounts.login_delay(session, username, client, settings.login_max_failures, window,
                                 settings.login_account_max_failures,
-                                settings.login_account_max_wait_s)
+                                settings.login_account_max_wait_s,
+                                known_device=tokens_match(request.cookies.get(DEVICE_COOKIE, ""),
+                                                          device))
     if wait.seconds > 0:
         where = "from here" if wait.why == "address" else "for this account"
         return _login_page(request, f"Too many failed logins {where}; try again in "
                                     f"{math.ceil(wait.seconds)} s.", 429)
     user = accounts.authenticate(session, username, password, client)
     if user is None:
-        audit_log.record(session, username, "login_failed")
+        if accounts.counted_name(session, username) != accounts.UNKNOWN_USER:
+            audit_log.record(session, username, "login_failed")  # an account's, not any name's
         session.commit()
         return _login_page(request, "Wrong user name or password.", 401)
     audit_log.record(session, user.username, "login")
@@ -114,6 +125,8 @@ def login(request: Request, session: SessionDep, form: FormDep) -> Response:
     set_cookie(request, response, ADMIN_COOKIE, raw, samesite="strict",
                max_age=int(settings.admin_session_hours * 3600))
     response.delete_cookie(LOGIN_COOKIE, path="/admin")
+    set_cookie(request, response, DEVICE_COOKIE, device, samesite="strict", path="/admin",
+               max_age=DEVICE_COOKIE_S)
     return response
 
 
@@ -240,6 +253,7 @@ def study_progress(request: Request, session: SessionDep, admin: AdminDep, study
     methods = sorted({m for m, _ in prog.responses} | set(config.labels))
     counts = [e[4] for e in prog.exposure]
     return _render(request, "study.html", admin=admin, study=study, config=config, p=prog,
+                   simulation_token=request.app.state.settings.simulation_token(study.name),
                    methods=methods, exposure_range=(min(counts), max(counts)) if counts else None,
                    kinds=list(KINDS))
 
@@ -374,7 +388,7 @@ def preview(request: Request, session: SessionDep, admin: CsrfDep, study: StudyD
     audit_log.record(session, admin, "pilot", study, participant_code(p))
     session.commit()
     response = RedirectResponse(f"/s/{study.name}/demographics", status_code=303)
-    set_participant_cookie(request, response, study.name, credentials.token)
+    set_participant_cookie(request, response, study.name, credentials.cookie)
     return response
 
 

@@ -8,9 +8,12 @@ from fastapi import APIRouter, HTTPException, Request
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 from sqlalchemy.orm import Session
 
-from app.deps import SessionDep, participant_of_item, view_of_cookie
+from app.deps import UNKNOWN_VIEW, SessionDep, participant_of_item, tokens_match, view_of_cookie
 from app.models import Study
 from app.services import flow
+from app.services.participants import simulation_token
+from app.statuses import ItemStatus
+from study.protocol import SIMULATION_HEADER
 
 router = APIRouter(prefix="/api", tags=["api"])
 
@@ -83,7 +86,7 @@ async def post_stroke(key: str, stroke: StrokeIn, request: Request) -> StrokeOut
     limits = request.app.state.settings.stroke_limits
 
     def store(session: Session) -> StrokeOut:
-        view = view_of_cookie(cookies, session, key)
+        view = view_of_cookie(cookies, session, key, lock=True)
         try:
             goal, created = flow.add_stroke(session, view, stroke.uuid, stroke.points,
                                             (stroke.display[0], stroke.display[1]),
@@ -99,6 +102,36 @@ async def post_stroke(key: str, stroke: StrokeIn, request: Request) -> StrokeOut
 
 class Done(BaseModel):
     ok: bool = True
+
+
+@router.post("/views/{key}/playing", response_model=Done)
+def playing(key: str, request: Request, session: SessionDep) -> Done:
+    """The page's report that the view's video began to play (once; idempotent): where the
+    server's clock of the view starts (flow.record_playing)."""
+    participant, _ = participant_of_item(request, session, key)
+    config = session.get_one(Study, participant.study_id).definition
+    flow.record_playing(session, participant, key, config.clock_startup_s)
+    return Done()
+
+
+class ClipOut(BaseModel):
+    clip: str
+
+
+@router.get("/views/{key}/clip", response_model=ClipOut)
+def clip_of_view(key: str, request: Request, session: SessionDep) -> ClipOut:
+    """Which clip a simulated participant's current view plays: the bots' way to know what
+    they watch (a person recognises the scene; a bot would otherwise have to recognise the
+    bytes, and the server sends nothing that tells one clip from another). Only with the
+    study's simulation token (app/services/participants.py), for a participant who enrolled
+    with it; anyone else gets the answer an unknown view gets."""
+    view = view_of_cookie(request.cookies, session, key)
+    secret = request.app.state.settings.ensure_secret_key()
+    if not (view.simulated and view.status == ItemStatus.STARTED and view.clip_id and
+            tokens_match(request.headers.get(SIMULATION_HEADER, ""),
+                         simulation_token(secret, view.study))):
+        raise HTTPException(404, UNKNOWN_VIEW)
+    return ClipOut(clip=view.clip_id)
 
 
 @router.post("/views/{key}/complete", response_model=Done)

@@ -1,9 +1,12 @@
 """Clip videos under opaque per-view URLs, streamed no faster than they play.
 
 A view's video is served only while that view is the participant's current one (410 once it
-is completed or interrupted), and only as far as real-time playback since the page was
-served could have reached plus a lead (`streaming.allowance`): a clip's last frame shows the
-tool at the true goal, so the whole file at t = 0 would be the answer. A request for bytes
+is completed or interrupted); its first request starts the view's clock
+(`SessionItem.video_at`, app/services/flow.py `clock_check`). It is served only as far as
+real-time playback since the page was served could have reached plus a lead
+(`streaming.allowance`): a clip's last frame shows the tool at the true goal, so the whole
+file at t = 0 would be the answer; and the size an answer names is a bucket's, shared by
+many clips (clip files are padded to a few sizes when they are written). A request for bytes
 beyond the allowance waits until playback gets there; suffix ranges (`bytes=-N`, the end of
 the file first) are refused. No Last-Modified or ETag (file times follow render order, one
 ETag for everyone fingerprints a clip) and no caching, so a finished view cannot be replayed
@@ -18,10 +21,11 @@ from pathlib import Path
 
 from fastapi import APIRouter, HTTPException, Request
 from fastapi.responses import Response
+from sqlalchemy import bindparam, update
 from starlette.concurrency import run_in_threadpool
 
 from app.deps import UNKNOWN_VIEW, view_of_cookie
-from app.models import aware
+from app.models import SessionItem, aware, now
 from app.services import mp4
 from app.services.streaming import RangeRefused, StreamPolicy, byte_range
 from app.statuses import ItemStatus
@@ -32,6 +36,19 @@ router = APIRouter(tags=["media"])
 def _lookup(request: Request, key: str):
     with request.app.state.read_sessions() as session:
         return view_of_cookie(request.cookies, session, key)
+
+
+#: The view's clock starts at its video's first request (flow.clock_check): set once, by
+#: whichever request gets there first.
+_START_CLOCK = (update(SessionItem).where(SessionItem.id == bindparam("item"),
+                                          SessionItem.video_at.is_(None))
+                .values(video_at=bindparam("at")))
+
+
+def _start_clock(request: Request, item_id: int) -> None:
+    with request.app.state.sessions() as session:
+        session.execute(_START_CLOCK, {"item": item_id, "at": now()})
+        session.commit()
 
 
 @router.get("/v/{key}")
@@ -45,6 +62,9 @@ async def video(key: str, request: Request) -> Response:
     path: Path = request.app.state.settings.clips_dir / view.clip_set / view.file
     if not path.is_file():
         raise HTTPException(404, "the video file is missing on the server")
+    if view.video_at is None:
+        async with request.app.state.db_slots:
+            await run_in_threadpool(_start_clock, request, view.id)
     size = path.stat().st_size
     try:
         start, end = byte_range(request.headers.get("range"), size)
@@ -71,6 +91,10 @@ async def video(key: str, request: Request) -> Response:
         f.seek(start)
         body = f.read(end - start + 1)
     # No filename in the headers: the URL and the response reveal nothing about the clip.
+    # The size they name is a bucket's that many clips share (training.video.pad_to_bucket):
+    # an exact size would name the clip (and its goal) to anyone who has seen the set's
+    # files. (Naming none, `bytes 0-N/*`, makes Chromium take the first answer's end for the
+    # video's: it played 0.9 s of a 4.1 s clip, tests/test_browser.py.)
     return Response(body, status_code=206, media_type="video/mp4", headers={
         "Content-Range": f"bytes {start}-{end}/{size}", "Accept-Ranges": "bytes",
         "Cache-Control": "no-store"})

@@ -23,6 +23,7 @@ from app.deps import (
     StudyDep,
     client_address,
     participant_from_cookie,
+    tokens_match,
 )
 from app.i18n import request_translator, translator
 from app.models import Decline, Participant, ScreenOut, Study, StudyClip
@@ -34,6 +35,7 @@ from app.services.participants import (
     enrolment_allowed,
     new_credentials,
     record_enrolment,
+    simulation_token,
 )
 from app.services.withdrawal import personal_code
 from app.statuses import StudyStatus
@@ -114,37 +116,36 @@ def welcome(request: Request, session: SessionDep, study: StudyDep,
 
 def _resume_by_recruitment_id(request: Request, session, study: Study, config: StudyConfig,
                               params: dict[str, str]) -> Response | None:
-    """A returning recruitment ID (e.g. PROLIFIC_PID) goes back to its own session, in a new
-    browser too: the redirect carries that participant's cookie. None: no such participant.
+    """A returning participant goes back to their own session, in a new browser too: the
+    redirect carries that participant's cookie. None: no session to resume, and the
+    caller answers as for someone new.
 
-    Only when *every* configured recruitment parameter matches what the session started
-    with (Prolific's STUDY_ID and SESSION_ID too): a recruitment ID alone is no secret, and
-    with it anyone could take over someone's session. A mismatch gets a page that says so
-    and changes nothing of the first session."""
+    Only where the recruitment ID *and* the study's secret parameters (Prolific's
+    SESSION_ID: only the participant's own link has it) match what the session started
+    with, and every other recruitment parameter too. A recruitment ID alone is no secret:
+    with it anyone could take over someone's session. So an ID that matches without the
+    secret gets exactly what an unknown ID gets (a new session, marked as a duplicate of
+    the ID when it is made), and nobody can test by the answer who took part."""
     external = params.get(config.identity_param)
-    if not external:
+    secrets_given = {k: params.get(k) for k in config.secret_params}
+    if not external or not any(secrets_given.values()):
         return None
     participant = session.scalar(select(Participant).where(Participant.study_id == study.id,
                                                            Participant.external_id == external))
     if participant is None:
         return None
     stored = participant.recruitment or {}
-    if any(stored.get(k) != params.get(k) for k in config.recruitment_params):
-        return render(request, "error.html", 409, message=_t(
-            request, "This study link was already used with your ID in another session, with "
-            "other details. Please continue in the browser where you started, or use the "
-            "link you were given; if that does not work, contact the researcher."))
-    credentials = None
-    if participant.token_salt is not None:
-        credentials = credentials_for(request.app.state.settings.ensure_secret_key(),
-                                      participant.token_salt)
-    if credentials is None or credentials.token_hash != participant.token_hash:
-        # Enrolled before tokens were derived from the key, or under another secret key.
-        return render(request, "error.html", 409, message=_t(
-            request, "Please continue in the browser where you started the study; if that "
-            "does not work, contact the researcher."))
+    if any(stored.get(k) != params.get(k) for k in config.recruitment_params) or \
+            any(not stored.get(k) for k in config.secret_params if secrets_given.get(k)):
+        return None
+    if participant.token_salt is None:
+        return None  # enrolled before tokens were derived from the key: no cookie to give
+    credentials = credentials_for(request.app.state.settings.ensure_secret_key(),
+                                  participant.token_salt)
+    if credentials.token_hash != participant.token_hash:
+        return None  # enrolled under another secret key
     response = redirect(f"/s/{study.name}/step")
-    set_participant_cookie(request, response, study.name, credentials.token)
+    set_participant_cookie(request, response, study.name, credentials.cookie)
     return response
 
 
@@ -193,10 +194,16 @@ def consent(request: Request, session: SessionDep, study: StudyDep, config: Stud
             request, "Many people have just started this study from your network. Please "
             "try again in a few minutes."))
     record_enrolment(session, client)
-    credentials = new_credentials(settings.ensure_secret_key())
-    enrol(session, study.id, params, params.get(config.identity_param), credentials)
+    secret = settings.ensure_secret_key()
+    credentials = new_credentials(secret)
+    external = params.get(config.identity_param)
+    taken = external is not None and session.scalar(select(Participant.id).where(
+        Participant.study_id == study.id, Participant.external_id == external)) is not None
+    simulated = tokens_match(form.get("simulation", ""), simulation_token(secret, study.name))
+    enrol(session, study.id, params, None if taken else external, credentials,
+          duplicate_id=taken, simulated=simulated)
     response = redirect(f"/s/{study.name}/demographics")
-    set_participant_cookie(request, response, study.name, credentials.token)
+    set_participant_cookie(request, response, study.name, credentials.cookie)
     return response
 
 
@@ -252,15 +259,17 @@ def _final(request: Request, study: Study, message: str) -> HTMLResponse:
 @router.post("/demographics", response_class=HTMLResponse)
 def demographics(request: Request, session: SessionDep, current: EnrolledDep,
                  form: FormDep) -> Response:
-    if current.participant.demographics is not None:
+    participant = flow.locked(session, current.participant)  # two submits: the first stands
+    if participant.demographics is not None:
+        session.commit()
         return _final(request, current.study, "you answered these questions already; your "
                                               "answers are kept")
     try:
         data = Demographics.model_validate({k: form.get(k) for k in Demographics.model_fields})
     except ValidationError:
+        session.commit()
         return _demographics_page(request, current.study,
                                   _t(request, "Please answer every question."), 422)
-    participant = current.participant
     participant.demographics = {**data.model_dump(), "prior_studies": data.prior_studies == "yes",
                                 **device_of(form)}
     flow.touch(participant)
@@ -280,17 +289,34 @@ def instructions(request: Request, current: ParticipantDep) -> Response:
 @router.get("/step", response_class=HTMLResponse)
 def step(request: Request, session: SessionDep, current: ParticipantDep) -> Response:
     study, config = current.study, current.config
-    now = flow.current_step(session, current.participant)
+    return _show(request, study, config, current.participant,
+                 flow.current_step(session, current.participant))
+
+
+def _show(request: Request, study: Study, config: StudyConfig, participant: Participant,
+          now: flow.Step) -> Response:
+    """The page of a step: a clip, a questionnaire, a cut-off clip's replay offer, or the
+    end (a completion code only for a session whose every study clip was completed)."""
     item = now.item
     if item is None:
-        failed = current.participant.failed_attention and config.failed_attention_code
+        if now.ended is not None:
+            return render(request, "ended.html", study=study, code=config.interrupted_code,
+                          redirect=config.interrupted_redirect_url, contact=config.contact,
+                          personal=personal_code(participant),
+                          page_data={"ended": now.ended})
+        failed = participant.failed_attention and config.failed_attention_code
         return render(request, "end.html", study=study,
                       code=config.failed_attention_code if failed else config.completion_code,
                       redirect=(config.failed_attention_redirect_url if failed
                                 else config.redirect_url),
-                      contact=config.contact, personal=personal_code(current.participant))
+                      contact=config.contact, personal=personal_code(participant))
     if item.kind == ItemKind.LIKERT:
         return _likert_page(request, study, config, item)
+    if now.cut_off:
+        left = config.max_interruptions - flow.interruptions(participant)
+        return render(request, "replay.html", study=study, key=item.key,
+                      showing=item.replays, left=left,
+                      page_data={"key": item.key, "showing": item.replays, "left": left})
     clip = item.clip
     assert clip is not None, "a view's item always has its clip"
     practice = item.kind == ItemKind.PRACTICE
@@ -306,6 +332,20 @@ def step(request: Request, session: SessionDep, current: ParticipantDep) -> Resp
                         # the answer only ever for a practice clip, shown after the guess
                         **({"answer": clip.true_goal} if practice else {}),
                         "next": f"/s/{study.name}/step"})
+
+
+@router.post("/replay", response_class=HTMLResponse)
+def replay(request: Request, session: SessionDep, current: ParticipantDep,
+           form: FormDep) -> Response:
+    """Watch a cut-off clip again from the start (or, past the study's interruptions, end
+    the session): a POST, so that no link on another site can do it (the participant's
+    cookie is SameSite=Lax, sent with another site's links but not its forms)."""
+    study, config = current.study, current.config
+    showing = _reported_int(form.get("showing"))
+    if showing is None:
+        raise HTTPException(400, N_("Please use the button on the page."))
+    flow.replay_view(session, current.participant, str(form.get("key", "")), showing, config)
+    return redirect(f"/s/{study.name}/step")
 
 
 def _likert_page(request: Request, study: Study, config: StudyConfig, item,

@@ -4,13 +4,17 @@ Passwords are hashed with argon2id (argon2-cffi's defaults, which follow RFC 910
 recommendation) and never logged. A session cookie holds a random token; the database keeps
 only its SHA-256, with the session's CSRF token and expiry. Failed logins are rows in the
 database, so the limit holds across workers; they are counted per (user name, client
-address) and slow further tries down rather than lock the account (`login_delay`).
+address) and slow further tries down rather than lock the account (`login_delay`). Every
+user name that is no account's counts as one (`UNKNOWN_USER`), so a client inventing names
+meets the same per-address limit, writes no audit entry per try, and rows past the window
+are pruned: what a client can make the server keep stays bounded.
 """
 
 from __future__ import annotations
 
 import datetime as dt
 import hashlib
+import hmac
 import re
 import secrets
 from dataclasses import dataclass
@@ -92,9 +96,27 @@ class LoginDelay:
     why: str
 
 
+#: The name failed logins are counted under when the name given is no account's (not a
+#: valid user name, so no account can have it).
+UNKNOWN_USER = "*"
+
+
+def counted_name(session: Session, username: str) -> str:
+    """The name a login's failures are counted under: the account's, or UNKNOWN_USER."""
+    user = session.scalar(select(AdminUser.username).where(AdminUser.username == username[:64]))
+    return user if user is not None else UNKNOWN_USER
+
+
+def device_token(secret: str, username: str) -> str:
+    """The dashboard's "known device" cookie for one account: set at a successful login,
+    it lets that browser past the account-wide throttle (OWASP's device cookies), so
+    nobody elsewhere can keep the researcher out by failing logins under their name."""
+    return hmac.new(secret.encode(), f"device:{username}".encode(), hashlib.sha256).hexdigest()
+
+
 def login_delay(session: Session, username: str, client: str, max_failures: int,
                 window: dt.timedelta, account_max_failures: int = 0,
-                account_max_wait_s: float = 60.0) -> LoginDelay:
+                account_max_wait_s: float = 60.0, known_device: bool = False) -> LoginDelay:
     """How long this (user name, client) must still wait before its next try.
 
     Per pair: `max_failures` failures within the window are free, then the wait doubles up
@@ -102,17 +124,21 @@ def login_delay(session: Session, username: str, client: str, max_failures: int,
     Per account, across addresses (`account_max_failures`, 0: off): past that many
     failures from anywhere, every try waits, doubling up to `account_max_wait_s`, so guesses
     spread over many addresses are slowed too, while the researcher waits at most that long.
-    A wait instead of a lock means nobody can keep an account locked for good. `client` is
-    the address's HMAC (participants.client_key): the table stores no address.
+    A wait instead of a lock means nobody can keep an account locked for good, and a browser
+    the account logged in from before (`known_device`, `device_token`) skips the account-wide
+    wait: only its own address's failures slow it. `client` is the address's HMAC
+    (participants.client_key): the table stores no address. Failures older than the window
+    count for nothing and are deleted here.
     """
     since = now() - window
-    name = username[:64]
+    session.execute(delete(LoginAttempt).where(LoginAttempt.at < since))
+    name = counted_name(session, username)
     count, last = session.execute(select(func.count(), func.max(LoginAttempt.at)).where(
         LoginAttempt.at >= since, LoginAttempt.username == name,
         LoginAttempt.client == client[:64])).one()
     pair = _backoff(count, max_failures, last, window.total_seconds())
     account = 0.0
-    if account_max_failures > 0:
+    if account_max_failures > 0 and not known_device and name != UNKNOWN_USER:
         count, last = session.execute(select(func.count(), func.max(LoginAttempt.at)).where(
             LoginAttempt.at >= since, LoginAttempt.username == name)).one()
         account = _backoff(count, account_max_failures, last, account_max_wait_s)
@@ -127,14 +153,16 @@ def unlock(session: Session, username: str) -> int:
 
 
 def authenticate(session: Session, username: str, password: str, client: str) -> AdminUser | None:
-    """The user if the password is right; a wrong one is recorded as a failure."""
+    """The user if the password is right; a wrong one is recorded as a failure (under
+    UNKNOWN_USER where the name is no account's)."""
     user = session.scalar(select(AdminUser).where(AdminUser.username == username[:64]))
     try:
         if _hasher.verify(user.password_hash if user else _DUMMY_HASH, password) and user:
             return user
     except (VerificationError, InvalidHashError):
         pass
-    session.add(LoginAttempt(username=username[:64], client=client[:64]))
+    session.add(LoginAttempt(username=user.username if user else UNKNOWN_USER,
+                             client=client[:64]))
     session.commit()
     return None
 

@@ -36,8 +36,14 @@ def dropout_cutoff(config: StudyConfig) -> dt.datetime:
 
 def participant_state(p: Participant, config: StudyConfig) -> str:
     """A participant's outcome so far: completed / failed_attention (finished, failed the
-    attention checks) / in_progress / dropped (idle past the dropout window); the
-    dashboard, participants.csv and submissions.csv say it alike."""
+    attention checks) / in_progress / dropped (idle past the dropout window) /
+    interrupted (reloads cut more clips off than the study allows, SessionEnd) /
+    duplicate_id (a second session under a recruitment ID, begun without the first one's
+    secret); the dashboard, participants.csv and submissions.csv say it alike."""
+    if p.duplicate_id:
+        return "duplicate_id"
+    if p.ended is not None:
+        return p.ended
     if p.status == ParticipantStatus.COMPLETED:
         return "failed_attention" if p.failed_attention else p.status
     return "dropped" if aware(p.last_seen_at) < dropout_cutoff(config) else "in_progress"
@@ -48,7 +54,7 @@ def active_filter(study: Study, config: StudyConfig):
     # one who failed the attention checks is left out of the analysis, so their Latin
     # square row goes to the next newcomer, as a dropout's does
     return (Participant.study_id == study.id) & (Participant.pilot.is_(False)) & (
-        Participant.failed_attention.is_(False)) & or_(
+        Participant.failed_attention.is_(False)) & (Participant.ended.is_(None)) & or_(
         Participant.status == ParticipantStatus.COMPLETED,
         (Participant.status.in_(ACTIVE)) & (Participant.last_seen_at >= cutoff))
 
@@ -78,12 +84,14 @@ def shown_counts(session: Session, study: Study, config: StudyConfig) -> dict[st
 
 
 def enrol(session: Session, study_id: int, recruitment: dict, external_id: str | None,
-          credentials: Credentials, pilot: bool = False) -> Participant:
+          credentials: Credentials, pilot: bool = False, duplicate_id: bool = False,
+          simulated: bool = False) -> Participant:
     """Create a consented participant with their practice items (commits)."""
     study = session.get_one(Study, study_id)
     config = study.definition
     participant = Participant(study_id=study.id, external_id=external_id, recruitment=recruitment,
                               status=ParticipantStatus.CONSENTED, pilot=pilot,
+                              duplicate_id=duplicate_id, simulated=simulated,
                               token_hash=credentials.token_hash, token_salt=credentials.salt)
     practice = session.scalars(select(StudyClip.id).where(StudyClip.study_id == study.id,
                                                           StudyClip.practice.is_(True))).all()

@@ -127,6 +127,8 @@ def progress(session: Session, study: Study) -> Progress:
     states = Counter(participant_state(p, config) for p in real)
     counts = {"consented": len(real), "in_progress": states["in_progress"],
               "completed": states["completed"], "dropped": states["dropped"],
+              "interrupted": states["interrupted"], "duplicate_id": states["duplicate_id"],
+              "simulated": sum(p.simulated for p in real),
               # withdrawal deletes the rows: the audit log is what remembers it
               "withdrawn": _count(session, select(func.count()).select_from(AuditEntry).where(
                   AuditEntry.study_id == study.id, AuditEntry.action == "withdraw")),
@@ -168,9 +170,23 @@ def progress(session: Session, study: Study) -> Progress:
         .where(Participant.study_id == study.id, Participant.pilot.is_(False),
                SessionItem.too_fast.is_(True)).group_by(SessionItem.participant_id)).all()
     by_id = {p.id: p for p in real}
+    replayed = _count(
+        session,
+        select(func.count()).select_from(SessionItem).join(Participant)
+        .where(Participant.study_id == study.id, Participant.pilot.is_(False),
+               SessionItem.replays > 0))
+    off_clock = _count(
+        session,
+        select(func.count(func.distinct(Stroke.item_id))).join(SessionItem)
+        .join(Participant).where(Participant.study_id == study.id,
+                                 Participant.pilot.is_(False), Stroke.clock.is_not(None)))
     return Progress(counts, len(people) - len(real), config.target_participants, responses,
                     exposure, dict(sorted(slots.items())),
-                    {"interrupted views": interrupted, "views without a guess": no_guess,
+                    {"interrupted views": interrupted,
+                     "views shown again after a reload (left out as replayed)": replayed,
+                     "views with a stroke off the server's clock (left out as backdated)":
+                         off_clock,
+                     "views without a guess": no_guess,
                      "views completed faster than their clip runs":
                          sum(n for _, n in fast_views),
                      "very fast sessions": len(fast)}, fast,

@@ -124,19 +124,21 @@ class Exporter:
             clip = item.clip
             assert clip is not None, "a view's item always has its clip"
             offset = clip.motion_start_s
-            lags = [_server_lag(item, s) for s in by_item.get(item.id, [])]
+            checks = [self._clock(participant, item, s) for s in by_item.get(item.id, [])]
             views.append({"participant": code, "clip": clip.clip_id, "view": item.position,
                           "block": item.block, "view_status": item.status,
                           "failed_attention": bool(participant.failed_attention),
-                          "backdated": any(lag is not None and lag > self.tolerance
-                                           for lag in lags)})
-            for k, (s, lag) in enumerate(zip(by_item.get(item.id, []), lags), start=1):
+                          "unwatched": bool(item.too_fast), "replayed": item.replays > 0,
+                          "backdated": any(clock is not None for clock, _ in checks)})
+            for k, (s, (clock, lag)) in enumerate(zip(by_item.get(item.id, []), checks),
+                                                  start=1):
                 strokes.append({"participant": code, "clip": clip.clip_id, "view": item.position,
                                 "stroke": k, "start_s": s.start_s - offset,
                                 "end_s": s.end_s - offset, "goal": s.goal,
                                 "n_points": len(s.points), "display_w_px": s.display_w,
                                 "display_h_px": s.display_h,
-                                "server_lag_s": None if lag is None else round(lag, 3)})
+                                "server_lag_s": None if lag is None else round(lag, 3),
+                                "clock": clock})
                 points.extend({"participant": code, "clip": clip.clip_id, "view": item.position,
                                "stroke": k, "point": j, "x_px": x, "y_px": y,
                                "video_time_s": t, "motion_time_s": t - offset,
@@ -144,6 +146,18 @@ class Exporter:
                               for j, (x, y, t, wall) in enumerate(s.points, start=1))
         return _Participant(code, views, strokes, likert, points,
                             _summary(code, participant, stroke_rows, self.config), attention)
+
+    def _clock(self, participant: Participant, item: SessionItem,
+               stroke: Stroke) -> tuple[str | None, float | None]:
+        """A stroke's clock flag and lag as checked on arrival (flow.clock_check). A stroke
+        stored before strokes were checked on arrival (no flag, no lag, no video request)
+        is checked as it was then: its last video time against the time since the view's
+        page was served, with the study's tolerance."""
+        if stroke.clock is not None or stroke.server_lag_s is not None or \
+                participant.simulated or item.video_at is not None:
+            return stroke.clock, stroke.server_lag_s
+        lag = _server_lag(item, stroke)
+        return ("backdated" if lag is not None and lag > self.tolerance else None), lag
 
     def rows(self, kind: str) -> Iterator[dict]:
         if kind not in KINDS:
@@ -174,8 +188,9 @@ class Exporter:
         query = (select(Participant).where(Participant.study_id == self.study.id,
                                            Participant.pilot.is_(False))
                  .order_by(Participant.id))
-        rows = ({"recruitment_id": p.external_id, "participant": participant_code(p),
-                 "outcome": participant_state(p, self.config)}
+        identity = self.config.identity_param
+        rows = ({"recruitment_id": p.external_id or (p.recruitment or {}).get(identity),
+                 "participant": participant_code(p), "outcome": participant_state(p, self.config)}
                 for p in self.session.scalars(query))
         yield from _csv_chunks(rows, SUBMISSION_COLUMNS)
 
@@ -223,12 +238,14 @@ def view_counts(p: Participant) -> dict[str, int]:
     clips = [i for i in p.items if i.kind == ItemKind.CLIP]
     return {"views_completed": sum(i.status == ItemStatus.COMPLETED for i in clips),
             "views_interrupted": sum(i.status == ItemStatus.INTERRUPTED for i in clips),
-            "views_too_fast": sum(bool(i.too_fast) for i in clips)}
+            "views_too_fast": sum(bool(i.too_fast) for i in clips),
+            "views_replayed": sum(i.replays > 0 for i in clips)}
 
 
 def _server_lag(item: SessionItem, stroke: Stroke) -> float | None:
-    """How far the stroke's claimed video time is behind the server's clock (seconds since
-    the view's page was served when the stroke arrived); None where either time is missing."""
+    """How far a stroke stored before arrival checks' claimed video time is behind the
+    server's clock (seconds since the view's page was served when the stroke arrived); None
+    where either time is missing."""
     if item.started_at is None or stroke.server_time is None:
         return None
     elapsed = (aware(stroke.server_time) - aware(item.started_at)).total_seconds()
@@ -243,7 +260,7 @@ def _summary(code: str, p: Participant, strokes: Iterable[Stroke], config: Study
             "outcome": participant_state(p, config),
             "started_at": started.isoformat(), "ended_at": ended.isoformat() if ended else None,
             "session_s": (ended - started).total_seconds() if ended else None,
-            **view_counts(p),
+            **view_counts(p), "simulated": bool(p.simulated),
             **{k: (p.demographics or {}).get(k) for k in
                ("age_band", "gender", "familiarity", "prior_studies", "screen", "viewport",
                 "pointer")},
@@ -271,11 +288,20 @@ def _csv_chunks(rows: Iterable[dict], columns: list[str], every: int = 500) -> I
     yield buffer.getvalue()
 
 
+#: What a spreadsheet reads as the start of a formula (OWASP, "CSV Injection"): a text cell
+#: that begins with one of these is prefixed with a single quote, so that a recruitment ID
+#: such as `=HYPERLINK(...)` opens as the text it is.
+FORMULA_STARTS = ("=", "+", "-", "@", "\t", "\r")
+
+
 def _cell(value):
     """Blank for undefined measures (None / NaN), as the export contract asks; repr-exact
-    floats."""
+    floats; text that a spreadsheet would run as a formula neutralised (FORMULA_STARTS).
+    Every CSV of the exports, in a folder or in the ZIP, is written through here."""
     if value is None or (isinstance(value, float) and value != value):
         return ""
+    if isinstance(value, str) and value.startswith(FORMULA_STARTS):
+        return "'" + value
     return value
 
 

@@ -1,27 +1,42 @@
 """A participant's way through their stored sequence, and storing what they do.
 
 The position in the sequence lives in the database, so a reload, a second tab or a server
-restart resumes at the same place. A clip item becomes `started` when its page is served;
-serving it again finds it started, so the view was interrupted (reload, crash, back button):
-it is kept, flagged `interrupted`, and the participant goes on with the next item.
+restart resumes at the same place. A clip item becomes `started` when its page is served.
+Serving it again finds it started: the view was cut off (reload, crash, back button). A GET
+changes nothing then (a link on another site can make a browser GET a page): the page
+offers to watch the clip again from the start, and that POST (`replay_view`) shows it anew,
+counting the replay; the reload after the study's `max_interruptions` ends the session
+instead. So the end page, and its completion code, come only after every study clip has
+been completed.
+
+Time comes from the server: a view's clock starts when its video begins to play, as the page
+reports it, held within the study's `clock_startup_s` after the video's first request
+(`clock_start`); every stroke's claimed video times are checked against it on arrival
+(`clock_check`), and a completion needs that much time to have passed. Bots of `legible
+simulate` (simulated participants) keep their own clock.
+
+Every change of a participant's state first locks their row (`locked`): concurrent
+requests of one participant then take turns, each seeing what the one before stored, so a
+race answers with the first answer or a 409, never a unique-constraint error.
 
 Strokes are stored idempotently by their client UUID and re-resolved here (the browser's
-goal is only kept for comparison). Strokes are accepted for any of the participant's views,
-also late (an interrupted view's queued strokes still arrive and are kept).
+goal is only kept for comparison).
 """
 
 from __future__ import annotations
 
+import datetime as dt
 from dataclasses import dataclass
+from enum import StrEnum
 
-from sqlalchemy import Row, bindparam, func, select, update
+from sqlalchemy import Row, bindparam, func, select
 from sqlalchemy.dialects.postgresql import insert as pg_insert
 from sqlalchemy.dialects.sqlite import insert as sqlite_insert
-from sqlalchemy.orm import Session
+from sqlalchemy.orm import Session, selectinload
 
 from app.models import LikertAnswer, Participant, SessionItem, Stroke, aware, now
 from app.services.assignment import is_planned, plan_session
-from app.statuses import ItemStatus, ParticipantStatus
+from app.statuses import ItemStatus, ParticipantStatus, SessionEnd
 from contracts.languages import N_
 from study.protocol import VIEW_KINDS, ItemKind, StudyConfig, resolve_guess
 
@@ -29,7 +44,7 @@ from study.protocol import VIEW_KINDS, ItemKind, StudyConfig, resolve_guess
 #: its page is given too (StudyConfig), so page and server agree on what a tap is.
 MIN_STROKE_PX: float = StudyConfig.model_fields["min_stroke_px"].default
 #: How much sooner than the clip's running time a completion may come (the server's two
-#: timestamps bracket the page's load and the video's last frame).
+#: timestamps bracket the video's first request and its last frame).
 COMPLETION_SLACK_S = 0.25
 
 #: The stroke path's statements, built once: building a Core statement per request cost more
@@ -37,8 +52,6 @@ COMPLETION_SLACK_S = 0.25
 _INSERT_STROKE = {
     name: make(Stroke).on_conflict_do_nothing(index_elements=["uuid"]).returning(Stroke.id)
     for name, make in (("sqlite", sqlite_insert), ("postgresql", pg_insert))}
-_TOUCH = (update(Participant).where(Participant.id == bindparam("pid"))
-          .values(last_seen_at=bindparam("seen")))
 
 
 class FlowError(ValueError):
@@ -57,8 +70,8 @@ class InvalidStroke(FlowError):
     """A stroke that cannot have been drawn on this clip (a 422: sending it again is no use)."""
 
 
-#: Video times a point may carry beyond [0, running time] (the page's clock and the last
-#: frame's time differ by a frame or so; −1 is before the first frame is decoded).
+#: Video time a point may carry beyond the clip's running time (the last frame's time and
+#: the file's duration differ by a frame or so). None before 0: a video's time starts there.
 VIDEO_TIME_MARGIN_S = 1.0
 
 
@@ -66,10 +79,75 @@ def check_stroke(view, points: list[list[float]], client_goal: int | None) -> No
     """What only the clip can tell: every point's video time within its running time, a
     client goal the clip has."""
     end = view.video_s + VIDEO_TIME_MARGIN_S
-    if any(not -VIDEO_TIME_MARGIN_S <= p[2] <= end for p in points):
-        raise InvalidStroke(f"video times must lie within the clip (-1 to {end:.1f} s)")
+    if any(not 0.0 <= p[2] <= end for p in points):
+        raise InvalidStroke(f"video times must lie within the clip (0 to {end:.1f} s)")
     if client_goal is not None and client_goal >= len(view.goals_px):
         raise InvalidStroke(f"this clip has {len(view.goals_px)} goals (0-{len(view.goals_px) - 1})")
+
+
+class ClockFlag(StrEnum):
+    """Why a stroke's claimed times do not fit the server's clock (Stroke.clock)."""
+
+    #: It arrived before the server had served any of the view's video.
+    UNPLAYED = "unplayed"
+    #: Its last video time trails where the video was by then (a guess dated earlier).
+    BACKDATED = "backdated"
+    #: A video time beyond where the video could have been by then.
+    AHEAD = "ahead"
+    #: Its video-time span does not match its wall-clock span (the video ran faster than
+    #: the clock, or stood still before its end).
+    SPAN = "span"
+
+
+def clock_start(video_at: dt.datetime | None, playing_at: dt.datetime | None
+                ) -> dt.datetime | None:
+    """When a view's video began to play by the server's clock: the page's report of it
+    (`record_playing`, held within the study's `clock_startup_s` after the video's first
+    request), else the first request itself (None: never requested)."""
+    return playing_at or video_at
+
+
+def record_playing(session: Session, participant: Participant, key: str,
+                   startup_s: float) -> None:
+    """The page says the view's video began to play: kept once, as the server's time of
+    the report held within [first request, first request + `startup_s`]. A page cannot
+    date the start later than that (so back-date its strokes by more), nor before the
+    first request. Commits."""
+    participant = locked(session, participant)
+    item = item_of(participant, key)
+    if item.status == ItemStatus.STARTED and item.video_at is not None \
+            and item.playing_at is None:
+        first = aware(item.video_at)
+        item.playing_at = min(max(now(), first), first + dt.timedelta(seconds=startup_s))
+    session.commit()
+
+
+def clock_check(points: list[list[float]], video_s: float, elapsed_s: float | None,
+                tolerance_s: float) -> tuple[ClockFlag | None, float | None]:
+    """(flag, lag) of a stroke whose points ([x, y, video_t, wall_ms]) arrive `elapsed_s`
+    after the view's video began to play (`clock_start`; None: its video was never
+    requested).
+
+    The video plays in real time from then on (the page starts it at once, muted, and
+    cannot pause or seek it), so at arrival it stands at min(elapsed, video_s):
+    the stroke's last point can be at most `tolerance_s` behind that (`lag`) and no point
+    ahead of `elapsed_s` by more. Within a stroke, video time runs with the wall clock
+    until the video ends: a span of video time longer than its span of wall-clock time, or
+    shorter while the clip still ran, was not drawn on the playing video. Pure, so each
+    rule is tested with numbers."""
+    if elapsed_s is None:
+        return ClockFlag.UNPLAYED, None
+    first, last = points[0][2], points[-1][2]
+    lag = min(elapsed_s, video_s) - last
+    if lag > tolerance_s:
+        return ClockFlag.BACKDATED, lag
+    if max(p[2] for p in points) > elapsed_s + tolerance_s:
+        return ClockFlag.AHEAD, lag
+    video_span, wall_span = last - first, (points[-1][3] - points[0][3]) / 1000.0
+    if video_span > wall_span + tolerance_s or (
+            video_span < wall_span - tolerance_s and last < video_s - tolerance_s):
+        return ClockFlag.SPAN, lag
+    return None, lag
 
 
 def stroke_span(points: list[list[float]]) -> float:
@@ -80,52 +158,108 @@ def stroke_span(points: list[list[float]]) -> float:
 
 @dataclass(frozen=True)
 class Step:
-    item: SessionItem | None  # None: the study is finished
+    item: SessionItem | None  # None: the session is over (finished, or ended: `ended`)
     clip_number: int  # 1-based among non-practice clips (0 for practice / likert)
     clip_total: int
+    #: The item is a study clip whose showing was cut off (the page is asked for again):
+    #: the participant is offered to watch it again from the start (`replay_view`).
+    cut_off: bool = False
+    #: Why the session ended early (SessionEnd), or None.
+    ended: str | None = None
 
 
 def touch(participant: Participant) -> None:
     participant.last_seen_at = now()
 
 
-def current_step(session: Session, participant: Participant) -> Step:
-    """The item to show now; flags an interrupted study view and moves past it (a practice
-    view is shown again), and plans the blocks when the practice is done (commits)."""
+def locked(session: Session, participant: Participant) -> Participant:
+    """The participant read afresh with their items, their row locked until the
+    transaction ends (PostgreSQL: SELECT ... FOR UPDATE; SQLite's transactions take the
+    database's write lock at BEGIN, app/db.py). What the request's dependency loaded came
+    from an earlier transaction: deciding on it let two concurrent requests both plan the
+    blocks or both store one questionnaire."""
+    return session.scalars(select(Participant).where(Participant.id == participant.id)
+                           .options(selectinload(Participant.items))
+                           .with_for_update(of=Participant)
+                           .execution_options(populate_existing=True)).one()
+
+
+def _step(participant: Participant, cut_off: bool = False) -> Step:
     items = participant.items
-    touch(participant)
-    while True:
-        if participant.position >= len(items) and not is_planned(participant):
-            plan_session(session, participant)
-        if participant.position >= len(items):
-            break
-        item = items[participant.position]
-        if item.kind == ItemKind.PRACTICE and item.status == ItemStatus.STARTED:
-            # a reload during the practice shows it again from the start: it measures
-            # nothing, and skipping it would leave the participant unpractised
-            item.started_at = now()
-            break
-        if item.kind in VIEW_KINDS and item.status == ItemStatus.STARTED:
-            item.status = ItemStatus.INTERRUPTED
-            item.completed_at = now()
-            participant.position += 1
-            continue
-        if item.kind in VIEW_KINDS and item.status == ItemStatus.PENDING:
-            item.status = ItemStatus.STARTED
-            item.started_at = now()
-        if participant.status == ParticipantStatus.CONSENTED:
-            participant.status = ParticipantStatus.IN_PROGRESS
-        break
-    if participant.position >= len(items) and participant.status != ParticipantStatus.COMPLETED:
-        participant.status = ParticipantStatus.COMPLETED
-        participant.completed_at = now()
-    session.commit()
+    if participant.ended is not None:
+        return Step(None, 0, 0, ended=participant.ended)
     if participant.position >= len(items):
         return Step(None, 0, 0)
     clips = [i for i in items if i.kind == ItemKind.CLIP]
     item = items[participant.position]
     number = clips.index(item) + 1 if item.kind == ItemKind.CLIP else 0
-    return Step(item, number, len(clips))
+    return Step(item, number, len(clips), cut_off=cut_off)
+
+
+def current_step(session: Session, participant: Participant) -> Step:
+    """The item to show now (commits): a pending view becomes started, a practice view
+    cut off is shown again from the start (it measures nothing), a study view cut off is
+    left as it is for the participant to replay (`Step.cut_off`); the blocks are planned
+    when the practice is done. At the end, the session is completed only if every study
+    clip was (a session of an earlier version may have skipped some)."""
+    participant = locked(session, participant)
+    items = participant.items
+    touch(participant)
+    cut_off = False
+    if participant.ended is None:
+        if participant.position >= len(items) and not is_planned(participant):
+            plan_session(session, participant)
+        if participant.position < len(items):
+            item = items[participant.position]
+            if item.kind == ItemKind.PRACTICE and item.status == ItemStatus.STARTED:
+                item.started_at, item.video_at, item.playing_at = now(), None, None
+            elif item.kind == ItemKind.CLIP and item.status == ItemStatus.STARTED:
+                cut_off = True
+            elif item.kind in VIEW_KINDS and item.status == ItemStatus.PENDING:
+                item.status = ItemStatus.STARTED
+                item.started_at = now()
+            if participant.status == ParticipantStatus.CONSENTED:
+                participant.status = ParticipantStatus.IN_PROGRESS
+        elif participant.status != ParticipantStatus.COMPLETED:
+            if all(i.status == ItemStatus.COMPLETED for i in items if i.kind == ItemKind.CLIP):
+                participant.status = ParticipantStatus.COMPLETED
+                participant.completed_at = now()
+            else:
+                participant.ended = SessionEnd.INTERRUPTED
+    session.commit()
+    return _step(participant, cut_off)
+
+
+def interruptions(participant: Participant) -> int:
+    """How often reloads cut the participant's study clips off so far."""
+    return sum(i.replays for i in participant.items if i.kind == ItemKind.CLIP)
+
+
+def replay_view(session: Session, participant: Participant, key: str, showing: int,
+                config: StudyConfig) -> Step:
+    """Show the current study view, cut off by a reload, again from the start; past the
+    study's `max_interruptions` the session ends instead (SessionEnd.INTERRUPTED), the
+    view `interrupted`. `showing` is the replay count the page was made for: a second
+    press of the same button (or a second tab) replays nothing more. Commits."""
+    participant = locked(session, participant)
+    item = item_of(participant, key)
+    current = (participant.items[participant.position]
+               if participant.position < len(participant.items) else None)
+    if (participant.ended is not None or item is not current or item.kind != ItemKind.CLIP
+            or item.status != ItemStatus.STARTED or showing != item.replays):
+        session.commit()
+        return _step(participant)
+    touch(participant)
+    if interruptions(participant) >= config.max_interruptions:
+        item.status = ItemStatus.INTERRUPTED
+        item.completed_at = now()
+        participant.ended = SessionEnd.INTERRUPTED
+    else:
+        item.replays += 1  # pending again: the next step page shows it as new
+        item.status, item.started_at = ItemStatus.PENDING, None
+        item.video_at = item.playing_at = None
+    session.commit()
+    return _step(participant)
 
 
 def item_of(participant: Participant, key: str) -> SessionItem:
@@ -181,6 +315,18 @@ def _closed(view: Row, interrupted_grace_s: float) -> bool:
     return (now() - aware(view.completed_at)).total_seconds() > interrupted_grace_s
 
 
+def stroke_clock(view: Row, points: list[list[float]]) -> tuple[ClockFlag | None, float | None]:
+    """`clock_check` of a stroke arriving now on `view` (app.deps.view_of_cookie's row):
+    unchecked (None, None) for a simulated participant, whose clock is its own."""
+    if view.simulated:
+        return None, None
+    start = clock_start(view.video_at, view.playing_at)
+    elapsed = None if start is None else (now() - aware(start)).total_seconds()
+    tolerance = view.config.get("clock_tolerance_s",
+                                StudyConfig.model_fields["clock_tolerance_s"].default)
+    return clock_check(points, view.video_s, elapsed, tolerance)
+
+
 def add_stroke(session: Session, view: Row, uuid: str, points: list[list[float]],
                display: tuple[float, float], client_goal: int | None,
                client_time: str | None, limits: StrokeLimits = StrokeLimits()
@@ -188,7 +334,9 @@ def add_stroke(session: Session, view: Row, uuid: str, points: list[list[float]]
     """Store a stroke once; returns (resolved goal, created). Points arrive in displayed
     pixels. The hot path of the server: one INSERT ... ON CONFLICT DO NOTHING, so a retry or
     a double send (also through another worker) never makes a second row. `view` is
-    app.deps.view_of_cookie's row. The caller commits (app.writer batches many strokes per
+    app.deps.view_of_cookie's row, read after the participant was marked seen and their row
+    locked (`lock=True`), so that a completion committed meanwhile is seen here and no
+    stroke lands after it. The caller commits (app.writer batches many strokes per
     transaction)."""
     if view.kind not in VIEW_KINDS:
         raise FlowError(N_("strokes belong to clip views"))
@@ -209,13 +357,15 @@ def add_stroke(session: Session, view: Row, uuid: str, points: list[list[float]]
     goal = None  # a tap names no goal: idle time would measure reflexes
     if stroke_span(points) >= view.config.get("min_stroke_px", MIN_STROKE_PX):
         goal = resolve_guess([p[:2] for p in video_points], view.goals_px)
+    clock, lag = stroke_clock(view, points)
     connection = session.connection()
     result = connection.execute(_INSERT_STROKE[connection.dialect.name], {
         "uuid": uuid, "item_id": view.id, "points": video_points, "n_points": len(points),
         "start_s": float(points[0][2]),
         "end_s": float(points[-1][2]), "display_w": display[0], "display_h": display[1],
         "goal": goal, "client_goal": client_goal,
-        "client_time": client_time, "server_time": now()})
+        "client_time": client_time, "server_time": now(), "clock": clock,
+        "server_lag_s": None if lag is None else round(lag, 3)})
     created = result.first() is not None  # no row back: the UUID was stored already
     if not created:
         existing = session.execute(select(Stroke.item_id, Stroke.goal)
@@ -223,7 +373,6 @@ def add_stroke(session: Session, view: Row, uuid: str, points: list[list[float]]
         if existing.item_id != view.id:  # the same words whoever's view it is
             raise FlowError(N_("this stroke id is taken; send the stroke under a new one"))
         goal = existing.goal
-    connection.execute(_TOUCH, {"pid": view.participant_id, "seen": now()})
     return goal, created
 
 
@@ -232,13 +381,22 @@ def has_guess(session: Session, item: SessionItem) -> bool:
                                .where(Stroke.item_id == item.id, Stroke.goal.is_not(None))))
 
 
+def watched_s(item: SessionItem) -> float:
+    """Seconds the view's video can have played by the server's clock: since it began to
+    play (`clock_start`; 0 if it was never requested)."""
+    start = clock_start(item.video_at, item.playing_at)
+    return 0.0 if start is None else (now() - aware(start)).total_seconds()
+
+
 def complete_view(session: Session, participant: Participant, key: str,
                   fast_completion: str = "refuse") -> None:
     """Finish the current view (idempotent) and move on.
 
-    A completion sooner after the page was served than the clip runs cannot follow a
-    watched clip: `fast_completion` "refuse" answers it with a FlowError, "flag" keeps the
-    view and marks it `too_fast` (the dashboard lists such views)."""
+    A completion sooner after the video's first request than the clip runs cannot follow
+    a watched clip: `fast_completion` "refuse" answers it with a FlowError, "flag" keeps
+    the view and marks it `too_fast` (the dashboard lists such views, the analysis leaves
+    them out as "unwatched"). A simulated participant's clock is its own."""
+    participant = locked(session, participant)
     item = item_of(participant, key)
     if item.status in (ItemStatus.COMPLETED, ItemStatus.INTERRUPTED):
         return
@@ -250,9 +408,8 @@ def complete_view(session: Session, participant: Participant, key: str,
         raise FlowError(N_("this is not the current view"))
     if not has_guess(session, item):
         raise FlowError(N_("draw your guess on the video first"))
-    assert item.clip is not None and item.started_at is not None, "a started view has its clip"
-    watched = (now() - aware(item.started_at)).total_seconds()
-    if watched < item.clip.video_s - COMPLETION_SLACK_S:
+    assert item.clip is not None, "a view has its clip"
+    if not participant.simulated and watched_s(item) < item.clip.video_s - COMPLETION_SLACK_S:
         if fast_completion == "refuse":
             raise FlowError(N_("please watch the video to its end first"))
         item.too_fast = True
@@ -276,6 +433,7 @@ def answer_likert(session: Session, participant: Participant, key: str,
                   answers: dict[int, int], config: StudyConfig) -> None:
     """Store a block's answers (every question of the study's questionnaire, each on its
     1..N scale) and move on; a submitted block is final."""
+    participant = locked(session, participant)
     item = item_of(participant, key)
     if item.kind != ItemKind.LIKERT:
         raise FlowError(N_("these answers belong to a questionnaire"))

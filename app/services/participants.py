@@ -25,9 +25,29 @@ from app.services.accounts import hash_token
 
 @dataclass(frozen=True)
 class Credentials:
-    token: str  # the cookie's value
+    token: str
     salt: str
     token_hash: str
+
+    @property
+    def cookie(self) -> str:
+        """The cookie's value, "salt.token": the server can tell a cookie it issued from a
+        made-up one by the key alone (`issued`), with no database query, so the request
+        limits can count a participant as that participant (app/limits.py)."""
+        return f"{self.salt}.{self.token}"
+
+
+def token_of(cookie: str) -> str:
+    """The token a participant cookie holds (cookies issued before the salt was added to
+    them are the token alone)."""
+    return cookie.rpartition(".")[2]
+
+
+def issued(secret: str, cookie: str) -> bool:
+    """Whether the server issued this participant cookie (under this key)."""
+    salt, dot, token = cookie.rpartition(".")
+    return bool(dot and salt) and hmac.compare_digest(credentials_for(secret, salt).token.encode(),
+                                                      token.encode())
 
 
 def _mac(secret: str, message: str) -> bytes:
@@ -41,6 +61,15 @@ def credentials_for(secret: str, salt: str) -> Credentials:
 
 def new_credentials(secret: str) -> Credentials:
     return credentials_for(secret, secrets.token_urlsafe(16))
+
+
+def simulation_token(secret: str, study_name: str) -> str:
+    """The token with which `legible simulate`'s bots enrol in a study as simulated
+    participants (Participant.simulated: their clock is their own) and learn which clip
+    a view plays (`GET /api/views/{key}/clip`): the dashboard shows it to researchers, and
+    whoever runs the server can derive it from its key. A participant cannot: the bots'
+    way to know a clip is not through the bytes any participant is sent."""
+    return _mac(secret, f"simulate:{study_name}").hex()
 
 
 def client_key(secret: str, address: str) -> str:

@@ -251,7 +251,7 @@ def power(alpha, target, simulations, clips_per_method, seed, out, likert_unit, 
 @click.option("--study", "study_name", required=True, help="Study name (its /s/NAME page).")
 @click.option("--participants", default=10, show_default=True, help="Number of bots.")
 @click.option("--clips", required=True, type=click.Path(exists=True, file_okay=False),
-              help="The clips folder the server plays from (bots recognise videos in it).")
+              help="The clips folder the server plays from (the bots read the clips' tracks in it).")
 @click.option("--observer", "observers", default="bayes", show_default=True,
               callback=observer_list,
               help="How a bot guesses: nearest, bayes or seq2seq; a comma-separated mix is "
@@ -266,8 +266,12 @@ def power(alpha, target, simulations, clips_per_method, seed, out, likert_unit, 
 @click.option("--prefix", default="bot", show_default=True,
               help="Recruitment IDs are PREFIX-0000, PREFIX-0001, ... (a rerun with the same "
                    "IDs resumes the bots' sessions).")
+@click.option("--token", envvar="LEGIBLE_SIMULATION_TOKEN",
+              help="The study's simulation token (its dashboard page shows it); default: "
+                   "derived from the server's key where this machine has it "
+                   "(LEGIBLE_SECRET_KEY, or LEGIBLE_DATA_DIR's secret_key).")
 def simulate(url, study_name, participants, clips, observers, delay, predictor, realtime,
-             concurrency, seed, prefix, **noise) -> None:
+             concurrency, seed, prefix, token, **noise) -> None:
     """Simulated participants: bots that play whole sessions through the HTTP API.
 
     Each bot answers the Likert items by a stated rule from its own accuracy and timing on
@@ -281,11 +285,12 @@ def simulate(url, study_name, participants, clips, observers, delay, predictor, 
     from study.bots import SimulationError
     from study.bots import simulate as run
 
+    token = token or _local_simulation_token(study_name)
     try:
         config = bot_config(observers, delay, predictor, realtime=realtime, seed=seed, **noise)
         with tqdm(total=participants, unit="bot", desc="simulate") as bar:
             results = asyncio.run(run(url, study_name, participants, Path(clips), config,
-                                      concurrency, prefix, bar))
+                                      token, concurrency, prefix, bar))
     except (SimulationError, ValueError) as exc:
         raise click.ClickException(str(exc)) from exc
     except httpx.HTTPError as exc:
@@ -295,6 +300,19 @@ def simulate(url, study_name, participants, clips, observers, delay, predictor, 
     click.echo(json.dumps({"participants": len(results), "views": views, "strokes": strokes,
                            "finished": sum(r.finished for r in results),
                            "mean_session_s": round(sum(r.seconds for r in results) / len(results), 2)}))
+
+
+def _local_simulation_token(study_name: str) -> str:
+    """The study's simulation token from the server's key on this machine (never making a
+    key: a new one would be no server's)."""
+    from app.config import Settings
+
+    settings = Settings()
+    if not settings.secret_key and not (settings.data_dir / "secret_key").exists():
+        raise click.ClickException(
+            "no simulation token: pass --token (the study's page on the dashboard shows it), "
+            "or run this where the server's LEGIBLE_SECRET_KEY or LEGIBLE_DATA_DIR is set")
+    return settings.simulation_token(study_name)
 
 
 def _agreements(table, observers: tuple[str, ...], strokes, clips, delay, beta, threshold,

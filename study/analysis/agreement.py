@@ -37,7 +37,7 @@ from study.config import ObserverConfig
 GRID = np.linspace(0.0, 1.0, 21)
 #: Views that are not an answer to the clip as played (the exports' exclusion reasons):
 #: they are left out; a wrong or missing final guess is an answer and stays in.
-NOT_ANSWERS = ("practice", "failed_attention", "interrupted", "backdated")
+NOT_ANSWERS = ("practice", "failed_attention", "interrupted", "unwatched", "replayed", "backdated")
 #: How many of the clips that disagree most the report lists.
 WORST = 10
 

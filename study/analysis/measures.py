@@ -95,19 +95,24 @@ def trajectory_ratio(t_c: float, times: ArrayLike, path_length: ArrayLike,
 
 #: Why a response is not effective, in the order `response_measures` decides it (the
 #: accuracy table counts each; contracts/exports.py's codebook explains them).
-EXCLUSION_REASONS = ("practice", "failed_attention", "interrupted", "backdated", "no_guess",
-                     "incorrect")
+EXCLUSION_REASONS = ("practice", "failed_attention", "interrupted", "unwatched", "replayed",
+                     "backdated", "no_guess", "incorrect")
+#: Reasons that say a clip was not watched through: its block's questionnaire, which
+#: judges the motions seen, is left out of the analysis too.
+UNWATCHED_REASONS = ("interrupted", "unwatched")
 
 
 def response_measures(strokes: Sequence[Stroke], true_goal: int, duration: float,
                       times: ArrayLike, path_length: ArrayLike,
                       view_status: str = COMPLETED, practice: bool = False,
-                      backdated: bool = False,
-                      failed_attention: bool = False) -> ResponseMeasures:
+                      backdated: bool = False, failed_attention: bool = False,
+                      unwatched: bool = False, replayed: bool = False) -> ResponseMeasures:
     """Every measure of one response, from its strokes and its clip's manifest entries.
-    `backdated`: a stroke claimed a video time the server's clock rules out (protocol's
+    `backdated`: a stroke's claimed times do not fit the server's clock (protocol's
     clock_tolerance_s), so the view's times cannot be trusted. `failed_attention`: the
-    participant failed the study's attention checks, so none of their responses counts."""
+    participant failed the study's attention checks, so none of their responses counts.
+    `unwatched`: completed sooner after the video's first request than the clip runs.
+    `replayed`: shown again after a reload cut it off, so the guess saw part of it twice."""
     guesses = ordered_guesses(strokes)
     final = guesses[-1].goal if guesses else None
     t_c = correct_time(strokes, true_goal)
@@ -117,6 +122,10 @@ def response_measures(strokes: Sequence[Stroke], true_goal: int, duration: float
         reason = "failed_attention"
     elif view_status != COMPLETED:
         reason = "interrupted"
+    elif unwatched:
+        reason = "unwatched"
+    elif replayed:
+        reason = "replayed"
     elif backdated:
         reason = "backdated"
     elif final is None:

@@ -19,6 +19,7 @@ from jinja2 import Environment, PackageLoader, select_autoescape
 from study.analysis import plots
 from study.analysis.agreement import Agreement
 from study.analysis.agreement import summary as agreement_summary
+from study.analysis.measures import UNWATCHED_REASONS
 from study.analysis.tables import (
     LABELS,
     OBJECTIVE,
@@ -58,14 +59,24 @@ class Analysis:
             likert=LIKERT_NOTES[self.likert_unit])
 
 
+def counted_likert(responses: pd.DataFrame, likert: pd.DataFrame) -> pd.DataFrame:
+    """The Likert answers that count: a participant who failed the attention checks is
+    left out whole (their responses by their exclusion reason, their questionnaires
+    here), and a block's questionnaire only counts where every clip of the block was
+    watched through (no response of it interrupted or unwatched)."""
+    failed = set(responses.participant[responses.exclusion_reason == "failed_attention"])
+    unseen = responses[responses.exclusion_reason.isin(UNWATCHED_REASONS)]
+    blocks = set(zip(unseen.participant.astype(str), unseen.method.astype(str)))
+    keep = [p not in failed and (p, m) not in blocks
+            for p, m in zip(likert.participant.astype(str), likert.method.astype(str))]
+    return likert[keep]
+
+
 def analyse(responses: pd.DataFrame, likert: pd.DataFrame | None = None,
             alpha: float = ALPHA, likert_unit: str = "participant") -> Analysis:
     methods = method_order(responses["method"].astype(str))
     if likert is not None:
-        # a participant who failed the attention checks is left out whole: their responses
-        # by their exclusion reason, their questionnaires here
-        failed = set(responses.participant[responses.exclusion_reason == "failed_attention"])
-        likert = likert[~likert.participant.isin(failed)]
+        likert = counted_likert(responses, likert)
     obs = observations(responses, likert, likert_unit)
     t2, t3 = table2(obs, methods), table3(obs, methods)
     return Analysis(methods, t2, t3, normality_table(obs, methods), by_category(obs, methods),

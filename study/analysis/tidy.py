@@ -53,7 +53,8 @@ def read_responses(path: str | Path) -> pd.DataFrame:
 
 
 def read_strokes(path: str | Path) -> pd.DataFrame:
-    return read_csv(path, STROKE_COLUMNS, optional=[*STROKE_DISPLAY_COLUMNS, "server_lag_s"])
+    return read_csv(path, STROKE_COLUMNS,
+                    optional=[*STROKE_DISPLAY_COLUMNS, "server_lag_s", "clock"])
 
 
 def read_likert(path: str | Path) -> pd.DataFrame:
@@ -80,7 +81,7 @@ def responses_from_strokes(strokes: pd.DataFrame, clips: Mapping[str, ClipTrack]
     """One row per view (participant × clip × view) with every measure recomputed.
 
     `views` (columns participant, clip, view, block, view_status, and optionally practice,
-    backdated and failed_attention)
+    backdated, failed_attention, unwatched and replayed)
     adds what strokes alone cannot say: views without any stroke, interrupted views and
     blocks. Without it every view that has strokes counts as completed.
     """
@@ -103,8 +104,10 @@ def responses_from_strokes(strokes: pd.DataFrame, clips: Mapping[str, ClipTrack]
         m = response_measures(stroke_list, clip.true_goal, clip.duration_s, clip.times,
                               clip.path_length, view_status=v.view_status,
                               practice=bool(getattr(v, "practice", False)),
-                              backdated=bool(getattr(v, "backdated", False)),
-                              failed_attention=_as_bool(getattr(v, "failed_attention", False)))
+                              backdated=_as_bool(getattr(v, "backdated", False)),
+                              failed_attention=_as_bool(getattr(v, "failed_attention", False)),
+                              unwatched=_as_bool(getattr(v, "unwatched", False)),
+                              replayed=_as_bool(getattr(v, "replayed", False)))
         rows.append({
             "participant": v.participant, "block": v.block, "method": clip.method,
             "category": clip.category, "clip": clip.id, "view_status": v.view_status,
