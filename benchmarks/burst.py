@@ -1,12 +1,15 @@
-"""A burst from one client against a bystander's page (integrity issue, round two, item 1).
+"""A burst from one client against its neighbours (study integrity, rounds two and three).
 
 One uvicorn server (`--workers N`; SQLite, or a fresh PostgreSQL database with `--postgres`)
-with the demo's clips. A bystander on 127.0.0.2 asks for the welcome page `--bystander`
-times in a row, first alone (the baseline) and then while 127.0.0.1 sends `--pages`
-simultaneous anonymous requests for it and `--videos` video requests far ahead of playback
-(which the server holds). Prints one JSON line: the status codes each side got (a 500 is a
-failure), the bystander's p50 / p99 in both phases and the ratio of the loaded p99 to the
-baseline's. Target: no 500 for anyone, bystander p99 < 1 s.
+with the demo's clips. Three neighbours ask for a page `--bystander` times each, 50 ms
+apart, first alone (the baseline) and then while 127.0.0.1 sends wave after wave of
+`--pages` simultaneous anonymous requests for the welcome page, and `--videos` video
+requests far ahead of playback (which the server holds): an anonymous visitor on 127.0.0.2
+(the welcome page), and two participants polling their clip page, one on the burst's own
+address (a person behind the same campus router or NAT) and one on 127.0.0.2. Prints one
+JSON line: the status codes each side got (a 500 is a failure), each neighbour's p50 / p99
+in both phases and the ratio of its loaded p99 to its baseline's. Target: no 500 for
+anyone, every neighbour's p99 < 1 s.
 
     python benchmarks/burst.py [--pages 500] [--videos 200] [--workers 1]
                                [--postgres postgresql://postgres@127.0.0.1:5432/test]
@@ -33,18 +36,37 @@ from app.serving import child_server
 ATTACKER, BYSTANDER = "127.0.0.1", "127.0.0.2"
 
 
-async def _bystander(base: str, n: int) -> tuple[list[float], list[int]]:
+#: The neighbours: (name, address, path, whether it has a participant's session).
+NEIGHBOURS = (("anonymous", BYSTANDER, "/s/bench", False),
+              ("participant_same_address", ATTACKER, "/s/bench/step", True),
+              ("participant_other_address", BYSTANDER, "/s/bench/step", True))
+#: How often a neighbour asks (a participant's page polling its state).
+INTERVAL_S = 0.05
+
+
+async def _neighbour(base: str, address: str, path: str, cookies: dict | None,
+                     n: int) -> tuple[list[float], list[int]]:
     times, codes = [], []
-    async with httpx.AsyncClient(base_url=base, timeout=120, transport=httpx.AsyncHTTPTransport(
-            local_address=BYSTANDER)) as c:
+    async with httpx.AsyncClient(base_url=base, timeout=120, cookies=cookies,
+                                 transport=httpx.AsyncHTTPTransport(
+                                     local_address=address)) as c:
         for _ in range(n):
             start = time.perf_counter()
-            codes.append((await c.get("/s/bench")).status_code)
+            codes.append((await c.get(path)).status_code)
             times.append(time.perf_counter() - start)
+            await asyncio.sleep(INTERVAL_S)
     return times, codes
 
 
-async def _burst(base: str, video: str, ahead: int, cookies, args) -> dict:
+async def _neighbours(base: str, n: int, sessions: dict[str, dict]) -> dict:
+    results = await asyncio.gather(*[
+        _neighbour(base, address, path, sessions.get(name) if session else None, n)
+        for name, address, path, session in NEIGHBOURS])
+    return {name: r for (name, *_), r in zip(NEIGHBOURS, results)}
+
+
+async def _burst(base: str, video: str, ahead: int, cookies, args,
+                 sessions: dict[str, dict]) -> dict:
     limits = httpx.Limits(max_connections=args.pages + args.videos, max_keepalive_connections=0)
 
     def client(**kw) -> httpx.AsyncClient:
@@ -64,17 +86,33 @@ async def _burst(base: str, video: str, ahead: int, cookies, args) -> dict:
         # bystander on another machine never does.
         with concurrent.futures.ProcessPoolExecutor(1, mp_context=multiprocessing.get_context(
                 "spawn")) as pool:
-            bystander = pool.submit(_bystander_process, base, args.bystander, 0.3)
-            out = await asyncio.gather(*[page() for _ in range(args.pages)],
-                                       *[held() for _ in range(args.videos)])
+            bystander = pool.submit(_neighbours_process, base, args.bystander, 0.3,
+                                    sessions)
+            videos = asyncio.gather(*[held() for _ in range(args.videos)])
+            waves: list[int] = []
+            while not bystander.done():  # wave after wave, for as long as they measure
+                waves += await asyncio.gather(*[page() for _ in range(args.pages)])
             by = bystander.result()
-    return {"pages": collections.Counter(out[:args.pages]),
-            "videos": collections.Counter(out[args.pages:]), "bystander": by}
+            held_codes = await videos
+    return {"pages": collections.Counter(waves), "videos": collections.Counter(held_codes),
+            "bystander": by, "waves": len(waves) // args.pages}
 
 
-def _bystander_process(base: str, n: int, delay: float) -> tuple[list[float], list[int]]:
+def _neighbours_process(base: str, n: int, delay: float, sessions: dict[str, dict]) -> dict:
     time.sleep(delay)  # once the burst is in
-    return asyncio.run(_bystander(base, n))
+    return asyncio.run(_neighbours(base, n, sessions))
+
+
+def _session(base: str, name: str, address: str) -> tuple[dict, str]:
+    """A participant enrolled from `address`, at their first clip: (cookies, its video)."""
+    with httpx.Client(base_url=base, follow_redirects=True, timeout=30,
+                      transport=httpx.HTTPTransport(local_address=address)) as c:
+        c.post("/s/bench/consent", data={"decision": "agree", "PROLIFIC_PID": name})
+        c.post("/s/bench/demographics", data={
+            "age_band": "18-24", "gender": "female", "familiarity": "2",
+            "prior_studies": "no"})
+        page = c.get("/s/bench/step").text
+        return dict(c.cookies), page.split('"video": "', 1)[1].split('"', 1)[0]
 
 
 def _ms(values: list[float], q: float) -> float:
@@ -97,30 +135,32 @@ def main() -> None:
         env = {"LEGIBLE_DATABASE_URL": url, "LEGIBLE_CLIPS_DIR": str(clips),
                "LEGIBLE_DATA_DIR": tmp, "LEGIBLE_SECRET_KEY": "bench"}
         with child_server(env, workers=args.workers) as base:
-            with httpx.Client(base_url=base, follow_redirects=True, timeout=30) as c:
-                c.post("/s/bench/consent", data={"decision": "agree", "PROLIFIC_PID": "V1"})
-                c.post("/s/bench/demographics", data={
-                    "age_band": "18-24", "gender": "female", "familiarity": "2",
-                    "prior_studies": "no"})
-                page = c.get("/s/bench/step").text
-                video = page.split('"video": "', 1)[1].split('"', 1)[0]
+            cookies, video = _session(base, "V1", ATTACKER)
+            sessions = {name: _session(base, name, address)[0]
+                        for name, address, _, session in NEIGHBOURS if session}
+            with httpx.Client(base_url=base, timeout=30, cookies=cookies) as c:
                 head = c.get(video, headers={"Range": "bytes=0-0"})
-                size = int(head.headers["content-range"].rsplit("/", 1)[1])
-                cookies = dict(c.cookies)
-            alone, alone_codes = asyncio.run(_bystander(base, args.bystander))
-            loaded = asyncio.run(_burst(base, video, size * 3 // 4, cookies, args))
-    times, codes = loaded["bystander"]
+            ahead = int(head.headers["content-range"].rsplit("/", 1)[1]) * 3 // 4
+            alone = asyncio.run(_neighbours(base, args.bystander, sessions))
+            loaded = asyncio.run(_burst(base, video, ahead, cookies, args, sessions))
+    figures: dict = {}
+    codes: list[int] = []
+    for name, *_ in NEIGHBOURS:
+        (quiet, quiet_codes), (busy, busy_codes) = alone[name], loaded["bystander"][name]
+        codes += quiet_codes + busy_codes
+        figures |= {f"{name}_codes": dict(collections.Counter(quiet_codes + busy_codes)),
+                    f"{name}_alone_p99_ms": _ms(quiet, 0.99),
+                    f"{name}_p50_ms": _ms(busy, 0.5), f"{name}_p99_ms": _ms(busy, 0.99),
+                    f"{name}_ratio": round(float(np.quantile(busy, 0.99)
+                                                 / np.quantile(quiet, 0.99)), 2)}
+    database = "postgresql" if args.postgres else "sqlite"
     emit({
-        "benchmark": "burst", "database": "postgresql" if args.postgres else "sqlite",
-        "workers": args.workers, "pages": dict(loaded["pages"]),
-        "videos": dict(loaded["videos"]),
-        "bystander_codes": dict(collections.Counter(alone_codes + codes)),
-        "bystander_alone_p50_ms": _ms(alone, 0.5), "bystander_alone_p99_ms": _ms(alone, 0.99),
-        "bystander_p50_ms": _ms(times, 0.5), "bystander_p99_ms": _ms(times, 0.99),
-        "ratio": round(float(np.quantile(times, 0.99) / np.quantile(alone, 0.99)), 2),
+        "benchmark": "burst", "database": database,
+        "workers": args.workers, "waves": loaded["waves"], "pages": dict(loaded["pages"]),
+        "videos": dict(loaded["videos"]), **figures,
+        "worst_neighbour_p99_ms": max(figures[f"{n}_p99_ms"] for n, *_ in NEIGHBOURS),
         "errors_500": loaded["pages"].get(500, 0) + loaded["videos"].get(500, 0)
-        + (alone_codes + codes).count(500)})
-
+        + codes.count(500)}, name=f"burst_{database}_{args.workers}w")
 
 if __name__ == "__main__":
     main()
