@@ -293,13 +293,21 @@ def test_exports_equal_the_database_row_by_row(settings, study_id, tmp_path):
 
 
 def test_withdrawal_deletes_that_participant_and_nothing_else(settings, study_id):
+    from app.services.withdrawal import find_participant
+
     make_admin(settings)
-    complete_session(client(settings), "PID1")
+    first = client(settings)
+    complete_session(first, "PID1")
     complete_session(client(settings), "PID2")
     models = (Participant, SessionItem, Stroke, LikertAnswer)
     with session_factory(settings.database_url)() as s:
         before = {m: count(s, m) for m in models}
         gone = s.scalar(select(Participant).where(Participant.external_id == "pid1"))
+        # the session token a participant quotes is their cookie's value, or its token part
+        cookie = first.cookies["legible_t1"]
+        study = s.get_one(Study, study_id)
+        assert find_participant(s, study, cookie).id == gone.id
+        assert find_participant(s, study, cookie.split(".")[1]).id == gone.id
         gone_id, gone_slot = gone.id, gone.slot
         kept = s.scalar(select(Participant).where(Participant.external_id == "pid2"))
         kept_items = [i.id for i in kept.items]

@@ -8,6 +8,7 @@ from sqlalchemy.orm import Session
 
 from app.models import LikertAnswer, Participant, SessionItem, Stroke, Study
 from app.services.accounts import hash_token
+from app.services.participants import token_of
 
 #: Database ids are 64-bit; a longer "P…" code cannot name anyone (and would overflow).
 _MAX_ID = 2**63 - 1
@@ -45,14 +46,16 @@ def participant_by_code(session: Session, study: Study, code: str) -> Participan
 
 
 def find_participant(session: Session, study: Study, who: str) -> Participant | None:
-    """By personal code, pseudonymous code (P00042), session token or recruitment ID."""
+    """By personal code, pseudonymous code (P00042), session token (the cookie's value, or
+    its token alone) or recruitment ID."""
     who = who.strip()
     config = study.definition
     external = config.normalised_id(config.identity_param, who)  # stored normalised
     return participant_by_personal_code(session, study, who) or participant_by_code(
         session, study, who) or session.scalar(select(Participant).where(
         Participant.study_id == study.id,
-        (Participant.token_hash == hash_token(who)) | (Participant.external_id == external)))
+        (Participant.token_hash == hash_token(token_of(who)))
+        | (Participant.external_id == external)))
 
 
 def withdraw(session: Session, participant: Participant) -> None:
