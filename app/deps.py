@@ -77,11 +77,13 @@ SESSION_OVER = N_("This session is over: the study has closed, or it was begun t
                   "researcher.")
 
 
-def session_over(participant: Participant, study: Study, config: StudyConfig) -> bool:
+def session_over(created_at: dt.datetime, study_status: str, study_config: dict) -> bool:
     """Whether a participant's cookie no longer opens their session: the study is closed,
-    or they agreed longer ago than the study's `session_hours`."""
-    age = now() - aware(participant.created_at)
-    return study.status == StudyStatus.CLOSED or age > dt.timedelta(hours=config.session_hours)
+    or they agreed longer ago than the study's `session_hours` (read from the stored
+    definition, as the stroke path has it)."""
+    hours = study_config.get("session_hours", StudyConfig.model_fields["session_hours"].default)
+    return study_status == StudyStatus.CLOSED or \
+        now() - aware(created_at) > dt.timedelta(hours=hours)
 
 
 def client_address(request: Request) -> str:
@@ -177,7 +179,7 @@ def enrolled(request: Request, session: SessionDep, study: StudyDep,
     end_read(session)
     if participant is None:
         raise Redirect(f"/s/{study.name}")
-    if session_over(participant, study, config):
+    if session_over(participant.created_at, study.status, study.config):
         raise HTTPException(410, SESSION_OVER)
     request.state.pilot = participant.pilot  # every page of a pilot session says so
     return CurrentParticipant(study, config, participant)
@@ -262,9 +264,8 @@ _VIEW_OF_KEY = (
 #: transactions hold the whole database). Every change of a participant's views is made
 #: under that lock (app/services/flow.py `locked`), so a completion committed meanwhile is
 #: waited for and seen by the look-up that follows. (Locking the view's row instead took
-#: the two locks in the opposite order to a completion's, and they deadlocked; a SELECT
-#: ... FOR UPDATE beside the touch the stroke path makes anyway cost 10-15 % of
-#: PostgreSQL's stroke rate, benchmarks/server_load.py.)
+#: the two locks in the opposite order to a completion's, and they deadlocked; taking the
+#: lock with the touch the stroke path makes anyway saves a SELECT ... FOR UPDATE.)
 _TOUCH_PARTICIPANT_OF_KEY = (
     update(Participant).where(Participant.id == select(SessionItem.participant_id).where(
         SessionItem.key == bindparam("key")).scalar_subquery())
@@ -294,9 +295,7 @@ def view_of_cookie(cookies: Mapping[str, str], session: Session, key: str,
     view = connection.execute(_VIEW_OF_KEY, {"key": key}).first()
     if view is None or not _holds(cookies, view.study, view.token_hash):
         raise HTTPException(404, UNKNOWN_VIEW)
-    hours = view.config.get("session_hours", StudyConfig.model_fields["session_hours"].default)
-    if view.study_status == StudyStatus.CLOSED or \
-            now() - aware(view.created_at) > dt.timedelta(hours=hours):
+    if session_over(view.created_at, view.study_status, view.config):
         raise HTTPException(410, SESSION_OVER)
     return view
 
@@ -311,6 +310,6 @@ def participant_of_item(request: Request, session: Session, key: str) -> tuple[P
     study = session.get_one(Study, participant.study_id)
     if not _holds(request.cookies, study.name, participant.token_hash):
         raise HTTPException(404, UNKNOWN_VIEW)
-    if session_over(participant, study, study.definition):
+    if session_over(participant.created_at, study.status, study.config):
         raise HTTPException(410, SESSION_OVER)
     return participant, item

@@ -140,7 +140,7 @@ class SessionItem(Base):
     video_at: Mapped[dt.datetime | None] = mapped_column(DateTime(timezone=True), nullable=True)
     #: When the page said the video began to play, held within the study's
     #: `clock_startup_s` after `video_at`: the clock every stroke's video time and the
-    #: completion are checked against (flow.clock_start, flow.clock_check).
+    #: completion are checked against (flow.playing_for_s, flow.clock_check).
     playing_at: Mapped[dt.datetime | None] = mapped_column(DateTime(timezone=True),
                                                            nullable=True)
     #: How often the view was shown again from the start after a reload cut it off.

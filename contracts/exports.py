@@ -79,7 +79,7 @@ CODEBOOK = {
         "exclusion_reason": "why a response is not effective: failed_attention (the participant "
                             "failed the study's attention checks by its attention_rule; their "
                             "Likert answers are left out too), interrupted, unwatched "
-                            "(completed sooner after its video's first request than the clip "
+                            "(completed sooner after its video began to play than the clip "
                             "runs, fast_completion = flag), replayed (a reload cut the clip "
                             "off and it was shown again: the guess saw part of it twice), "
                             "backdated (a stroke's claimed times do not fit the server's "
@@ -102,8 +102,10 @@ CODEBOOK = {
         "display_h_px": "height of the video on the participant's screen as they drew, CSS px",
         "server_lag_s": "seconds by which the stroke's claimed video time (its last point's) "
                         "trails where the video was by the server's clock when the stroke "
-                        "arrived (since the first request of its video; the trip included; "
-                        "blank: no video request before it, or a simulated participant)",
+                        "arrived (since its video began to play, as the page reported it "
+                        "within clock_startup_s of the video's first request, else since "
+                        "that request; the trip included; blank: no video request before "
+                        "it, or a simulated participant)",
         "clock": "what the server's clock says of the stroke's times (blank: they fit): "
                  "unplayed (before any of the video was served), backdated (its last video "
                  "time trails the video by more than the study's clock_tolerance_s), ahead "

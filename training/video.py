@@ -13,10 +13,11 @@
 from __future__ import annotations
 
 import ctypes.util
+import itertools
 import os
 import re
 import subprocess
-from collections.abc import Iterable
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -164,21 +165,22 @@ BUCKET_RATIO = 2 ** 0.5
 BOX_HEADER_BYTES = 8
 
 
+def _buckets() -> Iterator[int]:
+    """The bucket sizes, smallest first, without end."""
+    bucket = float(BUCKET_BASE_BYTES)
+    while True:
+        yield int(bucket)
+        bucket *= BUCKET_RATIO
+
+
 def bucket_sizes(limit: int) -> list[int]:
     """Every bucket up to `limit` bytes, smallest first."""
-    sizes, bucket = [], float(BUCKET_BASE_BYTES)
-    while bucket <= limit:
-        sizes.append(int(bucket))
-        bucket *= BUCKET_RATIO
-    return sizes
+    return list(itertools.takewhile(lambda b: b <= limit, _buckets()))
 
 
 def bucket_size(size: int) -> int:
     """The smallest bucket of at least `size` bytes."""
-    bucket = float(BUCKET_BASE_BYTES)
-    while int(bucket) < size:
-        bucket *= BUCKET_RATIO
-    return int(bucket)
+    return next(b for b in _buckets() if b >= size)
 
 
 def pad_alike(paths: list[Path]) -> int:

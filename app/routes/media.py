@@ -1,12 +1,13 @@
 """Clip videos under opaque per-view URLs, streamed no faster than they play.
 
 A view's video is served only while that view is the participant's current one (410 once it
-is completed or interrupted); its first request starts the view's clock
-(`SessionItem.video_at`, app/services/flow.py `clock_check`). It is served only as far as
+is completed or interrupted); its first request is recorded (`SessionItem.video_at`: the
+view's clock starts then, or when the page reports playback within `clock_startup_s`,
+app/services/flow.py `playing_for_s`). It is served only as far as
 real-time playback since the page was served could have reached plus a lead
 (`streaming.allowance`): a clip's last frame shows the tool at the true goal, so the whole
-file at t = 0 would be the answer; and the size an answer names is a bucket's, shared by
-many clips (clip files are padded to a few sizes when they are written). A request for bytes
+file at t = 0 would be the answer; and the size an answer names is the one every clip of
+its set has (a set's files are padded to one size when it is built). A request for bytes
 beyond the allowance waits until playback gets there; suffix ranges (`bytes=-N`, the end of
 the file first) are refused. No Last-Modified or ETag (file times follow render order, one
 ETag for everyone fingerprints a clip) and no caching, so a finished view cannot be replayed
@@ -38,8 +39,8 @@ def _lookup(request: Request, key: str):
         return view_of_cookie(request.cookies, session, key)
 
 
-#: The view's clock starts at its video's first request (flow.clock_check): set once, by
-#: whichever request gets there first.
+#: The time of the video's first request (flow.playing_for_s), set once, by whichever
+#: request gets there first.
 _START_CLOCK = (update(SessionItem).where(SessionItem.id == bindparam("item"),
                                           SessionItem.video_at.is_(None))
                 .values(video_at=bindparam("at")))
@@ -91,7 +92,7 @@ async def video(key: str, request: Request) -> Response:
         f.seek(start)
         body = f.read(end - start + 1)
     # No filename in the headers: the URL and the response reveal nothing about the clip.
-    # The size they name is a bucket's that many clips share (training.video.pad_to_bucket):
+    # The size they name is the one every clip of its set has (training.video.pad_alike):
     # an exact size would name the clip (and its goal) to anyone who has seen the set's
     # files. (Naming none, `bytes 0-N/*`, makes Chromium take the first answer's end for the
     # video's: it played 0.9 s of a 4.1 s clip, tests/test_browser.py.)

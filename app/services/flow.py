@@ -11,7 +11,7 @@ been completed.
 
 Time comes from the server: a view's clock starts when its video begins to play, as the page
 reports it, held within the study's `clock_startup_s` after the video's first request
-(`clock_start`); every stroke's claimed video times are checked against it on arrival
+(`playing_for_s`); every stroke's claimed video times are checked against it on arrival
 (`clock_check`), and a completion needs that much time to have passed. Bots of `legible
 simulate` (simulated participants) keep their own clock.
 
@@ -44,7 +44,7 @@ from study.protocol import VIEW_KINDS, ItemKind, StudyConfig, resolve_guess
 #: its page is given too (StudyConfig), so page and server agree on what a tap is.
 MIN_STROKE_PX: float = StudyConfig.model_fields["min_stroke_px"].default
 #: How much sooner than the clip's running time a completion may come (the server's two
-#: timestamps bracket the video's first request and its last frame).
+#: timestamps bracket the video's start and its last frame).
 COMPLETION_SLACK_S = 0.25
 
 #: The stroke path's statements, built once: building a Core statement per request cost more
@@ -99,12 +99,12 @@ class ClockFlag(StrEnum):
     SPAN = "span"
 
 
-def clock_start(video_at: dt.datetime | None, playing_at: dt.datetime | None
-                ) -> dt.datetime | None:
-    """When a view's video began to play by the server's clock: the page's report of it
-    (`record_playing`, held within the study's `clock_startup_s` after the video's first
-    request), else the first request itself (None: never requested)."""
-    return playing_at or video_at
+def playing_for_s(video_at: dt.datetime | None, playing_at: dt.datetime | None) -> float | None:
+    """Seconds since a view's video began to play by the server's clock: since the page's
+    report of it (`record_playing`, held within the study's `clock_startup_s` after the
+    video's first request), else since the first request itself (None: never requested)."""
+    start = playing_at or video_at
+    return None if start is None else (now() - aware(start)).total_seconds()
 
 
 def record_playing(session: Session, participant: Participant, key: str,
@@ -125,7 +125,7 @@ def record_playing(session: Session, participant: Participant, key: str,
 def clock_check(points: list[list[float]], video_s: float, elapsed_s: float | None,
                 tolerance_s: float) -> tuple[ClockFlag | None, float | None]:
     """(flag, lag) of a stroke whose points ([x, y, video_t, wall_ms]) arrive `elapsed_s`
-    after the view's video began to play (`clock_start`; None: its video was never
+    after the view's video began to play (`playing_for_s`; None: its video was never
     requested).
 
     The video plays in real time from then on (the page starts it at once, muted, and
@@ -320,8 +320,7 @@ def stroke_clock(view: Row, points: list[list[float]]) -> tuple[ClockFlag | None
     unchecked (None, None) for a simulated participant, whose clock is its own."""
     if view.simulated:
         return None, None
-    start = clock_start(view.video_at, view.playing_at)
-    elapsed = None if start is None else (now() - aware(start)).total_seconds()
+    elapsed = playing_for_s(view.video_at, view.playing_at)
     tolerance = view.config.get("clock_tolerance_s",
                                 StudyConfig.model_fields["clock_tolerance_s"].default)
     return clock_check(points, view.video_s, elapsed, tolerance)
@@ -381,19 +380,14 @@ def has_guess(session: Session, item: SessionItem) -> bool:
                                .where(Stroke.item_id == item.id, Stroke.goal.is_not(None))))
 
 
-def watched_s(item: SessionItem) -> float:
-    """Seconds the view's video can have played by the server's clock: since it began to
-    play (`clock_start`; 0 if it was never requested)."""
-    start = clock_start(item.video_at, item.playing_at)
-    return 0.0 if start is None else (now() - aware(start)).total_seconds()
 
 
 def complete_view(session: Session, participant: Participant, key: str,
                   fast_completion: str = "refuse") -> None:
     """Finish the current view (idempotent) and move on.
 
-    A completion sooner after the video's first request than the clip runs cannot follow
-    a watched clip: `fast_completion` "refuse" answers it with a FlowError, "flag" keeps
+    A completion sooner after the video began to play (`playing_for_s`) than the clip runs
+    cannot follow a watched clip: `fast_completion` "refuse" answers it with a FlowError, "flag" keeps
     the view and marks it `too_fast` (the dashboard lists such views, the analysis leaves
     them out as "unwatched"). A simulated participant's clock is its own."""
     participant = locked(session, participant)
@@ -409,7 +403,8 @@ def complete_view(session: Session, participant: Participant, key: str,
     if not has_guess(session, item):
         raise FlowError(N_("draw your guess on the video first"))
     assert item.clip is not None, "a view has its clip"
-    if not participant.simulated and watched_s(item) < item.clip.video_s - COMPLETION_SLACK_S:
+    watched = playing_for_s(item.video_at, item.playing_at) or 0.0  # never requested: 0
+    if not participant.simulated and watched < item.clip.video_s - COMPLETION_SLACK_S:
         if fast_completion == "refuse":
             raise FlowError(N_("please watch the video to its end first"))
         item.too_fast = True

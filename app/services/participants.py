@@ -46,7 +46,7 @@ def token_of(cookie: str) -> str:
 def issued(secret: str, cookie: str) -> bool:
     """Whether the server issued this participant cookie (under this key)."""
     salt, dot, token = cookie.rpartition(".")
-    return bool(dot and salt) and hmac.compare_digest(credentials_for(secret, salt).token.encode(),
+    return bool(dot and salt) and hmac.compare_digest(_token(secret, salt).encode(),
                                                       token.encode())
 
 
@@ -54,8 +54,12 @@ def _mac(secret: str, message: str) -> bytes:
     return hmac.new(secret.encode(), message.encode(), hashlib.sha256).digest()
 
 
+def _token(secret: str, salt: str) -> str:
+    return base64.urlsafe_b64encode(_mac(secret, f"participant:{salt}")).rstrip(b"=").decode()
+
+
 def credentials_for(secret: str, salt: str) -> Credentials:
-    token = base64.urlsafe_b64encode(_mac(secret, f"participant:{salt}")).rstrip(b"=").decode()
+    token = _token(secret, salt)
     return Credentials(token=token, salt=salt, token_hash=hash_token(token))
 
 

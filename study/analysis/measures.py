@@ -111,7 +111,7 @@ def response_measures(strokes: Sequence[Stroke], true_goal: int, duration: float
     `backdated`: a stroke's claimed times do not fit the server's clock (protocol's
     clock_tolerance_s), so the view's times cannot be trusted. `failed_attention`: the
     participant failed the study's attention checks, so none of their responses counts.
-    `unwatched`: completed sooner after the video's first request than the clip runs.
+    `unwatched`: completed sooner after the video began to play than the clip runs.
     `replayed`: shown again after a reload cut it off, so the guess saw part of it twice."""
     guesses = ordered_guesses(strokes)
     final = guesses[-1].goal if guesses else None
