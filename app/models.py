@@ -145,6 +145,9 @@ class SessionItem(Base):
                                                            nullable=True)
     #: How often the view was shown again from the start after a reload cut it off.
     replays: Mapped[int] = mapped_column(Integer, default=0, server_default="0")
+    #: Passed over because its video could not be shown (VideoFailure), else None: the
+    #: participant went on without it and the analysis leaves it out as unwatched.
+    video_failed: Mapped[str | None] = mapped_column(String(16), nullable=True)
     participant: Mapped[Participant] = relationship(back_populates="items")
     clip: Mapped[StudyClip | None] = relationship()
 

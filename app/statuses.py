@@ -28,6 +28,15 @@ class SessionEnd(StrEnum):
     INTERRUPTED = "interrupted"
 
 
+class VideoFailure(StrEnum):
+    """Why a view was passed over without its video (SessionItem.video_failed)."""
+
+    #: The clip's file was not on the server when the page gave up on it.
+    MISSING = "missing"
+    #: The file was there; the participant's browser could not load or play it.
+    PLAYER = "player"
+
+
 class ItemStatus(StrEnum):
     """Views: pending → started → completed (a reload shows a started view again from the
     start; `interrupted`: a session that ended on it, or cut off by a reload under an

@@ -20,7 +20,8 @@ POINT_COLUMNS = ["participant", "clip", "view", "stroke", "point", "x_px", "y_px
 PARTICIPANT_COLUMNS = [
     "participant", "latin_square_row", "status", "outcome", "started_at", "ended_at",
     "session_s",
-    "views_completed", "views_interrupted", "views_too_fast", "views_replayed", "simulated",
+    "views_completed", "views_interrupted", "views_too_fast", "views_failed", "views_replayed",
+    "simulated",
     "age_band", "gender", "familiarity", "prior_studies", "screen", "viewport", "pointer",
     "video_display",
 ]
@@ -80,8 +81,10 @@ CODEBOOK = {
                             "failed the study's attention checks by its attention_rule; their "
                             "Likert answers are left out too), interrupted, unwatched "
                             "(completed sooner after its video began to play than the clip "
-                            "runs, fast_completion = flag), replayed (a reload cut the clip "
-                            "off and it was shown again: the guess saw part of it twice), "
+                            "runs, fast_completion = flag, or passed over because its video "
+                            "could not be shown, see participants' views_failed), replayed "
+                            "(a reload cut the clip off and it was shown again: the guess "
+                            "saw part of it twice), "
                             "backdated (a stroke's claimed times do not fit the server's "
                             "clock, see strokes' clock), no_guess, incorrect. A block whose "
                             "clip was interrupted or unwatched leaves its Likert answers out",
@@ -151,6 +154,8 @@ CODEBOOK = {
         "views_interrupted": "study clips the session ended on (or, in earlier versions, "
                              "that a reload cut off)",
         "views_too_fast": "study clips completed sooner than they run (fast_completion = flag)",
+        "views_failed": "study clips passed over because their video could not be shown "
+                        "(the file missing on the server, or the browser unable to play it)",
         "views_replayed": "study clips shown again from the start after a reload",
         "simulated": "true for a bot of `legible simulate` (its clock is its own)",
         "age_band": "demographics: age band",

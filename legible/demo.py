@@ -22,8 +22,9 @@ from tqdm import tqdm
 from app.db import session_factory, upgrade
 from app.models import AdminUser, Study
 from app.services.accounts import create_user, reset_password
-from app.services.studies import create_study
+from app.services.studies import create_study, files_in_use
 from contracts import methods as registry
+from contracts.names import PRACTICE
 from legible.policies import BUNDLED, missing, policy_sources
 from study.protocol import StudyConfig
 
@@ -95,6 +96,7 @@ def prepare_demo(data_dir: str | Path, progress: bool = False, warn=lambda text:
     sources = demo_sources(methods, warn)
     methods = tuple(s.method for s in sources)  # blinded labels drawn at random, stored
     url = f"sqlite:///{(data / 'demo.db').resolve()}"
+    in_use: dict[str, set[str]] = {"demo": set(), PRACTICE: set()}
     if (data / "demo.db").exists():
         upgrade(url)
         with session_factory(url)() as session:
@@ -102,10 +104,11 @@ def prepare_demo(data_dir: str | Path, progress: bool = False, warn=lambda text:
             if study is not None and tuple(study.definition.methods) != methods:
                 raise DemoError(f"{data} holds a demo of {', '.join(study.definition.methods)};"
                                 f" for {', '.join(methods)} give another --data")
+            in_use = {name: files_in_use(session, name) for name in in_use}
     bar = tqdm if progress else None
     build_clip_set(sources, "demo", clips, per_category=scenes_per_category(len(sources)),
-                   seed=0, workers=2, progress=bar)
-    build_practice_set(clips, seed=1000, progress=bar)
+                   seed=0, workers=2, progress=bar, keep=in_use["demo"])
+    build_practice_set(clips, seed=1000, progress=bar, keep=in_use[PRACTICE])
     upgrade(url)
     with session_factory(url)() as session:
         if session.scalar(select(Study).where(Study.name == "demo")) is None:

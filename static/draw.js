@@ -13,7 +13,7 @@
   stage.style.setProperty("--arw", data.width);
   stage.style.setProperty("--arh", data.height);
 
-  let started = false, ended = false, lastTime = 0, frameTime = null;
+  let started = false, ended = false, failed = false, lastTime = 0, frameTime = null;
   let stroke = null, lastStroke = null, guess = null, guessUuid = null;
   const strokeUrl = "/api/views/" + data.key + "/strokes";
   // The server takes up to 5,000 points; a long stroke is thinned evenly (ends kept).
@@ -28,7 +28,7 @@
 
   function start() {
     tap.hidden = true;
-    video.play().then(() => { started = true; }).catch(() => { tap.hidden = false; });
+    video.play().then(() => { started = true; }).catch(() => { tap.hidden = failed; });
   }
   tap.addEventListener("click", start);
   // The server's clock of this view starts when the video plays (a browser buffers a few
@@ -39,11 +39,20 @@
     if (!told) { told = true; Outbox.push("/api/views/" + data.key + "/playing", {}); }
   });
   video.addEventListener("timeupdate", () => { if (!video.seeking) lastTime = video.currentTime; });
-  video.addEventListener("pause", () => { if (!video.ended) video.play().catch(() => { tap.hidden = false; }); });
+  video.addEventListener("pause", () => { if (!video.ended) video.play().catch(() => { tap.hidden = failed; }); });
   video.addEventListener("seeking", () => { if (Math.abs(video.currentTime - lastTime) > 0.3) video.currentTime = lastTime; });
   video.addEventListener("ended", () => { ended = true; update(); });
   video.addEventListener("contextmenu", (e) => e.preventDefault());
-  video.addEventListener("error", () => { status.textContent = t("The video could not be loaded; please reload the page."); });
+  // A video that cannot be shown (its file gone from the server, a network failure, a
+  // browser that cannot play it): the participant may reload to try again, or go on
+  // without it; the server marks the view (left out as unwatched).
+  video.addEventListener("error", () => {
+    if (ended) return;
+    failed = true; tap.hidden = true;
+    status.textContent = t("The video could not be loaded. Reload the page to try again, or go on without it: this clip will be left out.");
+    next.textContent = t("Go on without this video");
+    update();
+  });
 
   function resize() {
     const r = window.devicePixelRatio || 1;
@@ -102,8 +111,9 @@
   const revealed = () => data.answer !== undefined && guess !== null && ended;
 
   function update() {
-    next.disabled = !(guess !== null && ended);
-    if (guess === null) hint.textContent = t("Draw a circle around the ball you think the robot is reaching for.");
+    next.disabled = !failed && !(guess !== null && ended);
+    if (failed) hint.textContent = "";
+    else if (guess === null) hint.textContent = t("Draw a circle around the ball you think the robot is reaching for.");
     else if (!ended) hint.textContent = t("You can change your guess by drawing again. Next unlocks when the video ends.");
     else if (revealed()) hint.textContent = guess === data.answer
       ? t("The robot was reaching for the ball in the green dashed ring: you got it. Press Next to begin the study.")
@@ -194,7 +204,7 @@
     await Outbox.drained();
     for (let wait = 1000; ; wait = Math.min(wait * 2, 30000)) {
       try {
-        const r = await fetch("/api/views/" + data.key + "/complete", { method: "POST", credentials: "same-origin" });
+        const r = await fetch("/api/views/" + data.key + (failed ? "/failed" : "/complete"), { method: "POST", credentials: "same-origin" });
         if (r.ok) { window.location.assign(data.next); return; }
         if (r.status >= 400 && r.status < 500) {
           const body = await r.json().catch(() => ({}));

@@ -725,3 +725,51 @@ def test_the_accessibility_audit_finds_what_it_should():
         browser.close()
     found = " ".join(audit.violations["broken"])
     assert "image-alt (critical)" in found and "label (critical)" in found
+
+
+@on("sqlite")
+def test_a_video_that_cannot_load_is_explained_and_the_participant_goes_on(settings, tmp_path):
+    """The study clips' files gone from the server: the page says the video could not be
+    loaded, and its one button takes the participant on without it; the view is marked."""
+    from playwright.sync_api import sync_playwright
+    from server_fixtures import study_config
+
+    from app.services.studies import create_study
+
+    clips = Path(shutil.copytree(settings.clips_dir, tmp_path / "clips"))
+    settings = settings.model_copy(update={"clips_dir": clips})
+    with session_factory(settings.database_url)() as s:
+        create_study(s, study_config(), clips)
+        s.commit()
+    for video in (clips / "main").glob("*.mp4"):
+        video.unlink()
+    port = free_port()
+    proc = start_server(settings, port)
+    shot = artifact("video-failed.png")
+    try:
+        with sync_playwright() as pw:
+            browser = launch(pw)
+            page = browser.new_page(viewport={"width": 1280, "height": 800}, bypass_csp=True)
+            begin(page, f"http://127.0.0.1:{port}", "NOVIDEO")
+            page.wait_for_function("document.getElementById('clip').currentTime > 0.3")
+            draw_mouse(page, 0)  # the practice clip is there
+            page.wait_for_function("!document.getElementById('next').disabled", timeout=30000)
+            with page.expect_navigation():
+                page.click("#next")
+            key = page.evaluate("JSON.parse(document.getElementById('view-data').textContent).key")
+            page.wait_for_function("!document.getElementById('next').disabled", timeout=10000)
+            assert page.locator("#next").inner_text() == "Go on without this video"
+            assert page.locator("#status").inner_text().startswith(
+                "The video could not be loaded. Reload the page to try again, or go on")
+            page.screenshot(path=str(shot))
+            with page.expect_navigation():
+                page.click("#next")
+            assert page.evaluate(
+                "JSON.parse(document.getElementById('view-data').textContent).key") != key
+            browser.close()
+    finally:
+        proc.kill()
+        proc.wait(10)
+    with session_factory(settings.database_url)() as s:
+        item = s.scalar(select(SessionItem).where(SessionItem.key == key))
+        assert (item.status, item.video_failed, item.kind) == ("completed", "missing", "clip")

@@ -5,6 +5,7 @@ analysis; no other file knows it."""
 
 import dataclasses
 import json
+import shutil
 
 import numpy as np
 import pandas as pd
@@ -50,6 +51,57 @@ def test_the_registry_refuses_a_second_declaration_and_an_unknown_name(toy):
     assert methods.paper_methods() == ("fastapp", "effdist", "trajdist")
 
 
+def test_registering_a_method_changes_no_clip_run_or_manifest(clips_root, tmp_path):
+    """The identity of an env is its own reward and ω: a fifth method (or a plugin) leaves
+    every clip id, every run's identity and a built clip set as they were, and rebuilding
+    the set renders nothing and deletes nothing."""
+    from server_fixtures import render_test_clips
+
+    from training.config import EnvConfig
+    from training.run_dir import run_identity
+
+    shutil.copytree(clips_root, tmp_path / "clips")
+    folder = tmp_path / "clips" / "main"
+    files = {p.name: p.stat().st_mtime_ns for p in folder.iterdir()}
+    manifest = (folder / "manifest.json").read_bytes()
+    envs = [EnvConfig(reward=m) for m in methods.trained_methods()]
+    hashes = [e.config_hash() for e in envs]
+    runs = {m: run_identity(BUNDLED / m) for m in methods.paper_methods()}
+    spec = methods.register(methods.MethodSpec(
+        TOY, "SideStep", sidestep_reward, omega=12.5, recipe={"iterations": 2}, default=False))
+    try:
+        assert [EnvConfig(reward=e.reward).config_hash() for e in envs] == hashes
+        assert {m: run_identity(BUNDLED / m) for m in runs} == runs
+        render_test_clips(tmp_path / "clips")  # the same command again, the toy registered
+    finally:
+        methods.unregister(spec.name)
+    assert (folder / "manifest.json").read_bytes() == manifest
+    assert {p.name: p.stat().st_mtime_ns for p in folder.iterdir()} == files
+
+
+def test_a_run_stored_with_the_old_omega_table_reads_as_its_own_omega(tmp_path):
+    """A config.json that carries every method's ω reads as the run's own ω alone (None
+    where it is the declared one); its identity, a digest of the file as written, does not
+    move."""
+    from training.config import TrainConfig
+    from training.run_dir import read_config, run_digest
+
+    run = tmp_path / "run"
+    shutil.copytree(BUNDLED / "effdist", run)
+    data = json.loads((run / "config.json").read_text())
+    declared = {m: methods.get(m).omega for m in methods.paper_methods()}
+    for effdist, omega in ((17.0, 17.0), (declared["effdist"], None)):
+        data["env"]["rewards"]["omega"] = {**declared, "effdist": effdist}
+        data["env"]["omega"] = None
+        (run / "config.json").write_text(json.dumps(data))
+        digest = run_digest(run)
+        config = read_config(run)
+        assert config.env.omega == omega and config.env.legibility_weight == effdist
+        assert "omega" not in config.to_dict()["env"]["rewards"]
+        assert TrainConfig.from_dict(config.to_dict()) == config
+        assert run_digest(run) == digest
+
+
 def test_the_env_rewards_a_registered_method_by_its_own_function(toy):
     """The env reads reward, ω and the predictor flag from the declaration: one step's
     reward is r_task + ω · the toy's value, computed here independently of the env."""
@@ -58,7 +110,7 @@ def test_the_env_rewards_a_registered_method_by_its_own_function(toy):
     from training.scenarios import scenario
 
     config = EnvConfig(reward=TOY)
-    assert config.legibility_weight == 12.5 and config.rewards.omega[TOY] == 12.5
+    assert config.legibility_weight == 12.5 and config.omega is None
     batch = ReachBatch(config, 2)
     for i in range(2):
         batch.reset_env(i, scenario(5, "same_side", i, config))
@@ -90,7 +142,7 @@ def test_a_fourth_method_goes_from_training_to_the_analysis(toy, tmp_path):
                             "envs": 2, "n_steps": 8, "predictor_steps": 5, "seed": 3}), run)
     train(run, progress=False, threads=1)
     stored = json.loads((run / "config.json").read_text())
-    assert stored["env"]["reward"] == TOY and stored["env"]["rewards"]["omega"][TOY] == 12.5
+    assert stored["env"]["reward"] == TOY and "omega" not in stored["env"]["rewards"]
     assert read_config(run).env_config(2).legibility_weight == 12.5
     metrics = pd.read_csv(run / "metrics.csv")
     assert (metrics[metrics.kind == "ppo"].iteration == 2).any()

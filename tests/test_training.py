@@ -10,6 +10,7 @@ import pytest
 import torch
 from click.testing import CliRunner
 
+from contracts import methods
 from contracts.manifest import MANIFEST_FILE
 from legible.cli import main
 from training.config import EnvConfig, PPOConfig, PredictorTrainingConfig, RewardConfig, TrainConfig
@@ -146,7 +147,9 @@ def test_the_reward_lives_in_one_place():
     stored = json.loads(json.dumps(config.to_dict()))
     assert "reward" not in stored and "omega" not in stored and "predictor" not in stored
     assert stored["env"]["reward"] == "effdist" and stored["env"]["omega"] == 12.0
-    assert config.env_config(1).reward == "fastapp" and config.env_config(1).omega is None
+    first = config.env_config(1)
+    assert first.reward == "fastapp" and first.omega is None
+    assert first.legibility_weight == methods.get("fastapp").omega
     assert config.env_config(2) == config.env and config.env_config(2).legibility_weight == 12.0
     assert TrainConfig.from_dict(stored) == config
     # The env's history, horizon and encoder state come from the predictor's shape.

@@ -24,7 +24,7 @@ import datetime as dt
 import itertools
 import multiprocessing
 import os
-from collections.abc import Callable
+from collections.abc import Callable, Collection
 from pathlib import Path
 
 import numpy as np
@@ -39,11 +39,11 @@ from training.sources import Source, clip_id, scripted_source, select
 
 
 def build_practice_set(folder: Path, seed: int, render: RenderConfig | None = None,
-                       progress=None) -> Manifest:
+                       progress=None, keep: Collection[str] = ()) -> Manifest:
     """The practice set a study opens with: one scripted reach per category, from scenario
     seed `seed` (keep it apart from the study set's so no practice scene is a study scene)."""
     return build_clip_set([scripted_source(PRACTICE)], PRACTICE, folder, per_category=1,
-                          seed=seed, render=render, workers=1, progress=progress)
+                          seed=seed, render=render, workers=1, progress=progress, keep=keep)
 
 
 # -- worker side ----------------------------------------------------------------------------
@@ -311,8 +311,12 @@ def clip_set_seed(folder: str | Path) -> int:
 def build_clip_set(sources: list[Source], name: str, out: str | Path, per_category: int,
                    seed: int = 0, env: EnvConfig | None = None,
                    render: RenderConfig | None = None, workers: int = 1,
-                   progress: Callable | None = None) -> Manifest:
-    """Select, render (resuming) and write the manifest of one clip set; returns it."""
+                   progress: Callable | None = None, keep: Collection[str] = ()) -> Manifest:
+    """Select, render (resuming) and write the manifest of one clip set; returns it.
+
+    A clip of an earlier selection that the new one lacks is deleted, unless its file is in
+    `keep`: the files a study shows (app.services.studies.files_in_use), which a study's
+    participants and its analysis still need, whatever the manifest now lists."""
     env = env or EnvConfig()
     render = render or RenderConfig()
     folder = Path(out) / name
@@ -353,7 +357,7 @@ def build_clip_set(sources: list[Source], name: str, out: str | Path, per_catego
     (folder / PENDING_SEED).unlink(missing_ok=True)
     live = {c.file for c in records}
     for stale in folder.glob("*.mp4"):  # clips of an earlier selection that no longer belong
-        if stale.name not in live:
+        if stale.name not in live and stale.name not in keep:
             stale.unlink()
     _pad(folder, records)
     return manifest

@@ -139,17 +139,8 @@ class RewardConfig:
     arrival_reward: float = 300.0
     collision_reward: float = -30.0
     arrival_distance: float = 0.05
-    #: ω per trained method, from its declaration (contracts/methods.py), written into
-    #: every run's config.json so that it is part of the run's digest.
-    omega: dict[str, float] = field(
-        default_factory=lambda: {m: methods.get(m).omega for m in methods.trained_methods()}
-    )
     #: EffDist / TrajDist time constant: exp(−t / time_constant).
     time_constant: float = 30.0
-
-    def __hash__(self) -> int:  # dict field: hash its sorted items
-        return hash((self.arrival_reward, self.collision_reward, self.arrival_distance,
-                     tuple(sorted(self.omega.items())), self.time_constant))
 
 
 @dataclass(frozen=True)
@@ -178,7 +169,10 @@ class EnvConfig(_Stored):
     limits: LimitsConfig = field(default_factory=LimitsConfig)
     rewards: RewardConfig = field(default_factory=RewardConfig)
     reward: str = methods.CONTROL
-    #: None: use rewards.omega[reward]; a number overrides it.
+    #: The legibility weight ω of `reward`; None: the method's declared ω
+    #: (contracts/methods.py), so `dataclasses.replace(env, reward=...)` takes the new
+    #: method's. The env's identity (`config_hash`) holds the ω it computes with and nothing
+    #: about other methods: registering a method changes no other env's clips.
     omega: float | None = None
     max_episode_steps: int = 250
     predictor: PredictorConfig = field(default_factory=PredictorConfig)
@@ -187,15 +181,17 @@ class EnvConfig(_Stored):
         if self.reward not in methods.trained_methods():
             raise ValueError(f"reward must be one of {', '.join(methods.trained_methods())}, "
                              f"not {self.reward!r}")
-        if self.omega is None and self.reward not in self.rewards.omega:
-            raise ValueError(f"rewards.omega has no ω for {self.reward!r}: this config was "
-                             "made before the method was registered; pass omega")
         if self.scene.n_goals < 2:
             raise ValueError("a legibility task needs at least 2 goals")
 
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> Self:
+        return super().from_dict(upgrade_env_dict(data))
+
     @property
     def legibility_weight(self) -> float:
-        return self.rewards.omega[self.reward] if self.omega is None else float(self.omega)
+        """ω: the env's own, else its method's declared one."""
+        return float(methods.get(self.reward).omega if self.omega is None else self.omega)
 
     @property
     def history_len(self) -> int:
@@ -212,8 +208,10 @@ class EnvConfig(_Stored):
 
 
     def config_hash(self) -> str:
-        """A short stable digest: two configs that simulate the same episodes hash equal."""
-        text = json.dumps(self.to_dict(), sort_keys=True)
+        """A short stable digest: two configs that simulate the same episodes hash equal.
+        It reads this env's own fields, its ω written out (`legibility_weight`), and nothing
+        else of the registry."""
+        text = json.dumps({**self.to_dict(), "omega": self.legibility_weight}, sort_keys=True)
         return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
@@ -494,6 +492,30 @@ class TrainConfig(_Stored):
         if iteration == 1 and self.env.reward != methods.CONTROL:
             return dataclasses.replace(self.env, reward=methods.CONTROL, omega=None)
         return self.env
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> Self:
+        if isinstance(data.get("env"), dict):
+            data = {**data, "env": upgrade_env_dict(data["env"])}
+        return super().from_dict(data)
+
+
+def upgrade_env_dict(data: dict[str, Any]) -> dict[str, Any]:
+    """An env's stored dict as this version reads it. A config.json may carry a table of
+    every registered method's ω (`rewards.omega`), of which only the env's own entry acts:
+    the table goes, and its entry becomes the env's `omega` where it differs from the
+    method's declared ω (where it is the same, None says so)."""
+    rewards = data.get("rewards")
+    if not isinstance(rewards, dict) or "omega" not in rewards:
+        return data
+    table = rewards["omega"]
+    rewards = {k: v for k, v in rewards.items() if k != "omega"}
+    data = {**data, "rewards": rewards}
+    reward = data.get("reward", methods.CONTROL)
+    if data.get("omega") is None and isinstance(table, dict) and reward in table \
+            and reward in methods.names() and table[reward] != methods.get(reward).omega:
+        data["omega"] = table[reward]
+    return data
 
 
 

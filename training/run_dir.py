@@ -245,9 +245,8 @@ def check_compatible(run: Path, env: EnvConfig | None = None) -> TrainConfig:
 
 
 def _world(env: EnvConfig) -> EnvConfig:
-    """`env` without what differs between methods (the reward and the ω table)."""
-    return dataclasses.replace(env, reward=methods.CONTROL, omega=0.0,
-                               rewards=dataclasses.replace(env.rewards, omega={}))
+    """`env` without what differs between methods (the reward and its ω)."""
+    return dataclasses.replace(env, reward=methods.CONTROL, omega=0.0)
 
 
 def run_source(run: Path, method: str | None = None, env: EnvConfig | None = None) -> Source:

@@ -55,6 +55,7 @@ from app.services.studies import (
     create_study,
     definition_from_form,
     definition_toml,
+    missing_files,
     study_sets,
     update_draft,
 )
@@ -150,10 +151,16 @@ def studies(request: Request, session: SessionDep, admin: AdminDep) -> Response:
 
 
 @router.post("/studies/{study_name}/status")
-def set_status(session: SessionDep, admin: CsrfDep, study: StudyDep, form: FormDep) -> Response:
+def set_status(request: Request, session: SessionDep, admin: CsrfDep, study: StudyDep,
+               form: FormDep) -> Response:
     status = form.get("status", "")
     if status not in dashboard.STATUSES:
         raise HTTPException(400, f"status must be one of {', '.join(dashboard.STATUSES)}")
+    missing = missing_files(study, request.app.state.settings.clips_dir)
+    if status == StudyStatus.OPEN and missing:
+        raise HTTPException(409, f"{len(missing)} clip file(s) of this study are missing from "
+                                 f"the clips folder ({', '.join(missing[:5])}"
+                                 f"{' …' if len(missing) > 5 else ''}): restore them first")
     audit_log.record(session, admin, "status", study, detail=f"{study.status} -> {status}")
     study.status = status
     session.commit()

@@ -71,11 +71,13 @@ class PersonSummary:
     session_s: float  # to completion, else to the last request
     interrupted: int
     too_fast: int
+    video_failed: int
 
     @property
     def flags(self) -> list[str]:
         return ([f"{self.interrupted} interrupted"] if self.interrupted else []) + \
                ([f"{self.too_fast} too fast"] if self.too_fast else []) + \
+               ([f"{self.video_failed} video failed"] if self.video_failed else []) + \
                (["pilot"] if self.participant.pilot else [])
 
 
@@ -110,7 +112,7 @@ def people_summary(session: Session, study: Study, config: StudyConfig, analysis
             code, p, participant_state(p, config), counts["views_completed"],
             sum(i.kind == ItemKind.CLIP for i in p.items), accuracy, ratio,
             (end - aware(p.created_at)).total_seconds(), counts["views_interrupted"],
-            counts["views_too_fast"]))
+            counts["views_too_fast"], counts["views_failed"]))
     keys = {"code": lambda x: x.code, "state": lambda x: x.state,
             "views": lambda x: x.views_done, "accuracy": lambda x: x.accuracy,
             "time_ratio": lambda x: x.median_time_ratio, "session": lambda x: x.session_s,
@@ -175,6 +177,11 @@ def progress(session: Session, study: Study) -> Progress:
         select(func.count()).select_from(SessionItem).join(Participant)
         .where(Participant.study_id == study.id, Participant.pilot.is_(False),
                SessionItem.replays > 0))
+    video_failed = _count(
+        session,
+        select(func.count()).select_from(SessionItem).join(Participant)
+        .where(Participant.study_id == study.id, Participant.pilot.is_(False),
+               SessionItem.video_failed.is_not(None)))
     off_clock = _count(
         session,
         select(func.count(func.distinct(Stroke.item_id))).join(SessionItem)
@@ -186,6 +193,8 @@ def progress(session: Session, study: Study) -> Progress:
                      "views shown again after a reload (left out as replayed)": replayed,
                      "views with a stroke off the server's clock (left out as backdated)":
                          off_clock,
+                     "views passed over because the video could not be shown (left out "
+                     "as unwatched)": video_failed,
                      "views without a guess": no_guess,
                      "views completed faster than their clip runs":
                          sum(n for _, n in fast_views),

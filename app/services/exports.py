@@ -128,7 +128,7 @@ class Exporter:
             views.append({"participant": code, "clip": clip.clip_id, "view": item.position,
                           "block": item.block, "view_status": item.status,
                           "failed_attention": bool(participant.failed_attention),
-                          "unwatched": bool(item.too_fast), "replayed": item.replays > 0,
+                          "unwatched": bool(item.too_fast or item.video_failed), "replayed": item.replays > 0,
                           "backdated": any(clock is not None for clock, _ in checks)})
             for k, (s, (clock, lag)) in enumerate(zip(by_item.get(item.id, []), checks),
                                                   start=1):
@@ -233,12 +233,14 @@ class Exporter:
 
 
 def view_counts(p: Participant) -> dict[str, int]:
-    """A participant's study clips: completed, interrupted and too fast (participants.csv
+    """A participant's study clips: completed, interrupted, too fast, passed over without
+    their video and replayed (participants.csv
     and the dashboard's participants list count them alike)."""
     clips = [i for i in p.items if i.kind == ItemKind.CLIP]
     return {"views_completed": sum(i.status == ItemStatus.COMPLETED for i in clips),
             "views_interrupted": sum(i.status == ItemStatus.INTERRUPTED for i in clips),
             "views_too_fast": sum(bool(i.too_fast) for i in clips),
+            "views_failed": sum(i.video_failed is not None for i in clips),
             "views_replayed": sum(i.replays > 0 for i in clips)}
 
 

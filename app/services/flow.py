@@ -36,7 +36,7 @@ from sqlalchemy.orm import Session, selectinload
 
 from app.models import LikertAnswer, Participant, SessionItem, Stroke, aware, now
 from app.services.assignment import is_planned, plan_session
-from app.statuses import ItemStatus, ParticipantStatus, SessionEnd
+from app.statuses import ItemStatus, ParticipantStatus, SessionEnd, VideoFailure
 from contracts.languages import N_
 from study.protocol import VIEW_KINDS, ItemKind, StudyConfig, resolve_guess
 
@@ -391,15 +391,9 @@ def complete_view(session: Session, participant: Participant, key: str,
     the view and marks it `too_fast` (the dashboard lists such views, the analysis leaves
     them out as "unwatched"). A simulated participant's clock is its own."""
     participant = locked(session, participant)
-    item = item_of(participant, key)
-    if item.status in (ItemStatus.COMPLETED, ItemStatus.INTERRUPTED):
+    item = _current_view(participant, key)
+    if item is None:
         return
-    if item.kind not in VIEW_KINDS:
-        raise FlowError(N_("only clip views are completed this way"))
-    items = participant.items
-    current = items[participant.position] if participant.position < len(items) else None
-    if current is not item:
-        raise FlowError(N_("this is not the current view"))
     if not has_guess(session, item):
         raise FlowError(N_("draw your guess on the video first"))
     assert item.clip is not None, "a view has its clip"
@@ -408,11 +402,42 @@ def complete_view(session: Session, participant: Participant, key: str,
         if fast_completion == "refuse":
             raise FlowError(N_("please watch the video to its end first"))
         item.too_fast = True
+    _finish_view(session, participant, item)
+
+
+def _current_view(participant: Participant, key: str) -> SessionItem | None:
+    """The view `key` if it is the participant's current one; None if it is finished
+    already (finishing is idempotent); a FlowError for any other item."""
+    item = item_of(participant, key)
+    if item.status in (ItemStatus.COMPLETED, ItemStatus.INTERRUPTED):
+        return None
+    if item.kind not in VIEW_KINDS:
+        raise FlowError(N_("only clip views are completed this way"))
+    items = participant.items
+    if participant.position >= len(items) or items[participant.position] is not item:
+        raise FlowError(N_("this is not the current view"))
+    return item
+
+
+def _finish_view(session: Session, participant: Participant, item: SessionItem) -> None:
     item.status = ItemStatus.COMPLETED
     item.completed_at = now()
     participant.position += 1
     touch(participant)
     session.commit()
+
+
+def pass_over_view(session: Session, participant: Participant, key: str,
+                   reason: VideoFailure) -> None:
+    """Finish the current view without its video (idempotent): the page could not show it
+    (`reason`). The participant goes on; the view is kept, marked `video_failed`, and the
+    analysis leaves it out as unwatched, whatever was drawn on it. Commits."""
+    participant = locked(session, participant)
+    item = _current_view(participant, key)
+    if item is None:
+        return
+    item.video_failed = reason
+    _finish_view(session, participant, item)
 
 
 def attention_answers(session: Session, participant: Participant,

@@ -40,6 +40,27 @@ def clips_by_method(clips: Iterable[StudyClip]) -> dict[str, list[dict]]:
     return by_method
 
 
+def files_in_use(session: Session, clip_set: str) -> set[str]:
+    """The video files of `clip_set` that a study shows, whatever its status (a closed
+    study's exports and analysis read them too): a re-render of the set must keep them."""
+    return set(session.scalars(select(StudyClip.file).where(StudyClip.clip_set == clip_set)))
+
+
+def missing_files(study: Study, clips_dir: Path) -> list[str]:
+    """The study's clip files that are not on disk, as `SET/FILE`: a participant would be
+    shown a video that cannot load."""
+    return sorted(f"{c.clip_set}/{c.file}" for c in study.clips
+                  if not (clips_dir / c.clip_set / c.file).is_file())
+
+
+def studies_missing_files(session: Session, clips_dir: Path) -> dict[Study, list[str]]:
+    """Every study that is not closed and has clip files missing, with those files: what
+    `legible serve` checks before it lets anyone in."""
+    studies = session.scalars(select(Study).where(Study.status != StudyStatus.CLOSED))
+    found = {study: missing_files(study, clips_dir) for study in studies}
+    return {study: files for study, files in found.items() if files}
+
+
 def find_study(session: Session, name: str) -> Study | None:
     """The study called `name`, if there is one: the one look-up by name (the pages' 404,
     the commands' error listing the studies)."""

@@ -1,6 +1,6 @@
 """What every `legible` subcommand shares: the command group, the off-screen backend choice,
-Ctrl-C handling, the database option and session, and the option parsers (methods from the
-registry, observers, integer lists)."""
+Ctrl-C handling, the database option and session, the clips a study holds, and the option
+parsers (methods from the registry, observers, integer lists)."""
 
 from __future__ import annotations
 
@@ -55,6 +55,29 @@ def database_session(url: str | None):
     except NotMigrated as exc:
         raise click.ClickException(str(exc)) from exc
     return session_factory(url)()
+
+
+def clips_in_use(url: str | None, clip_set: str) -> set[str]:
+    """The files of `clip_set` that a study in the configured (or given) database shows,
+    which a render must keep; a SQLite file that is not there holds no study. A database
+    that cannot be read stops the render rather than risk deleting a study's clips."""
+    from sqlalchemy.exc import SQLAlchemyError
+
+    from app.config import get_settings
+    from app.db import NoDatabase, NotMigrated, check_migrated, session_factory
+    from app.services.studies import files_in_use
+
+    url = url or get_settings().database_url
+    try:
+        check_migrated(url)
+        with session_factory(url)() as session:
+            return files_in_use(session, clip_set)
+    except NoDatabase:
+        return set()
+    except (NotMigrated, SQLAlchemyError) as exc:
+        raise click.ClickException(
+            f"{exc}\nThe render reads the study database to keep every clip a study shows; "
+            "give the right one with --db (or LEGIBLE_DATABASE_URL).") from exc
 
 
 def method_list(trained_only: bool):

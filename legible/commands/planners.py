@@ -11,7 +11,9 @@ import click
 
 from contracts import methods as registry
 from legible.commands.common import (
+    DB_OPTION,
     choose_gl_backend,
+    clips_in_use,
     interrupted,
     main,
 )
@@ -344,14 +346,16 @@ def _render_config(width: int, height: int, fps: int, crop: str,
 @click.option("--workers", default=max(1, (os.cpu_count() or 1)), show_default=True,
               help="Rendering processes.")
 @click.option("--out", default="clips", show_default=True, type=click.Path(file_okay=False))
+@DB_OPTION
 def render(runs, controllers, method_names, set_name, per_category, seed, width, height, fps,
-           crop, shadows, workers, out) -> None:
+           crop, shadows, workers, out, db_url) -> None:
     """Render a clip set: H.264 clips of the seeded test set and their manifest.
 
     Takes the first --per-category scenarios of each category on which each method
     succeeds (skipped ones are listed in the manifest) and skips clips whose inputs are
     unchanged since the last run. A practice set is a set of its own (another --set and
-    --seed).
+    --seed). Clips of an earlier selection are deleted, except those a study in the
+    database (--db) shows.
     """
 
     from tqdm import tqdm
@@ -370,9 +374,10 @@ def render(runs, controllers, method_names, set_name, per_category, seed, width,
     settings = _render_config(width, height, fps, crop, shadows)
     if seed is None:
         seed = clip_set_seed(os.path.join(out, set_name))
+    keep = clips_in_use(db_url, set_name)
     try:
         manifest = build_clip_set(sources, set_name, out, per_category, seed, render=settings,
-                                  workers=workers, progress=tqdm)
+                                  workers=workers, progress=tqdm, keep=keep)
     except SelectionError as exc:  # a method that cannot fill its categories
         raise click.ClickException(str(exc)) from exc
     except KeyboardInterrupt:

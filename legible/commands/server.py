@@ -88,10 +88,37 @@ def serve(host: str, port: int, workers: int, db_url: str | None) -> None:
     settings = get_settings()
     try:
         check_migrated(settings.database_url)
+        check_clip_files(settings)
         check_port(host, port)
     except (NotMigrated, PortTaken) as exc:
         raise click.ClickException(str(exc)) from exc
     run_server(settings, host, port, workers)
+
+
+def check_clip_files(settings) -> None:
+    """Refuse to serve a study that takes participants (open or paused) while clip files it
+    shows are missing from the clips folder, naming them; a draft with missing files is
+    only reported (it is checked again when it opens)."""
+    from app.db import session_factory
+    from app.services.studies import studies_missing_files
+    from app.statuses import StudyStatus
+
+    with session_factory(settings.database_url)() as session:
+        found = studies_missing_files(session, settings.clips_dir)
+        report = [(study.name, study.status, files) for study, files in found.items()]
+    refused = []
+    for name, status, files in report:
+        shown = ", ".join(files[:5]) + (f" and {len(files) - 5} more" if len(files) > 5 else "")
+        line = (f"study {name!r} ({status}): {len(files)} clip file(s) missing under "
+                f"{settings.clips_dir.resolve()}: {shown}")
+        if status == StudyStatus.DRAFT:
+            click.echo(f"note: {line}", err=True)
+        else:
+            refused.append(line)
+    if refused:
+        raise click.ClickException(
+            "\n".join(refused) + "\nRestore the files (or point LEGIBLE_CLIPS_DIR at the "
+            "folder that holds them), or close the study in the dashboard, then serve again.")
 
 
 @main.command()
