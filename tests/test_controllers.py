@@ -1,4 +1,4 @@
-"""The scripted functional controller solves the scene (issue: ≥ 95 % per category)."""
+"""The scripted functional controller solves the scene (≥ 95 % per category)."""
 
 import numpy as np
 import pytest
@@ -37,3 +37,19 @@ def run_category(category, n, seed=0):
 @pytest.mark.parametrize("category", CATEGORIES)
 def test_scripted_controller_reaches_95_percent_of_200_scenarios(category):
     assert run_category(category, 200) >= 0.95
+
+
+def test_the_ik_solve_is_the_linear_solution():
+    """The IK's 3 × 3 solve (the adjugate on floats) solves J Jᵀ + λ² I x = e as LAPACK does,
+    to rounding, on the damped systems the IK meets and on a hand-checked one."""
+    from training.controllers import solve_spd3
+
+    rng = np.random.default_rng(3)
+    for _ in range(200):
+        j = rng.normal(size=(3, 7)) * rng.uniform(0.01, 1.0)
+        a = j @ j.T + 0.05**2 * np.eye(3)
+        e = rng.normal(size=3)
+        np.testing.assert_allclose(solve_spd3(a, e), np.linalg.solve(a, e), rtol=1e-9,
+                                   atol=1e-12)
+    a = np.array([[4.0, 1.0, 0.0], [1.0, 3.0, 1.0], [0.0, 1.0, 2.0]])  # det 18
+    np.testing.assert_allclose(solve_spd3(a, np.array([5.0, 5.0, 3.0])), [1.0, 1.0, 1.0])

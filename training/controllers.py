@@ -24,16 +24,29 @@ import math
 
 import mujoco
 import numpy as np
-from numpy.linalg import _umath_linalg
 from numpy.typing import NDArray
 
 from training.config import EnvConfig, ScriptedConfig
 from training.env import ReachBatch
 from training.scene import SceneIndex, build_padded_model
 
-#: np.linalg.solve's own kernel for one right-hand side, without its wrapper's checks (a
-#: third of an IK iteration): J Jᵀ + λ² I is positive definite, never singular.
-_solve = _umath_linalg.solve1
+def solve_spd3(a: NDArray[np.float64], b: NDArray[np.float64]) -> NDArray[np.float64]:
+    """x with a x = b, for a symmetric positive definite 3 × 3 `a` (the IK's J Jᵀ + λ² I,
+    never singular), by its adjugate on Python floats: a third of an IK iteration went to
+    `np.linalg.solve`'s wrapper, and this costs what its bare LAPACK kernel does
+    (benchmarks/controller_speed.py)."""
+    (a00, a01, a02), (_, a11, a12), (_, _, a22) = a.tolist()
+    x, y, z = b.tolist()
+    c00, c01, c02 = a11 * a22 - a12 * a12, a02 * a12 - a01 * a22, a01 * a12 - a02 * a11
+    c11, c12, c22 = a00 * a22 - a02 * a02, a01 * a02 - a00 * a12, a00 * a11 - a01 * a01
+    det = a00 * c00 + a01 * c01 + a02 * c02
+    return np.array([(c00 * x + c01 * y + c02 * z) / det, (c01 * x + c11 * y + c12 * z) / det,
+                     (c02 * x + c12 * y + c22 * z) / det])
+
+
+#: The IK's 3 × 3 solve, named once so that benchmarks/controller_speed.py can time it
+#: against numpy's own.
+_solve = solve_spd3
 
 
 class _Planner:
@@ -78,9 +91,9 @@ class _Planner:
         c, m, d, idx = self.config, self.model, self.data, self.index
         tolerance = c.ik_tolerance if tolerance is None else tolerance
         q = q.copy()
-        # The hot loop of planning (16 seeds an episode, up to `ik_iterations` each), so it
-        # calls the kernels directly: sqrt(e·e) is np.linalg.norm's own formula and
-        # minimum(maximum(·)) np.clip's, without their Python wrappers (the same bits).
+        # The hot loop of planning (16 seeds an episode, up to `ik_iterations` each):
+        # sqrt(e·e) is np.linalg.norm's own formula and minimum(maximum(·)) np.clip's,
+        # without their Python wrappers (the same bits).
         for _ in range(c.ik_iterations):
             self._pose(q)
             error = target - d.site_xpos[idx.tool_tip]
@@ -89,7 +102,7 @@ class _Planner:
             mujoco.mj_comPos(m, d)
             mujoco.mj_jacSite(m, d, self.jac, None, idx.tool_tip)
             j = self.jac[:, idx.dof_adr]
-            step = j.T @ _solve(j @ j.T + self.damping, error, signature="dd->d")
+            step = j.T @ _solve(j @ j.T + self.damping, error)
             q = np.minimum(np.maximum(q + np.minimum(np.maximum(step, -0.2), 0.2), self.low),
                            self.high)
         return None
