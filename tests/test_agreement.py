@@ -85,7 +85,7 @@ def test_bots_agree_with_their_own_observer_and_less_with_another(tmp_path, clip
 
 def test_the_results_page_compares_people_with_observers_and_plans_with_a_calibrated_one(
         tmp_path, clips_root):
-    """The dashboard's results page (issue #28): people against the machine observers and
+    """The dashboard's results page: people against the machine observers and
     the study's own calibrated observer, clip by clip; and, with a `power_observer`, the
     participants the calibrated observer plans for, shown before anyone has taken part."""
     from server_fixtures import PASSWORD, client, login

@@ -1,4 +1,4 @@
-"""A burst from one client stalls nobody else (integrity issue, round two, item 1).
+"""A burst from one client stalls nobody else (study integrity).
 
 Against a real server (uvicorn in its own process) on SQLite and on PostgreSQL (4 workers):
 500 simultaneous anonymous requests for the welcome page and 200 held video requests,
@@ -17,7 +17,11 @@ ATTACKER, BYSTANDER = "127.0.0.1", "127.0.0.2"
 
 
 async def _burst(url: str, video: str, ahead: int, cookies, n_pages: int, n_videos: int,
-                 bystander_pages: int) -> tuple[list[int], list[int], list[int]]:
+                 bystander_pages: int) -> tuple[list[int], list[int], list[int], int]:
+    """The burst's answers, the bystander's, and how many of the burst's requests were in
+    flight when the bystander asked: it asks only once the server has told the burst to
+    wait (its first 429), all its pages at once, so each is served while the burst holds
+    the server."""
     limits = httpx.Limits(max_connections=n_pages + n_videos, max_keepalive_connections=0)
     attacker = httpx.AsyncClient(base_url=url, limits=limits, timeout=120,
                                  transport=httpx.AsyncHTTPTransport(local_address=ATTACKER,
@@ -27,24 +31,37 @@ async def _burst(url: str, video: str, ahead: int, cookies, n_pages: int, n_vide
                                                                   limits=limits))
     bystander = httpx.AsyncClient(base_url=url, timeout=120,
                                   transport=httpx.AsyncHTTPTransport(local_address=BYSTANDER))
+    saturated = asyncio.Event()
+    in_flight = [0]
 
     async def page() -> int:
-        return (await attacker.get("/s/t1")).status_code
+        in_flight[0] += 1
+        try:
+            code = (await attacker.get("/s/t1")).status_code
+        finally:
+            in_flight[0] -= 1
+        if code == 429:
+            saturated.set()
+        return code
 
     async def held_video() -> int:  # far ahead of playback: the server holds it
-        return (await viewer.get(video, headers={"Range": f"bytes={ahead}-"})).status_code
+        in_flight[0] += 1
+        try:
+            return (await viewer.get(video, headers={"Range": f"bytes={ahead}-"})).status_code
+        finally:
+            in_flight[0] -= 1
 
-    async def bystanding() -> list[int]:
-        await asyncio.sleep(0.2)  # once the burst is in
-        codes = []
-        for _ in range(bystander_pages):
-            codes.append((await bystander.get("/s/t1")).status_code)
-        return codes
+    async def bystanding() -> tuple[list[int], int]:
+        await asyncio.wait_for(saturated.wait(), timeout=60)
+        during = in_flight[0]  # all of its pages are asked for now, in the burst's midst
+        pages = await asyncio.gather(*[bystander.get("/s/t1") for _ in range(bystander_pages)])
+        return [r.status_code for r in pages], during
 
     async with attacker, viewer, bystander:
         results = await asyncio.gather(*[page() for _ in range(n_pages)],
                                        *[held_video() for _ in range(n_videos)], bystanding())
-    return list(results[:n_pages]), list(results[n_pages:-1]), results[-1]
+    codes, during = results[-1]
+    return list(results[:n_pages]), list(results[n_pages:-1]), codes, during
 
 
 @pytest.mark.parametrize("workers", [1, 4])
@@ -61,12 +78,13 @@ def test_a_burst_from_one_client_gives_no_500_and_spares_a_bystander(settings, s
             cookies = dict(participant.cookies)
             head = participant.get(view["video"], headers={"Range": "bytes=0-0"})
             size = int(head.headers["content-range"].rsplit("/", 1)[1])
-        pages, videos, bystander = asyncio.run(_burst(url, view["video"], size * 3 // 4, cookies,
-                                                      500, 200, 10))
+        pages, videos, bystander, during = asyncio.run(
+            _burst(url, view["video"], size * 3 // 4, cookies, 500, 200, 10))
         assert 500 not in pages + videos + bystander
         assert set(pages) <= {200, 429} and set(videos) <= {206, 410, 429}
         assert pages.count(200) >= 8 and pages.count(429) > 0  # served in turn, the excess told
         assert bystander == [200] * 10
+        assert during > 100  # asked for while the burst was in
         # The server is still there for the participant whose video was being asked for.
         with httpx.Client(base_url=url, follow_redirects=True, timeout=30,
                           cookies=cookies) as participant:

@@ -1,4 +1,4 @@
-"""`legible calibrate` (issue #28): the observer's commitments the fit uses are the observer's
+"""`legible calibrate`: the observer's commitments the fit uses are the observer's
 own, a study's worth of simulated people gives back the parameters they were played with, and
 the same holds through the real server, its export and the command line; the paper fit says
 what the paper's numbers ask of the motions."""
@@ -38,7 +38,7 @@ from training.clips import build_clip_set, build_practice_set, build_track_set, 
 from training.config import EnvConfig, RenderConfig
 from training.sources import scripted_source
 
-#: The person the recovery tests play (issue #28's example; the lapse rate near the paper
+#: The person the recovery tests play (the lapse rate near the paper
 #: fit's 0.115: with a study's 675 first guesses a binomial rate is known to ±25 % from about
 #: 0.1 up, so a smaller one could not meet the width target whatever the fit).
 TRUTH = CalibratedObserver(6.0, 0.7, 0.45, PersonNoise(noise=0.12, motor_noise_px=3.0,
@@ -105,14 +105,19 @@ def test_the_seq2seq_commit_rule(tracks):
     assert committed(p, 0.55).tolist() == [-1, 1, 1]
     assert committed(p, 0.0).tolist() == [0, 1, 2]
     predictor = load_predictor(PREDICTOR)
+    later = 0
     for track in list(tracks.values())[::5]:
         nearest = forecast_distances(track, *predictor).argmin(axis=1)
         assert (seq2seq_guesses(track, *predictor) == nearest).all()
         default = guess_strokes(track, "seq2seq", ObserverConfig(0.0, predictor=PREDICTOR),
                                 predictor)
+        assert default  # at threshold 0 it names a goal from the first frame
         waits = guess_strokes(track, "seq2seq", _observer("seq2seq", 20.0, 0.9), predictor)
         if waits:
             assert waits[0]["end_s"] >= default[0]["end_s"]
+            later += waits[0]["end_s"] > default[0]["end_s"]
+        # (no guess at all: never that sure, which is later still)
+    assert later > 0  # the comparison is made, and the threshold does delay some guesses
 
 
 def _check_recovered(model: CalibratedObserver, truth: CalibratedObserver,
@@ -218,7 +223,7 @@ TOLERANCE = {"beta": 0.4, "threshold": 0.15, "reaction_delay_s": 0.1, "delay_sd_
 
 
 def test_calibrate_recovers_the_bots_of_a_study_through_the_server(tmp_path, study_clips):
-    """Issue #28's recovery, through the real server: 15 bots of known parameters take a
+    """Recovery, through the real server: 15 bots of known parameters take a
     study of the protocol's size; `legible calibrate` on its export recovers each parameter
     (the aim too, from the strokes' points) within its tolerance, every interval holds its
     estimate; the observer file it writes plays the same person in `legible simulate`'s

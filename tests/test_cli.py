@@ -45,6 +45,7 @@ def test_demo_prepares_the_study_and_prints_the_admin_login(demo_run):
     import re
 
     from fastapi.testclient import TestClient
+    from server_fixtures import login
 
     from app.config import Settings
     from app.main import create_app
@@ -58,9 +59,7 @@ def test_demo_prepares_the_study_and_prints_the_admin_login(demo_run):
     settings = Settings(database_url=f"sqlite:///{data / 'demo.db'}", clips_dir=data / "clips",
                         data_dir=data)
     c = TestClient(create_app(settings))
-    page = c.get("/admin/login")
-    token = re.search(r'name="csrf" value="([^"]+)"', page.text).group(1)
-    r = c.post("/admin/login", data={"csrf": token, "username": user, "password": password})
+    r = login(c, user, password)
     assert r.status_code == 200 and "Legible robot motion (demo)" in r.text
     assert c.get("/s/demo").status_code == 200
     # three scenes per category for each method: no participant sees a scene twice

@@ -234,10 +234,12 @@ def test_render_returns_the_participant_view():
     env.close()
 
 
-def test_the_residual_task_is_the_one_the_policies_train_on_and_ppo_learns_it_from_make():
+def test_the_residual_task_is_the_one_the_policies_train_on_and_ppo_trains_on_it_from_make():
     """`legible/ResidualReach-v0` steps as the training adapter (training/sb3_env.py) does:
     from the same seed, the same scenario, observations and rewards for the same bends; and
-    SB3's PPO trains on it with nothing but `gymnasium.make`."""
+    SB3's PPO trains on it with nothing but `gymnasium.make`: its rollouts hold the task's
+    rewards and its updates move the policy (whether it learns the task well is the
+    training's business, benchmarks/train_fastapp.py)."""
     from stable_baselines3 import PPO
 
     from training.config import ResidualConfig
@@ -269,6 +271,11 @@ def test_the_residual_task_is_the_one_the_policies_train_on_and_ppo_learns_it_fr
     assert ended  # a whole episode compared
     model = PPO("MlpPolicy", gym.make(RESIDUAL_ENV_ID), n_steps=64, batch_size=32, n_epochs=1,
                 seed=0, device="cpu")
+    before = [p.detach().clone() for p in model.policy.parameters()]
     model.learn(128)
     assert model.num_timesteps == 128
+    rewards = model.rollout_buffer.rewards
+    assert np.isfinite(rewards).all() and rewards.std() > 0  # the env's own rewards
+    assert any(not np.array_equal(b.numpy(), p.detach().numpy())
+               for b, p in zip(before, model.policy.parameters()))
     env.close()

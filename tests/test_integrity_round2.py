@@ -1,4 +1,4 @@
-"""Study integrity, round two: the smaller items, each over HTTP against a real server
+"""Study integrity: the smaller items, each over HTTP against a real server
 (uvicorn in its own process) on SQLite and PostgreSQL where the server is involved.
 
 (The burst is tests/test_burst.py.)"""
@@ -12,7 +12,16 @@ from contextlib import contextmanager
 import httpx
 import pandas as pd
 import pytest
-from server_fixtures import circle, free_port, past_practice, start, start_server, view_of
+from server_fixtures import (
+    PASSWORD,
+    circle,
+    free_port,
+    login,
+    past_practice,
+    start,
+    start_server,
+    view_of,
+)
 from sqlalchemy import func, select
 
 from app.db import session_factory
@@ -110,7 +119,6 @@ def test_admin_names_match_whole_and_are_unique_regardless_of_case(server, setti
     """Through `legible admin create-user`, the one way to make an account: a name that is
     not whole letters and digits, or that differs from one taken only by case, is refused;
     the account made logs in on the server by its own name only."""
-    import re
 
     from click.testing import CliRunner
 
@@ -119,7 +127,7 @@ def test_admin_names_match_whole_and_are_unique_regardless_of_case(server, setti
     def create(name: str):
         return CliRunner().invoke(main, ["admin", "create-user", name, "--password-stdin",
                                          "--db", settings.database_url],
-                                  input="correct horse battery\n")
+                                  input=PASSWORD + "\n")
 
     assert create("admin").exit_code == 0
     for bad in ("bob\n", "bob\nx", " bob"):
@@ -132,9 +140,7 @@ def test_admin_names_match_whole_and_are_unique_regardless_of_case(server, setti
     with httpx.Client(base_url=server, timeout=30) as c:
         for name, ok in (("admin", True), ("bob", False)):  # bob's variants were refused
             c.cookies.clear()
-            token = re.search(r'name="csrf" value="([^"]+)"', c.get("/admin/login").text)[1]
-            r = c.post("/admin/login", data={"csrf": token, "username": name,
-                                             "password": "correct horse battery"})
+            r = login(c, name)
             signed_in = r.status_code == 303 and r.headers["location"] == "/admin"
             assert signed_in == ok, (name, r.status_code)
 
@@ -189,7 +195,7 @@ def test_a_stroke_dated_before_the_server_saw_it_marks_its_view(settings, study_
         strokes, responses = exporter.frame("strokes"), exporter.frame("responses")
         codes = {p.external_id.upper(): f"P{p.id:05d}" for p in s.scalars(select(Participant))}
     lag = dict(zip(strokes.participant, strokes.server_lag_s))
-    assert lag[codes["PROMPT"]] < 1.0 < 1.5 < lag[codes["LATE"]]  # waited 2.5 s, claimed 0.55
+    assert lag[codes["PROMPT"]] < 1.0 and lag[codes["LATE"]] > 1.5  # waited 2.5 s, claimed 0.55
     clock = dict(zip(strokes.participant, strokes.clock))
     assert clock[codes["LATE"]] == "backdated" and pd.isna(clock[codes["PROMPT"]])
     reason = dict(zip(responses.participant, responses.exclusion_reason))
@@ -208,16 +214,13 @@ def test_guesses_from_many_addresses_slow_the_account_and_store_no_address(serve
     from app.models import LoginAttempt
 
     with session_factory(settings.database_url)() as s:
-        create_user(s, "alice", "correct horse battery")
+        create_user(s, "alice", PASSWORD)
         s.commit()
 
     def attempt(address: str, password: str) -> httpx.Response:
         transport = httpx.HTTPTransport(local_address=address)
         with httpx.Client(base_url=server, transport=transport, timeout=30) as c:
-            page = c.get("/admin/login").text
-            token = re.search(r'name="csrf" value="([^"]+)"', page).group(1)
-            return c.post("/admin/login", data={"csrf": token, "username": "alice",
-                                                "password": password})
+            return login(c, password=password)
 
     for k in range(3):
         assert attempt(f"127.0.0.{10 + k}", "wrong guess").status_code == 401
@@ -269,19 +272,16 @@ def test_id_variants_are_one_participant(server, settings):
 
 def test_a_study_clip_set_gets_a_128_bit_seed_that_its_scenes_can_store(tmp_path):
     """`legible render` without --seed draws 128 bits (31 were searched in hours from one
-    clip's goal positions); the scene key the server stores still fits its column."""
-    from click.testing import CliRunner
-
+    clip's goal positions), keeps it private until the manifest holds it, and a resumed
+    render reuses it; the scene key the server stores still fits its column."""
     from app.models import StudyClip
-    from contracts.manifest import Manifest
-    from legible.cli import main
+    from training.clips import PENDING_SEED, clip_set_seed
 
-    result = CliRunner().invoke(main, ["render", "--controller", "scripted", "--set", "s",
-                                       "--per-category", "1", "--width", "160", "--height",
-                                       "120", "--out", str(tmp_path)])
-    assert result.exit_code == 0, result.output
-    seed = Manifest.read(tmp_path / "s").clip_set.seed
+    folder = tmp_path / "s"
+    seed = clip_set_seed(folder)  # what `legible render` calls when no --seed is given
     assert seed.bit_length() > 100  # 2^-28 chance for a uniform 128-bit draw
+    assert os.stat(folder / PENDING_SEED).st_mode & 0o777 == 0o600
+    assert clip_set_seed(folder) == seed and clip_set_seed(tmp_path / "t") != seed
     longest = f"{seed}:different_side:999"
     assert len(longest) <= StudyClip.__table__.c.scenario.type.length
 
@@ -316,12 +316,11 @@ def test_strokes_are_capped_per_view_and_per_participant(server, settings, study
 def test_a_participants_page_is_paginated(server, settings):
     """A session's items come a page at a time (a participant's page was 74 MB and held
     the database for 12 s under a flood of strokes)."""
-    import re
 
     from server_fixtures import complete_session
 
     with session_factory(settings.database_url)() as s:
-        create_user(s, "alice", "correct horse battery")
+        create_user(s, "alice", PASSWORD)
         s.commit()
     with httpx.Client(base_url=server, follow_redirects=True, timeout=60) as c:
         complete_session(c, "PAGE1")
@@ -329,10 +328,7 @@ def test_a_participants_page_is_paginated(server, settings):
         p = s.scalar(select(Participant))
         code, items = f"P{p.id:05d}", len(p.items)
     with httpx.Client(base_url=server, follow_redirects=True, timeout=60) as admin:
-        page = admin.get("/admin/login").text
-        token = re.search(r'name="csrf" value="([^"]+)"', page).group(1)
-        admin.post("/admin/login", data={"csrf": token, "username": "alice",
-                                         "password": "correct horse battery"})
+        login(admin)
         first = admin.get(f"/admin/studies/t1/participants/{code}").text
         pages = -(-items // 4)
         assert pages >= 2 and f"Page 1 of {pages}" in first
@@ -349,16 +345,14 @@ def test_the_participants_list_comes_a_page_at_a_time_in_its_sort_order(server, 
     import re
 
     with session_factory(settings.database_url)() as s:
-        create_user(s, "alice", "correct horse battery")
+        create_user(s, "alice", PASSWORD)
         s.commit()
     for n in range(5):
         with httpx.Client(base_url=server, timeout=30) as c:
             c.post("/s/t1/consent", data={"decision": "agree", "PROLIFIC_PID": f"PEOPLE{n}",
                                           "STUDY_ID": "S1"})
     with httpx.Client(base_url=server, follow_redirects=True, timeout=60) as admin:
-        token = re.search(r'name="csrf" value="([^"]+)"', admin.get("/admin/login").text)[1]
-        admin.post("/admin/login", data={"csrf": token, "username": "alice",
-                                         "password": "correct horse battery"})
+        login(admin)
         codes = []
         for page in (1, 2, 3):
             html = admin.get(f"/admin/studies/t1/participants?sort=code&desc=1&page={page}").text
@@ -377,7 +371,6 @@ def test_every_dashboard_page_reads_while_a_writer_holds_the_lock(server, settin
     page that took it would wait out the 30 s busy timeout and fail); an export's one write
     is its audit entry, before it streams; on both databases a write through a read-only
     session is refused."""
-    import re
     import sqlite3
 
     from server_fixtures import admin_routes, complete_session
@@ -388,7 +381,7 @@ def test_every_dashboard_page_reads_while_a_writer_holds_the_lock(server, settin
     from app.models import AuditEntry
 
     with session_factory(settings.database_url)() as s:
-        create_user(s, "alice", "correct horse battery")
+        create_user(s, "alice", PASSWORD)
         s.commit()
     with httpx.Client(base_url=server, follow_redirects=True, timeout=60) as c:
         complete_session(c, "LOCK1")
@@ -400,10 +393,7 @@ def test_every_dashboard_page_reads_while_a_writer_holds_the_lock(server, settin
         s.commit()
     assert "read" in str(refused.value).lower()  # "readonly database" / "read-only transaction"
     with httpx.Client(base_url=server, timeout=20) as admin:
-        token = re.search(r'name="csrf" value="([^"]+)"', admin.get("/admin/login").text)[1]
-        assert admin.post("/admin/login", data={"csrf": token, "username": "alice",
-                                                "password": "correct horse battery"}
-                          ).status_code == 303
+        assert login(admin).status_code == 303
         path = sqlite_file(settings.database_url)
         holder = sqlite3.connect(path, isolation_level=None, timeout=1) if path else None
         if holder is not None:  # PostgreSQL: readers never wait for writers (MVCC)
@@ -432,15 +422,13 @@ def test_the_whole_audit_log_comes_a_page_at_a_time_newest_first(server, setting
     from app.models import AuditEntry
 
     with session_factory(settings.database_url)() as s:
-        create_user(s, "alice", "correct horse battery")
+        create_user(s, "alice", PASSWORD)
         base = dt.datetime(2026, 1, 1, tzinfo=dt.UTC)
         s.add_all(AuditEntry(actor="alice", action="export", detail=f"entry-{k}",
                              at=base + dt.timedelta(minutes=k)) for k in range(6))
         s.commit()
     with httpx.Client(base_url=server, timeout=30) as admin:
-        token = re.search(r'name="csrf" value="([^"]+)"', admin.get("/admin/login").text)[1]
-        admin.post("/admin/login", data={"csrf": token, "username": "alice",
-                                         "password": "correct horse battery"})  # entry 7
+        login(admin)  # entry 7
         seen = []
         for page in (1, 2, 3):
             html = admin.get(f"/admin/audit?page={page}").text

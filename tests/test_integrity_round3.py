@@ -1,4 +1,4 @@
-"""Study integrity, round three: no completion without watching, no forged time or idle
+"""Study integrity: no completion without watching, no forged time or idle
 time, no takeover by recruitment ID, no 500 under races (SQLite and PostgreSQL), no
 formula in an export, no store a client can grow. Each attack of the probe that found them
 is replayed here and shown refused, or flagged and left out of the analysis."""
@@ -16,10 +16,12 @@ import httpx
 import pandas as pd
 import pytest
 from server_fixtures import (
+    PASSWORD,
     circle,
     client,
     draw,
     free_port,
+    login,
     past_practice,
     start,
     start_server,
@@ -403,22 +405,21 @@ def test_recruitment_ids_that_are_formulas_open_as_text(settings, study_id):
 
 # -- what a client can grow ---------------------------------------------------------------------
 def test_unknown_languages_and_user_names_grow_nothing(settings, study_id):
-    from app.i18n import translator
-    from contracts.languages import languages
-
+    """A made-up language is never taken up: each page comes in the source language and
+    the server forgets the cookie rather than keep it (so no table of languages grows with
+    what clients send); unknown user names are throttled as one."""
     c = client(settings)
     for k in range(300):
         for path, value in (("/s/t1", f"xx-{k}"), ("/nowhere", f"yy-{k}")):
             c.cookies.set("study_language", value)
-            c.get(path)
-    assert translator.cache_info().currsize <= len(languages())
+            r = c.get(path)
+            if path == "/s/t1":
+                assert '<html lang="en">' in r.text, value
+            assert value not in r.headers.get("set-cookie", ""), (path, value)
     with session_factory(settings.database_url)() as s:
-        create_user(s, "alice", "correct horse battery")
+        create_user(s, "alice", PASSWORD)
     for k in range(40):
-        page = c.get("/admin/login")
-        token = page.text.split('name="csrf" value="')[1].split('"')[0]
-        c.post("/admin/login", data={"csrf": token, "username": f"nobody{k}",
-                                      "password": "wrong password"})
+        login(c, f"nobody{k}", "wrong password")
     with session_factory(settings.database_url)() as s:
         # unknown names count as one, throttled per address: a few rows, no audit entries
         assert s.scalar(select(func.count(LoginAttempt.id))) <= 8

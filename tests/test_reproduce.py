@@ -1,4 +1,4 @@
-"""`legible reproduce` end to end (the issue's small run), its resumption, and its parts:
+"""`legible reproduce` end to end (its small run), its resumption, and its parts:
 the paper's figures, the comparison, the bots' Likert rule and the power analysis."""
 
 import json
@@ -38,7 +38,7 @@ OBSERVED = ["--observers", f"{','.join(OBSERVERS)},calibrated:paper"]
 
 @pytest.fixture(scope="module")
 def small_run(demo_run, tmp_path_factory):
-    """The issue's small run. The demo rendered the same clips (the bundled policies, seed 0,
+    """The small run. The demo rendered the same clips (the bundled policies, seed 0,
     3 scenes per category; practice seed 1000), so the clip stage finds them and renders
     none: what this measures is everything after the rendering. Beside the three machine
     observers, bots of the observer calibrated on the paper's Table II (`calibrated:paper`)."""

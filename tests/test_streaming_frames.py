@@ -1,4 +1,4 @@
-"""No frame ahead of playback in what a client holds (integrity, round two, item 2).
+"""No frame ahead of playback in what a client holds (study integrity).
 
 A clip's last frames show the tool at the true goal. The server serves the MP4's index and
 first frame at once and then, by the file's own sample table (app/services/mp4.py), only
