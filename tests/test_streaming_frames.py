@@ -47,7 +47,9 @@ def test_the_timeline_is_the_files_own(clips_root):
 @pytest.mark.parametrize("elapsed", [0.0, 0.4, 1.0, 2.0, 3.5])
 def test_no_frame_after_playback_plus_lead_is_decodable(clips_root, tmp_path, elapsed):
     policy = StreamPolicy(lead_s=LEAD)
-    for clip in sorted(clips_root.glob("*/*.mp4"))[:3]:
+    clips = sorted(clips_root.glob("*/*.mp4"))[:3]
+    assert len(clips) == 3  # a glob that finds nothing would check nothing
+    for clip in clips:
         data = clip.read_bytes()
         tl = mp4.timeline(clip)
         held = data[:policy.timed_allowance(tl, elapsed)]
