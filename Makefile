@@ -8,7 +8,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed-$(shell sha1sum pyproject.toml | cut -c1-12)
 
 
-.PHONY: install demo test lint bench clean browser policies readme
+.PHONY: install demo test lint docs bench clean browser policies figures
 
 $(STAMP): pyproject.toml
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -17,7 +17,9 @@ $(STAMP): pyproject.toml
 	@rm -f $(VENV)/.installed-*
 	@touch $@
 
+# Also points git at .githooks/ (the commit-message check) in a git checkout.
 install: $(STAMP)
+	@git rev-parse --git-dir >/dev/null 2>&1 && git config core.hooksPath .githooks || true
 
 demo: install
 	$(BIN)/legible demo
@@ -40,7 +42,7 @@ lint: install
 	$(BIN)/ruff check .
 	$(BIN)/mypy
 
-# Retrain the bundled policies (README "Bundled policies", "The sweep"): `legible sweep`
+# Retrain the bundled policies (docs/methods.md, "Across training seeds"): `legible sweep`
 # trains every default method by its recipe (contracts/methods.py, legible/policies.py),
 # 5 seeds each, on Ray into sweeps/bundled/ (resumable: rerun after a stop), evaluates and
 # measures every run, then copies each method's median seed to policies.new/. Move
@@ -48,12 +50,16 @@ lint: install
 policies: install
 	$(BIN)/legible sweep --out sweeps/bundled --bundle policies.new
 
-# The README's marked tables and figures from the files that hold them.
-readme: install
-	$(BIN)/python -m legible.readme_figures
+# The marked tables and figures of the README and docs/*.md from the files that hold them.
+figures: install
+	$(BIN)/python tools/docs_figures.py
+
+# The docs site into site/ (mkdocs-material; a broken link or a missing page fails it).
+docs: install
+	NO_MKDOCS_2_WARNING=1 $(BIN)/mkdocs build --strict --quiet
 
 bench: install
 	$(BIN)/python benchmarks/env_step.py
 
 clean:
-	rm -rf $(VENV) benchmarks/.venv-fetch .pytest_cache
+	rm -rf $(VENV) benchmarks/.venv-fetch .pytest_cache site

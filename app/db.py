@@ -1,8 +1,8 @@
 """Engine and sessions. SQLite runs in WAL mode with foreign keys on, takes its write lock at
 BEGIN (so concurrent assignments serialise instead of failing half-way) and syncs every
 commit to disk (`synchronous=FULL`: a stroke the server acknowledged survives a power loss;
-NORMAL could lose the last commits, README "Running a study" gives the measured cost). A new
-SQLite file is created readable by its owner only (0600; its WAL files follow its mode).
+NORMAL could lose the last commits; docs/study.md, "Deploying for a real study", gives the
+measured cost). A new SQLite file is created readable by its owner only (0600; its WAL files follow its mode).
 PostgreSQL is used through psycopg 3 (`postgresql+psycopg://...`, a plain `postgresql://`
 URL is mapped)."""
 

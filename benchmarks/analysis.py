@@ -1,6 +1,6 @@
 """Analysis speed: 1 M strokes over 20 k responses, from strokes.csv to Tables II–III.
 
-Target (issue): ≤ 10 s on this machine. The baseline measured in the same run is the I/O
+Target: ≤ 10 s on this machine. The baseline measured in the same run is the I/O
 floor, reading strokes.csv with pandas; the JSON line gives each stage and the ratios of the
 total to that floor and to the target.
 

@@ -1,4 +1,4 @@
-"""`legible calibrate` measured (issue #28): how often its intervals hold the parameters a
+"""`legible calibrate` measured: how often its intervals hold the parameters a
 simulated study was played with and how wide they are, and how close the observer fitted to
 the paper's Table II brings bots to the paper, against the default bots in the same run.
 

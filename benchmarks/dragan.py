@@ -1,5 +1,5 @@
 """Dragan & Srinivasa's legible trajectory optimisation (the `dragan` method) against its
-trust region κ, beside the bundled FastApp policy (issue: the field's classic).
+trust region κ, beside the bundled FastApp policy (the field's classic).
 
 Per κ: the seeded study test set (the first `--per-category` successes per category, as
 `legible render` selects them), its Bayes trajectory and time ratio (no reaction delay),
@@ -10,7 +10,7 @@ scripted reach's planned one, normalised time, contracts/goal_inference.py), the
 time per scenario, and success and collisions on `--episodes` random scenarios (the
 default κ on `--episodes-default`). FastApp's row is the same measures of the bundled
 policy; `− FastApp (p)` the one-sided rank-sum on the trajectory ratio. One JSON line,
-kept in results/benchmarks/dragan.json (the README's κ table).
+kept in results/benchmarks/dragan.json (the results page's κ table).
 
     python benchmarks/dragan.py [--kappas 0.25,0.5,1,2] [--seed 5150] [--per-category 30]
 """

@@ -172,7 +172,7 @@ def forwarded(p: Probe):
     return r.status_code == 200 and "203.0.113.7" not in r.text, f"{r.status_code}"
 
 
-# -- round two ------------------------------------------------------------------------------
+# -- streaming, bursts and stroke limits ----------------------------------------------------------
 @probe(2, "a range with thousands of digits is a 416, not a 500")
 def long_range(p: Probe):
     c, view = p.participant()
@@ -218,7 +218,7 @@ def xss(p: Probe):
         "not echoed" if "alert(1)" not in page else "raw markup in the page"
 
 
-# -- round three ----------------------------------------------------------------------------
+# -- watching and the server's clock -------------------------------------------------------------
 @probe(3, "reloading the step page reaches no completion code")
 def reload_skip(p: Probe):
     c, view = p.participant()

@@ -1,4 +1,4 @@
-"""How legible each method's motion is, measured by machine observers (issue: legible motion).
+"""How legible each method's motion is, measured by machine observers.
 
 For each method (a run directory, or the scripted reach as the baseline) it selects the
 study test set exactly as `legible render` does (the first `--per-category` successes per
@@ -11,7 +11,7 @@ mean trajectory and time ratio and the share of correct final guesses) and one p
 a legible method against FastApp and against the baseline (per observer: the difference
 of the mean trajectory ratio, the one-sided Wilcoxon rank-sum p that it is higher, and the
 effect size r = z / √N; the path ratio as a multiple of FastApp's), then all of them as
-one object, kept in results/benchmarks/legibility_SEED.json (the README's tables of it).
+one object, kept in results/benchmarks/legibility_SEED.json (the results page's tables of it).
 
     python benchmarks/legibility.py --run fastapp=policies/fastapp --run effdist=policies/effdist \
         --run trajdist=policies/trajdist [--seed 2027] [--per-category 30] [--episodes 1000]

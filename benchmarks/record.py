@@ -1,6 +1,6 @@
 """Where a benchmark's figures go: its JSON line on standard output, and the same object
-in `results/benchmarks/NAME.json` (committed), which the README's figures of that benchmark
-are read from (legible/readme_figures.py). A run overwrites its file: the file is the
+in `results/benchmarks/NAME.json` (committed), which the docs pages' figures of that
+benchmark are read from (tools/docs_figures.py). A run overwrites its file: the file is the
 latest measurement, with the machine it ran on."""
 
 from __future__ import annotations

@@ -1,7 +1,7 @@
 """Clip rendering speed: the whole pipeline (replay + render + H.264 encode) against a bare
 `mujoco.Renderer` loop at the same resolution, in the same run; and a clip set end to end.
 
-Target (issue): the pipeline at >= 0.8x the bare renderer per worker. With `--full` it also
+Target: the pipeline at >= 0.8x the bare renderer per worker. With `--full` it also
 renders a full-size set (3 method labels x 3 categories x 30 scripted clips = 270 clips at
 640x480) with the given workers and reports the wall time (target <= 15 min on 2 cores).
 
@@ -78,7 +78,7 @@ def main() -> None:
     parser.add_argument("--shadows", action="store_true", help="render with shadows")
     parser.add_argument("--frame", type=Path, metavar="PNG",
                         help="also save the first clip's frame at 80 %% of its motion (the "
-                             "tool near its goal), for the README's frames")
+                             "tool near its goal), for the clips page's frames")
     args = parser.parse_args()
     env, render = EnvConfig(), RenderConfig(shadows=args.shadows)
     if args.crop:

@@ -1,6 +1,6 @@
 """`legible reproduce` end to end, from an empty folder: every stage, rendering included.
 
-Targets (issue #16): the small run (`--per-category 3 --participants 3 --episodes 300`)
+Targets: the small run (`--per-category 3 --participants 3 --episodes 300`)
 in <= 3 min; with `--full`, the defaults (270 study clips, 3 x 8000 motions, 45 bots) in
 <= 60 min on this 2-core machine. The test suite's small run reuses the demo's clips, so
 this is where the whole small run, rendering included, is timed. The target is absolute,
@@ -49,7 +49,7 @@ def main() -> None:
         if result.exit_code != 0:
             sys.exit(f"legible reproduce failed:\n{result.output}")
         stages = json.loads((out / "reproduce.json").read_text())["stage_seconds"]
-        if args.full:  # the report beside the figures: the README quotes its sections
+        if args.full:  # the report beside the figures: the results page quotes its sections
             FOLDER.mkdir(parents=True, exist_ok=True)
             shutil.copyfile(out / "report.md", FOLDER / f"{name}_report.md")
     target = 3600 if args.full else 180

@@ -7,7 +7,7 @@ Phases: enrol N participants; the realistic schedule (a request every ~1.5 s per
 participant, jittered) against the trivial endpoint `/api/health`, the latency baseline;
 the same schedule sending strokes (the realistic phase); a full-speed phase (every
 participant sends back to back, 5 % of them re-sent as a retry would); the trivial endpoint
-at full speed with the same concurrency. Targets (issue): stroke p99 < 50 ms at 200
+at full speed with the same concurrency. Targets: stroke p99 < 50 ms at 200
 participants on SQLite; full-speed ingestion >= 30 % of the trivial endpoint's requests per
 second.
 

@@ -1,6 +1,5 @@
-"""A sweep's training speed, this tree against a baseline commit, in one run (the sweep
-issue's item 8): seconds per PPO update and per iteration, and the 15-trial sweep they
-project on this 2-core machine.
+"""A sweep's training speed, this tree against a baseline commit, in one run: seconds per
+PPO update and per iteration, and the 15-trial sweep they project on this 2-core machine.
 
 The two code versions train side by side, one on each core, the same work at the same
 time: this machine's speed drifts by a third within minutes (other tenants), so timings
@@ -37,7 +36,7 @@ from pathlib import Path
 from record import emit  # benchmarks/record.py
 
 ROOT = Path(__file__).resolve().parent.parent
-#: The last commit before the sweep's speed-ups (#23 item 8).
+#: The default baseline: the last commit before the sweep's training was sped up.
 BASELINE = "b118dfc"
 
 #: Run in a code version's checkout: train `run` up to `iteration`, print its timings.

@@ -55,7 +55,7 @@ def figures(check: ViewCheck, episodes) -> dict:
 
 
 def figure(path: str) -> None:
-    """The README's picture: the bundled EffDist's reach in scene 4242/middle/2 (the clip
+    """The clips page's picture: the bundled EffDist's reach in scene 4242/middle/2 (the clip
     whose tool the gripper hid) at 80 % of its motion, without the x-ray and with it,
     around the tool, twice the size."""
     import imageio.v3 as iio
@@ -82,7 +82,7 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, nargs="+", default=[4242, 3131])
     parser.add_argument("--per-category", type=int, default=10)
     parser.add_argument("--figure", metavar="PNG",
-                        help="only draw the README's picture of the x-ray (docs/...) and stop")
+                        help="only draw the clips page's picture of the x-ray (docs/...) and stop")
     args = parser.parse_args()
     if args.figure:
         return figure(args.figure)

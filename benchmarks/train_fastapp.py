@@ -1,4 +1,4 @@
-"""Time to a FastApp policy at ≥ 95 % success (issue target: ≤ 20 min on this 2-core machine).
+"""Time to a FastApp policy at ≥ 95 % success (target: ≤ 20 min on this 2-core machine).
 
 Trains a FastApp run with the project's defaults (`legible train`'s, a residual on the
 scripted reach) for `--iterations` × `--updates` PPO updates, timing each iteration, and

@@ -1,5 +1,5 @@
 """Where a training's time goes: env steps per second of PPO training against the raw
-batched environment, and the share of each part (the sweep issue's item 8).
+batched environment, and the share of each part.
 
 In one run, with the bundled recipe's settings (32 envs, the scripted base, the shield):
 

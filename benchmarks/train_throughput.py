@@ -7,7 +7,7 @@ Both sides run Stable-Baselines3's PPO with the project's settings on the TrajDi
   call per step for all environments;
 - baseline: SB3's `DummyVecEnv` over `ReachEnv` copies, each calling the predictor itself.
 
-We did not write our own PPO: the issue asks for one only if it beats SB3 by 1.5x, and the
+We did not write our own PPO: one would be worth it only if it beat SB3 by 1.5x, and the
 time per step goes to the simulation and the predictor more than to PPO.
 Prints one JSON line.
 

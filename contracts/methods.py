@@ -8,7 +8,7 @@ reward (training/env.py), ω in every run's config (training/config.py), whether
 the predictor's decoder, the training recipe (legible/policies.py, the Makefile, the
 sweep), the names tables and figures print (study/analysis/tables.py), the paper comparison (only
 the methods the paper has), the demo and reproduce (the default methods). A fourth method
-is one `register(...)` call (docs/architecture.md, "Adding a method").
+is one `register(...)` call (docs/methods.md, "Adding a method").
 
 The registry lives in `contracts` because every layer needs the names, and `contracts`
 imports nothing heavy: a reward is an entry point ("module:function", the way Gymnasium

@@ -3,8 +3,8 @@
 It orchestrates training/ (rendering) and app/ (database, study), so it lives in the
 command-line layer, the only one that may import both.
 
-The clips come from the bundled policies (policies/<method>/, see README "Bundled
-policies") of every default method that has one (contracts/methods.py); the methods
+The clips come from the bundled policies (policies/<method>/, see docs/results.md, "The
+bundled policies") of every default method that has one (contracts/methods.py); the methods
 without one are named on the console, and with none at all the scripted controller stands
 in. The admin
 password is generated on the first run and kept in `<data>/admin_password` (mode 600), so
@@ -50,9 +50,9 @@ def demo_sources(methods: tuple[str, ...] | None = None, warn=lambda text: None)
     absent = missing(BUNDLED, methods)
     present = [m for m in methods if m not in absent]
     if absent:
-        warn(f"no bundled policy for {', '.join(absent)} in {BUNDLED} (train one: README "
-             f"\"Bundled policies\"); " + ("the demo shows the others" if present else
-                                             "the demo shows the scripted reach instead"))
+        warn(f"no bundled policy for {', '.join(absent)} in {BUNDLED} (train one: "
+             'docs/methods.md, "Learning"); ' + ("the demo shows the others" if present else
+                                                  "the demo shows the scripted reach instead"))
     if not present:
         return [scripted_source()]
     return policy_sources(BUNDLED, tuple(present))

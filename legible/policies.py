@@ -1,7 +1,7 @@
 """The trained policies as clip sources: the bundled ones, or a folder of runs.
 
-`legible demo` and `legible reproduce` render from one run per default method (README,
-"Bundled policies"); a run's clip identity (training/run_dir.py) names its checkpoint and
+`legible demo` and `legible reproduce` render from one run per default method (docs/results.md,
+"The bundled policies"); a run's clip identity (training/run_dir.py) names its checkpoint and
 weights, so a retrained run is rendered again and an unchanged one is not.
 """
 
@@ -13,7 +13,7 @@ from typing import Any
 from contracts import methods
 from contracts.resources import shipped_folder
 
-#: The bundled policies (README "Bundled policies"), in the checkout or the installed wheel.
+#: The bundled policies (docs/results.md, "The bundled policies"), in the checkout or the installed wheel.
 BUNDLED = shipped_folder("legible", "policies")
 
 #: The bundled recipe: the `legible train` options every method shares (60 PPO updates per
@@ -21,8 +21,8 @@ BUNDLED = shipped_folder("legible", "policies")
 #: looking 1.2 s ahead); each method adds its own (`MethodSpec.recipe`,
 #: contracts/methods.py). One look-ahead for all: with 1.0 s for FastApp and EffDist,
 #: EffDist's seeds collided in 1.2-2.4 % of random scenarios against a 2 % bound, and a
-#: shared look-ahead lets a seed's trials share TrajDist's iteration 1 (README "Across
-#: training seeds"). The bundled runs are the median seeds of a five-seed sweep of it
+#: shared look-ahead lets a seed's trials share TrajDist's iteration 1 (docs/results.md,
+#: "Across training seeds"). The bundled runs are the median seeds of a five-seed sweep of it
 #: (policies/bundled-from.json).
 BUNDLED_RECIPE: dict[str, Any] = {"updates_per_iteration": 60, "envs": 32, "seed": 1,
                                   "shield_lookahead": 1.2}

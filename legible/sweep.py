@@ -55,8 +55,8 @@ from legible.policies import BUNDLED_RECIPE, method_recipe, trained_defaults
 
 SPEC_FILE = "sweep.json"
 TIME_FILE = "driver-time.json"
-#: The study test set's seed: no choice of this project was made on it (the README's
-#: figures used 2027 and 4242; design checks 11 and 777).
+#: The study test set's seed: no choice of this project was made on it (the
+#: results page's other test sets are 2027 and 4242; design checks used 11 and 777).
 TEST_SEED = 5150
 #: Evaluation seeds of the random scenarios (two, so a rate rests on two samples).
 EVAL_SEEDS = (101, 102)

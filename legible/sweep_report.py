@@ -38,7 +38,7 @@ CONTROL = registry.CONTROL
 
 @dataclass(frozen=True)
 class Targets:
-    """The bar a recipe must clear (the sweep issue): per legible seed against the pooled
+    """The bar a recipe must clear (the project's targets): per legible seed against the pooled
     FastApp seeds, and for every FastApp seed against the scripted reach."""
 
     trajectory_gain: float = 0.10
@@ -175,9 +175,10 @@ def verdict(table: pd.DataFrame, across: pd.DataFrame, targets: Targets = Target
 
 
 def median_seeds(table: pd.DataFrame) -> dict[str, int]:
-    """The bundling rule, fixed before any legible seed had finished (README, "The sweep"):
-    per method, the seed whose difference (a legible method's trajectory ratio from the
-    pooled FastApp seeds, FastApp's from the scripted reach) is the median of its seeds.
+    """The bundling rule, fixed before any legible seed had finished (docs/methods.md,
+    "Across training seeds"): per method, the seed whose difference (a legible method's
+    trajectory ratio from the pooled FastApp seeds, FastApp's from the scripted reach) is
+    the median of its seeds.
     Sorted by that difference, then by seed, it is the one at index (n - 1) // 2, the lower
     middle for an even count. Not the best one: the best of five shows what a lucky
     retraining gives, the median what a typical one does."""

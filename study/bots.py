@@ -100,7 +100,7 @@ class Seen:
     straightness: float  # start–goal distance / tool path length
 
 
-#: What a bot's answer on each Table II scale rests on (README, "Simulated participants").
+#: What a bot's answer on each Table II scale rests on (docs/study.md, "Simulated participants").
 SCALE_BASIS = {"legibility": "clarity", "learnability": "clarity late",
                "naturalness": "straightness"}
 
@@ -109,7 +109,7 @@ def likert_answers(block: list[Seen], rng: np.random.Generator, scales: list[str
                    points: int = 5) -> dict[str, int]:
     """A bot's answers to a block's questionnaire (one per item, by the item's scale, as
     the page data names them): a stated rule, the same for every method, from what the bot
-    itself saw (README, "Simulated participants").
+    itself saw (docs/study.md, "Simulated participants").
 
     clarity = (accuracy + 1 − mean time ratio) / 2 over the block's clips; a legibility
     item = 1 + (points − 1) · clarity; a learnability item the same over the block's second

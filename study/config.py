@@ -131,7 +131,7 @@ class CalibrationConfig:
         """The βs fitted: the grid for the Bayes observer; for the seq2seq observer its own
         scale alone (ObserverConfig.seq2seq_beta), the threshold being what is fitted: with
         both free they trade against each other along a valley (one study of 15 people
-        left β anywhere in 7–60/m), and issue #28 asks for its threshold and delay."""
+        left β anywhere in 7–60/m), while a study needs its threshold and delay."""
         import numpy as np
 
         if observer == "seq2seq":

@@ -1,5 +1,5 @@
-"""The bundled policies (policies/, README "Bundled policies"): they load, are what the demo
-renders, and reach the goal on scenarios they were not trained on. The README's figures are
+"""The bundled policies (policies/, docs/results.md, "The bundled policies"): they load, are what the demo
+renders, and reach the goal on scenarios they were not trained on. The results page's figures are
 1,000-episode `legible evaluate` runs; here 300 fresh episodes per method keep CI short and
 the bounds outside the noise: a policy that collides in 2.3 % of episodes (the bundled
 TrajDist, over 3,000) shows 6 or more collisions in 100 about one time in 30, so 100 could
@@ -79,7 +79,7 @@ def legibility():
 
 @pytest.mark.parametrize("method", ["effdist", "trajdist"])
 def test_the_legible_policies_bend_their_paths_and_read_earlier(legibility, method):
-    """The paper's ordering (README "Bundled policies" has the full-size figures): longer
+    """The paper's ordering (docs/results.md, "The bundled policies", has the full-size figures): longer
     paths than FastApp's (and well beyond the scripted reach's), more of the path left when
     the observer settles, less of the time gone."""
     fast, legible = legibility.loc["fastapp"], legibility.loc[method]
@@ -92,6 +92,6 @@ def test_the_legible_policies_bend_their_paths_and_read_earlier(legibility, meth
 
 def test_fastapp_stays_the_functional_reach(legibility):
     """FastApp is the baseline motion: as (il)legible as the scripted reach it bends (its
-    path is longer, README "Bundled policies" says why; legibility is what must not move)."""
+    path is longer, docs/results.md, "The bundled policies", says why; legibility is what must not move)."""
     fast, base = legibility.loc["fastapp"], legibility.loc["scripted"]
     assert abs(fast.trajectory_ratio - base.trajectory_ratio) < 0.08, legibility

@@ -227,7 +227,7 @@ class RenderConfig:
     hold_end_s: float = 0.5
     #: The key light's shadows (a depth cue: where the tool is over the table). Off by
     #: default: on the CPU (Mesa llvmpipe) a frame takes about 4x as long
-    #: (benchmarks/render.py --shadows, README "Clips").
+    #: (benchmarks/render.py --shadows, docs/clips.md, "Clips").
     shadows: bool = False
     #: x264 constant rate factor (lower is better quality, larger files).
     crf: int = 20
@@ -237,7 +237,7 @@ class RenderConfig:
     #: but 15 cm lower than the scene's 1.25 m: from there the forearm hides the tool over
     #: the far goals less often (not never). The tool is drawn 1.6x as thick as it is (its
     #: tip, the end-effector, stays where it is). Measured on 120 study clips by the tool's
-    #: pixels in the last fifth of each motion: benchmarks/tool_visibility.py, README "Clips".
+    #: pixels in the last fifth of each motion: benchmarks/tool_visibility.py, docs/clips.md, "Clips".
     camera_height: float = 1.10
     tool_radius: float = 0.024
     #: The key light's direction: from straight above, so the tool's shadow falls on the
@@ -251,7 +251,7 @@ class RenderConfig:
     #: between the camera and the goal the gripper hid the tool in the last frames (3 of
     #: 120 study clips under 150 px on each of two scenario seeds, the worst at 0; with it,
     #: none under 450); a see-through gripper washed the red out to pink. Measured:
-    #: benchmarks/tool_visibility.py, README "Clips".
+    #: benchmarks/tool_visibility.py, docs/clips.md, "Clips".
     hidden_tool_opacity: float = 0.6
     #: The part of the camera's frame that fills the video: (left, top, right, bottom) as
     #: fractions of the whole frame, of the video's aspect ratio. Rendered (the camera zooms
@@ -305,9 +305,9 @@ class PredictorTrainingConfig:
 @dataclass(frozen=True)
 class PPOConfig:
     """PPO (Algorithm 2) through Stable-Baselines3: γ from the paper, the rest from the usual
-    MuJoCo settings (SB3 zoo / CleanRL), chosen by the learning curves in the README."""
+    MuJoCo settings (SB3 zoo / CleanRL), chosen by the learning curves (docs/methods.md, "Learning")."""
 
-    #: Not the paper's 1e-3, which learned far worse here (README, "Learning").
+    #: Not the paper's 1e-3, which learned far worse here (docs/methods.md, "Learning").
     learning_rate: float = 3e-4
     gamma: float = 0.99
     #: Decisions per environment per update (× envs × action_repeat control steps).
@@ -328,12 +328,12 @@ class PPOConfig:
     norm_reward: bool = True
     #: Generalised state-dependent exploration (SB3 `use_sde`): noise that stays coherent
     #: over a rollout, which the slow arm needs from scratch and which made a residual on
-    #: the scripted reach collide (README, "Learning"). None: on without a base, off with
+    #: the scripted reach collide (docs/methods.md, "Learning"). None: on without a base, off with
     #: one (`TrainConfig.sde`).
     use_sde: bool | None = None
     #: Control steps each policy decision is held for (see training/sb3_env.py): 1 s, so
-    #: that one decision moves the tip measurably under the acceleration limit (README,
-    #: "Learning"; the from-scratch runs there used 5).
+    #: that one decision moves the tip measurably under the acceleration limit (docs/methods.md,
+    #: "Learning").
     action_repeat: int = 10
 
 
@@ -360,7 +360,7 @@ class ResidualConfig:
     The policy's action a ∈ [−1, 1]³ asks for the tool tip to be `scale`·a metres away from
     where the base's planned path puts it, fading out with the fraction of that path still
     ahead (so the reach still ends at the goal). Legibility lives in the tool tip's path, so
-    a 3-D tip offset is what the rewards act on directly (README, "Learning", for why not
+    a 3-D tip offset is what the rewards act on directly (docs/methods.md, "Learning", for why not
     joint-velocity residuals). The offset is mapped to joints by damped least squares (the
     minimum-norm joint change, so no null-space drift) and goes through the same limiter
     as any command.
@@ -416,8 +416,8 @@ class DraganConfig:
     of the planner's clip identity (training/sources.py)."""
 
     #: The trust region: the bent path's squared-velocity cost is at most (1 + κ) times
-    #: the scripted reach's. The default is the README's table's choice ("The dragan
-    #: method").
+    #: the scripted reach's. The default is chosen on a seed of its own (docs/results.md,
+    #: "Dragan's planner beside the learned policies").
     kappa: float = 1.0
     #: Sine terms per axis (the path's degrees of freedom: 3 × terms).
     terms: int = 3
@@ -457,7 +457,7 @@ class TrainConfig(_Stored):
     predictor_training: PredictorTrainingConfig = field(default_factory=PredictorTrainingConfig)
     #: None: no curriculum (goals count as reached at the task's radius from the start).
     #: A policy without a base needs it (`legible train --base none --curriculum`); on the
-    #: scripted base it hurts (README, "Learning").
+    #: scripted base it hurts (docs/methods.md, "Learning").
     curriculum: CurriculumConfig | None = None
     #: The controller whose reach the policy's action bends (residual RL,
     #: training/residual.py); None: the policy alone commands the joints, as in the paper.

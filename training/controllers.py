@@ -30,6 +30,7 @@ from training.config import EnvConfig, ScriptedConfig
 from training.env import ReachBatch
 from training.scene import SceneIndex, build_padded_model
 
+
 def solve_spd3(a: NDArray[np.float64], b: NDArray[np.float64]) -> NDArray[np.float64]:
     """x with a x = b, for a symmetric positive definite 3 × 3 `a` (the IK's J Jᵀ + λ² I,
     never singular), by its adjugate on Python floats: a third of an IK iteration went to

@@ -104,8 +104,8 @@ class InferenceNet:
 
     The torch modules stay the one place the network is defined and trained; this is only
     their evaluation on the env's hot path: every control step on a (32, 10, 3) batch,
-    where each torch GRU call costs ~0.1 ms of dispatch for a few thousand flops (README,
-    "Time": the forecast 5x faster). It agrees with `Seq2Seq.forward` to float32 rounding
+    where each torch GRU call costs ~0.1 ms of dispatch for a few thousand flops (docs/architecture.md,
+    "Training's hot path"). It agrees with `Seq2Seq.forward` to float32 rounding
     (tests/test_predictor.py holds it to 1e-5 on trained and random weights)."""
 
     encoder: list[_Layer]
@@ -229,9 +229,9 @@ class MotionPredictor:
 
         It runs the network's weights through `InferenceNet` (numpy), not through torch:
         the env calls it every control step on a (32, 10, 3) batch, where each torch GRU
-        call costs ~0.1 ms of dispatch for a few thousand flops (README, "Time"). A big
-        batch goes through in blocks of `PREDICT_BLOCK`, whose arrays stay in the cache
-        (100,000 histories at once took 3x as long)."""
+        call costs ~0.1 ms of dispatch for a few thousand flops (docs/architecture.md,
+        "Training's hot path"). A big batch goes through in blocks of `PREDICT_BLOCK`, whose
+        arrays stay in the cache (100,000 histories at once took 3x as long)."""
         if len(history) > PREDICT_BLOCK:
             parts = [self.predict(history[k:k + PREDICT_BLOCK], positions)
                      for k in range(0, len(history), PREDICT_BLOCK)]

@@ -8,7 +8,7 @@ The policy decides every `action_repeat` control steps and its command is held i
 step; only the policy's decision rate is lower. Under the 0.1 rad/s² acceleration limit one
 0.1 s step can change a joint's velocity by 0.008 rad/s at most, so a single decision barely
 matters and PPO's credit assignment drowns in noise; holding it for a few steps is what makes
-the task learnable in minutes (README, "Learning"). An episode that ends inside a repeat stops
+the task learnable in minutes (docs/methods.md, "Learning"). An episode that ends inside a repeat stops
 there: the batch's `active` mask freezes it until the others finish the decision.
 
 The adapter also keeps the per-episode figures of the training log (task and legibility

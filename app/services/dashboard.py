@@ -359,7 +359,7 @@ def _study_tracks(study: Study, clips_dir: Path) -> dict:
 
 def live_agreement(session: Session, study: Study, clips_dir: Path,
                    include_pilot: bool = False) -> list | None:
-    """People against the machine observers on the clips they watched (issue #28, the
+    """People against the machine observers on the clips they watched (the
     agreement report of `legible analyze --agree-with`), None before any answered view."""
     import dataclasses
 

@@ -275,7 +275,7 @@ def simulate(url, study_name, participants, clips, observers, delay, predictor, 
     """Simulated participants: bots that play whole sessions through the HTTP API.
 
     Each bot answers the Likert items by a stated rule from its own accuracy and timing on
-    the block (README, "Simulated participants")."""
+    the block (docs/study.md, "Simulated participants")."""
     import asyncio
     from pathlib import Path
 

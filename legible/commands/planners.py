@@ -342,7 +342,7 @@ def _render_config(width: int, height: int, fps: int, crop: str,
 @click.option("--shadows/--no-shadows", default=RenderConfig.shadows, show_default=True,
               help="The key light's shadows: the arm's shadow on the table shows the tool's "
                    "height and which ball it is over; on the CPU each frame takes longer "
-                   "(README, \"Clips\").")
+                   "(docs/clips.md, \"Clips\").")
 @click.option("--workers", default=max(1, (os.cpu_count() or 1)), show_default=True,
               help="Rendering processes.")
 @click.option("--out", default="clips", show_default=True, type=click.Path(file_okay=False))

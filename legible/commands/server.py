@@ -47,7 +47,7 @@ def study_group() -> None:
 @study_group.command("create")
 @click.argument("toml_file", type=click.Path(exists=True, dir_okay=False))
 def study_create(toml_file: str) -> None:
-    """Create a study from its TOML definition (see README, "Running a study")."""
+    """Create a study from its TOML definition (docs/study.md, "Running a study")."""
     from pydantic import ValidationError
 
     from app.config import get_settings

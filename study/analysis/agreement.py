@@ -1,5 +1,5 @@
 """People against a machine observer on the same clips: where they read the motion as the
-model does and where not (issue #28, "agreement report").
+model does and where not (the report's "agreement" section).
 
 Both are turned into the same thing, the goal a watcher names at each moment of a clip's
 motion (the goal of the last guess ended by then; none before the first), on a grid of

@@ -1,4 +1,4 @@
-"""A machine observer calibrated on people (`legible calibrate`, issue #28): the Bayes
+"""A machine observer calibrated on people (`legible calibrate`): the Bayes
 observer's rationality β and commit threshold τ (or the seq2seq observer's: the scale β of
 its confidence in the forecast and its threshold, study/analysis/observers.py; the same
 form, softmax(−β · cost), with the forecast's miss for the detour), and how a person's
