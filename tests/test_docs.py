@@ -94,3 +94,18 @@ HISTORY = re.compile(r"#\d+\b|\bissue\b|\bthis (?:stop|session)\b|\bearlier (?:r
 def test_no_page_tells_the_history_of_the_work(page):
     found = [line for line in page.read_text().splitlines() if HISTORY.search(line)]
     assert found == []
+
+
+def test_the_commit_message_hook_refuses_a_subject_over_72_characters(tmp_path):
+    """`make install` points git at .githooks/; its commit-msg hook keeps subjects short."""
+    import subprocess
+
+    hook = ROOT / ".githooks" / "commit-msg"
+    for subject, code in (("x" * 72, 0), ("x" * 73, 1), ("é" * 72, 0)):
+        message = tmp_path / "MSG"
+        message.write_text(f"# a comment git strips\n{subject}\n\nThe body may be as long as it "
+                           f"likes: {'y' * 200}\n", encoding="utf-8")
+        done = subprocess.run([str(hook), str(message)], capture_output=True, text=True,
+                              env={"LC_ALL": "C.UTF-8", "PATH": "/usr/bin:/bin"})
+        assert done.returncode == code, (subject, done.stderr)
+        assert ("at most 72" in done.stderr) == bool(code)
