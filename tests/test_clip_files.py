@@ -98,9 +98,11 @@ def test_a_render_refuses_when_it_cannot_read_the_study_database(own_clips, tmp_
     assert sorted(p.name for p in (own_clips / "main").iterdir()) == before
 
 
-def serve(url: str, clips: Path):
+def serve(url: str, clips: Path, monkeypatch):
     """`legible serve` on a port this test holds: it never gets to serve (the port check
-    comes after the clip files' check)."""
+    comes after the clip files' check). The command puts --db into the environment for the
+    server's workers; monkeypatch takes it out again after the test."""
+    monkeypatch.setenv("LEGIBLE_DATABASE_URL", url)
     get_settings.cache_clear()
     with socket.socket() as held:
         held.bind(("127.0.0.1", 0))
@@ -113,21 +115,21 @@ def serve(url: str, clips: Path):
             get_settings.cache_clear()
 
 
-def test_serve_refuses_an_open_study_with_a_missing_clip(own):
+def test_serve_refuses_an_open_study_with_a_missing_clip(own, monkeypatch):
     make_study(own.database_url, own.clips_dir)
     gone = remove_a_clip(own.database_url, own.clips_dir)
-    result = serve(own.database_url, own.clips_dir)
+    result = serve(own.database_url, own.clips_dir, monkeypatch)
     assert result.exit_code == 1, result.output
     assert "study 't1' (open): 1 clip file(s) missing" in result.output
     assert f"main/{gone}" in result.output and "Restore the files" in result.output
 
 
-def test_serve_notes_a_draft_with_a_missing_clip_and_goes_on(own):
+def test_serve_notes_a_draft_with_a_missing_clip_and_goes_on(own, monkeypatch):
     """A draft's missing file is reported but does not stop the server: it goes on to the
     port check (which the held port fails)."""
     make_study(own.database_url, own.clips_dir, status=StudyStatus.DRAFT)
     remove_a_clip(own.database_url, own.clips_dir)
-    result = serve(own.database_url, own.clips_dir)
+    result = serve(own.database_url, own.clips_dir, monkeypatch)
     assert "note: study 't1' (draft): 1 clip file(s) missing" in result.output
     assert "Restore the files" not in result.output and "is in use" in result.output
 

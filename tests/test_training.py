@@ -408,3 +408,16 @@ def test_the_shield_checks_only_the_copies_whose_choice_matters():
     np.testing.assert_array_equal(some[active], everything[active])
     np.testing.assert_array_equal(everything[[0, 2, 4, 5]], planned[[0, 2, 4, 5]])  # down: base
     np.testing.assert_array_equal(everything[[1, 3]], bent[[1, 3]])  # up a little: kept
+
+
+def test_every_config_refuses_an_unknown_key():
+    """Each config dataclass, the planner's too, refuses a key it does not have when read
+    from a dict (a recipe, a config.json): a misspelt setting is an error, not a default."""
+    from pydantic import TypeAdapter, ValidationError
+
+    from training.config import CONFIG_KINDS, DraganConfig
+
+    assert DraganConfig in CONFIG_KINDS and len(CONFIG_KINDS) >= 14
+    for kind in CONFIG_KINDS:
+        with pytest.raises(ValidationError, match="Unexpected keyword argument"):
+            TypeAdapter(kind).validate_python({"no_such_setting": 1})

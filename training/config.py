@@ -519,9 +519,13 @@ def upgrade_env_dict(data: dict[str, Any]) -> dict[str, Any]:
 
 
 
-for _kind in (SceneConfig, PhysicsConfig, LimitsConfig, RewardConfig, PredictorConfig, EnvConfig,
-              RenderConfig, PredictorTrainingConfig, PPOConfig, CurriculumConfig, ResidualConfig,
-              ScriptedConfig, TrainConfig):
+#: Every config dataclass of this module refuses an unknown key when it is read from a
+#: dict (a recipe, a config.json, a planner's settings): found here, not listed, so a new
+#: config cannot be left out.
+CONFIG_KINDS = tuple(v for v in list(globals().values())
+                     if isinstance(v, type) and dataclasses.is_dataclass(v)
+                     and v.__module__ == __name__)
+for _kind in CONFIG_KINDS:
     setattr(_kind, "__pydantic_config__", ConfigDict(extra="forbid", strict=False))  # noqa: B010 (mypy: not a declared attribute)
 
 

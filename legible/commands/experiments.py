@@ -134,7 +134,7 @@ def _option_value(text: str):
                                            "free to keep working beside the sweep).")
 @click.option("--report-only", is_flag=True, help="Rewrite the report from the folder; train nothing.")
 @click.option("--bundle", "bundle_dir", type=click.Path(file_okay=False),
-              help="Then copy each method's median seed to DIR/<method> (the bundling rule: "
+              help="Then copy each method's median seed to DIR/METHOD (the bundling rule: "
                    'docs/methods.md, "Across training seeds"); needs every trial done.')
 def sweep(out, methods, seeds, recipe_file, overrides, episodes, eval_seeds, test_seed,
           per_category, address, cpus_per_trial, max_cpus, report_only, bundle_dir) -> None:

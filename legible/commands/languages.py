@@ -9,7 +9,7 @@ from legible.commands.common import main
 
 @main.group()
 def i18n() -> None:
-    """Translation catalogs of the participant pages (translations/<lang>/)."""
+    """Translation catalogs of the participant pages (translations/LANG/)."""
 
 
 def _catalog_call(action, language: str):
