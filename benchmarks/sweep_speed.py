@@ -132,7 +132,7 @@ def sweep_plans() -> dict[str, list[tuple[str, int, int | None]]]:
     seed, every trial training all its iterations. This tree: `SweepSpec.schedule`'s
     order, EffDist taking FastApp's iteration 1 (`first_iteration_donors`)."""
     from legible.sweep import SweepSpec
-    from training.config import train_config
+    from training.train_config import train_config
 
     spec = SweepSpec()
     iterations = {t: train_config(spec.options(*t)).iterations for t in spec.trials()}

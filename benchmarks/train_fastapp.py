@@ -20,12 +20,12 @@ from pathlib import Path
 
 from record import emit  # benchmarks/record.py
 
-from training.config import TrainConfig
 from training.controllers import ScriptedController
 from training.evaluate import evaluate
 from training.joint import train
 from training.policy import TrainedPolicy
 from training.run_dir import checkpoints, read_state, start_run
+from training.train_config import TrainConfig
 
 TARGET = 0.95
 

@@ -32,10 +32,11 @@ import torch
 from record import emit  # benchmarks/record.py
 
 from training import controllers, env, residual, sb3_env, sim
-from training.config import EnvConfig, TrainConfig
+from training.config import EnvConfig
 from training.joint import _make_env, train
 from training.predictor import MotionPredictor
 from training.run_dir import new_predictor, start_run
+from training.train_config import TrainConfig
 
 PARTS = {"ik_planner": (controllers._Planner, "plan"), "shield": (residual, "shield"),
          "physics": (sim.ArmSim, "step"), "predictor": (MotionPredictor, "predict"),

@@ -24,10 +24,11 @@ from record import emit  # benchmarks/record.py
 from stable_baselines3 import PPO
 from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
-from training.config import EnvConfig, PPOConfig
+from training.config import EnvConfig
 from training.env import ReachBatch, ReachEnv
 from training.predictor import MotionPredictor
 from training.sb3_env import SB3ReachEnv
+from training.train_config import PPOConfig
 
 
 def timed_learn(venv, ppo: PPOConfig, updates: int, envs: int) -> dict:

@@ -95,8 +95,8 @@ class SweepSpec:
         """Each trial that takes its iteration 1 from another → that trial: of the trials
         with one `first_iteration_key`, the one with the most iterations (the first in
         `trials()` order among equals) trains it."""
-        from training.config import train_config
         from training.run_dir import first_iteration_key
+        from training.train_config import train_config
 
         configs = {t: train_config(self.options(*t)) for t in self.trials()}
         groups: dict[str, list[tuple[str, int]]] = {}
@@ -113,7 +113,7 @@ class SweepSpec:
         trial started last would run alone at the end, one core idle), `trials()` order
         among equals. A trial that takes iteration 1 from another trains one iteration
         fewer than it, so it comes after it."""
-        from training.config import train_config
+        from training.train_config import train_config
 
         donors = self.first_iteration_donors()
         trained = {t: train_config(self.options(*t)).iterations - (t in donors)
@@ -138,8 +138,8 @@ def trial_name(method: str, seed: int) -> str:
 
 def shared_first_iteration(folder: Path, spec: SweepSpec, method: str, seed: int) -> Path:
     """Where the trials that train one iteration 1 share it."""
-    from training.config import train_config
     from training.run_dir import first_iteration_key
+    from training.train_config import train_config
 
     key = first_iteration_key(train_config(spec.options(method, seed)))
     return folder / "shared" / f"first-iteration-{key}"
@@ -147,7 +147,7 @@ def shared_first_iteration(folder: Path, spec: SweepSpec, method: str, seed: int
 
 def open_sweep(folder: Path, spec: SweepSpec) -> SweepSpec:
     """Create the sweep folder with its spec, or check that it holds the same spec."""
-    from training.config import train_config
+    from training.train_config import train_config
 
     for method, seed in spec.trials():  # a typo in a recipe fails here, before Ray starts
         train_config(spec.options(method, seed))
@@ -203,7 +203,6 @@ def run_trial(folder: str, method: str, seed: int, threads: int = 1,
     from filelock import FileLock
 
     from contracts import methods as registry
-    from training.config import train_config
     from training.evaluate import evaluate
     from training.joint import train
     from training.policy import TrainedPolicy
@@ -215,6 +214,7 @@ def run_trial(folder: str, method: str, seed: int, threads: int = 1,
         run_source,
         start_run,
     )
+    from training.train_config import train_config
 
     registry.adopt(extra_methods)
     torch.set_num_threads(threads)
@@ -304,7 +304,7 @@ class TrialStatus:
 
 def trial_status(folder: Path, spec: SweepSpec, method: str, seed: int) -> TrialStatus:
     """Where a trial stands, from its files alone (so any process can show it)."""
-    from training.config import train_config
+    from training.train_config import train_config
 
     run = folder / "runs" / trial_name(method, seed)
     config = train_config(spec.options(method, seed))

@@ -83,8 +83,8 @@ def test_a_run_stored_with_the_old_omega_table_reads_as_its_own_omega(tmp_path):
     """A config.json that carries every method's ω reads as the run's own ω alone (None
     where it is the declared one); its identity, a digest of the file as written, does not
     move."""
-    from training.config import TrainConfig
     from training.run_dir import read_config, run_digest
+    from training.train_config import TrainConfig
 
     run = tmp_path / "run"
     shutil.copytree(BUNDLED / "effdist", run)
@@ -131,10 +131,11 @@ def test_the_env_rewards_a_registered_method_by_its_own_function(toy):
 @pytest.mark.slow
 def test_a_fourth_method_goes_from_training_to_the_analysis(toy, tmp_path):
     from training.clips import build_clip_set, build_practice_set
-    from training.config import RenderConfig, train_config
+    from training.config import RenderConfig
     from training.joint import train
     from training.policy import TrainedPolicy
     from training.run_dir import read_config, run_source, start_run
+    from training.train_config import train_config
 
     # training (tiny): Algorithm 1's second iteration trains with the toy's reward
     run = tmp_path / "runs" / TOY

@@ -6,8 +6,9 @@ import numpy as np
 import pytest
 import torch
 
-from training.config import PredictorConfig, PredictorTrainingConfig
+from training.config import PredictorConfig
 from training.predictor import MotionPredictor, cut_windows, pad_history
+from training.train_config import PredictorTrainingConfig
 
 
 def lines_and_arcs(n: int, length: int = 60, seed: int = 0) -> list[np.ndarray]:

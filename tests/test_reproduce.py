@@ -23,8 +23,8 @@ from study.bots import Seen, likert_answers
 from study.config import PowerConfig
 from study.paper import comparison, paper_results
 from study.protocol import StudyConfig
-from training.config import train_config
 from training.run_dir import latest_checkpoint, read_config
+from training.train_config import train_config
 
 METHODS = default_methods()
 

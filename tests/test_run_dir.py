@@ -9,7 +9,7 @@ from click.testing import CliRunner
 
 from legible.cli import main
 from legible.policies import BUNDLED
-from training.config import ScriptedConfig, TrainConfig
+from training.config import ScriptedConfig
 from training.policy import TrainedPolicy
 from training.run_dir import (
     RunError,
@@ -20,6 +20,7 @@ from training.run_dir import (
     run_source,
 )
 from training.sources import scripted_source
+from training.train_config import TrainConfig
 
 
 @pytest.fixture
@@ -108,7 +109,6 @@ def test_a_first_iteration_is_copied_only_into_a_new_run_that_would_train_it(tmp
     """`copy_first_iteration` (the sweep's shared iteration 1): a run of another method with
     the same config takes it and resumes from it; a run whose iteration 1 would differ, or
     that has checkpoints of its own, is refused with the reason."""
-    from training.config import train_config
     from training.joint import train
     from training.run_dir import (
         RunError,
@@ -118,6 +118,7 @@ def test_a_first_iteration_is_copied_only_into_a_new_run_that_would_train_it(tmp
         first_iteration_key,
         start_run,
     )
+    from training.train_config import train_config
 
     tiny = {"iterations": 2, "updates_per_iteration": 1, "envs": 2, "n_steps": 8,
             "predictor_steps": 2, "seed": 3}

@@ -265,9 +265,9 @@ def test_effdist_takes_fastapps_first_iteration_and_ends_as_if_trained_alone(swe
     from stable_baselines3 import PPO
 
     from legible.sweep import SweepSpec
-    from training.config import train_config
     from training.joint import train
     from training.run_dir import latest_checkpoint, load_normalizer, start_run
+    from training.train_config import train_config
 
     out = sweep[0]
     for seed in (1, 2):

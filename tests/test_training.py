@@ -13,13 +13,14 @@ from click.testing import CliRunner
 from contracts import methods
 from contracts.manifest import MANIFEST_FILE
 from legible.cli import main
-from training.config import EnvConfig, PPOConfig, PredictorTrainingConfig, RewardConfig, TrainConfig
+from training.config import EnvConfig, RewardConfig
 from training.env import ReachBatch
 from training.joint import train
 from training.policy import TrainedPolicy
 from training.recording import record
 from training.run_dir import RunError, checkpoints, start_run
 from training.scenarios import scenario
+from training.train_config import PPOConfig, PredictorTrainingConfig, TrainConfig
 
 TINY = dict(iterations=2, updates_per_iteration=2, envs=4,
             ppo=PPOConfig(n_steps=16, batch_size=32, n_epochs=2, action_repeat=5),
@@ -298,8 +299,8 @@ def test_cli_train_takes_the_base_and_the_curriculum(tmp_path):
 
 
 def test_curriculum_tightens_to_the_task_radius_and_no_further():
-    from training.config import CurriculumConfig
     from training.joint import Curriculum
+    from training.train_config import CurriculumConfig
 
     config = TrainConfig(curriculum=CurriculumConfig(start=0.1, target=0.5, factor=0.5))
     c = Curriculum(config)
@@ -416,8 +417,10 @@ def test_every_config_refuses_an_unknown_key():
     from pydantic import TypeAdapter, ValidationError
 
     from training.config import CONFIG_KINDS, DraganConfig
+    from training.train_config import TRAIN_CONFIG_KINDS, TrainConfig
 
-    assert DraganConfig in CONFIG_KINDS and len(CONFIG_KINDS) >= 14
-    for kind in CONFIG_KINDS:
+    kinds = CONFIG_KINDS + TRAIN_CONFIG_KINDS
+    assert DraganConfig in kinds and TrainConfig in kinds and len(kinds) >= 14
+    for kind in kinds:
         with pytest.raises(ValidationError, match="Unexpected keyword argument"):
             TypeAdapter(kind).validate_python({"no_such_setting": 1})

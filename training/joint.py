@@ -30,7 +30,7 @@ from stable_baselines3.common.utils import set_random_seed
 from stable_baselines3.common.vec_env import VecNormalize
 from tqdm import tqdm
 
-from training.config import EnvConfig, TrainConfig
+from training.config import EnvConfig
 from training.env import ReachBatch
 from training.plots import plot_training
 from training.predictor import MotionPredictor
@@ -46,6 +46,7 @@ from training.run_dir import (
     run_digest,
 )
 from training.sb3_env import EpisodeStats, SB3ReachEnv
+from training.train_config import TrainConfig
 
 # What PPO's own update records in SB3's logger (`train/...`), kept per update: a run's
 # health (a KL that blows up, an entropy that collapses) is read from these, not guessed.

@@ -14,7 +14,7 @@ import numpy as np
 from numpy.typing import NDArray
 from stable_baselines3 import PPO
 
-from training.config import EnvConfig, TrainConfig
+from training.config import EnvConfig
 from training.env import ReachBatch
 from training.predictor import MotionPredictor
 from training.residual import base_controller, command
@@ -27,6 +27,7 @@ from training.run_dir import (
     load_predictor,
     read_config,
 )
+from training.train_config import TrainConfig
 
 
 class TrainedPolicy:

@@ -25,7 +25,8 @@ from numpy.typing import NDArray
 from scipy.special import expit
 from torch import nn
 
-from training.config import PredictorConfig, PredictorTrainingConfig
+from training.config import PredictorConfig
+from training.train_config import PredictorTrainingConfig
 
 
 class Seq2Seq(nn.Module):

@@ -16,10 +16,11 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from training.config import EnvConfig, PPOConfig, ResidualConfig, ScriptedConfig
+from training.config import EnvConfig, ResidualConfig, ScriptedConfig
 from training.env import ReachEnv
 from training.prediction import Predictor
 from training.residual import base_controller, command, residual_action_space
+from training.train_config import PPOConfig
 
 
 class ResidualReachEnv(gym.Env):

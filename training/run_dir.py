@@ -37,7 +37,8 @@ from typing import TYPE_CHECKING
 from pydantic import ValidationError
 
 from contracts import methods
-from training.config import EnvConfig, TrainConfig
+from training.config import EnvConfig
+from training.train_config import TrainConfig
 
 if TYPE_CHECKING:
     from stable_baselines3.common.vec_env import VecEnv, VecNormalize

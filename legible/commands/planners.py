@@ -17,15 +17,8 @@ from legible.commands.common import (
     interrupted,
     main,
 )
-from training.config import (
-    BASES,
-    TRAIN_FIELDS,
-    CurriculumConfig,
-    RenderConfig,
-    TrainConfig,
-    get_field,
-    with_field,
-)
+from training.config import BASES, RenderConfig
+from training.train_config import TRAIN_FIELDS, CurriculumConfig, TrainConfig, get_field, with_field
 
 #: `legible train`'s options, each setting one TrainConfig field (a dotted path): the only
 #: place that ties the command line to the config; --help shows the config's defaults.
