@@ -29,10 +29,6 @@ PARTICIPANT_COLUMNS = [
 #: One row per answer to an attention check (the study's attention_checks).
 ATTENTION_COLUMNS = ["participant", "block", "check", "instructed", "answer", "passed"]
 
-#: Table I: item number → scale.
-LIKERT_SCALES = {1: "legibility", 2: "legibility", 3: "learnability", 4: "learnability",
-                 5: "naturalness", 6: "naturalness"}
-
 #: Table II's measures: objective (per response) and subjective (Likert scales).
 OBJECTIVE = {"trajectory_ratio": "Trajectory ratio", "time_ratio": "Time ratio",
              "idle_time_s": "User idle time"}

@@ -20,7 +20,7 @@ from typing import Any, Literal
 import numpy as np
 from pydantic import BaseModel, Field, field_validator, model_validator
 
-from contracts.exports import LIKERT_SCALES, SUBJECTIVE
+from contracts.exports import SUBJECTIVE
 from contracts.languages import N_, languages
 from contracts.names import CATEGORIES
 
@@ -40,13 +40,14 @@ VIEW_KINDS = (ItemKind.PRACTICE, ItemKind.CLIP)
 #: server's app/routes/api.py reads it; app/services/participants.py derives the token).
 SIMULATION_HEADER = "X-Legible-Simulation"
 
-TABLE_I = (
-    N_("The robot motion clearly conveys its target to me."),
-    N_("It was easy to predict which goal the robot wants to reach."),
-    N_("I can learn to well predict the robot's motion after several trials."),
-    N_("It was easier to guess the target of robot after several tests."),
-    N_("The robot's motion looked natural to me."),
-    N_("The robot moved in a human-like way."),
+#: Table I, the default questionnaire: each item with the Table II scale it measures.
+TABLE_I: tuple[tuple[str, str], ...] = (
+    (N_("The robot motion clearly conveys its target to me."), "legibility"),
+    (N_("It was easy to predict which goal the robot wants to reach."), "legibility"),
+    (N_("I can learn to well predict the robot's motion after several trials."), "learnability"),
+    (N_("It was easier to guess the target of robot after several tests."), "learnability"),
+    (N_("The robot's motion looked natural to me."), "naturalness"),
+    (N_("The robot moved in a human-like way."), "naturalness"),
 )
 
 DEFAULT_CONSENT = N_(
@@ -114,8 +115,8 @@ class StudyConfig(BaseModel):
     withdrawal_text: str = DEFAULT_WITHDRAWAL
     #: The questionnaire after each block: its items (the paper's Table I by default), the
     #: Table II scale each item counts towards, and the points of the answer scale (1..N).
-    likert_items: list[str] = list(TABLE_I)
-    likert_scales: list[str] = [LIKERT_SCALES[k] for k in sorted(LIKERT_SCALES)]
+    likert_items: list[str] = [text for text, _ in TABLE_I]
+    likert_scales: list[str] = [scale for _, scale in TABLE_I]
     likert_points: int = Field(5, ge=2, le=11)
     #: Attention checks in the questionnaires (none by default). A participant fails when
     #: `attention_rule` says so: "any" check answered otherwise than instructed, or "all" of

@@ -16,7 +16,7 @@ import pandas as pd
 from contracts import methods as registry
 from contracts.manifest import Camera, Clip, ClipSet, Frame, Manifest
 from contracts.names import CATEGORIES
-from study.analysis.tidy import LIKERT_SCALES
+from study.protocol import TABLE_I
 
 #: Mean share of the motion elapsed before the right guess, per method (lower: more
 #: legible), and the mean Likert answer: the paper's ordering planted for its methods; any
@@ -107,7 +107,7 @@ def make_sessions(manifest: Manifest, participants: int = 15, views_per_particip
                     strokes.append({"participant": pid, "clip": clip.id, "view": view,
                                     "stroke": k, "start_s": start, "end_s": end,
                                     "goal": goal, "n_points": 24})
-            for item, scale in LIKERT_SCALES.items():
+            for item, (_, scale) in enumerate(TABLE_I, start=1):
                 value = int(np.clip(round(rng.normal(profile(method)[1], 0.9)), 1, 5))
                 likert.append({"participant": pid, "method": method, "item": item,
                                "scale": scale, "value": value})

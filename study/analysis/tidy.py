@@ -15,7 +15,6 @@ import pandas as pd
 
 from contracts.exports import (
     LIKERT_COLUMNS,
-    LIKERT_SCALES,
     RESPONSE_COLUMNS,
     STROKE_COLUMNS,
     STROKE_DISPLAY_COLUMNS,
@@ -23,7 +22,7 @@ from contracts.exports import (
 from study.analysis.manifest import ClipTrack
 from study.analysis.measures import COMPLETED, Stroke, response_measures
 
-__all__ = ["LIKERT_COLUMNS", "LIKERT_SCALES", "RESPONSE_COLUMNS", "STROKE_COLUMNS", "TidyError",
+__all__ = ["LIKERT_COLUMNS", "RESPONSE_COLUMNS", "STROKE_COLUMNS", "TidyError",
            "read_csv", "read_likert", "read_responses", "read_strokes", "responses_from_strokes"]
 
 
