@@ -31,7 +31,7 @@ from study.config import ObserverConfig
 from training.config import DraganConfig, EnvConfig
 from training.dragan import dragan_source
 from training.evaluate import evaluate
-from training.run_dir import run_source
+from training.policy import run_source
 from training.sources import Source, select, source_env
 
 

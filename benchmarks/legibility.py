@@ -37,8 +37,7 @@ from study.analysis.stats import rank_sum
 from study.config import ObserverConfig
 from training.config import EnvConfig
 from training.evaluate import evaluate
-from training.policy import TrainedPolicy
-from training.run_dir import run_source
+from training.policy import TrainedPolicy, run_source
 from training.sources import Source, scripted_source, select
 
 BASELINE = "scripted"

@@ -22,7 +22,6 @@ from __future__ import annotations
 import argparse
 import collections
 import functools
-import json
 import tempfile
 import time
 from pathlib import Path
@@ -35,7 +34,7 @@ from training import controllers, env, residual, sb3_env, sim
 from training.config import EnvConfig
 from training.joint import _make_env, train
 from training.predictor import MotionPredictor
-from training.run_dir import new_predictor, start_run
+from training.run_dir import latest_checkpoint, new_predictor, read_state, start_run
 from training.train_config import TrainConfig
 
 PARTS = {"ik_planner": (controllers._Planner, "plan"), "shield": (residual, "shield"),
@@ -100,7 +99,7 @@ def main() -> None:
         start = time.perf_counter()
         train(run, progress=False)
         train_wall = time.perf_counter() - start
-        state = json.loads((run / "checkpoints" / "iter-0001" / "state.json").read_text())
+        state = read_state(latest_checkpoint(run))
     emit({
         "benchmark": "train_speed", "envs": config.envs,
         "physics_steps_per_s": round(physics_rate), "raw_env_steps_per_s": round(raw_steps / raw_wall),

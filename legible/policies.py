@@ -37,8 +37,10 @@ def method_recipe(names: tuple[str, ...] | None = None) -> dict[str, dict[str, A
 def missing(root: Path, names: tuple[str, ...] | None = None) -> list[str]:
     """The trained methods among `names` (default: the default ones) without a run in
     `root` (a planner needs none)."""
+    from training.run_dir import CONFIG_FILE
+
     wanted = [m for m in (names or trained_defaults()) if methods.get(m).trained]
-    return [m for m in wanted if not (root / m / "config.json").exists()]
+    return [m for m in wanted if not (root / m / CONFIG_FILE).exists()]
 
 
 def trained_defaults() -> tuple[str, ...]:
@@ -49,7 +51,7 @@ def trained_defaults() -> tuple[str, ...]:
 def policy_sources(root: Path, names: tuple[str, ...] | None = None) -> list:
     """One clip source per method (the trained defaults unless named): a trained method's
     run from root/<method>, a planner's from its registered factory (no run needed)."""
-    from training.run_dir import run_source
+    from training.policy import run_source
 
     return [run_source(root / m, m) if methods.get(m).trained else planner_source(m)
             for m in (names or trained_defaults())]

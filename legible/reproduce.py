@@ -422,6 +422,7 @@ class Reproduction:
         (each policy's training curves, as `legible train` drew them)."""
         from training.config import EnvConfig
         from training.plots import fig6
+        from training.run_dir import FIGURE_FILE
         from training.scenarios import scenario
 
         folder = self.out / "figures"
@@ -432,7 +433,7 @@ class Reproduction:
                 fig6(self.sources(), (scenario(EVALUATION_SEED, category, index, EnvConfig())
                                       for index in range(FIG6_TRIES)), path)
         for method in self.config.methods:
-            curves = self.runs / method / "training.png"
+            curves = self.runs / method / FIGURE_FILE
             if curves.exists():
                 shutil.copyfile(curves, folder / f"fig7_{method}.png")
 

@@ -205,13 +205,15 @@ def run_trial(folder: str, method: str, seed: int, threads: int = 1,
     from contracts import methods as registry
     from training.evaluate import evaluate
     from training.joint import train
-    from training.policy import TrainedPolicy
+    from training.policy import TrainedPolicy, run_source
     from training.run_dir import (
+        CONFIG_FILE,
         checkpoints,
         copy_first_iteration,
         keep_final_checkpoint,
+        latest_checkpoint,
         read_config,
-        run_source,
+        read_state,
         start_run,
     )
     from training.train_config import train_config
@@ -227,7 +229,7 @@ def run_trial(folder: str, method: str, seed: int, threads: int = 1,
         if done.exists():
             return json.loads(done.read_text())
         started = time.time()
-        resumed = (run / "config.json").exists()
+        resumed = (run / CONFIG_FILE).exists()
         donors = spec.first_iteration_donors()
         shared = shared_first_iteration(root, spec, method, seed)
         if not resumed:
@@ -254,7 +256,7 @@ def run_trial(folder: str, method: str, seed: int, threads: int = 1,
         _measure([run_source(run, method)], run, spec)
         keep_final_checkpoint(run)  # what re-measuring needs, not every iteration
         config = read_config(run)
-        state = json.loads(sorted((run / "checkpoints").glob("iter-*/state.json"))[-1].read_text())
+        state = read_state(latest_checkpoint(run))
         # the training time over every session (checkpoints record it); a run resumed from
         # checkpoints older than that record has only this session's, marked as partial
         whole = "train_s" in state or not resumed
@@ -304,16 +306,15 @@ class TrialStatus:
 
 def trial_status(folder: Path, spec: SweepSpec, method: str, seed: int) -> TrialStatus:
     """Where a trial stands, from its files alone (so any process can show it)."""
+    from training.run_dir import CONFIG_FILE, METRICS_FILE, checkpoints
     from training.train_config import train_config
 
     run = folder / "runs" / trial_name(method, seed)
     config = train_config(spec.options(method, seed))
     total = config.iterations * config.updates_per_iteration
-    done_iters = [int(p.parent.name.split("-")[1])
-                  for p in (run / "checkpoints").glob("iter-*/state.json")]
-    iteration = max(done_iters, default=0)
+    iteration = max((c.iteration for c in checkpoints(run)), default=0)
     updates = 0
-    metrics = run / "metrics.csv"
+    metrics = run / METRICS_FILE
     if metrics.exists():
         with open(metrics, newline="") as f:
             updates = sum(1 for r in csv.DictReader(f) if r.get("kind") == "ppo")
@@ -323,7 +324,7 @@ def trial_status(folder: Path, spec: SweepSpec, method: str, seed: int) -> Trial
         stage = "measuring"
     elif iteration >= config.iterations:
         stage = "evaluating"
-    elif (run / "config.json").exists():
+    elif (run / CONFIG_FILE).exists():
         stage = "training"
     else:
         stage = "pending"

@@ -32,6 +32,7 @@ from study.analysis.across_seeds import (
     probability_of_improvement,
 )
 from study.analysis.report import markdown_table
+from training.run_dir import METRICS_FILE
 
 CONTROL = registry.CONTROL
 
@@ -255,7 +256,7 @@ def _plot_fig7(folder: Path, table: pd.DataFrame, path: Path) -> None:
     for method, rows in table.groupby("method", sort=False):
         curves = []
         for trial in rows.trial:
-            m = pd.read_csv(folder / "runs" / trial / "metrics.csv")
+            m = pd.read_csv(folder / "runs" / trial / METRICS_FILE)
             curves.append(m[m.kind == "ppo"].set_index("update")[["legible_reward",
                                                                   "success_rate"]])
         frame = pd.concat(curves, axis=1, keys=range(len(curves)))

@@ -133,8 +133,8 @@ def test_a_fourth_method_goes_from_training_to_the_analysis(toy, tmp_path):
     from training.clips import build_clip_set, build_practice_set
     from training.config import RenderConfig
     from training.joint import train
-    from training.policy import TrainedPolicy
-    from training.run_dir import read_config, run_source, start_run
+    from training.policy import TrainedPolicy, run_source
+    from training.run_dir import read_config, start_run
     from training.train_config import train_config
 
     # training (tiny): Algorithm 1's second iteration trains with the toy's reward

@@ -10,14 +10,13 @@ from click.testing import CliRunner
 from legible.cli import main
 from legible.policies import BUNDLED
 from training.config import ScriptedConfig
-from training.policy import TrainedPolicy
+from training.policy import TrainedPolicy, run_source
 from training.run_dir import (
     RunError,
     check_compatible,
     latest_checkpoint,
     run_digest,
     run_identity,
-    run_source,
 )
 from training.sources import scripted_source
 from training.train_config import TrainConfig

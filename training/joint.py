@@ -36,7 +36,14 @@ from training.plots import plot_training
 from training.predictor import MotionPredictor
 from training.residual import base_controller
 from training.run_dir import (
+    FIGURE_FILE,
+    METRICS_FILE,
+    NORMALIZER_FILE,
+    POLICY_FILE,
+    PREDICTOR_FILE,
+    STATE_FILE,
     check_checkpoint,
+    checkpoint_path,
     checkpoints,
     latest_checkpoint,
     load_normalizer,
@@ -92,16 +99,16 @@ def _save_checkpoint(run: Path, iteration: int, model: PPO, venv: VecNormalize,
                      predictor: MotionPredictor, curriculum: Curriculum,
                      train_s: float = 0.0) -> None:
     """Write the iteration's checkpoint into a temporary folder and rename it into place."""
-    final = run / "checkpoints" / f"iter-{iteration:04d}"
+    final = checkpoint_path(run, iteration)
     tmp = final.with_name(final.name + ".tmp")
     shutil.rmtree(tmp, ignore_errors=True)
     tmp.mkdir(parents=True)
-    model.save(tmp / "policy.zip")
-    venv.save(str(tmp / "normalizer.pkl"))
-    torch.save(predictor.state_dict(), tmp / "predictor.pt")
+    model.save(tmp / POLICY_FILE)
+    venv.save(str(tmp / NORMALIZER_FILE))
+    torch.save(predictor.state_dict(), tmp / PREDICTOR_FILE)
     raw = venv.venv
     assert isinstance(raw, SB3ReachEnv), "a run trains on SB3ReachEnv (training/sb3_env.py)"
-    (tmp / "state.json").write_text(json.dumps(
+    (tmp / STATE_FILE).write_text(json.dumps(
         {"iteration": iteration, "num_timesteps": model.num_timesteps,
          "env_steps": raw.env_steps, "arrival_distance": curriculum.radius,
          # seconds of training up to here, over every session that worked on the run
@@ -231,7 +238,7 @@ def train(out: Path, iterations: int | None = None, progress: bool = True,
         predictor = load_predictor(ckpt, config)
         raw = _make_env(config, predictor)
         venv = load_normalizer(ckpt, raw)
-        model = PPO.load(ckpt.path / "policy.zip", env=venv, device="cpu")
+        model = PPO.load(ckpt.path / POLICY_FILE, env=venv, device="cpu")
         raw.env_steps = state["env_steps"]
         curriculum = Curriculum(config, state["arrival_distance"])
         done = ckpt.iteration
@@ -246,7 +253,7 @@ def train(out: Path, iterations: int | None = None, progress: bool = True,
         _save_checkpoint(out, 0, model, venv, predictor, curriculum)
         done = 0
         trained_s = 0.0
-    log = _MetricsLog(out / "metrics.csv", keep_through_iteration=done)
+    log = _MetricsLog(out / METRICS_FILE, keep_through_iteration=done)
     per_iter = config.updates_per_iteration
     bar = tqdm(total=iterations * per_iter, initial=done * per_iter, unit="update",
                desc=f"train {config.reward}", disable=not progress, dynamic_ncols=True)
@@ -261,7 +268,7 @@ def train(out: Path, iterations: int | None = None, progress: bool = True,
     finally:
         bar.close()
         log.close()
-        plot_training(out / "metrics.csv", out / "training.png")
+        plot_training(out / METRICS_FILE, out / FIGURE_FILE)
     return latest_checkpoint(out).path
 
 

@@ -8,6 +8,7 @@ deterministically (the Gaussian's mean) and, like in training, holds each decisi
 
 from __future__ import annotations
 
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -19,14 +20,18 @@ from training.env import ReachBatch
 from training.predictor import MotionPredictor
 from training.residual import base_controller, command
 from training.run_dir import (
+    POLICY_FILE,
     Checkpoint,
     RunError,
     check_checkpoint,
+    check_compatible,
     checkpoints,
     load_normalizer,
     load_predictor,
     read_config,
+    run_identity,
 )
+from training.sources import Source
 from training.train_config import TrainConfig
 
 
@@ -48,7 +53,7 @@ class TrainedPolicy:
         seen = every.get(self.checkpoint.iteration - 1, self.checkpoint)
         self.predictor: MotionPredictor = load_predictor(seen, self.train_config)
         self.normalizer = load_normalizer(self.checkpoint)
-        self.model = PPO.load(self.checkpoint.path / "policy.zip", device="cpu")
+        self.model = PPO.load(self.checkpoint.path / POLICY_FILE, device="cpu")
         self.action_repeat = self.train_config.ppo.action_repeat
         self.base = base_controller(self.train_config.base, self.train_config.seed,
                                     self.train_config.scripted)
@@ -75,3 +80,10 @@ class TrainedPolicy:
             action, _ = self.model.predict(obs[decide], deterministic=True)
             self._held[decide] = action
         return command(self.base, batch, self._held.copy(), self.train_config.residual, active)
+
+
+def run_source(run: Path, method: str | None = None, env: EnvConfig | None = None) -> Source:
+    """A run as a clip source: its method (the run's reward unless named), the run's one
+    identity (training/run_dir.py), and the compatibility rule applied."""
+    config = check_compatible(run, env)
+    return Source(method or config.reward, run_identity(run), partial(TrainedPolicy, run))

@@ -14,7 +14,7 @@ A run directory::
     metrics.csv                 one row per PPO update and one per predictor training
     training.png                the paper's Fig. 7 (predictor loss, task and legible reward)
 
-A run as a clip source (`run_source`) has one identity, `run:METHOD:ITERATION:DIGEST:WEIGHTS`
+A run as a clip source (`training.policy.run_source`) has one identity, `run:METHOD:ITERATION:DIGEST:WEIGHTS`
 (WEIGHTS a hash of the checkpoint's files), wherever it comes from (the bundled policies, a
 sweep, `legible render --run`): a retrained or edited run renders again, a moved or copied
 one does not. The compatibility rule (`check_compatible`) refuses a run trained in another
@@ -30,7 +30,6 @@ import os
 import pickle
 import shutil
 from dataclasses import dataclass
-from functools import partial
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -44,10 +43,23 @@ if TYPE_CHECKING:
     from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 
     from training.predictor import MotionPredictor
-    from training.sources import Source
 
+#: The run directory's layout (drawn in the module's docstring): every reader and writer,
+#: here and elsewhere, builds its paths from these names.
+CONFIG_FILE = "config.json"
+METRICS_FILE = "metrics.csv"
+FIGURE_FILE = "training.png"
+EVALUATION_FILE = "evaluation.json"
+CHECKPOINTS_DIR = "checkpoints"
+POLICY_FILE, NORMALIZER_FILE, PREDICTOR_FILE, STATE_FILE = (
+    "policy.zip", "normalizer.pkl", "predictor.pt", "state.json")
 #: The files of a checkpoint that make the policy act as it does.
-WEIGHT_FILES = ("policy.zip", "normalizer.pkl", "predictor.pt")
+WEIGHT_FILES = (POLICY_FILE, NORMALIZER_FILE, PREDICTOR_FILE)
+
+
+def checkpoint_path(run: Path, iteration: int) -> Path:
+    """Where iteration `iteration`'s checkpoint of `run` lies (whether or not it is there)."""
+    return run / CHECKPOINTS_DIR / f"iter-{iteration:04d}"
 
 
 class RunError(ValueError):
@@ -64,21 +76,21 @@ def run_digest(run: Path) -> str:
     """The digest of a run's config.json as written; every checkpoint carries it. It is of
     the file, not of the config re-serialised by this version, so a field added since (with
     its default) does not orphan older runs, while an edit of the file is still caught."""
-    data = json.loads((run / "config.json").read_text())
+    data = json.loads((run / CONFIG_FILE).read_text())
     return hashlib.sha256(json.dumps(data, sort_keys=True).encode()).hexdigest()[:16]
 
 
 def start_run(config: TrainConfig, out: Path) -> None:
     """Create the run directory with its config.json; refuses to overwrite another run."""
-    if (out / "config.json").exists():
+    if (out / CONFIG_FILE).exists():
         raise RunError(f"{out} already holds a run; continue it with `legible train --resume "
                        f"--out {out}` or choose another --out")
     out.mkdir(parents=True, exist_ok=True)
-    (out / "config.json").write_text(json.dumps(config.to_dict(), indent=1))
+    (out / CONFIG_FILE).write_text(json.dumps(config.to_dict(), indent=1))
 
 
 def read_config(run: Path) -> TrainConfig:
-    path = run / "config.json"
+    path = run / CONFIG_FILE
     if not path.exists():
         raise RunError(f"{run} is not a training run (no config.json); "
                        f"make one with `legible train --out {run}`")
@@ -91,9 +103,9 @@ def read_config(run: Path) -> TrainConfig:
 
 
 def checkpoints(run: Path) -> list[Checkpoint]:
-    root = run / "checkpoints"
+    root = run / CHECKPOINTS_DIR
     found = [Checkpoint(p, int(p.name.split("-")[1])) for p in root.glob("iter-*")
-             if (p / "state.json").exists()] if root.exists() else []
+             if (p / STATE_FILE).exists()] if root.exists() else []
     return sorted(found, key=lambda c: c.iteration)
 
 
@@ -105,7 +117,7 @@ def latest_checkpoint(run: Path) -> Checkpoint:
 
 
 def read_state(ckpt: Checkpoint) -> dict:
-    return json.loads((ckpt.path / "state.json").read_text())
+    return json.loads((ckpt.path / STATE_FILE).read_text())
 
 
 def check_checkpoint(ckpt: Checkpoint) -> dict:
@@ -140,7 +152,7 @@ def copy_first_iteration(source: Path, dest: Path) -> None:
     ckpt = next((c for c in checkpoints(source) if c.iteration == 1), None)
     if ckpt is None:
         raise RunError(f"{source} has no checkpoint of iteration 1 to copy")
-    if (dest / "config.json").exists():
+    if (dest / CONFIG_FILE).exists():
         if first_iteration_key(read_config(dest)) != first_iteration_key(config):
             raise RunError(f"{dest} would not train the iteration 1 of {source} (their "
                            "configs differ in more than the reward and the iterations)")
@@ -151,7 +163,7 @@ def copy_first_iteration(source: Path, dest: Path) -> None:
     tmp = dest.with_name(dest.name + ".tmp")
     shutil.rmtree(tmp, ignore_errors=True)
     tmp.mkdir(parents=True)
-    shutil.copy2(source / "config.json", tmp / "config.json")
+    shutil.copy2(source / CONFIG_FILE, tmp / CONFIG_FILE)
     _copy_iteration_one(source, ckpt, tmp)
     shutil.rmtree(dest, ignore_errors=True)
     tmp.rename(dest)
@@ -160,14 +172,14 @@ def copy_first_iteration(source: Path, dest: Path) -> None:
 def _copy_iteration_one(source: Path, ckpt: Checkpoint, dest: Path) -> None:
     # The whole log: a training that resumes keeps only the rows of the iterations its
     # checkpoint holds (training/joint.py, _MetricsLog), as after a stop of its own.
-    shutil.copy2(source / "metrics.csv", dest / "metrics.csv")
-    final = dest / "checkpoints" / ckpt.path.name
+    shutil.copy2(source / METRICS_FILE, dest / METRICS_FILE)
+    final = dest / CHECKPOINTS_DIR / ckpt.path.name
     tmp = final.with_name(final.name + ".tmp")
     shutil.rmtree(tmp, ignore_errors=True)
     shutil.copytree(ckpt.path, tmp)
     state = read_state(ckpt)
     state["config_digest"] = run_digest(dest)  # the checkpoint is now of dest's config
-    (tmp / "state.json").write_text(json.dumps(state, indent=1))
+    (tmp / STATE_FILE).write_text(json.dumps(state, indent=1))
     os.replace(tmp, final)
 
 
@@ -182,7 +194,7 @@ def keep_final_checkpoint(run: Path) -> None:
     for ckpt in found[:-2]:
         shutil.rmtree(ckpt.path)
     for item in found[-2].path.iterdir():
-        if item.name not in ("predictor.pt", "state.json"):
+        if item.name not in (PREDICTOR_FILE, STATE_FILE):
             item.unlink()
 
 
@@ -197,7 +209,7 @@ def load_predictor(ckpt: Checkpoint, config: TrainConfig) -> MotionPredictor:
 
     predictor = new_predictor(config)
     try:
-        predictor.load_state_dict(torch.load(ckpt.path / "predictor.pt", weights_only=True))
+        predictor.load_state_dict(torch.load(ckpt.path / PREDICTOR_FILE, weights_only=True))
     except ValueError as exc:
         raise RunError(f"{ckpt.path}: {exc}") from exc
     return predictor
@@ -209,8 +221,8 @@ def load_normalizer(ckpt: Checkpoint, venv: VecEnv | None = None) -> VecNormaliz
     if venv is not None:
         from stable_baselines3.common.vec_env import VecNormalize
 
-        return VecNormalize.load(str(ckpt.path / "normalizer.pkl"), venv)
-    with open(ckpt.path / "normalizer.pkl", "rb") as f:  # what VecNormalize.load reads
+        return VecNormalize.load(str(ckpt.path / NORMALIZER_FILE), venv)
+    with open(ckpt.path / NORMALIZER_FILE, "rb") as f:  # what VecNormalize.load reads
         return pickle.load(f)
 
 
@@ -220,7 +232,7 @@ def weights_digest(ckpt: Checkpoint) -> str:
     the policy acts through): what the config's digest cannot see, e.g. a run retrained
     under the same config by another version of the code."""
     h = hashlib.sha256()
-    previous = ckpt.path.with_name(f"iter-{ckpt.iteration - 1:04d}") / "predictor.pt"
+    previous = checkpoint_path(ckpt.path.parent.parent, ckpt.iteration - 1) / PREDICTOR_FILE
     for path in [*(ckpt.path / name for name in WEIGHT_FILES), previous]:
         if path.exists():
             h.update(path.name.encode())
@@ -249,12 +261,3 @@ def _world(env: EnvConfig) -> EnvConfig:
     """`env` without what differs between methods (the reward and its ω)."""
     return dataclasses.replace(env, reward=methods.CONTROL, omega=0.0)
 
-
-def run_source(run: Path, method: str | None = None, env: EnvConfig | None = None) -> Source:
-    """A run as a clip source: its method (the run's reward unless named), the one
-    identity, and the compatibility rule applied."""
-    from training.policy import TrainedPolicy
-    from training.sources import Source
-
-    config = check_compatible(run, env)
-    return Source(method or config.reward, run_identity(run), partial(TrainedPolicy, run))

@@ -138,7 +138,7 @@ def evaluate(run, controller, episodes, seed, as_json, compare, figure, scenario
     """
     from pathlib import Path
 
-    from training.run_dir import RunError
+    from training.run_dir import EVALUATION_FILE, RunError
 
     try:
         if compare:
@@ -148,7 +148,7 @@ def evaluate(run, controller, episodes, seed, as_json, compare, figure, scenario
             raise click.UsageError("give a RUN directory or --controller scripted (or a "
                                    "planner)")
         if run:
-            from training.run_dir import run_source
+            from training.policy import run_source
 
             source = run_source(Path(run))  # a RunError says what is wrong with RUN
         else:
@@ -165,7 +165,7 @@ def evaluate(run, controller, episodes, seed, as_json, compare, figure, scenario
         raise click.ClickException(str(exc)) from exc
     summary = {"run": run or f"controller:{controller}", "seed": seed, **summary}
     if run:
-        (Path(run) / "evaluation.json").write_text(json.dumps(summary, indent=1))
+        (Path(run) / EVALUATION_FILE).write_text(json.dumps(summary, indent=1))
     if not as_json:
         for key, value in summary.items():
             shown = f"{value:.4g}" if isinstance(value, float) else value
@@ -220,7 +220,8 @@ def _run_source(spec: str):
     gives its identity and refuses a run trained in another scene)."""
     from pathlib import Path
 
-    from training.run_dir import RunError, run_source
+    from training.policy import run_source
+    from training.run_dir import RunError
 
     name, _, path = spec.rpartition("=")
     try:
