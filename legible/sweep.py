@@ -73,7 +73,7 @@ class SweepSpec:
 
     methods: tuple[str, ...] = field(default_factory=trained_defaults)
     seeds: tuple[int, ...] = (1, 2, 3, 4, 5)
-    #: Training options shared by every method and each method's own (TRAIN_FIELDS names).
+    #: Training options shared by every method and each method's own (TRAIN_OPTIONS names).
     recipe: dict[str, Any] = field(default_factory=lambda: dict(BUNDLED_RECIPE))
     #: Defaults to the recipes of the trained default methods (contracts/methods.py).
     method_recipe: dict[str, dict[str, Any]] = field(default_factory=method_recipe)

@@ -424,3 +424,18 @@ def test_every_config_refuses_an_unknown_key():
     for kind in kinds:
         with pytest.raises(ValidationError, match="Unexpected keyword argument"):
             TypeAdapter(kind).validate_python({"no_such_setting": 1})
+
+
+def test_each_training_option_is_declared_once_on_its_field():
+    """The options `legible train`, the recipes and the sweeps take come from the config
+    fields that declare one: each names a field that exists, and every flag is in --help
+    with the field's default."""
+    from training.train_config import TRAIN_OPTIONS, TrainConfig, get_field
+
+    assert {"reward", "omega", "iterations", "seed", "shield_lookahead",
+            "predictor_steps"} <= set(TRAIN_OPTIONS)
+    help_text = CliRunner().invoke(main, ["train", "--help"]).output
+    for name, o in TRAIN_OPTIONS.items():
+        default = get_field(TrainConfig(), o.path)
+        assert default is None or isinstance(default, o.kind), name
+        assert (f"--{name.replace('_', '-')}" in help_text) == o.spec.cli, name

@@ -12,8 +12,9 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any, Self
+from typing import Any, NamedTuple, Self
 
 from pydantic import ConfigDict, TypeAdapter
 
@@ -36,6 +37,29 @@ ARM_JOINTS: tuple[str, ...] = (
 
 #: Controllers a policy's action can be a residual on (training/residual.py).
 BASES: tuple[str, ...] = ("scripted",)
+
+
+class TrainingOption(NamedTuple):
+    """What makes a config field a training option (training/train_config.py,
+    `TRAIN_OPTIONS`): `legible train --NAME`, a recipe's and a sweep's NAME."""
+
+    help: str
+    #: The option's name, default the field's own.
+    name: str | None = None
+    #: Whether `legible train` has a flag for it (recipes and sweeps take every option).
+    cli: bool = True
+    #: The values it may take, when the field's type does not say (read when asked).
+    choices: Callable[[], Sequence[str]] | None = None
+
+
+#: The key of a dataclass field's metadata that holds its TrainingOption.
+OPTION = "training_option"
+
+
+def option(help: str, name: str | None = None, cli: bool = True,
+           choices: Callable[[], Sequence[str]] | None = None) -> dict[str, TrainingOption]:
+    """A field's metadata making it a training option, declared where the field is."""
+    return {OPTION: TrainingOption(help, name, cli, choices)}
 
 
 class _Stored:
@@ -167,12 +191,15 @@ class EnvConfig(_Stored):
     physics: PhysicsConfig = field(default_factory=PhysicsConfig)
     limits: LimitsConfig = field(default_factory=LimitsConfig)
     rewards: RewardConfig = field(default_factory=RewardConfig)
-    reward: str = methods.CONTROL
+    reward: str = field(default=methods.CONTROL, metadata=option(
+        "Legibility reward of iterations 2+ (iteration 1 is always FastApp).",
+        choices=methods.trained_methods))
     #: The legibility weight ω of `reward`; None: the method's declared ω
     #: (contracts/methods.py), so `dataclasses.replace(env, reward=...)` takes the new
     #: method's. The env's identity (`config_hash`) holds the ω it computes with and nothing
     #: about other methods: registering a method changes no other env's clips.
-    omega: float | None = None
+    omega: float | None = field(default=None, metadata=option(
+        "Legibility weight ω (default: the method's declared one)."))
     max_episode_steps: int = 250
     predictor: PredictorConfig = field(default_factory=PredictorConfig)
 
@@ -300,7 +327,9 @@ class ResidualConfig:
     """
 
     #: The largest tip offset (m) per axis; the paper's legible paths bend 10–20 cm.
-    scale: float = 0.2
+    scale: float = field(default=0.2, metadata=option(
+        "Largest tool-tip offset (m) the policy may bend the base's reach by.",
+        name="residual_scale"))
     #: 1/s: how fast the arm is pulled towards the offset path (the base's own tracking
     #: gain is 1/s; the acceleration limit is what really bounds it).
     gain: float = 2.0
@@ -309,7 +338,9 @@ class ResidualConfig:
     #: Safety shield: where holding the bent command for this long (s) would bring the arm
     #: into contact on the base's padded collision model, the base's own (collision-checked)
     #: command is used instead for that step. 0 turns it off.
-    shield_lookahead_s: float = 1.0
+    shield_lookahead_s: float = field(default=1.0, metadata=option(
+        "Safety shield: seconds a bent command is checked ahead for contact (0: off).",
+        name="shield_lookahead"))
     #: Points checked along the look-ahead.
     shield_checks: int = 3
 

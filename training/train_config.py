@@ -7,17 +7,21 @@ set (`TRAIN_FIELDS`). The simulation's own configs are in training/config.py.
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Iterator
 from dataclasses import dataclass, field
-from typing import Any, Self
+from typing import Any, NamedTuple, Self, get_args, get_type_hints
 
 from contracts import methods
 from training.config import (
     BASES,
+    OPTION,
     EnvConfig,
     PredictorConfig,
     ResidualConfig,
     ScriptedConfig,
+    TrainingOption,
     _Stored,
+    option,
     refuse_unknown_keys,
     upgrade_env_dict,
 )
@@ -30,7 +34,8 @@ class PredictorTrainingConfig:
     lr: float = 3e-3
     batch_size: int = 256
     #: Optimiser steps per predictor-training phase.
-    steps: int = 600
+    steps: int = field(default=600, metadata=option(
+        "Optimiser steps per predictor training.", name="predictor_steps", cli=False))
     #: Fraction of the buffer's trajectories held out for validation (whole trajectories, so
     #: overlapping windows of one trajectory never sit on both sides).
     val_fraction: float = 0.2
@@ -44,10 +49,11 @@ class PPOConfig:
     MuJoCo settings (SB3 zoo / CleanRL), chosen by the learning curves (docs/methods.md, "Learning")."""
 
     #: Not the paper's 1e-3, which learned far worse here (docs/methods.md, "Learning").
-    learning_rate: float = 3e-4
+    learning_rate: float = field(default=3e-4, metadata=option("PPO's learning rate."))
     gamma: float = 0.99
     #: Decisions per environment per update (× envs × action_repeat control steps).
-    n_steps: int = 32
+    n_steps: int = field(default=32, metadata=option(
+        "Decisions per environment per PPO update."))
     batch_size: int = 512
     n_epochs: int = 10
     gae_lambda: float = 0.95
@@ -70,7 +76,8 @@ class PPOConfig:
     #: Control steps each policy decision is held for (see training/sb3_env.py): 1 s, so
     #: that one decision moves the tip measurably under the acceleration limit (docs/methods.md,
     #: "Learning").
-    action_repeat: int = 10
+    action_repeat: int = field(default=10, metadata=option(
+        "Control steps each policy decision is held."))
 
 
 @dataclass(frozen=True)
@@ -96,11 +103,12 @@ class TrainConfig(_Stored):
     The reward of iterations 2+ and its ω are the env's (`env.reward`, `env.omega`):
     iteration 1 always trains with FastApp (`env_config`)."""
 
-    iterations: int = 3
+    iterations: int = field(default=3, metadata=option("Iterations of Algorithm 1."))
     #: PPO updates per iteration; one update = n_steps × envs environment steps.
-    updates_per_iteration: int = 300
-    envs: int = 32
-    seed: int = 0
+    updates_per_iteration: int = field(default=300, metadata=option(
+        "PPO updates per iteration."))
+    envs: int = field(default=32, metadata=option("Parallel environments."))
+    seed: int = field(default=0, metadata=option("Seed of everything random in the run."))
     env: EnvConfig = field(default_factory=EnvConfig)
     ppo: PPOConfig = field(default_factory=PPOConfig)
     predictor_training: PredictorTrainingConfig = field(default_factory=PredictorTrainingConfig)
@@ -164,23 +172,35 @@ def with_field(config: Any, path: str, value: Any) -> Any:
     return dataclasses.replace(config, **{head: value})
 
 
-#: A training option's name (as `legible train --NAME` and a recipe spell it, with
-#: underscores) → the TrainConfig field it sets: the one table that ties options, recipes
-#: (legible/policies.py) and sweeps to the config.
-TRAIN_FIELDS: dict[str, str] = {
-    "reward": "env.reward",
-    "omega": "env.omega",
-    "iterations": "iterations",
-    "updates_per_iteration": "updates_per_iteration",
-    "envs": "envs",
-    "seed": "seed",
-    "learning_rate": "ppo.learning_rate",
-    "action_repeat": "ppo.action_repeat",
-    "n_steps": "ppo.n_steps",
-    "residual_scale": "residual.scale",
-    "shield_lookahead": "residual.shield_lookahead_s",
-    "predictor_steps": "predictor_training.steps",
-}
+class TrainOption(NamedTuple):
+    """A training option as the command line, the recipes and the sweeps see it."""
+
+    #: The (dotted) TrainConfig field it sets.
+    path: str
+    #: The field's declaration of it (training/config.py, `option`).
+    spec: TrainingOption
+    #: The type of its values.
+    kind: type
+
+
+def _options(config: Any, prefix: str = "") -> Iterator[tuple[str, TrainOption]]:
+    hints = get_type_hints(type(config))
+    for f in dataclasses.fields(config):
+        value, spec = getattr(config, f.name), f.metadata.get(OPTION)
+        if spec is not None:
+            kinds = [k for k in get_args(hints[f.name]) if k is not type(None)]
+            yield spec.name or f.name, TrainOption(prefix + f.name, spec,
+                                                   kinds[0] if kinds else hints[f.name])
+        elif dataclasses.is_dataclass(value):
+            yield from _options(value, f"{prefix}{f.name}.")
+
+
+#: Every training option by name (as a recipe spells it; `legible train --NAME` with
+#: hyphens), found in the config fields that declare one (`option`): the one place that
+#: ties options, recipes (legible/policies.py) and sweeps to the config.
+TRAIN_OPTIONS: dict[str, TrainOption] = dict(_options(TrainConfig()))
+#: A training option's name → the TrainConfig field it sets.
+TRAIN_FIELDS: dict[str, str] = {name: o.path for name, o in TRAIN_OPTIONS.items()}
 
 
 def train_config(options: dict[str, Any], base: TrainConfig | None = None) -> TrainConfig:

@@ -18,27 +18,13 @@ from legible.commands.common import (
     main,
 )
 from training.config import BASES, RenderConfig
-from training.train_config import TRAIN_FIELDS, CurriculumConfig, TrainConfig, get_field, with_field
-
-#: `legible train`'s options, each setting one TrainConfig field (a dotted path): the only
-#: place that ties the command line to the config; --help shows the config's defaults.
-TRAIN_OPTIONS: dict[str, tuple[str, object, str]] = {
-    flag: (TRAIN_FIELDS[flag.replace("-", "_")], kind, text) for flag, kind, text in (
-    ("reward", click.Choice(list(registry.trained_methods())),
-     "Legibility reward of iterations 2+ (iteration 1 is always FastApp)."),
-    ("omega", float, "Legibility weight ω (default: the paper's for the reward)."),
-    ("iterations", int, "Iterations of Algorithm 1."),
-    ("updates-per-iteration", int, "PPO updates per iteration."),
-    ("envs", int, "Parallel environments."),
-    ("seed", int, "Seed of everything random in the run."),
-    ("learning-rate", float, "PPO's learning rate."),
-    ("action-repeat", int, "Control steps each policy decision is held."),
-    ("n-steps", int, "Decisions per environment per PPO update."),
-    ("residual-scale", float,
-     "Largest tool-tip offset (m) the policy may bend the base's reach by."),
-    ("shield-lookahead", float,
-     "Safety shield: seconds a bent command is checked ahead for contact (0: off)."),
-)}
+from training.train_config import (
+    TRAIN_OPTIONS,
+    CurriculumConfig,
+    TrainConfig,
+    get_field,
+    with_field,
+)
 
 
 def _with_default(text: str, default) -> str:
@@ -46,9 +32,16 @@ def _with_default(text: str, default) -> str:
 
 
 def _train_options(command):
-    for flag, (path, kind, text) in reversed(TRAIN_OPTIONS.items()):
-        command = click.option(f"--{flag}", path.replace(".", "__"), type=kind, default=None,
-                               help=_with_default(text, get_field(TrainConfig(), path)))(command)
+    """`legible train`'s flags, one per training option the config fields declare
+    (training/train_config.py, TRAIN_OPTIONS)."""
+    for name, o in reversed(TRAIN_OPTIONS.items()):
+        if not o.spec.cli:
+            continue
+        kind = click.Choice(list(o.spec.choices())) if o.spec.choices else o.kind
+        command = click.option(f"--{name.replace('_', '-')}", o.path.replace(".", "__"),
+                               type=kind, default=None,
+                               help=_with_default(o.spec.help,
+                                                  get_field(TrainConfig(), o.path)))(command)
     return command
 
 
@@ -74,7 +67,7 @@ def train(out: str, resume: bool, quiet: bool, **options) -> None:
     from pathlib import Path
 
     from training.joint import train as run_training
-    from training.run_dir import RunError, read_config, start_run
+    from training.run_dir import FIGURE_FILE, METRICS_FILE, RunError, read_config, start_run
 
     out_dir = Path(out)
     given = {name.replace("__", "."): value for name, value in options.items()
@@ -104,8 +97,8 @@ def train(out: str, resume: bool, quiet: bool, **options) -> None:
     except KeyboardInterrupt:
         interrupted(f"the last finished iteration is saved. Continue with: "
                     f"legible train --resume --out {out}")
-    click.echo(f"done: {last} (metrics: {out_dir / 'metrics.csv'}, plots: "
-               f"{out_dir / 'training.png'})")
+    click.echo(f"done: {last} (metrics: {out_dir / METRICS_FILE}, plots: "
+               f"{out_dir / FIGURE_FILE})")
 
 
 @main.command()
