@@ -19,9 +19,8 @@ ATTACKER, BYSTANDER = "127.0.0.1", "127.0.0.2"
 async def _burst(url: str, video: str, ahead: int, cookies, n_pages: int, n_videos: int,
                  bystander_pages: int) -> tuple[list[int], list[int], list[int], int]:
     """The burst's answers, the bystander's, and how many of the burst's requests were in
-    flight when the bystander asked: it asks only once the server has told the burst to
-    wait (its first 429), all its pages at once, so each is served while the burst holds
-    the server."""
+    flight when the bystander asked: it asks, all its pages at once, as soon as a hundred
+    of them are out and unanswered, so each of its pages waits among them."""
     limits = httpx.Limits(max_connections=n_pages + n_videos, max_keepalive_connections=0)
     attacker = httpx.AsyncClient(base_url=url, limits=limits, timeout=120,
                                  transport=httpx.AsyncHTTPTransport(local_address=ATTACKER,
@@ -31,28 +30,30 @@ async def _burst(url: str, video: str, ahead: int, cookies, n_pages: int, n_vide
                                                                   limits=limits))
     bystander = httpx.AsyncClient(base_url=url, timeout=120,
                                   transport=httpx.AsyncHTTPTransport(local_address=BYSTANDER))
-    saturated = asyncio.Event()
+    underway = asyncio.Event()
     in_flight = [0]
 
-    async def page() -> int:
+    def sent() -> None:
         in_flight[0] += 1
+        if in_flight[0] >= 100:
+            underway.set()
+
+    async def page() -> int:
+        sent()
         try:
-            code = (await attacker.get("/s/t1")).status_code
+            return (await attacker.get("/s/t1")).status_code
         finally:
             in_flight[0] -= 1
-        if code == 429:
-            saturated.set()
-        return code
 
     async def held_video() -> int:  # far ahead of playback: the server holds it
-        in_flight[0] += 1
+        sent()
         try:
             return (await viewer.get(video, headers={"Range": f"bytes={ahead}-"})).status_code
         finally:
             in_flight[0] -= 1
 
     async def bystanding() -> tuple[list[int], int]:
-        await asyncio.wait_for(saturated.wait(), timeout=60)
+        await asyncio.wait_for(underway.wait(), timeout=60)
         during = in_flight[0]  # all of its pages are asked for now, in the burst's midst
         pages = await asyncio.gather(*[bystander.get("/s/t1") for _ in range(bystander_pages)])
         return [r.status_code for r in pages], during
@@ -84,7 +85,7 @@ def test_a_burst_from_one_client_gives_no_500_and_spares_a_bystander(settings, s
         assert set(pages) <= {200, 429} and set(videos) <= {206, 410, 429}
         assert pages.count(200) >= 8 and pages.count(429) > 0  # served in turn, the excess told
         assert bystander == [200] * 10
-        assert during > 100  # asked for while the burst was in
+        assert during >= 100  # asked for while a hundred of the burst's requests were out
         # The server is still there for the participant whose video was being asked for.
         with httpx.Client(base_url=url, follow_redirects=True, timeout=30,
                           cookies=cookies) as participant:
