@@ -472,8 +472,8 @@ def main(argv: list[str] | None = None) -> int:
         text = page.read_text()
         if args.check:
             found += [f"{page.relative_to(ROOT)}: {line}" for line in differences(text)]
-        elif rendered(text) != text:
-            page.write_text(rendered(text))
+        elif (new := rendered(text)) != text:
+            page.write_text(new)
             print(f"updated {page.relative_to(ROOT)}")
     for line in found:
         print(line, file=sys.stderr)

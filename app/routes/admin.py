@@ -56,6 +56,7 @@ from app.services.studies import (
     definition_from_form,
     definition_toml,
     missing_files,
+    named_files,
     study_sets,
     update_draft,
 )
@@ -156,11 +157,11 @@ def set_status(request: Request, session: SessionDep, admin: CsrfDep, study: Stu
     status = form.get("status", "")
     if status not in dashboard.STATUSES:
         raise HTTPException(400, f"status must be one of {', '.join(dashboard.STATUSES)}")
-    missing = missing_files(study, request.app.state.settings.clips_dir)
-    if status == StudyStatus.OPEN and missing:
+    if status == StudyStatus.OPEN and (
+            missing := missing_files(study, request.app.state.settings.clips_dir)):
         raise HTTPException(409, f"{len(missing)} clip file(s) of this study are missing from "
-                                 f"the clips folder ({', '.join(missing[:5])}"
-                                 f"{' …' if len(missing) > 5 else ''}): restore them first")
+                                 f"the clips folder ({named_files(missing)}): restore them "
+                                 "first")
     audit_log.record(session, admin, "status", study, detail=f"{study.status} -> {status}")
     study.status = status
     session.commit()

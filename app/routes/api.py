@@ -12,6 +12,7 @@ from app.deps import UNKNOWN_VIEW, SessionDep, participant_of_item, tokens_match
 from app.models import Study
 from app.services import flow
 from app.services.participants import simulation_token
+from app.services.studies import clip_path
 from app.statuses import ItemStatus, VideoFailure
 from study.protocol import SIMULATION_HEADER
 
@@ -150,9 +151,8 @@ def video_failed(key: str, request: Request, session: SessionDep) -> Done:
     """The page could not show the view's video: the participant goes on without it, and
     the view is marked (flow.pass_over_view) with whether the server had the file."""
     participant, item = participant_of_item(request, session, key)
-    clip = item.clip
-    present = clip is not None and (
-        request.app.state.settings.clips_dir / clip.clip_set / clip.file).is_file()
+    present = item.clip is not None and clip_path(request.app.state.settings.clips_dir,
+                                                  item.clip).is_file()
     try:
         flow.pass_over_view(session, participant, key,
                             VideoFailure.PLAYER if present else VideoFailure.MISSING)

@@ -46,11 +46,22 @@ def files_in_use(session: Session, clip_set: str) -> set[str]:
     return set(session.scalars(select(StudyClip.file).where(StudyClip.clip_set == clip_set)))
 
 
+def clip_path(clips_dir: Path, clip: StudyClip) -> Path:
+    """Where a study clip's video lies under the clips folder."""
+    return clips_dir / clip.clip_set / clip.file
+
+
 def missing_files(study: Study, clips_dir: Path) -> list[str]:
     """The study's clip files that are not on disk, as `SET/FILE`: a participant would be
     shown a video that cannot load."""
     return sorted(f"{c.clip_set}/{c.file}" for c in study.clips
-                  if not (clips_dir / c.clip_set / c.file).is_file())
+                  if not clip_path(clips_dir, c).is_file())
+
+
+def named_files(files: list[str], shown: int = 5) -> str:
+    """A list of missing files for a message: the first `shown`, then how many more."""
+    more = len(files) - shown
+    return ", ".join(files[:shown]) + (f" and {more} more" if more > 0 else "")
 
 
 def studies_missing_files(session: Session, clips_dir: Path) -> dict[Study, list[str]]:

@@ -100,7 +100,7 @@ def check_clip_files(settings) -> None:
     shows are missing from the clips folder, naming them; a draft with missing files is
     only reported (it is checked again when it opens)."""
     from app.db import session_factory
-    from app.services.studies import studies_missing_files
+    from app.services.studies import named_files, studies_missing_files
     from app.statuses import StudyStatus
 
     with session_factory(settings.database_url)() as session:
@@ -108,9 +108,8 @@ def check_clip_files(settings) -> None:
         report = [(study.name, study.status, files) for study, files in found.items()]
     refused = []
     for name, status, files in report:
-        shown = ", ".join(files[:5]) + (f" and {len(files) - 5} more" if len(files) > 5 else "")
         line = (f"study {name!r} ({status}): {len(files)} clip file(s) missing under "
-                f"{settings.clips_dir.resolve()}: {shown}")
+                f"{settings.clips_dir.resolve()}: {named_files(files)}")
         if status == StudyStatus.DRAFT:
             click.echo(f"note: {line}", err=True)
         else:
