@@ -239,7 +239,12 @@ class ReachEnv(gym.Env):
     def step(self, action):
         if self.scenario is None:
             raise RuntimeError("call reset() before step()")
-        reward, terminated, truncated, info = self.batch.step(np.asarray(action)[None])
+        return self.outcome(*self.batch.step(np.asarray(action)[None]))
+
+    def outcome(self, reward: NDArray, terminated: NDArray, truncated: NDArray,
+                info: dict[str, NDArray]) -> tuple:
+        """Gymnasium's step tuple from the batch's arrays of one: what a wrapper that steps
+        the batch itself (training.residual_env) returns too."""
         obs = self.batch.observe()[0]
         return (obs, float(reward[0]), bool(terminated[0]), bool(truncated[0]),
                 {k: v[0].item() for k, v in info.items()})

@@ -22,6 +22,9 @@ offset is zero, so the reach still ends where the base plans it.
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from dataclasses import dataclass
+
 import gymnasium as gym
 import numpy as np
 from numpy.typing import NDArray
@@ -103,3 +106,53 @@ def shield(base: ScriptedController, batch: ReachBatch, bent: NDArray[np.float64
         if base.segment_collides(batch, q[i], ahead, config.shield_checks):
             out[i] = planned[i]
     return out
+
+
+@dataclass
+class Decision:
+    """What one policy decision did to each episode of a batch (`held_step`)."""
+
+    #: The rewards of the control steps it moved each episode, summed.
+    reward: NDArray[np.float64]
+    terminated: NDArray[np.bool_]
+    truncated: NDArray[np.bool_]
+    #: Each step-info value at the last step that moved the episode (where it ended, if it
+    #: did): an episode that ends inside the repeat is frozen from then on.
+    info: dict[str, NDArray]
+    #: Control steps simulated, over all episodes.
+    steps: int
+
+
+def held_step(batch: ReachBatch, base: ScriptedController | None, action: NDArray[np.float64],
+              config: ResidualConfig, repeat: int,
+              each_step: Callable[[NDArray[np.bool_], dict[str, NDArray]], None] | None = None
+              ) -> Decision:
+    """One decision of the policy: `action` held for `repeat` control steps (frame skip,
+    training/sb3_env.py says why), each step's command made by `command`. An episode that
+    ends inside the repeat stops there (the batch's `active` mask freezes it until the
+    others finish the decision). `each_step(active, info)`: called after every control
+    step, with the episodes it moved (the training log's per-step bookkeeping). The one
+    step of the residual task, whether one episode (training.residual_env) or a batch
+    (training.sb3_env) takes it."""
+    n = batch.num
+    total = np.zeros(n)
+    active = np.ones(n, bool)
+    terminated, truncated = np.zeros(n, bool), np.zeros(n, bool)
+    last: dict[str, NDArray] = {}
+    steps = 0
+    for _ in range(repeat):
+        desired = command(base, batch, action, config, active)
+        reward, term, trunc, info = batch.step(desired, active)
+        steps += int(active.sum())
+        total[active] += reward[active]
+        for key, value in info.items():
+            last.setdefault(key, np.zeros_like(value))[active] = value[active]
+        if each_step is not None:
+            each_step(active, info)
+        ended = active & (term | trunc)
+        terminated |= ended & term
+        truncated |= ended & trunc
+        active &= ~ended
+        if not active.any():
+            break
+    return Decision(total, terminated, truncated, last, steps)

@@ -19,7 +19,7 @@ import numpy as np
 from training.config import EnvConfig, ResidualConfig, ScriptedConfig
 from training.env import ReachEnv
 from training.prediction import Predictor
-from training.residual import base_controller, command, residual_action_space
+from training.residual import base_controller, held_step, residual_action_space
 from training.train_config import PPOConfig
 
 
@@ -50,15 +50,11 @@ class ResidualReachEnv(gym.Env):
         return self.inner.reset(seed=seed, options=options)
 
     def step(self, action):
+        if self.inner.scenario is None:
+            raise RuntimeError("call reset() before step()")
         bend = np.asarray(action, dtype=np.float64).reshape(1, 3)
-        total = 0.0
-        for _ in range(self.action_repeat):
-            desired = command(self.base, self.inner.batch, bend, self.residual)
-            obs, reward, terminated, truncated, info = self.inner.step(desired[0])
-            total += reward
-            if terminated or truncated:
-                break
-        return obs, total, terminated, truncated, info
+        d = held_step(self.inner.batch, self.base, bend, self.residual, self.action_repeat)
+        return self.inner.outcome(d.reward, d.terminated, d.truncated, d.info)
 
     def render(self):
         return self.inner.render()

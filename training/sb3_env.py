@@ -4,12 +4,12 @@ SB3's own vectorisation steps one Python env per copy; this adapter steps all co
 `ReachBatch` as arrays, so the motion predictor runs once per control step for all of them.
 
 The policy decides every `action_repeat` control steps and its command is held in between
-(frame skip). The env, its limits, rewards and the predictor still run at every 0.1 s control
-step; only the policy's decision rate is lower. Under the 0.1 rad/s² acceleration limit one
-0.1 s step can change a joint's velocity by 0.008 rad/s at most, so a single decision barely
-matters and PPO's credit assignment drowns in noise; holding it for a few steps is what makes
-the task learnable in minutes (docs/methods.md, "Learning"). An episode that ends inside a repeat stops
-there: the batch's `active` mask freezes it until the others finish the decision.
+(frame skip, `training.residual.held_step`). The env, its limits, rewards and the predictor
+still run at every 0.1 s control step; only the policy's decision rate is lower. Under the
+0.1 rad/s² acceleration limit one 0.1 s step can change a joint's velocity by 0.008 rad/s at
+most, so a single decision barely matters and PPO's credit assignment drowns in noise;
+holding it for a few steps is what makes the task learnable in minutes (docs/methods.md,
+"Learning").
 
 The adapter also keeps the per-episode figures of the training log (task and legibility
 return, success, collision, length) and, while `record_paths` is on, every finished
@@ -27,7 +27,7 @@ from stable_baselines3.common.vec_env import VecEnv
 from training.config import ResidualConfig
 from training.controllers import ScriptedController
 from training.env import ReachBatch, random_scenario, spaces
-from training.residual import command, residual_action_space
+from training.residual import held_step, residual_action_space
 
 
 @dataclass(frozen=True)
@@ -88,31 +88,20 @@ class SB3ReachEnv(VecEnv):
         self._actions = np.asarray(actions, dtype=np.float64)
 
     def step_wait(self):
-        b = self.batch
-        n = self.num_envs
-        total = np.zeros(n)
-        active = np.ones(n, bool)
-        terminated, truncated = np.zeros(n, bool), np.zeros(n, bool)
-        final: dict[str, NDArray] = {}
-        for _ in range(self.action_repeat):
-            assert self._actions is not None, "step_async comes first"
-            desired = command(self.base, b, self._actions, self.residual, active)
-            reward, term, trunc, info = b.step(desired, active)
-            self.env_steps += int(active.sum())
-            total[active] += reward[active]
+        assert self._actions is not None, "step_async comes first"
+        b, n = self.batch, self.num_envs
+
+        def bookkeeping(active: NDArray[np.bool_], info: dict[str, NDArray]) -> None:
             self._task[active] += info["r_task"][active]
             self._legible[active] += info["r_legible"][active]
             if self.record_paths:
                 for i in map(int, np.flatnonzero(active)):
                     self._trace[i].append(b.history[i, -1].copy())
-            ended = active & (term | trunc)
-            terminated |= ended & term
-            truncated |= ended & trunc
-            for key in ("success", "collision", "t"):
-                final.setdefault(key, np.zeros_like(info[key]))[ended] = info[key][ended]
-            active &= ~ended
-            if not active.any():
-                break
+
+        decision = held_step(b, self.base, self._actions, self.residual, self.action_repeat,
+                             bookkeeping)
+        self.env_steps += decision.steps
+        terminated, truncated, final = decision.terminated, decision.truncated, decision.info
         done = terminated | truncated
         infos: list[dict] = [{} for _ in range(n)]
         if done.any():
@@ -126,7 +115,7 @@ class SB3ReachEnv(VecEnv):
                 if self.record_paths:
                     self.paths.append(np.array(self._trace[i]))
                 self._begin(i)
-        return b.observe(), total.astype(np.float32), done, infos
+        return b.observe(), decision.reward.astype(np.float32), done, infos
 
     def drain(self) -> list[EpisodeStats]:
         """The episodes finished since the last call."""
