@@ -29,7 +29,7 @@ from app.deps import LoginRequired, Redirect
 from app.i18n import request_translator, template_context
 from app.limits import BodyLimit, ConcurrencyLimit
 from app.routes import admin, api, media, participant
-from app.services.dashboard import ResultsCache
+from app.services.live_results import ResultsCache
 from app.writer import BatchWriter
 from contracts.languages import N_
 from contracts.resources import shipped_folder

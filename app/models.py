@@ -140,7 +140,7 @@ class SessionItem(Base):
     video_at: Mapped[dt.datetime | None] = mapped_column(DateTime(timezone=True), nullable=True)
     #: When the page said the video began to play, held within the study's
     #: `clock_startup_s` after `video_at`: the clock every stroke's video time and the
-    #: completion are checked against (flow.playing_for_s, flow.clock_check).
+    #: completion are checked against (clock.playing_for_s, clock.clock_check).
     playing_at: Mapped[dt.datetime | None] = mapped_column(DateTime(timezone=True),
                                                            nullable=True)
     #: How often the view was shown again from the start after a reload cut it off.
@@ -172,7 +172,7 @@ class Stroke(Base):
     client_time: Mapped[str | None] = mapped_column(String(40), nullable=True)
     server_time: Mapped[dt.datetime] = mapped_column(DateTime(timezone=True), default=now)
     #: What the server's clock says of the stroke's claimed times at its arrival
-    #: (flow.clock_check: None when they fit, else the reason, ClockFlag); a flagged stroke
+    #: (clock.clock_check: None when they fit, else the reason, ClockFlag); a flagged stroke
     #: is kept, and its view is left out of the analysis.
     clock: Mapped[str | None] = mapped_column(String(16), nullable=True)
     #: Seconds by which the stroke's last video time trails the video's playing time by the

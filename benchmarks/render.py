@@ -34,11 +34,10 @@ from training.clips import (  # noqa: E402
     build_clip_set,
     clip_frames,
     make_job,
-    participant_model,
     render_clip,
-    workspace_crop,
 )
 from training.config import EnvConfig, RenderConfig  # noqa: E402
+from training.participant_view import participant_model, workspace_crop  # noqa: E402
 from training.scene import SceneIndex  # noqa: E402
 from training.sources import scripted_source, select  # noqa: E402
 

@@ -25,18 +25,15 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
-import shutil
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-import pandas as pd
 from tqdm import tqdm
 
 from contracts import methods as registry
-from contracts.exports import MEASURE_LABELS
 from contracts.names import CATEGORIES
 from legible.policies import (
     BUNDLED,
@@ -46,6 +43,13 @@ from legible.policies import (
     policy_sources,
     trained_defaults,
 )
+from legible.reproduce_report import (
+    EVALUATION_SEED,
+    STAGES,
+    analysed,
+    draw_figures,
+    write_report,
+)
 from study.config import (
     CALIBRATED_PREFIX,
     BotConfig,
@@ -54,15 +58,7 @@ from study.config import (
     read_calibrated,
 )
 
-#: Scenario seed of the Section V evaluation (`legible evaluate`'s default): the clip set
-#: has its own seed, which stays secret in a real study.
-EVALUATION_SEED = 0
 PRACTICE_SEED_OFFSET = 1000
-#: Fig. 6 draws the first scenario of each category (evaluation seed) on which all three
-#: methods succeed, looking this far.
-FIG6_TRIES = 10
-#: The stages in the order they run (the report lists their times so).
-STAGES = ("policies", "evaluate", "clips", "study", "bots", "analysis")
 
 
 def _evaluate(source, episodes: int, position: int, progress: bool) -> dict:
@@ -192,7 +188,7 @@ class Reproduction:
                 steps[name]()
             if name == "policies":
                 self.check_policies()
-        return self.report()
+        return write_report(self)
 
     @property
     def trained(self) -> tuple[str, ...]:
@@ -238,7 +234,7 @@ class Reproduction:
         write_report(self.sweep)
         bundle(self.sweep, self.runs)
 
-    def _policies_fact(self) -> str:
+    def policies_fact(self) -> str:
         """Where the policies came from; for a retraining, its seeds and spread."""
         if not self.config.train:
             return "bundled"
@@ -399,78 +395,10 @@ class Reproduction:
                 exporter = Exporter(session, study_named(session, self.study_name(observer)),
                                     self.clips)
                 exporter.write(folder / "export")
-            result = self._analysed(folder / "export")
+            result = analysed(folder / "export")
             write_report(result, folder, f"Reproduction: {observer} bots")
             power_table(result.observations, result.methods,
                         PowerConfig(simulations=self.config.power_simulations,
                                     clips_per_method=len(CATEGORIES) * self.config.clips_per_category)
                         ).to_csv(folder / "power.csv", index=False)
-        self.figures()
-
-    @staticmethod
-    def _analysed(export: Path):
-        """The analysis of one exported study, read back as `legible analyze` reads it."""
-        from study.analysis import tidy
-        from study.analysis.report import analyse
-
-        likert = tidy.read_likert(export / "likert.csv")
-        return analyse(tidy.read_responses(export / "responses.csv"),
-                       likert if len(likert) else None)
-
-    def figures(self) -> None:
-        """Fig. 6 (every method on one evaluation scenario per category) and Fig. 7
-        (each policy's training curves, as `legible train` drew them)."""
-        from training.config import EnvConfig
-        from training.plots import fig6
-        from training.run_dir import FIGURE_FILE
-        from training.scenarios import scenario
-
-        folder = self.out / "figures"
-        folder.mkdir(exist_ok=True)
-        for category in CATEGORIES:
-            path = folder / f"fig6_{category}.png"
-            if not path.exists():
-                fig6(self.sources(), (scenario(EVALUATION_SEED, category, index, EnvConfig())
-                                      for index in range(FIG6_TRIES)), path)
-        for method in self.config.methods:
-            curves = self.runs / method / FIGURE_FILE
-            if curves.exists():
-                shutil.copyfile(curves, folder / f"fig7_{method}.png")
-
-    def report(self) -> dict[str, Path]:
-        """The report from what is on disk (nothing is recomputed)."""
-        from study.reproduction import Run, write
-
-        analyses, power = {}, {}
-        for observer in self.observers:
-            folder = self.out / "analysis" / observer
-            analyses[observer] = self._analysed(folder / "export")
-            power[observer] = pd.read_csv(folder / "power.csv")
-        evaluations = {m: json.loads((self.out / "evaluation" / f"{m}.json").read_text())
-                       for m in self.config.methods}
-        stage = self.state.get("stage_seconds", {})
-        facts = {"policies": self._policies_fact(),
-                 "clip seed": self.state["seed"], "per category": self.config.per_category,
-                 "clips per category per block": self.config.clips_per_category,
-                 "bots per observer": self.config.participants,
-                 "observers": ", ".join(self.observers),
-                 "evaluation episodes per method": self.config.episodes,
-                 **{f"stage {k} (s)": stage[k] for k in STAGES if k in stage}}
-        figures = {
-            "Fig. 6: one scenario per category": [
-                (f"figures/fig6_{c}.png", f"Fig. 6, {c.replace('_', ' ')}: each method's path "
-                                          "on one evaluation scenario") for c in CATEGORIES],
-            "Fig. 7: training curves": [
-                (f"figures/fig7_{m}.png", f"Fig. 7, {registry.display_name(m)}: training curves")
-                for m in self.config.methods
-                if (self.out / "figures" / f"fig7_{m}.png").exists()],
-            "Box plots": [
-                (f"analysis/{o}/box_{m}.png", f"{o} bots: {MEASURE_LABELS[m]} per method")
-                for o in self.observers
-                for m in ("trajectory_ratio", "time_ratio", "legibility")
-                if (self.out / "analysis" / o / f"box_{m}.png").exists()]}
-        from study.analysis.manifest import load_clips
-        from study.reproduction import motion_rows
-
-        motions = motion_rows(load_clips(self.clips / "study").values())
-        return write(Run(facts, evaluations, analyses, power, figures, motions), self.out)
+        draw_figures(self)

@@ -39,7 +39,6 @@ It joins training/, study/ and Ray, so it lives in the command-line layer.
 
 from __future__ import annotations
 
-import csv
 import dataclasses
 import json
 import os
@@ -52,9 +51,16 @@ from pathlib import Path
 from typing import Any
 
 from legible.policies import BUNDLED_RECIPE, method_recipe, trained_defaults
+from legible.sweep_progress import (
+    DriverClock,
+    LiveTable,
+    status_rows,
+    trial_name,
+    trial_status,
+    write_json,
+)
 
 SPEC_FILE = "sweep.json"
-TIME_FILE = "driver-time.json"
 #: The study test set's seed: no choice of this project was made on it (the
 #: results page's other test sets are 2027 and 4242; design checks used 11 and 777).
 TEST_SEED = 5150
@@ -132,10 +138,6 @@ class SweepSpec:
         return cls(**data)
 
 
-def trial_name(method: str, seed: int) -> str:
-    return f"{method}-s{seed}"
-
-
 def shared_first_iteration(folder: Path, spec: SweepSpec, method: str, seed: int) -> Path:
     """Where the trials that train one iteration 1 share it."""
     from training.run_dir import first_iteration_key
@@ -160,14 +162,8 @@ def open_sweep(folder: Path, spec: SweepSpec) -> SweepSpec:
                              " rerun it with the same options or choose another --out")
         return stored
     folder.mkdir(parents=True, exist_ok=True)
-    _write_json(path, spec.to_json())
+    write_json(path, spec.to_json())
     return spec
-
-
-def _write_json(path: Path, data: Any) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(data, indent=1))
-    os.replace(tmp, path)
 
 
 # -- one trial (runs in a Ray worker) ----------------------------------------------------------
@@ -236,7 +232,7 @@ def run_trial(folder: str, method: str, seed: int, threads: int = 1,
             start_run(train_config(spec.options(method, seed)), run)
         donor = donors.get((method, seed))
         if donor is not None and not checkpoints(run) and shared.exists():
-            _write_json(run / "first-iteration.json", {"from": trial_name(*donor)})
+            write_json(run / "first-iteration.json", {"from": trial_name(*donor)})
             copy_first_iteration(shared, run)
 
         def share(iteration: int) -> None:
@@ -252,7 +248,7 @@ def run_trial(folder: str, method: str, seed: int, threads: int = 1,
             policy = TrainedPolicy(run)
             per_seed = {str(s): evaluate(policy, policy.config, spec.episodes, s)[0]
                         for s in spec.eval_seeds}
-            _write_json(evaluation, {"per_seed": per_seed, "pooled": _pooled(per_seed)})
+            write_json(evaluation, {"per_seed": per_seed, "pooled": _pooled(per_seed)})
         _measure([run_source(run, method)], run, spec)
         keep_final_checkpoint(run)  # what re-measuring needs, not every iteration
         config = read_config(run)
@@ -268,7 +264,7 @@ def run_trial(folder: str, method: str, seed: int, threads: int = 1,
                   "train_wall_s": state.get("train_s", round(trained - started, 1)),
                   "train_time_partial": not whole,
                   "wall_s": round(time.time() - started, 1), "threads": threads}
-        _write_json(done, result)
+        write_json(done, result)
         return result
 
 
@@ -291,111 +287,6 @@ def run_baseline(folder: str) -> None:
     out.mkdir(exist_ok=True)
     _measure([scripted_source(BASELINE, seed=1)],
              out, spec)
-
-
-# -- progress, read from the trials' folders -----------------------------------------------------
-@dataclass
-class TrialStatus:
-    name: str
-    stage: str
-    iteration: int
-    iterations: int
-    updates: int
-    total_updates: int
-
-
-def trial_status(folder: Path, spec: SweepSpec, method: str, seed: int) -> TrialStatus:
-    """Where a trial stands, from its files alone (so any process can show it)."""
-    from training.run_dir import CONFIG_FILE, METRICS_FILE, checkpoints
-    from training.train_config import train_config
-
-    run = folder / "runs" / trial_name(method, seed)
-    config = train_config(spec.options(method, seed))
-    total = config.iterations * config.updates_per_iteration
-    iteration = max((c.iteration for c in checkpoints(run)), default=0)
-    updates = 0
-    metrics = run / METRICS_FILE
-    if metrics.exists():
-        with open(metrics, newline="") as f:
-            updates = sum(1 for r in csv.DictReader(f) if r.get("kind") == "ppo")
-    if (run / "trial.json").exists():
-        stage = "done"
-    elif (run / "sweep-evaluation.json").exists():
-        stage = "measuring"
-    elif iteration >= config.iterations:
-        stage = "evaluating"
-    elif (run / CONFIG_FILE).exists():
-        stage = "training"
-    else:
-        stage = "pending"
-    return TrialStatus(trial_name(method, seed), stage, iteration, config.iterations,
-                       min(updates, total), total)
-
-
-def status_rows(statuses: list[TrialStatus], errors: dict[str, str]) -> list[str]:
-    """One line per trial: name, status, iteration and PPO updates done."""
-    rows = []
-    for s in statuses:
-        stage = "failed" if s.name in errors else s.stage
-        rows.append(f"{s.name:<16}{stage:<12}{f'{s.iteration}/{s.iterations}':>10}"
-                    f"{f'{s.updates}/{s.total_updates}':>14}")
-    return rows
-
-
-STATUS_HEADER = f"{'trial':<16}{'status':<12}{'iteration':>10}{'updates':>14}"
-
-
-class DriverClock:
-    """The sweep's wall time over every run of its driver: what "the sweep took" means for
-    one that resumed (trials' own times overlap on a shared machine and leave out the
-    waits). Each run with work adds a segment and rewrites it at every poll, so a driver
-    killed without warning (a session's end) loses at most a poll's time; the training a
-    killed trial had not checkpointed is redone, and counted again, after the resume."""
-
-    def __init__(self, folder: Path, cpus: float):
-        self.path = folder / TIME_FILE
-        self.segments: list[dict] = (json.loads(self.path.read_text())["segments"]
-                                     if self.path.exists() else [])
-        self.started = time.time()
-        self.segments.append({"started": time.strftime("%Y-%m-%dT%H:%M:%SZ",
-                                                       time.gmtime(self.started)),
-                              "cpus": cpus, "wall_s": 0.0})
-        self.tick(0)
-
-    def tick(self, trials_done: int) -> None:
-        self.segments[-1] |= {"wall_s": round(time.time() - self.started, 1),
-                              "trials_done": trials_done}
-        _write_json(self.path, {"wall_s": round(sum(s["wall_s"] for s in self.segments), 1),
-                                "segments": self.segments})
-
-
-def driver_time(folder: Path) -> dict | None:
-    """driver-time.json's content, or None for a sweep run before the driver recorded it."""
-    path = folder / TIME_FILE
-    return json.loads(path.read_text()) if path.exists() else None
-
-
-class LiveTable:
-    """The trials' table: redrawn in place on a terminal; elsewhere (a log file) the
-    header once and then only the rows that changed."""
-
-    def __init__(self, echo: Callable[[str], None], tty: bool):
-        self.echo, self.tty = echo, tty
-        self.shown: list[str] = []
-
-    def show(self, rows: list[str]) -> None:
-        if rows == self.shown:
-            return
-        if self.tty:
-            up = f"\x1b[{len(self.shown) + 1}F" if self.shown else ""
-            self.echo(up + "\n".join([STATUS_HEADER, *rows]) + "\x1b[J")
-        else:
-            if not self.shown:
-                self.echo(STATUS_HEADER)
-            changed = [r for i, r in enumerate(rows) if i >= len(self.shown) or self.shown[i] != r]
-            for row in changed:
-                self.echo(row)
-        self.shown = rows
 
 
 # -- the driver -------------------------------------------------------------------------------

@@ -25,7 +25,8 @@ import pandas as pd
 from scipy import stats
 
 from contracts import methods as registry
-from legible.sweep import BASELINE, SPEC_FILE, TIME_FILE, SweepSpec, driver_time, trial_name
+from legible.sweep import BASELINE, SPEC_FILE, SweepSpec
+from legible.sweep_progress import TIME_FILE, driver_time, trial_name
 from study.analysis.across_seeds import (
     difference_interval,
     performance_profile,

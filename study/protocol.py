@@ -13,7 +13,6 @@ from __future__ import annotations
 import secrets
 import tomllib
 from collections.abc import Mapping, Sequence
-from enum import StrEnum
 from pathlib import Path
 from typing import Any, Literal
 
@@ -24,18 +23,6 @@ from contracts.exports import SUBJECTIVE
 from contracts.languages import N_, languages
 from contracts.names import CATEGORIES
 
-
-class ItemKind(StrEnum):
-    """What a step of a session is: a practice view, a study view, or a block's Likert
-    questionnaire (stored as these strings in `session_items.kind`)."""
-
-    PRACTICE = "practice"
-    CLIP = "clip"
-    LIKERT = "likert"
-
-
-#: The kinds of step that play a video and take strokes.
-VIEW_KINDS = (ItemKind.PRACTICE, ItemKind.CLIP)
 #: The header in which `legible simulate`'s bots send the study's simulation token (the
 #: server's app/routes/api.py reads it; app/services/participants.py derives the token).
 SIMULATION_HEADER = "X-Legible-Simulation"

@@ -26,8 +26,9 @@ from app.serving import ServerDidNotStart, free_port, wait_healthy
 from study.analysis.person import circle_points
 from study.bots import page_json
 from study.protocol import StudyConfig
-from training.clips import build_clip_set, build_practice_set, workspace_crop
+from training.clips import build_clip_set, build_practice_set
 from training.config import EnvConfig, RenderConfig
+from training.participant_view import workspace_crop
 from training.sources import scripted_source
 
 #: The server key of every test server (TestClient's settings and the live ones alike), so a

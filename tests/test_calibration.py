@@ -34,8 +34,9 @@ from study.config import (
     PersonNoise,
     read_calibrated,
 )
-from training.clips import build_clip_set, build_practice_set, build_track_set, workspace_crop
+from training.clips import build_clip_set, build_practice_set, build_track_set
 from training.config import EnvConfig, RenderConfig
+from training.participant_view import workspace_crop
 from training.sources import scripted_source
 
 #: The person the recovery tests play (the lapse rate near the paper

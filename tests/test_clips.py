@@ -13,9 +13,10 @@ from click.testing import CliRunner
 
 from legible.cli import main
 from training import video
-from training.clips import build_clip_set, clip_frames, make_job, workspace_crop
+from training.clips import build_clip_set, clip_frames, make_job
 from training.config import EnvConfig, RenderConfig
 from training.controllers import ScriptedController
+from training.participant_view import workspace_crop
 from training.sources import Source, clip_id, select
 from training.video import RenderError, probe
 

@@ -144,8 +144,8 @@ def test_a_four_method_study_with_the_planner(tmp_path):
     assert len(pairs) == 6 and any("dragan" in pair for pair in pairs)
 
     # the dashboard's live results and its "you need N more", from the same services
-    from app.services.dashboard import live_results, power_now
     from app.services.exports import study_named
+    from app.services.live_results import live_results, power_now
 
     with session_factory(url)() as session:
         analysis = live_results(session, study_named(session, "four"), clips)

@@ -40,8 +40,8 @@ from app.models import (
     Study,
 )
 from app.services.accounts import create_user
+from app.services.clock import ClockFlag, clock_check
 from app.services.exports import Exporter
-from app.services.flow import ClockFlag, clock_check
 from study.analysis.report import counted_likert
 from study.bots import page_json
 

@@ -189,6 +189,21 @@ def practice_goal(settings, view: dict) -> int:
         return item.clip.true_goal
 
 
+def test_every_step_kind_declares_its_traits_and_no_measured_view_shows_its_answer():
+    """STEP_KINDS is the one declaration of how a kind of step behaves (the reload test
+    above holds the flow to it): every stored kind has a row, the database filters'
+    MEASURED_KINDS are the rows that measure, and a kind that would show a measured
+    view's answer is refused where it is declared."""
+    from study.steps import MEASURED_KINDS, STEP_KINDS, ItemKind, StepKind, step_kind
+
+    assert set(STEP_KINDS) == set(ItemKind)
+    assert MEASURED_KINDS == (ItemKind.CLIP,)
+    assert step_kind("practice").reveals_answer and not step_kind("clip").reveals_answer
+    assert {STEP_KINDS[k].page for k in ItemKind} == {"clip", "likert"}
+    with pytest.raises(ValueError, match="never shows its answer"):
+        StepKind("clip", view=True, measured=True, reveals_answer=True)
+
+
 def test_one_participant_cannot_touch_anothers_data(settings, study_id):
     a, b = client(settings), client(settings)
     view = view_of(start(a, pid="A").text)

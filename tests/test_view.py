@@ -14,8 +14,9 @@ import pytest
 from scipy.ndimage import binary_erosion
 
 from legible.policies import BUNDLED, policy_sources
-from training.clips import _frame_qpos, participant_camera, participant_model
+from training.clips import _frame_qpos
 from training.config import EnvConfig, RenderConfig
+from training.participant_view import participant_camera, participant_model
 from training.recording import record
 from training.scenarios import scenario
 from training.scene import SceneIndex

@@ -194,7 +194,7 @@ def reproduce_table(run: str) -> Callable[[], str]:
     """`benchmarks/reproduce.py` (`--full` for "full"): each stage's time and the whole,
     with the load the machine had when it began (what else ran beside it)."""
     def table() -> str:
-        from legible.reproduce import STAGES
+        from legible.reproduce_report import STAGES
 
         bench = _json(RESULTS / "benchmarks" / f"reproduce_{run}.json")
         row = {"run": f"{bench['measured'][:10]}, load {bench['load_average_1min_at_start']:.2f}"}
@@ -299,7 +299,7 @@ def _interval(method: str, sweep: Path = SWEEP) -> str:
 
 def _clock(sweep: Path) -> dict | None:
     """A sweep's driver-time.json (None before its driver first ran)."""
-    from legible.sweep import driver_time
+    from legible.sweep_progress import driver_time
 
     return driver_time(sweep)
 
@@ -312,7 +312,8 @@ def _sweep_min(sweep: Path) -> str:
 
 def _sweep_done(sweep: Path) -> str:
     """How many of a sweep's trials are done, as the sweep itself counts them."""
-    from legible.sweep import SPEC_FILE, SweepSpec, trial_status
+    from legible.sweep import SPEC_FILE, SweepSpec
+    from legible.sweep_progress import trial_status
 
     spec = SweepSpec.from_json(_json(sweep / SPEC_FILE))
     stages = [trial_status(sweep, spec, *t).stage for t in spec.trials()]

@@ -49,7 +49,7 @@ class ViewCheck:
     def __init__(self, env: EnvConfig, render: RenderConfig):
         import mujoco
 
-        from training.clips import participant_camera, participant_model
+        from training.participant_view import participant_camera, participant_model
         from training.scene import SceneIndex
 
         self.env, self.render = env, render

@@ -43,7 +43,7 @@ from app.deps import (
     tokens_match,
 )
 from app.models import AdminSession, AuditEntry, LikertAnswer, Stroke, Study
-from app.services import accounts, dashboard
+from app.services import accounts, dashboard, live_results
 from app.services import audit as audit_log
 from app.services.assignment import enrol, participant_state
 from app.services.exports import Exporter, participant_code, view_counts
@@ -282,9 +282,9 @@ def results(request: Request, session: SessionDep, admin: AdminDep, study: Study
     agreements = None if analysis is None else cache.get(session, study, clips_dir,
                                                          include_pilot, kind="agreement")
     pilots = dashboard.pilot_count(session, study)
-    power = None if analysis is None else dashboard.power_now(analysis, config)
+    power = None if analysis is None else live_results.power_now(analysis, config)
     end_read(session)
-    planned = dashboard.planned_more(cache.planned(config, study, clips_dir), analysis)
+    planned = live_results.planned_more(cache.planned(config, study, clips_dir), analysis)
     return _render(request, "results.html", admin=admin, study=study, config=config,
                    a=analysis, labels=LABELS, units=UNITS, power=power, pilots=pilots,
                    include_pilot=include_pilot, alpha=ALPHA, target_power=POWER,

@@ -39,7 +39,7 @@ def _lookup(request: Request, key: str):
         return view_of_cookie(request.cookies, session, key)
 
 
-#: The time of the video's first request (flow.playing_for_s), set once, by whichever
+#: The time of the video's first request (clock.playing_for_s), set once, by whichever
 #: request gets there first.
 _START_CLOCK = (update(SessionItem).where(SessionItem.id == bindparam("item"),
                                           SessionItem.video_at.is_(None))

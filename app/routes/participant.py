@@ -40,7 +40,8 @@ from app.services.participants import (
 from app.services.withdrawal import personal_code
 from app.statuses import StudyStatus
 from contracts.languages import N_
-from study.protocol import ItemKind, StudyConfig, estimated_minutes
+from study.protocol import StudyConfig, estimated_minutes
+from study.steps import step_kind
 
 router = APIRouter(prefix="/s/{study_name}", tags=["participant"])
 
@@ -310,7 +311,8 @@ def _show(request: Request, study: Study, config: StudyConfig, participant: Part
                       redirect=(config.failed_attention_redirect_url if failed
                                 else config.redirect_url),
                       contact=config.contact, personal=personal_code(participant))
-    if item.kind == ItemKind.LIKERT:
+    kind = step_kind(item.kind)
+    if kind.questionnaire:
         return _likert_page(request, study, config, item)
     if now.cut_off:
         left = config.max_interruptions - flow.interruptions(participant)
@@ -319,7 +321,7 @@ def _show(request: Request, study: Study, config: StudyConfig, participant: Part
                       page_data={"key": item.key, "showing": item.replays, "left": left})
     clip = item.clip
     assert clip is not None, "a view's item always has its clip"
-    practice = item.kind == ItemKind.PRACTICE
+    practice = not kind.measured
     return render(request, "clip.html", study=study, item=item, practice=practice,
                   number=now.clip_number, total=now.clip_total,
                   page_data={"number": now.clip_number, "total": now.clip_total,
@@ -329,8 +331,9 @@ def _show(request: Request, study: Study, config: StudyConfig, participant: Part
                         "height": clip.height, "goals": clip.goals_px,
                         "min_stroke_px": config.min_stroke_px,
                         "practice": practice,
-                        # the answer only ever for a practice clip, shown after the guess
-                        **({"answer": clip.true_goal} if practice else {}),
+                        # the answer only where the kind shows it (never a measured
+                        # clip's), and only after the guess
+                        **({"answer": clip.true_goal} if kind.reveals_answer else {}),
                         "next": f"/s/{study.name}/step"})
 
 
@@ -376,7 +379,7 @@ def likert(request: Request, session: SessionDep, current: EnrolledDep,
         return _final(request, study, str(exc))
     except (ValueError, LookupError, flow.FlowError):
         now = flow.current_step(session, participant)
-        if now.item is None or now.item.kind != ItemKind.LIKERT:
+        if now.item is None or not step_kind(now.item.kind).questionnaire:
             return redirect(f"/s/{study.name}/step")
         count = len(config.questionnaire(now.item.block))
         return _likert_page(request, study, config, now.item,

@@ -24,7 +24,8 @@ from app.models import Participant, SessionItem, Study, StudyClip, aware, now
 from app.services.participants import Credentials
 from app.services.studies import clips_by_method
 from app.statuses import ParticipantStatus
-from study.protocol import ItemKind, StudyConfig, balanced_latin_square, plan_blocks
+from study.protocol import StudyConfig, balanced_latin_square, plan_blocks
+from study.steps import MEASURED_KINDS, ItemKind, step_kind
 
 ACTIVE = (ParticipantStatus.CONSENTED, ParticipantStatus.IN_PROGRESS)
 
@@ -77,7 +78,7 @@ def shown_counts(session: Session, study: Study, config: StudyConfig) -> dict[st
         select(StudyClip.clip_id, func.count(SessionItem.id))
         .join(SessionItem, SessionItem.study_clip_id == StudyClip.id)
         .join(Participant, Participant.id == SessionItem.participant_id)
-        .where(StudyClip.study_id == study.id, SessionItem.kind == ItemKind.CLIP,
+        .where(StudyClip.study_id == study.id, SessionItem.kind.in_(MEASURED_KINDS),
                active_filter(study, config))
         .group_by(StudyClip.clip_id)).all()
     return dict(rows)
@@ -105,8 +106,9 @@ def enrol(session: Session, study_id: int, recruitment: dict, external_id: str |
 
 
 def is_planned(participant: Participant) -> bool:
-    """Whether the blocks are in the sequence yet (every plan ends with a Likert block)."""
-    return any(item.kind == ItemKind.LIKERT for item in participant.items)
+    """Whether the blocks are in the sequence yet (the practice has no questionnaire;
+    every block of a plan ends with one)."""
+    return any(step_kind(item.kind).questionnaire for item in participant.items)
 
 
 def plan_session(session: Session, participant: Participant) -> None:

@@ -1,8 +1,7 @@
-"""What the dashboard shows about a study: progress, balance, data quality, live results.
+"""What the dashboard shows about a study: progress, balance, data quality, each person.
 
-Counting is done here with SQL; every statistic of the results page comes from the analysis
-module (study.analysis.report.analyse) on the same tidy tables as the exports, never from arithmetic
-of its own.
+Counting is done here with SQL; the results page's statistics are app/services/
+live_results.py's, from the analysis module.
 """
 
 from __future__ import annotations
@@ -11,7 +10,6 @@ import io
 import math
 from collections import Counter
 from dataclasses import dataclass, field
-from pathlib import Path
 
 from sqlalchemy import func, select
 from sqlalchemy.orm import Session, selectinload
@@ -19,7 +17,6 @@ from sqlalchemy.orm import Session, selectinload
 from app.models import (
     AuditEntry,
     Decline,
-    LikertAnswer,
     Participant,
     ScreenOut,
     SessionItem,
@@ -29,9 +26,10 @@ from app.models import (
     aware,
 )
 from app.services.assignment import participant_state
-from app.services.exports import Exporter, participant_code, view_counts
+from app.services.exports import participant_code, view_counts
 from app.statuses import ItemStatus, ParticipantStatus, StudyStatus
-from study.protocol import ItemKind, StudyConfig
+from study.protocol import StudyConfig
+from study.steps import MEASURED_KINDS, step_kind
 
 STATUSES = tuple(StudyStatus)
 
@@ -110,7 +108,7 @@ def people_summary(session: Session, study: Study, config: StudyConfig, analysis
         accuracy, ratio = measures.get(code, (None, None))
         rows.append(PersonSummary(
             code, p, participant_state(p, config), counts["views_completed"],
-            sum(i.kind == ItemKind.CLIP for i in p.items), accuracy, ratio,
+            sum(step_kind(i.kind).measured for i in p.items), accuracy, ratio,
             (end - aware(p.created_at)).total_seconds(), counts["views_interrupted"],
             counts["views_too_fast"], counts["views_failed"]))
     keys = {"code": lambda x: x.code, "state": lambda x: x.state,
@@ -142,7 +140,7 @@ def progress(session: Session, study: Study) -> Progress:
              .join(SessionItem, SessionItem.study_clip_id == StudyClip.id)
              .join(Participant, Participant.id == SessionItem.participant_id)
              .where(StudyClip.study_id == study.id, Participant.pilot.is_(False),
-                    SessionItem.kind == ItemKind.CLIP, SessionItem.status == ItemStatus.COMPLETED)
+                    SessionItem.kind.in_(MEASURED_KINDS), SessionItem.status == ItemStatus.COMPLETED)
              .group_by(StudyClip.method, StudyClip.category))
     responses = {(m, c): n for m, c, n in session.execute(views)}
     exposure_q = (select(StudyClip.clip_id, StudyClip.scenario, StudyClip.method,
@@ -164,7 +162,7 @@ def progress(session: Session, study: Study) -> Progress:
         session,
         select(func.count()).select_from(SessionItem).join(Participant)
         .where(Participant.study_id == study.id, Participant.pilot.is_(False),
-               SessionItem.kind == ItemKind.CLIP, SessionItem.status == ItemStatus.COMPLETED,
+               SessionItem.kind.in_(MEASURED_KINDS), SessionItem.status == ItemStatus.COMPLETED,
                ~select(Stroke.id).where(Stroke.item_id == SessionItem.id).exists()))
     fast = _fast_sessions(session, study, real)
     fast_views = session.execute(
@@ -268,176 +266,10 @@ def _png(fig) -> bytes:
     return buffer.getvalue()
 
 
-def data_version(session: Session, study: Study) -> tuple:
-    """What the study's results depend on, in one cheap query: it changes with every stored
-    stroke, answer, finished view, enrolment and withdrawal (ids only grow)."""
-    people = select(Participant.id).where(Participant.study_id == study.id)
-    items = select(SessionItem.id).where(SessionItem.participant_id.in_(people))
-    def scalar(q):
-        return q.scalar_subquery()
-
-    row = session.execute(select(
-        scalar(select(func.count()).where(Participant.study_id == study.id)),
-        scalar(select(func.max(Participant.id)).where(Participant.study_id == study.id)),
-        scalar(select(func.count()).where(Stroke.item_id.in_(items))),
-        scalar(select(func.max(Stroke.id)).where(Stroke.item_id.in_(items))),
-        scalar(select(func.count()).where(LikertAnswer.item_id.in_(items))),
-        scalar(select(func.count()).select_from(SessionItem).where(
-            SessionItem.participant_id.in_(people),
-            SessionItem.status.in_([ItemStatus.COMPLETED, ItemStatus.INTERRUPTED]))))).one()
-    return tuple(row)
-
-
-class ResultsCache:
-    """The live results per study, recomputed only when its data changed (the results page
-    and each of its box plots used to run a whole export and analysis each)."""
-
-    def __init__(self, size: int = 8):
-        self.size = size
-        self._entries: dict[tuple[int, bool, str], tuple[tuple, object]] = {}
-        #: how many of each kind ran (tests read it)
-        self.computed: Counter[str] = Counter()
-
-    def get(self, session: Session, study: Study, clips_dir: Path, include_pilot: bool = False,
-            kind: str = "analysis"):
-        """The `kind` of result: "analysis" (`live_results`) or "agreement"
-        (`live_agreement`), each recomputed when the study's data changed."""
-        version = data_version(session, study)
-        key = (study.id, include_pilot, kind)
-        hit = self._entries.get(key)
-        if hit is not None and hit[0] == version:
-            return hit[1]
-        compute = live_agreement if kind == "agreement" else live_results
-        result = compute(session, study, clips_dir, include_pilot)
-        self.computed[kind] += 1
-        self._entries.pop(key, None)
-        if len(self._entries) >= self.size:
-            self._entries.pop(next(iter(self._entries)))
-        self._entries[key] = (version, result)
-        return result
-
-    def planned(self, config: StudyConfig, study: Study, clips_dir: Path):
-        """`planned_power`, once per study: it reads only the definition and the clips."""
-        key = (study.id, False, "planned")
-        if key not in self._entries:
-            self._entries[key] = ((), planned_power(config, study, clips_dir))
-        return self._entries[key][1]
-
-
 def pilot_count(session: Session, study: Study) -> int:
     """Pilot sessions of the study (the results and exports leave them out unless asked)."""
     return _count(session, select(func.count()).select_from(Participant).where(
         Participant.study_id == study.id, Participant.pilot.is_(True)))
-
-
-def live_results(session: Session, study: Study, clips_dir: Path, include_pilot: bool = False):
-    """The analysis of everything stored so far, pilot sessions too if asked (None while
-    there is nothing to analyse)."""
-    from study.analysis.report import analyse
-
-    exporter = Exporter(session, study, clips_dir, include_pilot)
-    responses = exporter.frame("responses")
-    if responses.empty or not responses["effective"].astype(bool).any():
-        return None
-    likert = exporter.frame("likert")
-    return analyse(responses, likert if len(likert) else None)
-
-
-#: The machine observers the results page compares people with (default settings), and a
-#: study's own calibrated observer (`power_observer`) when it has one.
-AGREEMENT_OBSERVERS = ("bayes", "nearest")
-
-
-def _study_tracks(study: Study, clips_dir: Path) -> dict:
-    from study.analysis.manifest import load_clips
-
-    tracks: dict = {}
-    for name in study.definition.clip_sets:
-        tracks |= load_clips(clips_dir / name)
-    return tracks
-
-
-def live_agreement(session: Session, study: Study, clips_dir: Path,
-                   include_pilot: bool = False) -> list | None:
-    """People against the machine observers on the clips they watched (the
-    agreement report of `legible analyze --agree-with`), None before any answered view."""
-    import dataclasses
-
-    from study.analysis.agreement import agreement
-    from study.config import CalibratedObserver, ObserverConfig
-
-    exporter = Exporter(session, study, clips_dir, include_pilot)
-    responses, strokes = exporter.frame("responses"), exporter.frame("strokes")
-    if responses.empty or strokes.empty:
-        return None
-    tracks = _study_tracks(study, clips_dir)
-    try:
-        found = [agreement(strokes, responses, tracks, o, ObserverConfig())
-                 for o in AGREEMENT_OBSERVERS]
-        own = study.definition.power_observer
-        if own:
-            model = CalibratedObserver.from_json(own)
-            found.append(dataclasses.replace(
-                agreement(strokes, responses, tracks, "bayes", model.observer_config()),
-                observer="calibrated"))
-    except ValueError:  # no answered view yet
-        return None
-    return found
-
-
-def planned_power(config: StudyConfig, study: Study, clips_dir: Path):
-    """With a calibrated `power_observer`: the participants the study needs for the planned
-    power, from simulated people of that observer on the study's clips (normal
-    approximation, the trajectory and time ratios), or None. What a researcher plans with
-    before anyone takes part."""
-    if not config.power_observer:
-        return None
-    from study.analysis import tidy
-    from study.analysis.observers import observe_people
-    from study.analysis.power import power_table
-    from study.analysis.tables import observations
-    from study.config import CalibratedObserver, PowerConfig
-
-    per_method = config.clips_per_category * len(config.categories)
-    tracks = {k: t for k, t in _study_tracks(study, clips_dir).items()
-              if t.method in config.labels}
-    strokes, views = observe_people(tracks.values(),
-                                    CalibratedObserver.from_json(config.power_observer),
-                                    clips_per_method=per_method)
-    table = tidy.responses_from_strokes(strokes, tracks, views)
-    obs = observations(table, None, "participant")
-    obs = obs[obs.measure.isin(("trajectory_ratio", "time_ratio"))]
-    methods = [m for m in config.labels if m in set(table.method)]
-    return power_table(obs, methods, PowerConfig(simulations=0, clips_per_method=per_method))
-
-
-def planned_more(planned, analysis):
-    """The calibrated plan with "you need N more": its participants less those with
-    responses so far (None without a plan)."""
-    if planned is None:
-        return None
-    from study.analysis.power import more_needed
-
-    people = 0 if analysis is None else int(analysis.responses["participant"].nunique())
-    return more_needed(planned, people)
-
-
-#: The measures whose power the results page shows (the paper's headline ones).
-POWER_MEASURES = ("trajectory_ratio", "legibility")
-
-
-def power_now(analysis, config: StudyConfig):
-    """Participants still needed for the planned power (study/config.py) per headline
-    measure and pair of methods, at the effect and the responses per participant seen so
-    far (normal approximation: cheap enough for every page view; `legible power` also
-    simulates)."""
-    from study.analysis.power import more_needed, power_table
-    from study.config import PowerConfig
-
-    obs = analysis.observations[analysis.observations.measure.isin(POWER_MEASURES)]
-    table = power_table(obs, analysis.methods, PowerConfig(
-        simulations=0, clips_per_method=config.clips_per_category * len(config.categories)))
-    return more_needed(table, int(analysis.responses["participant"].nunique()))
 
 
 def box_png(analysis, measure: str) -> bytes:

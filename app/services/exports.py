@@ -34,7 +34,8 @@ from app.services.studies import find_study
 from app.statuses import ItemStatus
 from contracts.exports import CODEBOOK, KINDS, STROKE_COLUMNS, SUBMISSION_COLUMNS
 from study.analysis.manifest import ClipTrack, load_clips
-from study.protocol import ItemKind, StudyConfig
+from study.protocol import StudyConfig
+from study.steps import step_kind
 
 if TYPE_CHECKING:  # pandas is imported by the exports that use it, not by the server
     import pandas as pd
@@ -105,7 +106,7 @@ class Exporter:
         points: list[dict] = []
         stroke_rows = [s for i in participant.items for s in by_item.get(i.id, [])]
         for item in participant.items:
-            if item.kind == ItemKind.LIKERT:
+            if step_kind(item.kind).questionnaire:
                 for a in answers_of.get(item.id, []):
                     check = self.config.attention_check(a.question)
                     if check is None:
@@ -118,7 +119,7 @@ class Exporter:
                                           "instructed": check.answer, "answer": a.value,
                                           "passed": a.value == check.answer})
                 continue
-            if item.kind != ItemKind.CLIP or item.status not in (ItemStatus.COMPLETED,
+            if not step_kind(item.kind).measured or item.status not in (ItemStatus.COMPLETED,
                                                         ItemStatus.INTERRUPTED):
                 continue  # practice, and views not yet reached or still playing
             clip = item.clip
@@ -149,7 +150,7 @@ class Exporter:
 
     def _clock(self, participant: Participant, item: SessionItem,
                stroke: Stroke) -> tuple[str | None, float | None]:
-        """A stroke's clock flag and lag as checked on arrival (flow.clock_check). A stroke
+        """A stroke's clock flag and lag as checked on arrival (clock.clock_check). A stroke
         stored before strokes were checked on arrival (no flag, no lag, no video request)
         is checked as it was then: its last video time against the time since the view's
         page was served, with the study's tolerance."""
@@ -236,7 +237,7 @@ def view_counts(p: Participant) -> dict[str, int]:
     """A participant's study clips: completed, interrupted, too fast, passed over without
     their video and replayed (participants.csv
     and the dashboard's participants list count them alike)."""
-    clips = [i for i in p.items if i.kind == ItemKind.CLIP]
+    clips = [i for i in p.items if step_kind(i.kind).measured]
     return {"views_completed": sum(i.status == ItemStatus.COMPLETED for i in clips),
             "views_interrupted": sum(i.status == ItemStatus.INTERRUPTED for i in clips),
             "views_too_fast": sum(bool(i.too_fast) for i in clips),

@@ -11,8 +11,8 @@ been completed.
 
 Time comes from the server: a view's clock starts when its video begins to play, as the page
 reports it, held within the study's `clock_startup_s` after the video's first request
-(`playing_for_s`); every stroke's claimed video times are checked against it on arrival
-(`clock_check`), and a completion needs that much time to have passed. Bots of `legible
+(app/services/clock.py); every stroke's claimed video times are checked against it on
+arrival, and a completion needs that much time to have passed. Bots of `legible
 simulate` (simulated participants) keep their own clock.
 
 Every change of a participant's state first locks their row (`locked`): concurrent
@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import datetime as dt
 from dataclasses import dataclass
-from enum import StrEnum
 
 from sqlalchemy import Row, bindparam, func, select
 from sqlalchemy.dialects.postgresql import insert as pg_insert
@@ -36,9 +35,11 @@ from sqlalchemy.orm import Session, selectinload
 
 from app.models import LikertAnswer, Participant, SessionItem, Stroke, aware, now
 from app.services.assignment import is_planned, plan_session
+from app.services.clock import playing_for_s, stroke_clock
 from app.statuses import ItemStatus, ParticipantStatus, SessionEnd, VideoFailure
 from contracts.languages import N_
-from study.protocol import VIEW_KINDS, ItemKind, StudyConfig, resolve_guess
+from study.protocol import StudyConfig, resolve_guess
+from study.steps import step_kind
 
 #: The tap threshold of a stored study definition that predates the setting: the default
 #: its page is given too (StudyConfig), so page and server agree on what a tap is.
@@ -85,28 +86,6 @@ def check_stroke(view, points: list[list[float]], client_goal: int | None) -> No
         raise InvalidStroke(f"this clip has {len(view.goals_px)} goals (0-{len(view.goals_px) - 1})")
 
 
-class ClockFlag(StrEnum):
-    """Why a stroke's claimed times do not fit the server's clock (Stroke.clock)."""
-
-    #: It arrived before the server had served any of the view's video.
-    UNPLAYED = "unplayed"
-    #: Its last video time trails where the video was by then (a guess dated earlier).
-    BACKDATED = "backdated"
-    #: A video time beyond where the video could have been by then.
-    AHEAD = "ahead"
-    #: Its video-time span does not match its wall-clock span (the video ran faster than
-    #: the clock, or stood still before its end).
-    SPAN = "span"
-
-
-def playing_for_s(video_at: dt.datetime | None, playing_at: dt.datetime | None) -> float | None:
-    """Seconds since a view's video began to play by the server's clock: since the page's
-    report of it (`record_playing`, held within the study's `clock_startup_s` after the
-    video's first request), else since the first request itself (None: never requested)."""
-    start = playing_at or video_at
-    return None if start is None else (now() - aware(start)).total_seconds()
-
-
 def record_playing(session: Session, participant: Participant, key: str,
                    startup_s: float) -> None:
     """The page says the view's video began to play: kept once, as the server's time of
@@ -120,34 +99,6 @@ def record_playing(session: Session, participant: Participant, key: str,
         first = aware(item.video_at)
         item.playing_at = min(max(now(), first), first + dt.timedelta(seconds=startup_s))
     session.commit()
-
-
-def clock_check(points: list[list[float]], video_s: float, elapsed_s: float | None,
-                tolerance_s: float) -> tuple[ClockFlag | None, float | None]:
-    """(flag, lag) of a stroke whose points ([x, y, video_t, wall_ms]) arrive `elapsed_s`
-    after the view's video began to play (`playing_for_s`; None: its video was never
-    requested).
-
-    The video plays in real time from then on (the page starts it at once, muted, and
-    cannot pause or seek it), so at arrival it stands at min(elapsed, video_s):
-    the stroke's last point can be at most `tolerance_s` behind that (`lag`) and no point
-    ahead of `elapsed_s` by more. Within a stroke, video time runs with the wall clock
-    until the video ends: a span of video time longer than its span of wall-clock time, or
-    shorter while the clip still ran, was not drawn on the playing video. Pure, so each
-    rule is tested with numbers."""
-    if elapsed_s is None:
-        return ClockFlag.UNPLAYED, None
-    first, last = points[0][2], points[-1][2]
-    lag = min(elapsed_s, video_s) - last
-    if lag > tolerance_s:
-        return ClockFlag.BACKDATED, lag
-    if max(p[2] for p in points) > elapsed_s + tolerance_s:
-        return ClockFlag.AHEAD, lag
-    video_span, wall_span = last - first, (points[-1][3] - points[0][3]) / 1000.0
-    if video_span > wall_span + tolerance_s or (
-            video_span < wall_span - tolerance_s and last < video_s - tolerance_s):
-        return ClockFlag.SPAN, lag
-    return None, lag
 
 
 def stroke_span(points: list[list[float]]) -> float:
@@ -190,9 +141,9 @@ def _step(participant: Participant, cut_off: bool = False) -> Step:
         return Step(None, 0, 0, ended=participant.ended)
     if participant.position >= len(items):
         return Step(None, 0, 0)
-    clips = [i for i in items if i.kind == ItemKind.CLIP]
+    clips = [i for i in items if step_kind(i.kind).measured]
     item = items[participant.position]
-    number = clips.index(item) + 1 if item.kind == ItemKind.CLIP else 0
+    number = clips.index(item) + 1 if step_kind(item.kind).measured else 0
     return Step(item, number, len(clips), cut_off=cut_off)
 
 
@@ -211,17 +162,20 @@ def current_step(session: Session, participant: Participant) -> Step:
             plan_session(session, participant)
         if participant.position < len(items):
             item = items[participant.position]
-            if item.kind == ItemKind.PRACTICE and item.status == ItemStatus.STARTED:
-                item.started_at, item.video_at, item.playing_at = now(), None, None
-            elif item.kind == ItemKind.CLIP and item.status == ItemStatus.STARTED:
-                cut_off = True
-            elif item.kind in VIEW_KINDS and item.status == ItemStatus.PENDING:
+            kind = step_kind(item.kind)
+            if kind.view and item.status == ItemStatus.STARTED:
+                if kind.measured:
+                    cut_off = True
+                else:  # measures nothing: shown again from the start
+                    item.started_at, item.video_at, item.playing_at = now(), None, None
+            elif kind.view and item.status == ItemStatus.PENDING:
                 item.status = ItemStatus.STARTED
                 item.started_at = now()
             if participant.status == ParticipantStatus.CONSENTED:
                 participant.status = ParticipantStatus.IN_PROGRESS
         elif participant.status != ParticipantStatus.COMPLETED:
-            if all(i.status == ItemStatus.COMPLETED for i in items if i.kind == ItemKind.CLIP):
+            if all(i.status == ItemStatus.COMPLETED for i in items
+                   if step_kind(i.kind).measured):
                 participant.status = ParticipantStatus.COMPLETED
                 participant.completed_at = now()
             else:
@@ -232,7 +186,7 @@ def current_step(session: Session, participant: Participant) -> Step:
 
 def interruptions(participant: Participant) -> int:
     """How often reloads cut the participant's study clips off so far."""
-    return sum(i.replays for i in participant.items if i.kind == ItemKind.CLIP)
+    return sum(i.replays for i in participant.items if step_kind(i.kind).measured)
 
 
 def replay_view(session: Session, participant: Participant, key: str, showing: int,
@@ -245,7 +199,7 @@ def replay_view(session: Session, participant: Participant, key: str, showing: i
     item = item_of(participant, key)
     current = (participant.items[participant.position]
                if participant.position < len(participant.items) else None)
-    if (participant.ended is not None or item is not current or item.kind != ItemKind.CLIP
+    if (participant.ended is not None or item is not current or not step_kind(item.kind).measured
             or item.status != ItemStatus.STARTED or showing != item.replays):
         session.commit()
         return _step(participant)
@@ -315,17 +269,6 @@ def _closed(view: Row, interrupted_grace_s: float) -> bool:
     return (now() - aware(view.completed_at)).total_seconds() > interrupted_grace_s
 
 
-def stroke_clock(view: Row, points: list[list[float]]) -> tuple[ClockFlag | None, float | None]:
-    """`clock_check` of a stroke arriving now on `view` (app.deps.view_of_cookie's row):
-    unchecked (None, None) for a simulated participant, whose clock is its own."""
-    if view.simulated:
-        return None, None
-    elapsed = playing_for_s(view.video_at, view.playing_at)
-    tolerance = view.config.get("clock_tolerance_s",
-                                StudyConfig.model_fields["clock_tolerance_s"].default)
-    return clock_check(points, view.video_s, elapsed, tolerance)
-
-
 def add_stroke(session: Session, view: Row, uuid: str, points: list[list[float]],
                display: tuple[float, float], client_goal: int | None,
                client_time: str | None, limits: StrokeLimits = StrokeLimits()
@@ -337,7 +280,7 @@ def add_stroke(session: Session, view: Row, uuid: str, points: list[list[float]]
     locked (`lock=True`), so that a completion committed meanwhile is seen here and no
     stroke lands after it. The caller commits (app.writer batches many strokes per
     transaction)."""
-    if view.kind not in VIEW_KINDS:
+    if not step_kind(view.kind).view:
         raise FlowError(N_("strokes belong to clip views"))
     if _closed(view, limits.interrupted_grace_s):
         # A completed view's guess is final: only a retry of a stroke it already holds is
@@ -411,7 +354,7 @@ def _current_view(participant: Participant, key: str) -> SessionItem | None:
     item = item_of(participant, key)
     if item.status in (ItemStatus.COMPLETED, ItemStatus.INTERRUPTED):
         return None
-    if item.kind not in VIEW_KINDS:
+    if not step_kind(item.kind).view:
         raise FlowError(N_("only clip views are completed this way"))
     items = participant.items
     if participant.position >= len(items) or items[participant.position] is not item:
@@ -443,7 +386,7 @@ def pass_over_view(session: Session, participant: Participant, key: str,
 def attention_answers(session: Session, participant: Participant,
                       config: StudyConfig) -> dict[int, int]:
     """The participant's stored answers to attention checks (question → value)."""
-    items = [it.id for it in participant.items if it.kind == ItemKind.LIKERT]
+    items = [it.id for it in participant.items if step_kind(it.kind).questionnaire]
     return {a.question: a.value for a in session.scalars(
         select(LikertAnswer).where(LikertAnswer.item_id.in_(items),
                                    LikertAnswer.question > config.likert_count))}
@@ -455,7 +398,7 @@ def answer_likert(session: Session, participant: Participant, key: str,
     1..N scale) and move on; a submitted block is final."""
     participant = locked(session, participant)
     item = item_of(participant, key)
-    if item.kind != ItemKind.LIKERT:
+    if not step_kind(item.kind).questionnaire:
         raise FlowError(N_("these answers belong to a questionnaire"))
     if item.status == ItemStatus.COMPLETED:
         raise AlreadyAnswered(N_("you answered these questions already; your answers are kept"))

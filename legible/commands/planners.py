@@ -288,8 +288,8 @@ def _render_config(width: int, height: int, fps: int, crop: str,
     if crop == "none":
         return plain
     if crop == "workspace":
-        from training.clips import workspace_crop
         from training.config import EnvConfig
+        from training.participant_view import workspace_crop
 
         return dataclasses.replace(plain, crop=workspace_crop(EnvConfig(), plain))
     try:
