@@ -27,6 +27,7 @@ from contracts import methods as registry
 from contracts.names import PRACTICE
 from legible.policies import BUNDLED, missing, policy_sources
 from study.protocol import StudyConfig
+from training.config import RenderConfig
 
 ADMIN_USER = "admin"
 
@@ -84,10 +85,12 @@ class DemoError(RuntimeError):
 
 
 def prepare_demo(data_dir: str | Path, progress: bool = False, warn=lambda text: None,
-                 methods: tuple[str, ...] | None = None) -> tuple[str, tuple[str, str]]:
+                 methods: tuple[str, ...] | None = None, render: RenderConfig | None = None
+                 ) -> tuple[str, tuple[str, str]]:
     """Render the demo clips (once), migrate the database, create the study and the admin;
     returns the database URL and the admin's (name, password). `methods`: the study's
-    (default: the registry's default set). Call `training.video.select_gl_backend` first,
+    (default: the registry's default set); `render`: the clips' settings (default
+    RenderConfig's). Call `training.video.select_gl_backend` first,
     before anything imports mujoco."""
     from training.clips import build_clip_set, build_practice_set
 
@@ -107,8 +110,8 @@ def prepare_demo(data_dir: str | Path, progress: bool = False, warn=lambda text:
             in_use = {name: files_in_use(session, name) for name in in_use}
     bar = tqdm if progress else None
     build_clip_set(sources, "demo", clips, per_category=scenes_per_category(len(sources)),
-                   seed=0, workers=2, progress=bar, keep=in_use["demo"])
-    build_practice_set(clips, seed=1000, progress=bar, keep=in_use[PRACTICE])
+                   seed=0, render=render, workers=2, progress=bar, keep=in_use["demo"])
+    build_practice_set(clips, seed=1000, render=render, progress=bar, keep=in_use[PRACTICE])
     upgrade(url)
     with session_factory(url)() as session:
         if session.scalar(select(Study).where(Study.name == "demo")) is None:

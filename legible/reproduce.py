@@ -57,6 +57,7 @@ from study.config import (
     observer_label,
     read_calibrated,
 )
+from training.config import RenderConfig
 
 PRACTICE_SEED_OFFSET = 1000
 
@@ -98,6 +99,8 @@ class ReproduceConfig:
     bots: BotConfig = field(default_factory=BotConfig)
     #: Resampled studies per participant count in the power section.
     power_simulations: int = PowerConfig.simulations
+    #: How the clips are rendered (`--draft`: training.config.DRAFT_RENDER).
+    render: RenderConfig = field(default_factory=RenderConfig)
     progress: bool = True
 
     def __post_init__(self) -> None:
@@ -277,8 +280,9 @@ class Reproduction:
         bar = tqdm if self.config.progress else None
         build_clip_set(self.sources(),
                        "study", self.clips, per_category=self.config.per_category, seed=seed,
-                       workers=self.config.workers, progress=bar)
-        build_practice_set(self.clips, seed + PRACTICE_SEED_OFFSET, progress=bar)
+                       render=self.config.render, workers=self.config.workers, progress=bar)
+        build_practice_set(self.clips, seed + PRACTICE_SEED_OFFSET, render=self.config.render,
+                           progress=bar)
 
     def study_name(self, observer: str) -> str:
         return f"reproduce-{observer}"

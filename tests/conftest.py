@@ -13,17 +13,20 @@ for _threads in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
 import pytest  # noqa: E402
 from server_fixtures import clips_root, database_url, live, settings, study_id  # noqa: E402,F401
 
-#: Fixtures that render clips, and the worker group of the tests that use them.
-RENDERING_FIXTURES = {"demo_run": "demo", "clip_set": "clip_set"}
+#: The costly module and session fixtures (a rendered clip set, a sweep, a trained run, a
+#: test set's tracks), and the worker group of the tests that use them.
+SHARED_FIXTURES = {"demo_run": "demo", "clip_set": "clip_set", "sweep": "sweep",
+                   "track_root": "calibration_tracks", "study_clips": "calibration_study",
+                   "legibility": "policy_legibility", "trajdist_run": "trajdist_run"}
 
 
 def pytest_collection_modifyitems(items):
-    """`make test` runs two pytest-xdist workers (--dist loadgroup): the tests on one
-    rendered clip set share a worker, so the rendering (two minutes for the demo's) happens
-    once, not once per worker."""
+    """`make test` runs one pytest-xdist worker per core (--dist loadgroup), and each worker
+    has fixtures of its own: the tests of one costly fixture share a worker, so it is built
+    once, not once per worker (the tiny sweep took 43 s on each)."""
     for item in items:
         names = getattr(item, "fixturenames", ())
-        for fixture, group in RENDERING_FIXTURES.items():
+        for fixture, group in SHARED_FIXTURES.items():
             if fixture in names:
                 item.add_marker(pytest.mark.xdist_group(group))
                 break
@@ -31,14 +34,16 @@ def pytest_collection_modifyitems(items):
 
 @pytest.fixture(scope="session")
 def demo_run(tmp_path_factory):
-    """`legible demo --no-serve` run once for the session: (data folder, its output). The
-    demo renders 30 clips from the bundled policies (about 2 min); the tests that need a
-    rendered demo share this one."""
+    """`legible demo --no-serve --draft` run once for the session: (data folder, its
+    output). The demo renders 30 clips from the bundled policies; the tests that need a
+    rendered demo share this one. Drafts: what the tests ask of the demo does not depend on
+    the clips' size, and the default render settings have tests of their own
+    (tests/test_clips.py)."""
     from click.testing import CliRunner
 
     from legible.cli import main
 
     data = tmp_path_factory.mktemp("demo") / "demo"
-    result = CliRunner().invoke(main, ["demo", "--no-serve", "--data", str(data)])
+    result = CliRunner().invoke(main, ["demo", "--no-serve", "--draft", "--data", str(data)])
     assert result.exit_code == 0, result.output
     return data, result.output

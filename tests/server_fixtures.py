@@ -37,6 +37,9 @@ TEST_SECRET = "test-secret"
 PG_ADMIN = os.environ.get("LEGIBLE_TEST_POSTGRES", "postgresql://postgres@127.0.0.1:5432/test")
 #: Method names that must never reach a participant (the leak test looks for them).
 METHODS = ("fastapp", "effdist")
+#: The tests' clips: small, and without anti-aliasing (a fifth of the time per frame);
+#: what the pages and the server do with a clip does not depend on its edges.
+SMALL_RENDER = RenderConfig(width=160, height=120, fps=15, antialias=0)
 
 
 def render_test_clips(root: Path) -> Path:
@@ -44,11 +47,10 @@ def render_test_clips(root: Path) -> Path:
     of two blocks of one clip per category needs two scenes per category). The study clips
     are cropped to the workspace (`legible render --crop workspace`), the practice clips are
     not, so the pages and the server are tested with both kinds of camera."""
-    small = RenderConfig(width=160, height=120, fps=15)
     sources = [scripted_source(m) for m in METHODS]
-    cropped = dataclasses.replace(small, crop=workspace_crop(EnvConfig(), small))
+    cropped = dataclasses.replace(SMALL_RENDER, crop=workspace_crop(EnvConfig(), SMALL_RENDER))
     build_clip_set(sources, "main", root, per_category=2, seed=0, render=cropped, workers=2)
-    build_practice_set(root, seed=1000, render=small)
+    build_practice_set(root, seed=1000, render=SMALL_RENDER)
     return root
 
 

@@ -282,9 +282,17 @@ def test_participant_on_a_laptop(live):
 
 @on("postgresql")
 def test_participant_on_a_phone_with_touch(live):
+    """A whole session by touch, of one category per block (every kind of page, each clip
+    page drawn on with a finger; the laptop walks all three categories)."""
     from playwright.sync_api import sync_playwright
+    from server_fixtures import study_config
+
+    from app.services.studies import create_study
 
     base, settings = live
+    with session_factory(settings.database_url)() as s:
+        create_study(s, study_config(name="phone", categories=["middle"]), settings.clips_dir)
+        s.commit()
     shot = artifact("drawing-phone.png")
     with sync_playwright() as pw:
         browser = launch(pw)
@@ -303,7 +311,7 @@ def test_participant_on_a_phone_with_touch(live):
         cdp = context.new_cdp_session(page)
         audit = Audit()
         drawn = run_participant(page, base, "PHONE", lambda p, g: draw_touch(p, cdp, g), True,
-                                shot, audit)
+                                shot, audit, study="phone")
         browser.close()
     check_database(settings, "PHONE", drawn, 390)
     assert len(audit.checked) == 7 and audit.violations == {}  # axe-core, on the phone too
@@ -333,9 +341,12 @@ def test_a_participant_session_in_german_shows_no_untranslated_string(settings, 
     from legible.catalogs import template
 
     with session_factory(settings.database_url)() as s:
+        # one category per block: every kind of page twice, at a third of the session's
+        # real-time playing (the laptop and the phone walk the whole protocol)
         create_study(s, study_config(name="de1", language="de", title="Teststudie",
                                      labels={"fastapp": "Roboter A", "effdist": "Roboter B"},
-                                     contact="studie@example.org"), settings.clips_dir)
+                                     contact="studie@example.org", categories=["middle"]),
+                     settings.clips_dir)
         s.commit()
     tr = translator("de").gettext
     seen: list[tuple[str, str, str]] = []
@@ -369,8 +380,7 @@ def test_a_participant_session_in_german_shows_no_untranslated_string(settings, 
         proc.wait(10)
     check_database(settings, "DEUTSCH", drawn, 1280)
     assert [name for name, _, _ in seen] == ["welcome", "demographics", "instructions",
-                                             "practice clip", "clip", "clip", "clip",
-                                             "questionnaire", "clip", "clip", "clip",
+                                             "practice clip", "clip", "questionnaire", "clip",
                                              "questionnaire", "end", "error"]
     english = set()
     for message in template():

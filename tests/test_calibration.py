@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from click.testing import CliRunner
+from server_fixtures import SMALL_RENDER
 
 from legible.cli import main
 from study.analysis import tidy
@@ -35,7 +36,7 @@ from study.config import (
     read_calibrated,
 )
 from training.clips import build_clip_set, build_practice_set, build_track_set
-from training.config import EnvConfig, RenderConfig
+from training.config import EnvConfig
 from training.participant_view import workspace_crop
 from training.sources import scripted_source
 
@@ -207,11 +208,10 @@ def study_clips(tmp_path_factory):
     (a participant sees 3 blocks x 3 categories x 5, no scene twice), 160x120 at 15 fps.
     The scripted reach plays every method: the fit needs many scenes, not many planners."""
     root = tmp_path_factory.mktemp("calibration-clips")
-    small = RenderConfig(width=160, height=120, fps=15)
-    cropped = dataclasses.replace(small, crop=workspace_crop(EnvConfig(), small))
+    cropped = dataclasses.replace(SMALL_RENDER, crop=workspace_crop(EnvConfig(), SMALL_RENDER))
     build_clip_set([scripted_source(m) for m in PAPER_METHODS], "study", root,
                    per_category=15, seed=31, render=cropped, workers=2)
-    build_practice_set(root, seed=1031, render=small)
+    build_practice_set(root, seed=1031, render=SMALL_RENDER)
     return root
 
 
@@ -235,8 +235,10 @@ def test_calibrate_recovers_the_bots_of_a_study_through_the_server(tmp_path, stu
     _, _, export, _ = bot_study(tmp_path, study_clips, "study", list(PAPER_METHODS), 15,
                                 seed=11, behaviour=bots, per_category=5)
     out = tmp_path / "observer.json"
+    # 50 resamples: the intervals' coverage and width are the benchmark's (400 by default)
     r = CliRunner().invoke(main, ["calibrate", "--export", str(export), "--clips",
-                                  str(study_clips / "study"), "--out", str(out)])
+                                  str(study_clips / "study"), "--out", str(out),
+                                  "--bootstrap", "50"])
     assert r.exit_code == 0, r.output
     assert "15 participants, 675 views" in r.output
     model = read_calibrated(f"calibrated:{out}")

@@ -53,7 +53,7 @@ def test_demo_prepares_the_study_and_prints_the_admin_login(demo_run):
     data, output = demo_run
     assert "participant: http://127.0.0.1:8000/s/demo" in output
     user, password = re.search(r"/admin  \(user (\S+), password (\S+)\)", output).groups()
-    again = CliRunner().invoke(main, ["demo", "--no-serve", "--data", str(data)])
+    again = CliRunner().invoke(main, ["demo", "--no-serve", "--draft", "--data", str(data)])
     assert f"password {password})" in again.output  # kept, not regenerated
     assert oct((data / "admin_password").stat().st_mode)[-3:] == "600"
     settings = Settings(database_url=f"sqlite:///{data / 'demo.db'}", clips_dir=data / "clips",
@@ -69,11 +69,13 @@ def test_demo_prepares_the_study_and_prints_the_admin_login(demo_run):
     clips = Manifest.read(data / "clips" / "demo").clips
     from collections import Counter
     assert set(Counter((k.method, k.category) for k in clips).values()) == {3}
-    # at the default size, browser-ready (test_clips checks the rest on smaller clips)
+    # browser-ready at the draft's size (test_clips checks the default settings)
+    from training.config import DRAFT_RENDER
     from training.video import probe
 
     info = probe(data / "clips" / "demo" / clips[0].file)
-    assert (info.codec, info.pix_fmt, info.width, info.height) == ("h264", "yuv420p", 640, 480)
+    assert (info.codec, info.pix_fmt, info.width, info.height) == (
+        "h264", "yuv420p", DRAFT_RENDER.width, DRAFT_RENDER.height)
     assert info.profile.startswith("High") and info.moov_before_mdat
     from app.db import session_factory
     from app.models import Study
@@ -124,3 +126,4 @@ def test_serve_and_demo_refuse_a_taken_port_before_any_work(tmp_path, monkeypatc
         assert "participant:" not in demo.output and not (tmp_path / "d").exists()
     missing = CliRunner().invoke(main, ["serve", "--db", f"sqlite:///{tmp_path / 'none.db'}"])
     assert missing.exit_code == 1 and f"no database at {tmp_path / 'none.db'}" in missing.output
+

@@ -27,7 +27,7 @@ from legible.cli import main
 #: `legible render` options that give the server tests' clip set (render_test_clips).
 RENDER_MAIN = ["render", "--controller", "fastapp=scripted", "--controller", "effdist=scripted",
                "--set", "main", "--seed", "0", "--width", "160", "--height", "120", "--fps",
-               "15", "--crop", "workspace", "--workers", "1"]
+               "15", "--antialias", "0", "--crop", "workspace", "--workers", "1"]
 
 
 @pytest.fixture

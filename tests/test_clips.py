@@ -13,7 +13,7 @@ from click.testing import CliRunner
 
 from legible.cli import main
 from training import video
-from training.clips import build_clip_set, clip_frames, make_job
+from training.clips import build_clip_set, build_track_set, clip_frames, make_job
 from training.config import EnvConfig, RenderConfig
 from training.controllers import ScriptedController
 from training.participant_view import workspace_crop
@@ -247,10 +247,11 @@ class _FailsOnOddScenarios(ScriptedController):
 
 
 def test_failures_are_skipped_and_listed(tmp_path):
+    """The selection's record of what it skipped (a tracks-only manifest: the same
+    selection and manifest as a rendered set's, without the videos)."""
     source = Source("flaky", "controller:flaky", _FailsOnOddScenarios)
-    manifest = build_clip_set([source], "s", tmp_path, per_category=2, seed=0,
-                              render=RenderConfig(width=160, height=120),
-                              workers=1).model_dump(mode="json", by_alias=True)
+    manifest = build_track_set([source], tmp_path / "s.json", per_category=2,
+                               seed=0).model_dump(mode="json", by_alias=True)
     for category in ("same_side", "different_side", "middle"):
         chosen = [c["scenario_index"] for c in manifest["clips"] if c["category"] == category]
         skipped = {s["scenario_index"] for s in manifest["skipped"] if s["category"] == category}
@@ -264,7 +265,8 @@ def test_failures_are_skipped_and_listed(tmp_path):
 def test_render_command(tmp_path):
     result = CliRunner().invoke(main, ["render", "--controller", "scripted", "--set", "p",
                                        "--per-category", "1", "--seed", "5", "--width", "160",
-                                       "--height", "120", "--workers", "1", "--out", str(tmp_path)])
+                                       "--height", "120", "--antialias", "0", "--workers", "1",
+                                       "--out", str(tmp_path)])
     assert result.exit_code == 0, result.output
     manifest = json.loads((tmp_path / "p" / "manifest.json").read_text())
     assert len(manifest["clips"]) == 3 and manifest["set"]["width"] == 160
@@ -272,8 +274,8 @@ def test_render_command(tmp_path):
     # --crop workspace: the camera zooms in (narrower view, principal point moved)
     cropped = CliRunner().invoke(main, ["render", "--controller", "scripted", "--set", "c",
                                         "--per-category", "1", "--seed", "5", "--width", "160",
-                                        "--height", "120", "--workers", "1", "--crop",
-                                        "workspace", "--out", str(tmp_path)])
+                                        "--height", "120", "--antialias", "0", "--workers", "1",
+                                        "--crop", "workspace", "--out", str(tmp_path)])
     assert cropped.exit_code == 0, cropped.output
     zoomed = json.loads((tmp_path / "c" / "manifest.json").read_text())
     assert zoomed["set"]["camera"]["fovy_deg"] < 40 < manifest["set"]["camera"]["fovy_deg"]
@@ -285,8 +287,12 @@ def test_render_command(tmp_path):
         refused = CliRunner().invoke(main, ["render", "--controller", "scripted", "--set", "x",
                                             "--crop", bad, "--out", str(tmp_path)])
         assert refused.exit_code == 2 and says in refused.output, refused.output
+    refused = CliRunner().invoke(main, ["render", "--controller", "scripted", "--set", "x",
+                                        "--antialias", "17", "--out", str(tmp_path)])
+    assert refused.exit_code == 2 and "--antialias" in refused.output, refused.output
     # Without --seed a secret one is drawn, kept in the manifest only, and reused on resume.
-    small = ["--per-category", "1", "--width", "160", "--height", "120", "--workers", "1"]
+    small = ["--per-category", "1", "--width", "160", "--height", "120", "--antialias", "0",
+             "--workers", "1"]
     secret = CliRunner().invoke(main, ["render", "--controller", "scripted", "--set", "s",
                                        *small, "--out", str(tmp_path)])
     assert secret.exit_code == 0, secret.output
@@ -352,8 +358,8 @@ def test_ctrl_c_stops_a_render_within_a_clip_and_the_rerun_renders_only_the_rest
     import time
 
     args = [sys.executable, "-m", "legible.cli", "render", "--controller", "scripted", "--set",
-            "s", "--per-category", "4", "--width", "160", "--height", "120", "--workers", "2",
-            "--out", str(tmp_path)]
+            "s", "--per-category", "4", "--width", "160", "--height", "120", "--antialias", "0",
+            "--workers", "2", "--out", str(tmp_path)]
     folder = tmp_path / "s"
     first = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                              start_new_session=True)

@@ -9,7 +9,7 @@ import numpy as np
 import pandas as pd
 import pytest
 from click.testing import CliRunner
-from server_fixtures import bot_study
+from server_fixtures import SMALL_RENDER, bot_study
 
 from contracts import methods
 from contracts.goal_inference import goal_posterior, legibility_score, squared_velocity_cost
@@ -118,15 +118,13 @@ def test_a_four_method_study_with_the_planner(tmp_path):
     from app.db import session_factory
     from legible.policies import BUNDLED, policy_sources
     from training.clips import build_clip_set, build_practice_set
-    from training.config import RenderConfig
 
     four = (*methods.paper_methods(), "dragan")
     clips = tmp_path / "clips"
-    small = RenderConfig(width=160, height=120, fps=15)
     manifest = build_clip_set(policy_sources(BUNDLED, four), "four", clips, per_category=4,
-                              seed=0, render=small, workers=2)
+                              seed=0, render=SMALL_RENDER, workers=2)
     assert manifest.clip_set.methods == list(four)
-    build_practice_set(clips, seed=1000, render=small)
+    build_practice_set(clips, seed=1000, render=SMALL_RENDER)
     url, config, export, out = bot_study(tmp_path, clips, "four", list(four), bots=4, seed=5)
     t2 = pd.read_csv(out / "table2.csv")
     assert list(dict.fromkeys(t2.method)) == list(four)
@@ -158,7 +156,7 @@ def test_legible_render_takes_the_planner_by_name(tmp_path):
     r = CliRunner().invoke(main, ["render", "--methods", "fastapp,dragan", "--controller",
                                   "gentle=dragan:kappa=0.25", "--set", "s", "--per-category",
                                   "1", "--seed", "3", "--width", "160", "--height", "120",
-                                  "--workers", "1", "--out", str(tmp_path)])
+                                  "--antialias", "0", "--workers", "1", "--out", str(tmp_path)])
     assert r.exit_code == 0, r.output
     from contracts.manifest import Manifest
 

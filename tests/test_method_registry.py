@@ -10,7 +10,7 @@ import shutil
 import numpy as np
 import pandas as pd
 import pytest
-from server_fixtures import bot_study
+from server_fixtures import SMALL_RENDER, bot_study
 from sqlalchemy import select
 
 from app.db import session_factory
@@ -131,7 +131,6 @@ def test_the_env_rewards_a_registered_method_by_its_own_function(toy):
 @pytest.mark.slow
 def test_a_fourth_method_goes_from_training_to_the_analysis(toy, tmp_path):
     from training.clips import build_clip_set, build_practice_set
-    from training.config import RenderConfig
     from training.joint import train
     from training.policy import TrainedPolicy, run_source
     from training.run_dir import read_config, start_run
@@ -151,14 +150,13 @@ def test_a_fourth_method_goes_from_training_to_the_analysis(toy, tmp_path):
 
     # rendering: four methods, two spawned render workers (they are given the toy)
     clips = tmp_path / "clips"
-    small = RenderConfig(width=160, height=120, fps=15)
     sources = [*policy_sources(BUNDLED, methods.paper_methods()), run_source(run)]
-    manifest = build_clip_set(sources, "four", clips, per_category=4, seed=0, render=small,
+    manifest = build_clip_set(sources, "four", clips, per_category=4, seed=0, render=SMALL_RENDER,
                               workers=2)
     assert manifest.clip_set.methods == [*methods.paper_methods(), TOY]
     assert {c.method for c in manifest.clips} == set(manifest.clip_set.methods)
     assert len(manifest.clips) == 4 * 3 * 4
-    build_practice_set(clips, seed=1000, render=small)
+    build_practice_set(clips, seed=1000, render=SMALL_RENDER)
 
     # a four-method study: its definition names the methods, nothing else changes
     url, _, export, out = bot_study(tmp_path, clips, "four", list(manifest.clip_set.methods),

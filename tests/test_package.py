@@ -68,7 +68,7 @@ def test_the_wheel_sets_up_and_serves_the_demo_from_an_empty_folder(installed, t
                             cwd=empty, env=env, capture_output=True, text=True)
     assert german.stdout.strip() == "('en', 'de') Weiter", german.stderr  # and the catalogs
 
-    setup = subprocess.run([installed / "legible", "demo", "--no-serve", "--data", "demo"],
+    setup = subprocess.run([installed / "legible", "demo", "--no-serve", "--draft", "--data", "demo"],
                            cwd=empty, env=env, capture_output=True, text=True, timeout=900)
     assert setup.returncode == 0, setup.stderr[-2000:]
     assert "participant: http://127.0.0.1:8000/s/demo" in setup.stdout

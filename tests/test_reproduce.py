@@ -29,7 +29,7 @@ from training.train_config import train_config
 METHODS = default_methods()
 
 SMALL = ["--per-category", "3", "--participants", "3", "--episodes", "300", "--seed", "0",
-         "--power-simulations", "50", "--quiet"]
+         "--power-simulations", "50", "--draft", "--quiet"]
 
 
 #: The small run's observers: the three machine ones and the paper-calibrated one.
@@ -39,8 +39,8 @@ OBSERVED = ["--observers", f"{','.join(OBSERVERS)},calibrated:paper"]
 @pytest.fixture(scope="module")
 def small_run(demo_run, tmp_path_factory):
     """The small run. The demo rendered the same clips (the bundled policies, seed 0,
-    3 scenes per category; practice seed 1000), so the clip stage finds them and renders
-    none: what this measures is everything after the rendering. Beside the three machine
+    3 scenes per category; practice seed 1000; both drafts), so the clip stage finds them
+    and renders none: what this measures is everything after the rendering. Beside the three machine
     observers, bots of the observer calibrated on the paper's Table II (`calibrated:paper`)."""
     out = tmp_path_factory.mktemp("reproduce") / "run"
     (out / "clips").mkdir(parents=True)
@@ -311,7 +311,7 @@ def test_train_retrains_the_three_policies_by_the_recipe_and_resumes(tmp_path, m
             if p.is_file()} == before
     assert {p: p.stat().st_mtime_ns for p in (tmp_path / "sweep" / "runs").rglob("*")
             if p.is_file() and p.name != ".lock"} == sweep_before
-    fact = run._policies_fact()
+    fact = run.policies_fact()
     assert "2 seed(s) per method" in fact and "across seeds" in fact
     run.check_policies()  # their digests, recorded for every later stage
     assert set(run.state["policies"]) == set(METHODS)

@@ -257,8 +257,12 @@ class RenderConfig:
     shadows: bool = False
     #: x264 constant rate factor (lower is better quality, larger files).
     crf: int = 20
+    #: Multisample anti-aliasing: samples per pixel of the off-screen buffer (MuJoCo's
+    #: `offsamples`). 0 draws hard edges at a fifth of the time per frame on the CPU
+    #: (Mesa llvmpipe: 3.4 ms instead of 17 ms at 160x120), for drafts and tests.
+    antialias: int = 4
     #: The participant's view: what only the video shows, never the physics or the
-    #: scenarios (training.clips.view_env). The camera stands where the scene's does on the
+    #: scenarios (training.participant_view.view_env). The camera stands where the scene's does on the
     #: floor and looks at the same point, so left and right (the categories) are unchanged,
     #: but 15 cm lower than the scene's 1.25 m: from there the forearm hides the tool over
     #: the far goals less often (not never). The tool is drawn 1.6x as thick as it is (its
@@ -282,7 +286,7 @@ class RenderConfig:
     #: The part of the camera's frame that fills the video: (left, top, right, bottom) as
     #: fractions of the whole frame, of the video's aspect ratio. Rendered (the camera zooms
     #: and shifts its principal point), so the balls get bigger in pixels, not blurrier;
-    #: `training.clips.workspace_crop` finds the box around the goals and the tool's reach.
+    #: `training.participant_view.workspace_crop` finds the box around the goals and the tool's reach.
     #: None: the whole frame.
     crop: tuple[float, float, float, float] | None = None
 
@@ -292,6 +296,8 @@ class RenderConfig:
                              f"({self.tool_radius}) must be positive")
         if self.light_dir[2] >= 0:
             raise ValueError(f"light_dir {self.light_dir} must point down (negative z)")
+        if not 0 <= self.antialias <= 16:
+            raise ValueError(f"antialias ({self.antialias}) must be 0..16 samples per pixel")
         if not 0 <= self.hidden_tool_opacity <= 1:
             raise ValueError(f"hidden_tool_opacity ({self.hidden_tool_opacity}) must be "
                              "in [0, 1]")
@@ -306,11 +312,20 @@ class RenderConfig:
 
     def identity(self) -> dict:
         """The settings that make a clip what it is (its id hashes them). A crop left unset
-        is left out, so clips rendered before the option existed keep their ids."""
+        and the default anti-aliasing are left out, so clips rendered before those options
+        existed keep their ids."""
         settings = dataclasses.asdict(self)
         if settings["crop"] is None:
             del settings["crop"]
+        if settings["antialias"] == type(self).antialias:
+            del settings["antialias"]
         return settings
+
+
+#: `--draft` (`legible demo`, `legible reproduce`): clips at half the default size and frame
+#: rate, without anti-aliasing, rendered in about a tenth of the time; to try the flow (and
+#: for the tests), not for a study.
+DRAFT_RENDER = RenderConfig(width=320, height=240, fps=15, antialias=0)
 
 
 @dataclass(frozen=True)

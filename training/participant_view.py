@@ -36,6 +36,7 @@ def participant_model(env: EnvConfig, render: RenderConfig):
     spec = build_spec(view_env(env, render))
     spec.light("key").dir = list(render.light_dir)
     spec.material("goal_mat").emission = render.goal_emission
+    spec.visual.quality.offsamples = render.antialias
     model = spec.compile()
     if render.crop is None:
         return model

@@ -103,6 +103,19 @@ def methods_option(help_text: str, trained_only: bool = False):
                         show_default=True, callback=method_list(trained_only), help=help_text)
 
 
+def draft_option(what: str):
+    """--draft: the clips at training.config.DRAFT_RENDER instead of the default settings
+    (the option's value is the RenderConfig, or None without it)."""
+    def settings(ctx, param, value: bool):
+        from training.config import DRAFT_RENDER
+
+        return DRAFT_RENDER if value else None
+
+    return click.option("--draft", is_flag=True, callback=settings,
+                        help=f"Render {what} small and fast (320x240, 15 fps, no "
+                             "anti-aliasing): to try the flow, not for a study.")
+
+
 def observer_list(ctx, param, value: str) -> tuple[str, ...]:
     """--observer a,b: the observers named, each known, or `calibrated:FILE` (an observer
     file of `legible calibrate`, read and checked here so a bad one fails at once)."""

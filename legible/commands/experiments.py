@@ -11,6 +11,7 @@ import click
 from legible.commands.analysis import BOTS, POWER, bot_config, bot_options
 from legible.commands.common import (
     choose_gl_backend,
+    draft_option,
     int_list,
     interrupted,
     main,
@@ -52,9 +53,10 @@ from legible.commands.common import (
               help="Resampled studies per participant count in the power section.")
 @click.option("--workers", type=int, help="Processes for evaluation and rendering "
                                           "[default: every CPU].")
+@draft_option("the study's clips")
 @click.option("--quiet", is_flag=True, help="No progress bars.")
 def reproduce(out, methods, train, seeds, per_category, participants, observers, episodes, db_url, seed,
-              delay, power_simulations, workers, quiet, **noise) -> None:
+              delay, power_simulations, workers, draft, quiet, **noise) -> None:
     """The paper's Section V end to end: evaluate, render, run a bot study on the real
     server, analyse, and report our figures beside the paper's (OUT/report.html).
 
@@ -73,7 +75,7 @@ def reproduce(out, methods, train, seeds, per_category, participants, observers,
             Path(out), train, methods, per_category=per_category, seeds=seeds,
             participants=participants, observers=observers, episodes=episodes, db_url=db_url,
             seed=seed, bots=bots, power_simulations=power_simulations, progress=not quiet,
-            **({"workers": workers} if workers else {}))
+            **({"workers": workers} if workers else {}), **({"render": draft} if draft else {}))
         files = Reproduction(config).run_all()
     except (ReproduceError, ValueError) as exc:
         raise click.ClickException(str(exc)) from exc

@@ -281,10 +281,14 @@ def _sources(controllers: tuple[str, ...], runs: tuple[str, ...]):
     return sources
 
 
-def _render_config(width: int, height: int, fps: int, crop: str,
-                   shadows: bool = False) -> RenderConfig:
+def _render_config(width: int, height: int, fps: int, crop: str, shadows: bool = False,
+                   antialias: int = RenderConfig.antialias) -> RenderConfig:
     """--crop as RenderConfig.crop: none, the workspace box, or four fractions."""
-    plain = RenderConfig(width=width, height=height, fps=fps, shadows=shadows)
+    try:
+        plain = RenderConfig(width=width, height=height, fps=fps, shadows=shadows,
+                             antialias=antialias)
+    except ValueError as exc:
+        raise click.BadParameter(str(exc)) from exc
     if crop == "none":
         return plain
     if crop == "workspace":
@@ -330,12 +334,16 @@ def _render_config(width: int, height: int, fps: int, crop: str,
               help="The key light's shadows: the arm's shadow on the table shows the tool's "
                    "height and which ball it is over; on the CPU each frame takes longer "
                    "(docs/clips.md, \"Clips\").")
+@click.option("--antialias", default=RenderConfig.antialias, show_default=True,
+              type=click.IntRange(0, 16),
+              help="Anti-aliasing samples per pixel; 0 renders hard edges about 3-5x faster "
+                   "on the CPU (drafts).")
 @click.option("--workers", default=max(1, (os.cpu_count() or 1)), show_default=True,
               help="Rendering processes.")
 @click.option("--out", default="clips", show_default=True, type=click.Path(file_okay=False))
 @DB_OPTION
 def render(runs, controllers, method_names, set_name, per_category, seed, width, height, fps,
-           crop, shadows, workers, out, db_url) -> None:
+           crop, shadows, antialias, workers, out, db_url) -> None:
     """Render a clip set: H.264 clips of the seeded test set and their manifest.
 
     Takes the first --per-category scenarios of each category on which each method
@@ -358,7 +366,7 @@ def render(runs, controllers, method_names, set_name, per_category, seed, width,
         raise click.UsageError("give --methods, --run NAME=RUN or --controller scripted")
     if len({s.method for s in sources}) != len(sources):
         raise click.UsageError("each method once: a name in --methods and in --run/--controller")
-    settings = _render_config(width, height, fps, crop, shadows)
+    settings = _render_config(width, height, fps, crop, shadows, antialias)
     if seed is None:
         seed = clip_set_seed(os.path.join(out, set_name))
     keep = clips_in_use(db_url, set_name)

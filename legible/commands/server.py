@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import os
 import sys
+from typing import TYPE_CHECKING
 
 import click
 
@@ -13,9 +14,13 @@ from legible.commands.common import (
     DEFAULT_DATABASE_URL,
     choose_gl_backend,
     database_session,
+    draft_option,
     main,
     methods_option,
 )
+
+if TYPE_CHECKING:
+    from training.config import RenderConfig
 
 
 @main.group()
@@ -126,9 +131,11 @@ def check_clip_files(settings) -> None:
 @click.option("--data", "data_dir", default="demo-data", show_default=True,
               type=click.Path(file_okay=False), help="Where the demo keeps clips and its database.")
 @click.option("--no-serve", is_flag=True, help="Set everything up, print the addresses, exit.")
+@draft_option("the demo's clips")
 @methods_option("The study's methods, comma-separated (FastApp is the reference; e.g. add "
                 "dragan, the planner).")
-def demo(host: str, port: int, data_dir: str, no_serve: bool, methods: tuple[str, ...]) -> None:
+def demo(host: str, port: int, data_dir: str, no_serve: bool, draft: RenderConfig | None,
+         methods: tuple[str, ...]) -> None:
     """The demo study on SQLite: renders a small clip set from the bundled policies (once),
     creates the study and an admin account, and serves it (Ctrl-C stops it)."""
     from app.serving import PortTaken, check_port
@@ -143,6 +150,7 @@ def demo(host: str, port: int, data_dir: str, no_serve: bool, methods: tuple[str
 
     try:
         url, (user, password) = prepare_demo(data_dir, progress=True, methods=methods,
+                                             render=draft,
                                              warn=lambda t: click.echo(f"note: {t}", err=True))
     except DemoError as exc:
         raise click.ClickException(str(exc)) from exc
