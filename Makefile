@@ -21,8 +21,10 @@ $(STAMP): pyproject.toml
 install: $(STAMP)
 	@git rev-parse --git-dir >/dev/null 2>&1 && git config core.hooksPath .githooks || true
 
+# `make demo PORT=8080` serves it on another port.
+PORT ?= 8000
 demo: install
-	$(BIN)/legible demo
+	$(BIN)/legible demo --port $(PORT)
 
 # Debian's chromium for the browser tests (they skip, saying so, where it cannot be installed;
 # with CI set, a missing chromium fails the run instead).

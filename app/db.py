@@ -122,6 +122,15 @@ def upgrade(url: str, revision: str = "head") -> None:
     command.upgrade(alembic_config(url), revision)
 
 
+def schema_revision(url: str) -> tuple[str | None, list[str]]:
+    """The database's migration revision (None before the first) and its tables."""
+    from alembic.runtime.migration import MigrationContext
+
+    with get_engine(url).connect() as conn:
+        return MigrationContext.configure(conn).get_current_revision(), \
+            inspect(conn).get_table_names()
+
+
 class NotMigrated(RuntimeError):
     pass
 
@@ -133,7 +142,6 @@ class NoDatabase(NotMigrated):
 def check_migrated(url: str) -> None:
     """Refuse a database whose schema is not at the latest migration, and a SQLite file
     that does not exist (without creating it: opening it would)."""
-    from alembic.runtime.migration import MigrationContext
     from alembic.script import ScriptDirectory
 
     path = sqlite_file(url)
@@ -142,9 +150,7 @@ def check_migrated(url: str) -> None:
                          "LEGIBLE_DATABASE_URL), or create one with `legible db upgrade`")
 
     head = ScriptDirectory.from_config(alembic_config(url)).get_current_head()
-    with get_engine(url).connect() as conn:
-        current = MigrationContext.configure(conn).get_current_revision()
-        tables = inspect(conn).get_table_names()
+    current, tables = schema_revision(url)
     if current != head:
         state = "is empty" if not tables else f"is at revision {current}"
         raise NotMigrated(f"the database {state}, not at the latest schema ({head}): "

@@ -127,3 +127,43 @@ def test_serve_and_demo_refuse_a_taken_port_before_any_work(tmp_path, monkeypatc
     missing = CliRunner().invoke(main, ["serve", "--db", f"sqlite:///{tmp_path / 'none.db'}"])
     assert missing.exit_code == 1 and f"no database at {tmp_path / 'none.db'}" in missing.output
 
+
+def test_db_upgrade_names_its_revision_and_study_list_shows_every_study(tmp_path, clips_root):
+    """`legible db upgrade` says which revision it reached and from where; `legible study
+    list` names each study with its status, its participants (completed of enrolled, the
+    pilots apart) and its clip sets."""
+    from alembic.script import ScriptDirectory
+    from server_fixtures import TEST_SECRET, client, complete_session, start, study_config
+    from sqlalchemy import select
+
+    from app.config import Settings
+    from app.db import alembic_config, session_factory
+    from app.models import Participant
+    from app.services.studies import create_study
+
+    url = f"sqlite:///{tmp_path / 'study.db'}"
+    head = ScriptDirectory.from_config(alembic_config(url)).get_current_head()
+    made = CliRunner().invoke(main, ["db", "upgrade", "--url", url])
+    assert made.exit_code == 0 and f"revision {head} (from an empty database)" in made.output
+    again = CliRunner().invoke(main, ["db", "upgrade", "--url", url])
+    assert f"revision {head} (already at it)" in again.output
+    empty = CliRunner().invoke(main, ["study", "list", "--db", url])
+    assert empty.exit_code == 0 and "no studies yet" in empty.output
+    with session_factory(url)() as session:
+        create_study(session, study_config(), clips_root)
+        create_study(session, study_config(name="t2", title="Other"), clips_root)
+        session.commit()
+    settings = Settings(database_url=url, clips_dir=clips_root, data_dir=tmp_path,
+                        secret_key=TEST_SECRET)
+    complete_session(client(settings), "DONE1")
+    start(client(settings), "HALFWAY")
+    start(client(settings), "PREVIEW")
+    with session_factory(url)() as session:  # as the dashboard's preview marks its session
+        session.scalar(select(Participant).where(Participant.external_id == "preview")).pilot = True
+        session.commit()
+    listed = CliRunner().invoke(main, ["study", "list", "--db", url])
+    assert listed.exit_code == 0, listed.output
+    lines = listed.output.splitlines()
+    assert lines[0].split() == ["study", "status", "participants", "clip", "sets"]
+    assert lines[1].split() == ["t1", "open", "1/2", "completed", "(+1", "pilot)", "main"]
+    assert lines[2].split() == ["t2", "open", "0/0", "completed", "main"]

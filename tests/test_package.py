@@ -10,6 +10,7 @@ checkout stays out of reach)."""
 from __future__ import annotations
 
 import os
+import re
 import site
 import subprocess
 import sys
@@ -26,10 +27,16 @@ ROOT = Path(__file__).resolve().parent.parent
 
 @pytest.fixture(scope="module")
 def installed(tmp_path_factory) -> Path:
-    """bin/ of a fresh venv with the wheel built from this checkout installed in it."""
+    """bin/ of a fresh venv with the wheel built from this checkout installed in it. The
+    build warns of nothing: every folder that ships (a method's bundled run, a language's
+    catalog) is in pyproject.toml's packages."""
     work = tmp_path_factory.mktemp("wheel")
-    subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation",
-                    "-q", "-w", str(work / "dist"), str(ROOT)], check=True, timeout=300)
+    built = subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps",
+                            "--no-build-isolation", "-v", "-w", str(work / "dist"), str(ROOT)],
+                           capture_output=True, text=True, timeout=300)
+    assert built.returncode == 0, built.stderr[-3000:]
+    absent = re.findall(r"Package '([\w.]+)' is absent", built.stdout + built.stderr)
+    assert not absent, f"add to [tool.setuptools] packages: {sorted(set(absent))}"
     wheel = next((work / "dist").glob("legible-*.whl"))
     env_dir = work / "venv"
     venv.create(env_dir, with_pip=True)

@@ -34,19 +34,24 @@ def db() -> None:
 def db_upgrade(url: str) -> None:
     """Apply all migrations to the database (a SQLite file that is not there is created,
     saying so)."""
-    from app.db import sqlite_file, upgrade
+    from app.db import schema_revision, sqlite_file, upgrade
 
     path = sqlite_file(url)
-    if path is not None and not path.exists():
+    before = None
+    if path is not None and not path.exists():  # not opened before: upgrade makes it private
         click.echo(f"no database at {path.resolve()}: creating it (give --url or "
                    "LEGIBLE_DATABASE_URL for another)")
+    else:
+        before, _ = schema_revision(url)
     upgrade(url)
-    click.echo(f"database at the latest schema: {url}")
+    after, _ = schema_revision(url)
+    moved = "already at it" if before == after else f"from {before or 'an empty database'}"
+    click.echo(f"database at the latest schema, revision {after} ({moved}): {url}")
 
 
 @main.group(name="study")
 def study_group() -> None:
-    """Create and list studies."""
+    """Create and list studies (their definitions: docs/study.md)."""
 
 
 @study_group.command("create")
@@ -73,6 +78,45 @@ def study_create(toml_file: str) -> None:
     except (StudyError, NotMigrated) as exc:
         raise click.ClickException(str(exc)) from exc
     click.echo(f"study {config.name!r} created with {n} clips: /s/{config.name}")
+
+
+@study_group.command("list")
+@DB_OPTION
+def study_list(db_url: str | None) -> None:
+    """Every study of the database: its name, status, participants (completed of those
+    who consented; pilot sessions apart) and clip sets."""
+    from collections import Counter
+
+    from sqlalchemy import func, select
+
+    from app.models import Participant, Study
+    from app.statuses import ParticipantStatus
+
+    with database_session(db_url) as session:
+        studies = session.scalars(select(Study).order_by(Study.id)).all()
+        enrolled: Counter[int] = Counter()
+        completed: Counter[int] = Counter()
+        pilots: Counter[int] = Counter()
+        for sid, status, pilot, n in session.execute(
+                select(Participant.study_id, Participant.status, Participant.pilot,
+                       func.count()).group_by(Participant.study_id, Participant.status,
+                                              Participant.pilot)):
+            if pilot:
+                pilots[sid] += n
+                continue
+            enrolled[sid] += n
+            completed[sid] += n if status == ParticipantStatus.COMPLETED else 0
+        rows = [("study", "status", "participants", "clip sets")] + [
+            (study.name, study.status,
+             f"{completed[study.id]}/{enrolled[study.id]} completed"
+             + (f" (+{pilots[study.id]} pilot)" if pilots[study.id] else ""),
+             ", ".join(study.definition.clip_sets)) for study in studies]
+    if len(rows) == 1:
+        click.echo("no studies yet (create one: legible study create FILE.toml)")
+        return
+    widths = [max(len(row[i]) for row in rows) for i in range(3)]
+    for row in rows:
+        click.echo("  ".join(f"{cell:<{w}}" for cell, w in zip(row, widths)) + f"  {row[3]}")
 
 
 @main.command()
