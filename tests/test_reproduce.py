@@ -275,6 +275,10 @@ def test_legible_power_reads_responses_and_writes_its_table(tmp_path):
     assert traj.participants == 12 and traj.per_participant_a == 5
     assert traj.d == pytest.approx(-1.0, abs=0.35) and traj.needed_normal <= 6
     assert "trajectory_ratio  FastApp–EffDist" in r.output
+    # every time ratio is 0.5: no spread, so no effect size; said so, never "nan"
+    time_row = next(line for line in r.output.splitlines() if line.startswith("time_ratio"))
+    assert time_row.split()[2:4] == ["–", "0.50"] and "nan" not in r.output
+    assert "d –: undefined (the measure does not vary in the data" in r.output
     bad = CliRunner().invoke(main, ["power", "--simulations", "10"])
     assert bad.exit_code == 2 and "give exactly one of" in bad.output
 

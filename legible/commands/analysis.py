@@ -220,7 +220,7 @@ def power(alpha, target, simulations, clips_per_method, seed, out, likert_unit, 
     Takes its responses as `legible analyze` does: machine observers, a pilot's export,
     or the study's own database so far.
     """
-    from study.analysis.power import power_table, shown
+    from study.analysis.power import figure, power_table, shown
     from study.analysis.tables import display_name, method_order, observations
     from study.config import PowerConfig
 
@@ -241,9 +241,12 @@ def power(alpha, target, simulations, clips_per_method, seed, out, likert_unit, 
                f"{'normal':>9}{'simulated':>11}")
     for t in result.itertuples():
         pair = f"{display_name(t.method_a)}–{display_name(t.method_b)}"
-        click.echo(f"{t.measure:<18}{pair:<22}{t.d:>7.2f}{t.p_superiority:>8.2f}"
-                   f"{t.power_now:>11.2f}{shown(t.needed_normal):>9}"
+        click.echo(f"{t.measure:<18}{pair:<22}{figure(t.d):>7}{figure(t.p_superiority):>8}"
+                   f"{figure(t.power_now):>11}{shown(t.needed_normal):>9}"
                    f"{shown(t.needed_simulated):>11}")
+    if result["d"].isna().any():
+        click.echo("d –: undefined (the measure does not vary in the data: no standardised "
+                   "effect)")
 
 
 @main.command()

@@ -163,6 +163,12 @@ def shown(n: float) -> str:
     return f"> {MAX_PARTICIPANTS}" if math.isinf(n) or n > MAX_PARTICIPANTS else str(int(n))
 
 
+def figure(x: float, places: int = 2) -> str:
+    """An effect size or a power as a report prints it: "–" where it is undefined (a
+    measure with no spread in the data has no standardised effect)."""
+    return "–" if math.isnan(x) else f"{x:.{places}f}"
+
+
 def more_needed(table: pd.DataFrame, participants: int) -> pd.DataFrame:
     """The dashboard's line per measure and pair: participants still to recruit, at the
     effect and the responses per participant seen so far (normal approximation)."""
