@@ -434,6 +434,23 @@ def test_the_clip_page_has_a_heading_and_the_dashboard_says_yes_or_no(settings, 
     c = client(settings)
     page = start(c, "HEAD1")
     assert re.search(r"<h1[^>]*>Practice video</h1>", page.text)
+    # a study clip's heading names its block and its place in the block
+    clip = past_practice(c, page)
+    headings = []
+    while len(headings) < 4:
+        if 'id="view-data"' in clip.text:
+            headings.append(re.search(r"<h1[^>]*>([^<]*)</h1>", clip.text).group(1))
+            view = view_of(clip.text)
+            draw(c, view, 0)
+            assert c.post(f"/api/views/{view['key']}/complete").status_code == 200
+            clip = c.get(view["next"])
+        else:  # the block's questionnaire
+            key = re.search(r'name="key" value="([^"]+)"', clip.text).group(1)
+            clip = c.post("/s/t1/likert", data={"key": key, **{f"q{i}": "3" for i in range(1, 7)}})
+    assert [h.split(" · ", 1)[1] for h in headings] == [
+        "block 1 of 2 · clip 1 of 3", "block 1 of 2 · clip 2 of 3",
+        "block 1 of 2 · clip 3 of 3", "block 2 of 2 · clip 1 of 3"]
+    assert headings[0].split(" · ")[0] in ("Robot A", "Robot B")
     with session_factory(settings.database_url)() as s:
         create_user(s, "alice", "correct horse battery")
         s.commit()

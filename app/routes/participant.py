@@ -323,7 +323,8 @@ def _show(request: Request, study: Study, config: StudyConfig, participant: Part
     assert clip is not None, "a view's item always has its clip"
     practice = not kind.measured
     return render(request, "clip.html", study=study, item=item, practice=practice,
-                  number=now.clip_number, total=now.clip_total,
+                  number=now.block_number, total=now.block_total, block=now.block,
+                  blocks=now.blocks,
                   page_data={"number": now.clip_number, "total": now.clip_total,
                              "practice": practice},
                   label=config.labels.get(item.method or "", ""),

@@ -110,8 +110,14 @@ def stroke_span(points: list[list[float]]) -> float:
 @dataclass(frozen=True)
 class Step:
     item: SessionItem | None  # None: the session is over (finished, or ended: `ended`)
-    clip_number: int  # 1-based among non-practice clips (0 for practice / likert)
+    clip_number: int  # 1-based among the measured clips (0 for practice / likert)
     clip_total: int
+    #: Its block (1-based, 0 for the practice), the session's blocks, and the clip's place
+    #: among its block's clips (the page says "block 1 of 3 · clip 2 of 5").
+    block: int = 0
+    blocks: int = 0
+    block_number: int = 0
+    block_total: int = 0
     #: The item is a study clip whose showing was cut off (the page is asked for again):
     #: the participant is offered to watch it again from the start (`replay_view`).
     cut_off: bool = False
@@ -143,8 +149,12 @@ def _step(participant: Participant, cut_off: bool = False) -> Step:
         return Step(None, 0, 0)
     clips = [i for i in items if step_kind(i.kind).measured]
     item = items[participant.position]
-    number = clips.index(item) + 1 if step_kind(item.kind).measured else 0
-    return Step(item, number, len(clips), cut_off=cut_off)
+    if not step_kind(item.kind).measured:
+        return Step(item, 0, len(clips), cut_off=cut_off)
+    in_block = [i for i in clips if i.block == item.block]
+    return Step(item, clips.index(item) + 1, len(clips), cut_off=cut_off, block=item.block,
+                blocks=len({i.block for i in clips}), block_number=in_block.index(item) + 1,
+                block_total=len(in_block))
 
 
 def current_step(session: Session, participant: Participant) -> Step:
