@@ -118,6 +118,12 @@ def begin(page, base: str, pid: str, study: str = "t1", audit=None, tr=same) -> 
     page.select_option("select[name=age_band]", "25-34")
     page.select_option("select[name=gender]", "prefer not to say")
     page.check("input[name=familiarity][value='4']")
+    # every choice is a box of at least 44 x 44 px, as the Likert options are
+    for choice in ("familiarity", "prior_studies"):
+        for box in page.locator(f"input[name={choice}]").evaluate_all(
+                "inputs => inputs.map(i => i.closest('label').getBoundingClientRect())"
+                ".map(r => [r.width, r.height])"):
+            assert min(box) >= 44, (choice, box)
     page.check("input[name=prior_studies][value='no']")
     page.click(f"text={tr('Continue')}")
     page.locator(f"text={tr('Start the practice')}").wait_for()
