@@ -50,16 +50,20 @@ DEFAULT_WITHDRAWAL = N_(
     "afterwards, write to the researcher with the personal code the last page gives you."
 )
 
-#: What a session takes besides watching (the estimate of `estimated_minutes`): consent,
-#: demographics and instructions; per clip, drawing and pressing Next; per questionnaire.
-SETUP_S, PER_CLIP_S, PER_LIKERT_S = 180.0, 6.0, 60.0
+#: What a session takes besides watching (the estimate of `estimated_minutes`, announced
+#: until the study has sessions of its own to measure): consent, demographics and
+#: instructions; per clip, drawing and pressing Next; per questionnaire of six items.
+SETUP_S, PER_CLIP_S, PER_LIKERT_S = 90.0, 4.0, 30.0
+#: Completed sessions a study needs before its welcome page announces their median
+#: duration instead of the estimate.
+MEASURED_SESSIONS = 5
 
 
 def estimated_minutes(clips: int, blocks: int, mean_clip_s: float) -> int:
-    """Minutes a session takes, rounded up to 5: `clips` videos of `mean_clip_s` seconds
+    """Minutes a session takes, rounded up: `clips` videos of `mean_clip_s` seconds
     (practice included), `blocks` questionnaires and the pages around them."""
     seconds = SETUP_S + clips * (mean_clip_s + PER_CLIP_S) + blocks * PER_LIKERT_S
-    return int(-(-seconds // 300) * 5)
+    return int(-(-seconds // 60))
 
 
 class AttentionCheck(BaseModel):
@@ -94,8 +98,9 @@ class StudyConfig(BaseModel):
     clips_per_category: int = Field(5, ge=1, le=30)
     categories: list[str] = list(CATEGORIES)
     consent_text: str = DEFAULT_CONSENT
-    #: The time the welcome page announces; None: estimated from the clips' running time
-    #: (`estimated_minutes`).
+    #: The time the welcome page announces; None: the median of the study's completed
+    #: sessions once it has MEASURED_SESSIONS of them (by people), before that estimated
+    #: from the clips' running time (`estimated_minutes`).
     duration_minutes: float | None = Field(None, gt=0, le=600)
     #: Who participants can write to (shown on the welcome and end pages when given).
     contact: str | None = Field(None, max_length=300)

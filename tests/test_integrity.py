@@ -21,6 +21,7 @@ from server_fixtures import (
     await_server,
     circle,
     client,
+    complete_session,
     draw,
     free_port,
     login,
@@ -472,9 +473,9 @@ def test_tokens_of_views_after_completion_do_not_take_strokes(settings, study_id
 def test_the_welcome_page_takes_its_texts_and_duration_from_the_study(settings):
     from study.protocol import estimated_minutes
 
-    # 3 min of pages + 46 clips of 6 s + 6 s each + 3 questionnaires: 15.2 min -> 20
-    assert estimated_minutes(46, 3, 6.0) == 20
-    assert estimated_minutes(1, 1, 5.0) == 5
+    # 90 s of pages + 46 clips of 6 s + 4 s each + 3 questionnaires of 30 s: 10.7 min -> 11
+    assert estimated_minutes(46, 3, 6.0) == 11
+    assert estimated_minutes(1, 1, 5.0) == 3
     with session_factory(settings.database_url)() as s:
         create_study(s, study_config(name="t1"), settings.clips_dir)
         create_study(s, study_config(name="t4", duration_minutes=25, contact="ada@example.org",
@@ -489,3 +490,17 @@ def test_the_welcome_page_takes_its_texts_and_duration_from_the_study(settings):
     page = c.get("/s/t4").text
     assert "about 25 minutes" in page and "ada@example.org" in page
     assert "Stop whenever you like." in page
+    # once five people have completed it, the median of their sessions is announced; bots
+    # and pilots do not count (the sessions are a bot's, stored then as a person's, a pilot's
+    # or left a bot's, each of a set duration)
+    sessions = [("person", 200), ("person", 250), ("pilot", 3000), ("person", 250),
+                ("bot", 3000), ("person", 610), ("person", 900)]
+    for k, (who, seconds) in enumerate(sessions):
+        assert f"It takes about {expected} minutes" in c.get("/s/t1").text
+        complete_session(client(settings), f"SESSION{k}")
+        with session_factory(settings.database_url)() as s:
+            done = s.scalar(select(Participant).where(Participant.external_id == f"session{k}"))
+            done.simulated, done.pilot = who == "bot", who == "pilot"
+            done.created_at = done.completed_at - dt.timedelta(seconds=seconds)
+            s.commit()
+    assert "It takes about 5 minutes" in c.get("/s/t1").text  # the people's median: 250 s

@@ -33,6 +33,7 @@ from app.services.participants import (
     client_key,
     credentials_for,
     enrolment_allowed,
+    measured_minutes,
     new_credentials,
     record_enrolment,
     simulation_token,
@@ -44,6 +45,7 @@ from study.protocol import StudyConfig, estimated_minutes
 from study.steps import step_kind
 
 router = APIRouter(prefix="/s/{study_name}", tags=["participant"])
+
 
 #: The answers as stored (English); the form shows them in the study's language.
 AGE_BANDS = ("18-24", "25-34", "35-44", "45-54", "55-64", "65+", N_("prefer not to say"))
@@ -104,6 +106,8 @@ def welcome(request: Request, session: SessionDep, study: StudyDep,
     if study.status != StudyStatus.OPEN:
         return render(request, "closed.html", 503, study=study)
     minutes = config.duration_minutes
+    if minutes is None:
+        minutes = measured_minutes(session, study)
     if minutes is None:
         mean_clip_s = session.scalar(select(func.avg(StudyClip.video_s)).where(
             StudyClip.study_id == study.id, StudyClip.practice.is_(False))) or 0.0

@@ -19,8 +19,9 @@ from dataclasses import dataclass
 from sqlalchemy import delete, func, select
 from sqlalchemy.orm import Session
 
-from app.models import EnrolmentAttempt, now
+from app.models import EnrolmentAttempt, Participant, Study, aware, now
 from app.services.accounts import hash_token
+from study.protocol import MEASURED_SESSIONS
 
 
 @dataclass(frozen=True)
@@ -95,3 +96,19 @@ def enrolment_allowed(session: Session, key: str, limit: int, window: dt.timedel
 
 def record_enrolment(session: Session, key: str) -> None:
     session.add(EnrolmentAttempt(client=key))
+
+
+def measured_minutes(session: Session, study: Study) -> int | None:
+    """The median time from consent to the end page of the study's completed sessions by
+    people (not bots, not pilots), in whole minutes rounded up; None before
+    MEASURED_SESSIONS of them."""
+    import statistics
+
+    rows = session.execute(select(Participant.created_at, Participant.completed_at).where(
+        Participant.study_id == study.id, Participant.completed_at.is_not(None),
+        Participant.simulated.is_(False), Participant.pilot.is_(False))).all()
+    if len(rows) < MEASURED_SESSIONS:
+        return None
+    median = statistics.median((aware(done) - aware(began)).total_seconds()
+                               for began, done in rows if done is not None)
+    return max(1, int(-(-median // 60)))
