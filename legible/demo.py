@@ -38,6 +38,8 @@ DEMO = {
     "name": "demo", "title": "Legible robot motion (demo)", "clip_sets": ["demo"],
     "practice_set": "practice", "practice_clips": 1,
     "clips_per_category": DEMO_CLIPS_PER_CATEGORY, "completion_code": "DEMO-1234", "target_participants": 5,
+    # the pages tell participants to write to the researcher: a study names who that is
+    "contact": "the person running this demo (a real study names its researcher here)",
 }
 
 

@@ -189,6 +189,9 @@ def run_participant(page, base: str, pid: str, draw, tap_to_start: bool, shot: P
         else:
             page.locator("#code").wait_for(state="visible")
             assert page.locator("#code").inner_text() == "DONE-42"
+            for code in ("#code", "#personal"):  # each code on one line, even on a phone
+                rects = page.locator(code).evaluate("e => e.getClientRects().length")
+                assert rects == 1, (code, rects)
             audit(page, "end")
             return drawn
 

@@ -61,7 +61,9 @@ def test_demo_prepares_the_study_and_prints_the_admin_login(demo_run):
     c = TestClient(create_app(settings))
     r = login(c, user, password)
     assert r.status_code == 200 and "Legible robot motion (demo)" in r.text
-    assert c.get("/s/demo").status_code == 200
+    welcome = c.get("/s/demo")
+    assert welcome.status_code == 200
+    assert "Questions: the person running this demo" in welcome.text  # the demo names one
     # three scenes per category for each method: no participant sees a scene twice
     from contracts.manifest import Manifest
     from study.protocol import StudyConfig
@@ -167,3 +169,33 @@ def test_db_upgrade_names_its_revision_and_study_list_shows_every_study(tmp_path
     assert lines[0].split() == ["study", "status", "participants", "clip", "sets"]
     assert lines[1].split() == ["t1", "open", "1/2", "completed", "(+1", "pilot)", "main"]
     assert lines[2].split() == ["t2", "open", "0/0", "completed", "main"]
+
+
+def test_study_create_needs_a_contact_unless_it_is_a_pilot(tmp_path, clips_root, monkeypatch,
+                                                          request):
+    """The pages tell participants to write to the researcher: `legible study create`
+    refuses a definition without a `contact`, saying what to add, and creates nothing;
+    --pilot allows it; with a contact it is created."""
+    from app.config import get_settings
+
+    url = f"sqlite:///{tmp_path / 'study.db'}"
+    for name, value in (("LEGIBLE_DATABASE_URL", url), ("LEGIBLE_CLIPS_DIR", str(clips_root)),
+                        ("LEGIBLE_DATA_DIR", str(tmp_path))):
+        monkeypatch.setenv(name, value)
+    get_settings.cache_clear()
+    request.addfinalizer(get_settings.cache_clear)
+    assert CliRunner().invoke(main, ["db", "upgrade", "--url", url]).exit_code == 0
+    definition = ('name = "{name}"\ntitle = "T"\nclip_sets = ["main"]\npractice_set = "practice"\n'
+                  'practice_clips = 1\nclips_per_category = 1\nmethods = ["fastapp", "effdist"]\n')
+    bare = tmp_path / "bare.toml"
+    bare.write_text(definition.format(name="bare"))
+    refused = CliRunner().invoke(main, ["study", "create", str(bare)])
+    assert refused.exit_code == 1 and "names no contact" in refused.output, refused.output
+    assert 'contact = "Name, address"' in refused.output and "--pilot" in refused.output
+    assert "no studies yet" in CliRunner().invoke(main, ["study", "list"]).output
+    trial = CliRunner().invoke(main, ["study", "create", str(bare), "--pilot"])
+    assert trial.exit_code == 0 and "study 'bare' created" in trial.output, trial.output
+    named = tmp_path / "named.toml"
+    named.write_text(definition.format(name="named") + 'contact = "Ada, ada@example.org"\n')
+    made = CliRunner().invoke(main, ["study", "create", str(named)])
+    assert made.exit_code == 0 and "study 'named' created" in made.output, made.output

@@ -56,8 +56,13 @@ def study_group() -> None:
 
 @study_group.command("create")
 @click.argument("toml_file", type=click.Path(exists=True, dir_okay=False))
-def study_create(toml_file: str) -> None:
-    """Create a study from its TOML definition (docs/study.md, "Running a study")."""
+@click.option("--pilot", is_flag=True,
+              help="A trial run: allowed without a contact (the pages tell participants to "
+                   "write to the researcher).")
+def study_create(toml_file: str, pilot: bool) -> None:
+    """Create a study from its TOML definition (docs/study.md, "Running a study"). A study
+    needs a `contact` (its welcome and end pages tell participants to write to the
+    researcher) unless it is created as a --pilot."""
     from pydantic import ValidationError
 
     from app.config import get_settings
@@ -68,6 +73,11 @@ def study_create(toml_file: str) -> None:
     settings = get_settings()
     try:
         config = StudyConfig.from_toml(toml_file)
+        if config.contact is None and not pilot:
+            raise StudyError(
+                f"{toml_file}: the study names no contact, and its pages tell participants to "
+                'write to the researcher: add contact = "Name, address" (or, for a trial run, '
+                "create it with --pilot)")
         check_migrated(settings.database_url)
         with session_factory(settings.database_url)() as session:
             study = create_study(session, config, settings.clips_dir)
