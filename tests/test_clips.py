@@ -183,6 +183,14 @@ def test_a_crop_keeps_the_video_shape():
     assert "crop" not in RenderConfig().identity()
 
 
+def test_anti_aliasing_is_in_a_clips_identity_only_when_it_is_not_the_default():
+    """Clips rendered before the option existed keep their ids; a draft's differ."""
+    assert "antialias" not in RenderConfig().identity()
+    assert RenderConfig(antialias=0).identity()["antialias"] == 0
+    with pytest.raises(ValueError, match="antialias"):
+        RenderConfig(antialias=17)
+
+
 def test_manifest_pixels_are_the_camera_projection(clip_set):
     """ee_px and goals_px follow from ee_world / goals_world and the set's camera alone."""
     _, manifest = clip_set
