@@ -357,42 +357,48 @@ def test_missing_opengl_is_a_clear_error(monkeypatch):
         video.select_gl_backend()
 
 
-def test_ctrl_c_stops_a_render_within_a_clip_and_the_rerun_renders_only_the_rest(tmp_path):
-    """SIGINT to a `legible render` of 12 clips on two workers (no --seed, so a secret one is
-    drawn) once a few clips are encoded: it stops within about one clip per worker, says
-    how to go on, keeps what was encoded, and the same command renders only the rest, on the
-    same scenario seed."""
+def test_ctrl_c_stops_a_render_at_once_and_the_rerun_renders_only_the_rest(tmp_path):
+    """SIGINT to the process group of a `legible render` on two workers (what a terminal's
+    Ctrl-C does; no --seed, so a secret one is drawn), once a clip is encoded, with both
+    workers in the middle of a clip of several seconds (640x480): it exits within 10 s,
+    saying how to go on, the clips being encoded are abandoned (no partial file, no clip
+    finished after the signal), every finished one is kept, and the same command renders
+    only the rest, on the same scenario seed."""
     import signal
     import time
 
     args = [sys.executable, "-m", "legible.cli", "render", "--controller", "scripted", "--set",
-            "s", "--per-category", "4", "--width", "160", "--height", "120", "--antialias", "0",
-            "--workers", "2", "--out", str(tmp_path)]
+            "s", "--per-category", "2", "--workers", "2", "--out", str(tmp_path)]
     folder = tmp_path / "s"
     first = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                              start_new_session=True)
+
     def encoded() -> int:
         return len([p for p in folder.glob("*.mp4") if ".partial" not in p.name])
 
     deadline = time.monotonic() + 300
-    while encoded() < 3:
+    while encoded() < 1 or len(list(folder.glob("*.partial.mp4"))) < 2:
         assert first.poll() is None, first.communicate()[1][-2000:]
         assert time.monotonic() < deadline
-        time.sleep(0.1)
+        time.sleep(0.05)
     before = encoded()
+    signalled = time.monotonic()
     os.killpg(first.pid, signal.SIGINT)  # Ctrl-C reaches the whole process group
     _, err = first.communicate(timeout=300)
+    stopped_after = time.monotonic() - signalled
     assert first.returncode == 130 and "renders the rest" in err, err[-2000:]
+    assert stopped_after < 10, stopped_after
     kept = {p.name: p.read_bytes() for p in folder.glob("*.mp4") if ".partial" not in p.name}
-    # at most the clip each worker had begun is finished: not the rest of the set (counted,
-    # not timed: this machine's speed varies by 2-3x with the hour)
-    assert before <= len(kept) <= before + 2 and not (folder / "manifest.json").exists()
+    # the two clips being encoded were abandoned, not finished (one may have been renamed
+    # into place in the instant between the count and the signal)
+    assert before <= len(kept) <= before + 1 and not (folder / "manifest.json").exists()
+    assert not list(folder.glob("*.partial.mp4"))
     assert oct((folder / ".pending-seed").stat().st_mode)[-3:] == "600"
     again = subprocess.run(args, capture_output=True, text=True, timeout=600)
     assert again.returncode == 0, again.stderr[-2000:]
     manifest = json.loads((folder / "manifest.json").read_text())
-    assert len(manifest["clips"]) == 12 and not (folder / ".pending-seed").exists()
-    assert f"{12 - len(kept)}/{12 - len(kept)}" in again.stderr  # the bar counted the rest only
+    assert len(manifest["clips"]) == 6 and not (folder / ".pending-seed").exists()
+    assert f"{6 - len(kept)}/{6 - len(kept)}" in again.stderr  # the bar counted the rest only
     # the finished clips are kept as they were (the set's padding, appended when it is
     # complete, is all that changes in them: a size names no clip)
     assert all((folder / name).read_bytes()[:len(old)] == old for name, old in kept.items())

@@ -54,7 +54,8 @@ _worker: dict = {}
 def _init_worker(extra_methods: tuple = ()) -> None:
     """A render worker: its GL backend chosen, the driver's run-time methods registered
     (contracts/methods.py `extras`), and deaf to Ctrl-C, which the driver handles (it
-    cancels the clips not begun and waits for the ones being encoded, which are kept)."""
+    cancels the clips not begun and ends its workers, abandoning the clips being
+    encoded; `_render_all`)."""
     import signal
 
     from training.video import select_gl_backend
@@ -175,14 +176,19 @@ def clip_record(job: dict, t, duration: float, camera, ee, file: str, n_frames: 
                 for ti, e, p, L in zip(t, ee, ee_px, path_length)])
 
 
+def partial_path(job: dict) -> Path:
+    """Where a clip is encoded before it is renamed into place, complete."""
+    path = Path(job["path"])
+    return path.with_name(path.stem + ".partial.mp4")
+
+
 def render_clip(job: dict) -> Clip:
     """Render and encode one clip; returns its manifest record (runs in a worker)."""
     from training.video import encode
 
     render = RenderConfig(**job["render"])
     t, duration, camera, ee, frames = clip_frames(job)
-    path = Path(job["path"])
-    tmp = path.with_name(path.stem + ".partial.mp4")
+    path, tmp = Path(job["path"]), partial_path(job)
     count = encode(frames, tmp, render.width, render.height, render.fps, render.crf)
     os.replace(tmp, path)
     return clip_record(job, t, duration, camera, ee, path.name, count)
@@ -303,10 +309,10 @@ def _pad(folder: Path, clips: list[Clip]) -> None:
 
 
 def _render_all(jobs: list[dict], records: list[Clip], workers: int, bar) -> None:
-    """Render `jobs`, appending each record as its clip is done. On Ctrl-C the clips not
-    begun are never handed to a worker and those being encoded finish (the workers ignore
-    the signal), so the command stops within one clip's time, at most one more clip per
-    worker, and a rerun renders only what is missing."""
+    """Render `jobs`, appending each record as its clip is done. On Ctrl-C it stops at
+    once: the clips not begun are never handed to a worker, those being encoded are
+    abandoned (their workers ended, their partial files removed) and every finished clip
+    is kept, so a rerun renders only what is missing."""
     try:
         if workers <= 1:
             from training.video import select_gl_backend
@@ -335,8 +341,16 @@ def _render_all(jobs: list[dict], records: list[Clip], workers: int, bar) -> Non
                     running |= {pool.submit(render_clip, j)
                                 for j in itertools.islice(waiting, len(finished))}
             except KeyboardInterrupt:
+                # The workers ignore the signal (a terminal sends it to the whole group):
+                # ended here, they are this process's only children while it renders.
+                for child in multiprocessing.active_children():
+                    child.terminate()
                 pool.shutdown(wait=True, cancel_futures=True)
                 raise
+    except KeyboardInterrupt:
+        for job in jobs:  # nothing half-encoded is left behind
+            partial_path(job).unlink(missing_ok=True)
+        raise
     finally:
         if bar is not None:
             bar.close()
