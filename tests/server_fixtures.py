@@ -40,6 +40,9 @@ METHODS = ("fastapp", "effdist")
 #: The tests' clips: small, and without anti-aliasing (a fifth of the time per frame);
 #: what the pages and the server do with a clip does not depend on its edges.
 SMALL_RENDER = RenderConfig(width=160, height=120, fps=15, antialias=0)
+#: The same, cropped to the workspace (`legible render --crop workspace`): the study sets'.
+SMALL_CROPPED = dataclasses.replace(SMALL_RENDER,
+                                    crop=workspace_crop(EnvConfig(), SMALL_RENDER))
 
 
 def render_test_clips(root: Path) -> Path:
@@ -48,8 +51,8 @@ def render_test_clips(root: Path) -> Path:
     are cropped to the workspace (`legible render --crop workspace`), the practice clips are
     not, so the pages and the server are tested with both kinds of camera."""
     sources = [scripted_source(m) for m in METHODS]
-    cropped = dataclasses.replace(SMALL_RENDER, crop=workspace_crop(EnvConfig(), SMALL_RENDER))
-    build_clip_set(sources, "main", root, per_category=2, seed=0, render=cropped, workers=2)
+    build_clip_set(sources, "main", root, per_category=2, seed=0, render=SMALL_CROPPED,
+                   workers=2)
     build_practice_set(root, seed=1000, render=SMALL_RENDER)
     return root
 

@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from click.testing import CliRunner
-from server_fixtures import SMALL_RENDER
+from server_fixtures import SMALL_CROPPED, SMALL_RENDER
 
 from legible.cli import main
 from study.analysis import tidy
@@ -36,8 +36,6 @@ from study.config import (
     read_calibrated,
 )
 from training.clips import build_clip_set, build_practice_set, build_track_set
-from training.config import EnvConfig
-from training.participant_view import workspace_crop
 from training.sources import scripted_source
 
 #: The person the recovery tests play (the lapse rate near the paper
@@ -208,9 +206,8 @@ def study_clips(tmp_path_factory):
     (a participant sees 3 blocks x 3 categories x 5, no scene twice), 160x120 at 15 fps.
     The scripted reach plays every method: the fit needs many scenes, not many planners."""
     root = tmp_path_factory.mktemp("calibration-clips")
-    cropped = dataclasses.replace(SMALL_RENDER, crop=workspace_crop(EnvConfig(), SMALL_RENDER))
     build_clip_set([scripted_source(m) for m in PAPER_METHODS], "study", root,
-                   per_category=15, seed=31, render=cropped, workers=2)
+                   per_category=15, seed=31, render=SMALL_CROPPED, workers=2)
     build_practice_set(root, seed=1031, render=SMALL_RENDER)
     return root
 

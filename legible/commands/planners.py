@@ -284,11 +284,8 @@ def _sources(controllers: tuple[str, ...], runs: tuple[str, ...]):
 def _render_config(width: int, height: int, fps: int, crop: str, shadows: bool = False,
                    antialias: int = RenderConfig.antialias) -> RenderConfig:
     """--crop as RenderConfig.crop: none, the workspace box, or four fractions."""
-    try:
-        plain = RenderConfig(width=width, height=height, fps=fps, shadows=shadows,
-                             antialias=antialias)
-    except ValueError as exc:
-        raise click.BadParameter(str(exc)) from exc
+    plain = RenderConfig(width=width, height=height, fps=fps, shadows=shadows,
+                         antialias=antialias)
     if crop == "none":
         return plain
     if crop == "workspace":
