@@ -94,33 +94,21 @@ def study_create(toml_file: str, pilot: bool) -> None:
 @DB_OPTION
 def study_list(db_url: str | None) -> None:
     """Every study of the database: its name, status, participants (completed of those
-    who consented; pilot sessions apart) and clip sets."""
-    from collections import Counter
+    who consented; pilot sessions apart) and clip sets, counted as the dashboard counts
+    them (app.services.dashboard.progress)."""
+    from sqlalchemy import select
 
-    from sqlalchemy import func, select
-
-    from app.models import Participant, Study
-    from app.statuses import ParticipantStatus
+    from app.models import Study
+    from app.services.dashboard import progress
 
     with database_session(db_url) as session:
-        studies = session.scalars(select(Study).order_by(Study.id)).all()
-        enrolled: Counter[int] = Counter()
-        completed: Counter[int] = Counter()
-        pilots: Counter[int] = Counter()
-        for sid, status, pilot, n in session.execute(
-                select(Participant.study_id, Participant.status, Participant.pilot,
-                       func.count()).group_by(Participant.study_id, Participant.status,
-                                              Participant.pilot)):
-            if pilot:
-                pilots[sid] += n
-                continue
-            enrolled[sid] += n
-            completed[sid] += n if status == ParticipantStatus.COMPLETED else 0
-        rows = [("study", "status", "participants", "clip sets")] + [
-            (study.name, study.status,
-             f"{completed[study.id]}/{enrolled[study.id]} completed"
-             + (f" (+{pilots[study.id]} pilot)" if pilots[study.id] else ""),
-             ", ".join(study.definition.clip_sets)) for study in studies]
+        rows = [("study", "status", "participants", "clip sets")]
+        for study in session.scalars(select(Study).order_by(Study.id)):
+            now = progress(session, study)
+            rows.append((study.name, study.status,
+                         f"{now.counts['completed']}/{now.counts['consented']} completed"
+                         + (f" (+{now.pilots} pilot)" if now.pilots else ""),
+                         ", ".join(study.definition.clip_sets)))
     if len(rows) == 1:
         click.echo("no studies yet (create one: legible study create FILE.toml)")
         return
